@@ -1,0 +1,40 @@
+"""The patent controller (CN 113485362 A) as a pure-numpy library.
+
+One module per patent module (Fig. 3, claim 11): ``follow_path`` (1001), ``obstacle`` (1002),
+``potential`` (1003), ``synthesis`` (1004), ``motion`` (1005), composed by
+``PatentController``. Nothing here imports pymunk, gymnasium, pygame, torch, optuna or
+stable-baselines3, so the same code and curve files run on a real robot.
+"""
+
+from follow_env.controller.curves import (
+    CURVE_NAMES,
+    FAMILIES,
+    Constant,
+    Curve,
+    GainCurves,
+    Monotone,
+    PiecewiseLinear,
+    Power,
+    default_curves,
+)
+from follow_env.controller.potential import DOF_CURVES, DOFS, FORMS, potential_field
+from follow_env.controller.schema import ConfigError
+from follow_env.controller.synthesis import synthesize
+
+__all__ = [
+    "CURVE_NAMES",
+    "DOFS",
+    "DOF_CURVES",
+    "FAMILIES",
+    "FORMS",
+    "ConfigError",
+    "Constant",
+    "Curve",
+    "GainCurves",
+    "Monotone",
+    "PiecewiseLinear",
+    "Power",
+    "default_curves",
+    "potential_field",
+    "synthesize",
+]
