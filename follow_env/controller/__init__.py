@@ -6,6 +6,8 @@ One module per patent module (Fig. 3, claim 11): ``follow_path`` (1001), ``obsta
 stable-baselines3, so the same code and curve files run on a real robot.
 """
 
+from follow_env.controller.config import AvoidanceConfig, ControllerConfig, MotionConfig
+from follow_env.controller.controller import PatentController
 from follow_env.controller.curves import (
     CURVE_NAMES,
     FAMILIES,
@@ -18,6 +20,15 @@ from follow_env.controller.curves import (
     default_curves,
 )
 from follow_env.controller.potential import DOF_CURVES, DOFS, FORMS, potential_field
+from follow_env.controller.presets import PRESETS, preset
+from follow_env.controller.readings import (
+    CameraDetection,
+    Command,
+    LidarScan,
+    Observation,
+    RangeRing,
+)
+from follow_env.controller.robot import BaseConfig, HeadConfig, OutlineConfig, RobotConfig
 from follow_env.controller.schema import ConfigError
 from follow_env.controller.synthesis import synthesize
 
@@ -27,14 +38,29 @@ __all__ = [
     "DOF_CURVES",
     "FAMILIES",
     "FORMS",
+    "PRESETS",
+    "AvoidanceConfig",
+    "BaseConfig",
+    "CameraDetection",
+    "Command",
     "ConfigError",
     "Constant",
+    "ControllerConfig",
     "Curve",
     "GainCurves",
+    "HeadConfig",
+    "LidarScan",
     "Monotone",
+    "MotionConfig",
+    "Observation",
+    "OutlineConfig",
+    "PatentController",
     "PiecewiseLinear",
     "Power",
+    "RangeRing",
+    "RobotConfig",
     "default_curves",
     "potential_field",
+    "preset",
     "synthesize",
 ]

@@ -556,7 +556,8 @@ class GainCurves:
         require(isinstance(raw, Mapping), "curves", f"expected a mapping with {list(CURVE_NAMES)}")
         unknown = sorted(set(raw) - set(CURVE_NAMES))
         if unknown:
-            raise ConfigError(f"curves.{unknown[0]}: unknown curve; choose from {list(CURVE_NAMES)}")
+            raise ConfigError(
+                f"curves.{unknown[0]}: unknown curve; choose from {list(CURVE_NAMES)}")
         curves = {}
         for name in CURVE_NAMES:
             require(name in raw, f"curves.{name}", "missing")
@@ -567,7 +568,8 @@ class GainCurves:
                 kwargs[key] = _as_float(data[key], key)
         if "vanish_at_d0" in data:
             if not isinstance(data["vanish_at_d0"], bool):
-                raise ConfigError(f"vanish_at_d0: expected true/false, got {data['vanish_at_d0']!r}")
+                raise ConfigError(
+                    f"vanish_at_d0: expected true/false, got {data['vanish_at_d0']!r}")
             kwargs["vanish_at_d0"] = data["vanish_at_d0"]
         if "vanish_width" not in kwargs and "d0" in kwargs:
             d_min = kwargs.get("d_min", 0.05)

@@ -137,7 +137,9 @@ def from_mapping(cls: type[T], data: Mapping[str, Any] | None, path: str = "") -
 
 def merge(base: Mapping[str, Any], override: Mapping[str, Any] | None) -> dict[str, Any]:
     """Deep-merge ``override`` into a copy of ``base`` (mappings merge, other values replace)."""
-    out: dict[str, Any] = {k: (merge(v, {}) if isinstance(v, Mapping) else v) for k, v in base.items()}
+    out: dict[str, Any] = {
+        k: (merge(v, {}) if isinstance(v, Mapping) else v) for k, v in base.items()
+    }
     for key, value in (override or {}).items():
         if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
             out[key] = merge(out[key], value)

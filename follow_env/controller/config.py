@@ -1,0 +1,161 @@
+"""The controller's configuration: one validated, frozen tree built from YAML.
+
+``configs/controller/*.yaml`` hold one file per patent configuration (SPEC §1.4):
+
+==================  ===============  ==========  ========================  =========
+file                 base             head DOF    avoidance DOFs (2-D)      patent
+==================  ===============  ==========  ========================  =========
+omni_fixed_head      mecanum          0           (X, Y)  -> ``"xy"``        [0099]
+diff_fixed_head      differential     0           (X, Rz) -> ``"xrz"``       [0103]
+diff_yaw_head        differential     1 (yaw)     (X, Rz) -> ``"xrz"``       [0108]
+diff_yaw_pitch_head  differential     2           (X, Rz) -> ``"xrz"``       [0113]
+==================  ===============  ==========  ========================  =========
+
+With ``avoidance.mode: 1d`` the offset acts on Y (omni) or Rz (differential) only
+([0083]-[0086]).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from follow_env.controller.follow_path import FollowConfig
+from follow_env.controller.motion import OdometryConfig, PIDConfig, WheelLoopConfig
+from follow_env.controller.robot import RobotConfig
+from follow_env.controller.schema import ConfigError, choice, from_mapping, require
+
+OBSTACLE_SENSORS = ("lidar", "ir", "ultrasonic")
+
+
+@dataclass(frozen=True)
+class AvoidanceConfig:
+    """Module 1003 settings.
+
+    Attributes:
+        enabled: False gives the follow-only controller (``p2 = 0``).
+        mode: ``"2d"`` (patent [0073]-[0079]) or ``"1d"`` ([0083]-[0086]).
+        form: ``"patent"`` (literal ``f_x``) or ``"directional"`` (SPEC §1.3 sign note).
+        preferred_side: 1-D side when the obstacle is dead ahead: +1 left, -1 right.
+        sensors: which fitted obstacle sensors feed the detection (their points are pooled).
+        multi_obstacle: extension, not in the patent: sum the field over obstacle clusters
+            instead of using the nearest point only.
+        cluster_gap: distance between consecutive points that starts a new cluster [m].
+    """
+
+    enabled: bool = True
+    mode: Literal["2d", "1d"] = "2d"
+    form: Literal["patent", "directional"] = "patent"
+    preferred_side: float = 1.0
+    sensors: tuple[str, ...] = OBSTACLE_SENSORS
+    multi_obstacle: bool = False
+    cluster_gap: float = 0.3
+
+    def __post_init__(self) -> None:
+        require(self.preferred_side in (1.0, -1.0), "preferred_side",
+                f"must be 1 (left) or -1 (right), got {self.preferred_side}")
+        require(len(self.sensors) > 0, "sensors", f"name at least one of {list(OBSTACLE_SENSORS)}")
+        for i, name in enumerate(self.sensors):
+            choice(name, f"sensors[{i}]", OBSTACLE_SENSORS)
+        require(self.cluster_gap > 0.0, "cluster_gap", f"must be > 0 [m], got {self.cluster_gap}")
+
+
+def _pid(kp: float, ki: float, kd: float, out: float) -> PIDConfig:
+    return PIDConfig(kp=kp, ki=ki, kd=kd, out_limit=out, i_limit=0.5 * out, d_filter_tau=0.05)
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Module 1005 settings: position loops, twist limits, wheel loops, odometry, head.
+
+    Attributes:
+        pid_x, pid_y: position loops on the X and Y set-points [m -> m/s].
+        pid_rz: loop on the Rz set-point [rad -> rad/s] (differential heading; omni bases use
+            it to keep facing the person).
+        v_max: (vx [m/s], vy [m/s], wz [rad/s]) body speed limits.
+        a_max: (ax [m/s^2], ay [m/s^2], alpha [rad/s^2]) body acceleration limits.
+        heading_gate: differential only, an addition to the patent's independent loops:
+            scale vx by ``max(cos(Rz error), 0)`` so the base turns toward the set-point
+            before it drives (off = the literal independent loops).
+        face_person: omni only: turn the base toward the person (needed by a fixed camera).
+        wheel_loop: per-wheel PI velocity loop.
+        odometry: encoder + IMU fusion.
+        head_kp: head joint proportional gain [1/s].
+    """
+
+    pid_x: PIDConfig = field(default_factory=lambda: _pid(1.2, 0.05, 0.1, 1.2))
+    pid_y: PIDConfig = field(default_factory=lambda: _pid(1.2, 0.05, 0.1, 0.8))
+    pid_rz: PIDConfig = field(default_factory=lambda: _pid(2.5, 0.0, 0.1, 2.0))
+    v_max: tuple[float, float, float] = (1.2, 0.8, 2.0)
+    a_max: tuple[float, float, float] = (1.5, 1.5, 5.0)
+    heading_gate: bool = True
+    face_person: bool = True
+    wheel_loop: WheelLoopConfig = field(default_factory=WheelLoopConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    head_kp: float = 4.0
+
+    def __post_init__(self) -> None:
+        for name in ("v_max", "a_max"):
+            for i, value in enumerate(getattr(self, name)):
+                require(math.isfinite(value) and value > 0.0, f"{name}[{i}]",
+                        f"must be > 0, got {value}")
+        require(self.head_kp > 0.0, "head_kp", f"must be > 0 [1/s], got {self.head_kp}")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The whole controller: robot, follow path, avoidance, motion, control rate.
+
+    Attributes:
+        robot: outline, base and head.
+        follow: module 1001 (``Ds``, smoothing, hold timeout).
+        avoidance: module 1003 (mode, form, sensors).
+        motion: module 1005 (loops and limits).
+        control_rate: control loop frequency [Hz].
+        name: a label for logs and tables.
+    """
+
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    follow: FollowConfig = field(default_factory=FollowConfig)
+    avoidance: AvoidanceConfig = field(default_factory=AvoidanceConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    control_rate: float = 20.0
+    name: str = "controller"
+
+    def __post_init__(self) -> None:
+        require(math.isfinite(self.control_rate) and 1.0 <= self.control_rate <= 1000.0,
+                "control_rate", f"must be in [1, 1000] Hz, got {self.control_rate}")
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.control_rate
+
+    @property
+    def dofs(self) -> str:
+        """The potential-field DOFs: ``"xy"``, ``"xrz"``, ``"y"`` or ``"rz"``."""
+        omni = self.robot.base.omnidirectional
+        if self.avoidance.mode == "2d":
+            return "xy" if omni else "xrz"
+        return "y" if omni else "rz"
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> ControllerConfig:
+        """Build from a mapping; unknown keys, wrong types and bad ranges name the field."""
+        return from_mapping(cls, data)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> ControllerConfig:
+        """Read a controller YAML file (see ``configs/controller/``)."""
+        import yaml
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"controller config not found: {path}")
+        try:
+            data = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{path}: not valid YAML: {err}") from None
+        return cls.from_dict(data)

@@ -1,0 +1,142 @@
+"""Episode metrics (SPEC §2.2): one definition used by the env, the tuner and the evaluator.
+
+An :class:`EpisodeLog` records one row per control step; :func:`episode_metrics` turns it into
+the metrics below. Units are SI; world frame unless noted.
+
+==========================  ====================================================================
+metric                       definition
+==========================  ====================================================================
+success                      1 if no collision, the person never lost longer than the allowed
+                             gap, and the episode ran to its end (truncated, not terminated)
+collisions                   contact begin events of the robot with obstacles or the person
+tracking_error_m             mean over steps of ``| |p| - Ds |``, ``|p|`` the true centre distance
+                             robot -> person [m]
+min_clearance_m              minimum exact (oracle) outline distance to any obstacle [m]
+seen_fraction                fraction of steps in which the camera detected the person
+longest_lost_s               longest run of steps without a detection [s]
+path_efficiency              robot path length / person path length
+rms_accel                    RMS of the robot's body acceleration [m/s^2] (smoothness)
+rms_jerk                     RMS of its jerk [m/s^3]
+setpoint_jump                largest change of ``p12`` between two control steps, max over DOFs
+                             (m for X/Y, rad for Rz) — the patent's "continuous" claim
+oscillation_per_m            sign changes of the lateral avoidance command ``p2[1]`` per metre
+                             travelled
+==========================  ====================================================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+METRIC_NAMES = (
+    "success",
+    "collisions",
+    "tracking_error_m",
+    "min_clearance_m",
+    "seen_fraction",
+    "longest_lost_s",
+    "path_efficiency",
+    "rms_accel",
+    "rms_jerk",
+    "setpoint_jump",
+    "oscillation_per_m",
+    "episode_length_s",
+)
+
+
+@dataclass
+class EpisodeLog:
+    """Per-step record of one episode (plain lists; appended once per control step).
+
+    Attributes:
+        dt: control period [s].
+        Ds: safety distance [m].
+        allowed_gap: longest tolerated detection gap [s].
+    """
+
+    dt: float
+    Ds: float
+    allowed_gap: float
+    robot_xy: list[tuple[float, float]] = field(default_factory=list)
+    person_xy: list[tuple[float, float]] = field(default_factory=list)
+    velocity_xy: list[tuple[float, float]] = field(default_factory=list)
+    clearance: list[float] = field(default_factory=list)
+    seen: list[bool] = field(default_factory=list)
+    p12: list[tuple[float, float]] = field(default_factory=list)
+    p2_lateral: list[float] = field(default_factory=list)
+    collisions: int = 0
+    terminated: bool = False
+    truncated: bool = False
+
+    def record(self, robot_xy, person_xy, velocity_xy, clearance: float, seen: bool, p12,
+               p2_lateral: float) -> None:
+        """Append one control step."""
+        self.robot_xy.append((float(robot_xy[0]), float(robot_xy[1])))
+        self.person_xy.append((float(person_xy[0]), float(person_xy[1])))
+        self.velocity_xy.append((float(velocity_xy[0]), float(velocity_xy[1])))
+        self.clearance.append(float(clearance))
+        self.seen.append(bool(seen))
+        self.p12.append((float(p12[0]), float(p12[1])))
+        self.p2_lateral.append(float(p2_lateral))
+
+    def __len__(self) -> int:
+        return len(self.robot_xy)
+
+
+def _path_length(xy: np.ndarray) -> float:
+    if len(xy) < 2:
+        return 0.0
+    return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+
+
+def _longest_run(flags: np.ndarray) -> int:
+    """Length of the longest run of True in a boolean array."""
+    best = run = 0
+    for f in flags:
+        run = run + 1 if f else 0
+        best = max(best, run)
+    return best
+
+
+def sign_changes(values: np.ndarray, eps: float = 1e-6) -> int:
+    """Number of sign changes among the entries with ``|v| > eps`` (zeros are skipped)."""
+    s = np.sign(values[np.abs(values) > eps])
+    return int(np.count_nonzero(s[1:] != s[:-1])) if len(s) > 1 else 0
+
+
+def episode_metrics(log: EpisodeLog) -> dict[str, float]:
+    """The SPEC §2.2 metrics of one episode (see the module docstring for definitions)."""
+    n = len(log)
+    if n == 0:
+        return {name: math.nan for name in METRIC_NAMES} | {"success": 0.0, "collisions": 0.0}
+    robot = np.asarray(log.robot_xy)
+    person = np.asarray(log.person_xy)
+    vel = np.asarray(log.velocity_xy)
+    seen = np.asarray(log.seen)
+    p12 = np.asarray(log.p12)
+    dist = np.hypot(*(person - robot).T)
+    lost_steps = _longest_run(~seen)
+    longest_lost = lost_steps * log.dt
+    robot_len = _path_length(robot)
+    person_len = _path_length(person)
+    acc = np.diff(vel, axis=0) / log.dt if n > 1 else np.zeros((0, 2))
+    jerk = np.diff(acc, axis=0) / log.dt if len(acc) > 1 else np.zeros((0, 2))
+    ran_to_end = log.truncated and not log.terminated
+    success = log.collisions == 0 and longest_lost <= log.allowed_gap + 1e-9 and ran_to_end
+    return {
+        "success": float(success),
+        "collisions": float(log.collisions),
+        "tracking_error_m": float(np.mean(np.abs(dist - log.Ds))),
+        "min_clearance_m": float(np.min(log.clearance)),
+        "seen_fraction": float(np.mean(seen)),
+        "longest_lost_s": float(longest_lost),
+        "path_efficiency": robot_len / person_len if person_len > 1e-6 else math.nan,
+        "rms_accel": float(np.sqrt(np.mean(np.sum(acc**2, axis=1)))) if len(acc) else 0.0,
+        "rms_jerk": float(np.sqrt(np.mean(np.sum(jerk**2, axis=1)))) if len(jerk) else 0.0,
+        "setpoint_jump": float(np.max(np.abs(np.diff(p12, axis=0)))) if n > 1 else 0.0,
+        "oscillation_per_m": sign_changes(np.asarray(log.p2_lateral)) / max(robot_len, 1.0),
+        "episode_length_s": n * log.dt,
+    }

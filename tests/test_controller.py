@@ -1,0 +1,143 @@
+"""PatentController composition and its configuration (SPEC §1.4, issue 1 §2 and §4)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from follow_env.controller import ConfigError, GainCurves, PatentController, default_curves
+from follow_env.controller.config import ControllerConfig
+from follow_env.controller.follow_path import robot_to_camera
+from follow_env.controller.presets import PRESETS, preset
+from follow_env.controller.readings import CameraDetection, LidarScan, Observation
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def observe(cfg: ControllerConfig, person_xy, t: float = 0.0, lidar_point=None,
+            head=(0.0, 0.0)) -> Observation:
+    """An observation with the person at ``person_xy`` (robot frame) and one lidar return."""
+    head = np.asarray(head, dtype=float)
+    cam = None
+    if person_xy is not None:
+        p = np.array([person_xy[0], person_xy[1], 1.0])
+        cam = CameraDetection(robot_to_camera(p, cfg.robot.head, head[0], head[1]), t)
+    lidar = None
+    if lidar_point is not None:
+        q = np.asarray(lidar_point, dtype=float)
+        lidar = LidarScan(angles=np.array([math.atan2(q[1], q[0])]),
+                          ranges=np.array([float(np.hypot(*q))]), origin=np.zeros(2))
+    n = cfg.robot.base.n_wheels
+    return Observation(t=t, camera=cam, wheel_speeds=np.zeros(n), imu_yaw=0.0, head_angles=head,
+                       lidar=lidar)
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_config_files_equal_the_presets(name):
+    """configs/controller/<name>.yaml is the full preset (users edit copies of it)."""
+    assert ControllerConfig.from_yaml(REPO / "configs/controller" / f"{name}.yaml") == preset(name)
+
+
+def test_dofs_per_configuration():
+    """[0074]-[0075] 2-D: omni (X, Y), differential (X, Rz); [0083] 1-D: Y or Rz."""
+    assert preset("omni_fixed_head").dofs == "xy"
+    assert preset("diff_yaw_head").dofs == "xrz"
+    assert preset("omni_fixed_head", {"avoidance": {"mode": "1d"}}).dofs == "y"
+    assert preset("diff_fixed_head", {"avoidance": {"mode": "1d"}}).dofs == "rz"
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ({"follow": {"Ds": 0.0}}, r"follow\.Ds"),
+        ({"follow": {"Ds": -1.0}}, r"follow\.Ds"),
+        ({"robot": {"base": {"kind": "tracked"}}}, r"robot\.base\.kind.*'differential'"),
+        ({"robot": {"head": {"dof": 3}}}, r"robot\.head\.dof"),
+        ({"motion": {"v_max": [1.0, -1.0, 1.0]}}, r"motion\.v_max\[1\]"),
+        ({"avoidance": {"form": "khatib"}}, r"avoidance\.form.*'directional'"),
+        ({"avoidance": {"sensors": ["sonar"]}}, r"avoidance\.sensors\[0\].*'lidar'"),
+        ({"motion": {"pid_x": {"kp": "fast"}}}, r"motion\.pid_x\.kp: expected a number"),
+        ({"wheels": 4}, r"unknown key 'wheels'"),
+        ({"control_rate": 0.0}, r"control_rate"),
+    ],
+)
+def test_bad_config_names_the_field(override, message):
+    with pytest.raises(ConfigError, match=message):
+        preset("diff_yaw_head", override)
+
+
+def test_unknown_preset_lists_the_choices():
+    with pytest.raises(ConfigError, match=r"preset.*'diff_yaw_head'"):
+        preset("tank")
+
+
+def test_step_exposes_every_intermediate():
+    """[0089] p12 = p1 + p2, with d and theta of the nearest obstacle, all in the Command."""
+    cfg = preset("diff_yaw_head")
+    ctrl = PatentController(cfg, default_curves())
+    # person 3 m ahead, obstacle point 0.55 m ahead -> d = 0.55 - 0.25 = 0.3, theta = pi
+    cmd = ctrl.step(observe(cfg, (3.0, 0.0), lidar_point=(0.55, 0.0)))
+    assert cmd.d == pytest.approx(0.3)
+    assert abs(cmd.theta) == pytest.approx(math.pi)
+    assert cmd.avoiding
+    np.testing.assert_allclose(cmd.p12, cmd.p1 + cmd.p2)
+    # p1 (diff): (sqrt(X^2 + Y^2) - Ds, atan2(Y, X)) = (3 - 1, 0) [0063]
+    np.testing.assert_allclose(cmd.p1, [2.0, 0.0], atol=1e-9)
+    # f_x = k_x(0.3) (d0 - |d cos θ|) = -0.6 * 1 (taper 1 at 0.3) * (0.8 - 0.3) = -0.3
+    assert cmd.p2[0] == pytest.approx(-0.3)
+    assert cmd.wheel_speeds.shape == (2,)
+
+
+def test_inside_Ds_the_robot_does_not_follow():
+    """[0063] below the safety distance the robot does not follow."""
+    cfg = preset("omni_fixed_head")
+    ctrl = PatentController(cfg, GainCurves.zeros())
+    cmd = ctrl.step(observe(cfg, (0.8, 0.0)))
+    assert not cmd.following
+    np.testing.assert_allclose(cmd.p1, [0.0, 0.0])
+    np.testing.assert_allclose(cmd.body_velocity[:2], [0.0, 0.0], atol=1e-12)
+
+
+def test_one_d_mode_leaves_x_untouched():
+    """[0083]: 1-D avoidance adjusts only Rz (differential), not X."""
+    cfg = preset("diff_fixed_head", {"avoidance": {"mode": "1d"}})
+    ctrl = PatentController(cfg, default_curves())
+    # obstacle on the right at 0.55 m -> d = 0.3, r points left, theta = +pi/2
+    cmd = ctrl.step(observe(cfg, (3.0, 0.0), lidar_point=(0.0, -0.55)))
+    assert cmd.p2[0] == 0.0
+    # f_rz = k_rz(0.3) / d = 0.4 * (0.5 / 0.8) / 0.3 = 0.8333 (power a=0.4, b=1), left turn
+    assert cmd.p2[1] == pytest.approx(0.4 * (0.5 / 0.8) / 0.3)
+
+
+def test_follow_only_has_zero_offset():
+    cfg = preset("diff_yaw_head", {"avoidance": {"enabled": False}})
+    cmd = PatentController(cfg).step(observe(cfg, (3.0, 0.0), lidar_point=(0.4, 0.0)))
+    assert not cmd.p2.any()
+
+
+def test_head_turns_toward_the_person():
+    """[0108]: the yaw head keeps facing the person; a fixed head stays at 0."""
+    cfg = preset("diff_yaw_head")
+    cmd = PatentController(cfg).step(observe(cfg, (2.0, 2.0)))
+    assert cmd.head_targets[0] > 0.0  # person on the left -> yaw left
+    fixed = preset("diff_fixed_head")
+    assert PatentController(fixed).step(observe(fixed, (2.0, 2.0))).head_targets[0] == 0.0
+
+
+def test_pitch_head_tracks_the_person_height():
+    """[0113]: pitch follows the person's height (torso above the camera -> look up)."""
+    cfg = preset("diff_yaw_pitch_head")
+    ctrl = PatentController(cfg)
+    obs = observe(cfg, (2.0, 0.0))
+    # torso at z = 1.0 m as built by observe(); head pivot at 1.1 m -> look down (negative)
+    assert ctrl.step(obs).head_targets[1] < 0.0
+
+
+def test_from_yaml_with_curve_file():
+    ctrl = PatentController.from_yaml(REPO / "configs/controller/omni_fixed_head.yaml",
+                                      REPO / "configs/curves/default.yaml")
+    assert ctrl.dofs == "xy"
+    assert ctrl.curves == default_curves()

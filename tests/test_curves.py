@@ -1,0 +1,223 @@
+"""Gain curves k(d) (patent [0080]-[0082]): families, taper, vectors, YAML."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from follow_env.controller import (
+    ConfigError,
+    Constant,
+    GainCurves,
+    Monotone,
+    PiecewiseLinear,
+    Power,
+    default_curves,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+
+ISSUE_EXAMPLE = """\
+version: 1
+curves:
+  k_x:  {family: constant, value: -2.0}
+  k_y:  {family: piecewise_linear, knots: [0.1, 0.3, 0.6], values: [3.0, 1.0, 0.0]}
+  k_rz: {family: power, a: 1.0, b: 2.0}
+"""
+
+
+def no_taper(**kw) -> GainCurves:
+    base = dict(k_x=Constant(1.0), k_y=Constant(1.0), k_rz=Constant(1.0), d0=0.8, d_min=0.05,
+                vanish_at_d0=False, vanish_width=0.2)
+    base.update(kw)
+    return GainCurves(**base)
+
+
+def test_constant_family():
+    """[0080] k(d) as a constant."""
+    c = no_taper(k_x=Constant(-2.0))
+    assert c.k("k_x", 0.3) == -2.0
+    np.testing.assert_allclose(c.k("k_x", np.array([0.1, 0.5])), [-2.0, -2.0])
+
+
+def test_piecewise_linear_interpolates_and_holds_flat():
+    """Knots (0.1, 0.3, 0.6), values (3, 1, 0): linear between, flat outside."""
+    c = no_taper(k_y=PiecewiseLinear((0.1, 0.3, 0.6), (3.0, 1.0, 0.0)))
+    # d = 0.2 halfway between 0.1 and 0.3 -> (3 + 1) / 2 = 2.0
+    assert c.k("k_y", 0.2) == pytest.approx(2.0)
+    # d = 0.45 halfway between 0.3 and 0.6 -> (1 + 0) / 2 = 0.5
+    assert c.k("k_y", 0.45) == pytest.approx(0.5)
+    # below the first knot (and clamped at d_min = 0.05) -> 3.0; above the last -> 0.0
+    assert c.k("k_y", 0.0) == pytest.approx(3.0)
+    assert c.k("k_y", 0.7) == pytest.approx(0.0)
+
+
+def test_power_family():
+    """k(d) = a ((d0 - d) / d0) ** b."""
+    c = no_taper(k_rz=Power(a=1.0, b=2.0))
+    # d = 0.4, d0 = 0.8: ((0.8 - 0.4) / 0.8)^2 = 0.25
+    assert c.k("k_rz", 0.4) == pytest.approx(0.25)
+    # d clamped at d_min = 0.05: ((0.75) / 0.8)^2 = 0.87890625
+    assert c.k("k_rz", 0.0) == pytest.approx(0.87890625)
+
+
+def test_zero_beyond_d0():
+    c = no_taper()
+    assert c.k("k_x", 0.81) == 0.0
+    np.testing.assert_array_equal(c.k("k_x", np.array([0.9, 2.0])), [0.0, 0.0])
+
+
+def test_vanish_taper_values():
+    """Smoothstep taper of width 0.2 below d0 = 0.8."""
+    c = no_taper(vanish_at_d0=True)
+    # d = 0.5 <= d0 - width = 0.6 -> taper 1
+    assert c.k("k_x", 0.5) == pytest.approx(1.0)
+    # d = 0.7: s = (0.8 - 0.7) / 0.2 = 0.5 -> 0.25 * (3 - 1) = 0.5
+    assert c.k("k_x", 0.7) == pytest.approx(0.5)
+    # d = 0.8: s = 0 -> 0
+    assert c.k("k_x", 0.8) == pytest.approx(0.0)
+
+
+def test_monotone_vector_is_ratios():
+    m = Monotone((0.1, 0.3, 0.6), (4.0, 2.0, 0.5))
+    # params: v0 = 4, ratios 2/4 = 0.5, 0.5/2 = 0.25
+    assert m.params() == pytest.approx([4.0, 0.5, 0.25])
+    assert m.with_params([4.0, 0.5, 0.25]).values == pytest.approx((4.0, 2.0, 0.5))
+
+
+def test_monotone_rejects_increasing_values():
+    data = {"version": 1, "curves": {
+        "k_x": {"family": "constant", "value": 0.0},
+        "k_y": {"family": "monotone", "knots": [0.1, 0.3], "values": [1.0, 2.0]},
+        "k_rz": {"family": "constant", "value": 0.0}}}
+    with pytest.raises(ConfigError, match=r"curves\.k_y\.values.*non-increasing"):
+        GainCurves.from_dict(data)
+
+
+def test_vector_mapping_by_hand():
+    """Bounds [-5, 5]: value -2.5 -> 2 * (-2.5 + 5) / 10 - 1 = -0.5."""
+    c = no_taper(k_x=Constant(-2.5))
+    assert c.to_vector(["k_x"]) == pytest.approx([-0.5])
+    # and back: x = 0.5 -> -5 + 1.5 * 0.5 * 10 = 2.5
+    assert c.from_vector([0.5], ["k_x"]).k_x.value == pytest.approx(2.5)
+
+
+def test_from_vector_keeps_inactive_curves_and_clips():
+    c = default_curves()
+    new = c.from_vector([1.5, 0.0, 0.0, 0.0], ["k_x", "k_y"])
+    assert new.k_rz == c.k_rz
+    assert new.k_x.value == pytest.approx(5.0)  # 1.5 clipped to 1 -> upper bound
+    with pytest.raises(ValueError, match="expected a vector of 4"):
+        c.from_vector([0.0, 0.0], ["k_x", "k_y"])
+    with pytest.raises(ValueError, match="finite"):
+        c.from_vector([math.nan, 0.0, 0.0, 0.0], ["k_x", "k_y"])
+
+
+def test_param_names_follow_vector_order():
+    c = default_curves()
+    assert c.param_names(["k_x", "k_rz"]) == ["k_x.value", "k_rz.a", "k_rz.b"]
+    assert c.n_params() == len(c.param_names()) == len(c.to_vector())
+
+
+def test_issue_example_file_loads(tmp_path):
+    """The curve-file format of issue 1 §3."""
+    c = GainCurves.from_yaml(ISSUE_EXAMPLE)
+    assert c.k_x.value == -2.0
+    assert c.k_y.knots == (0.1, 0.3, 0.6)
+    assert (c.k_rz.a, c.k_rz.b) == (1.0, 2.0)
+    path = tmp_path / "c.yaml"
+    c.to_yaml(path)
+    assert GainCurves.from_yaml(path) == c
+
+
+def test_default_file_matches_default_curves():
+    assert GainCurves.from_yaml(REPO / "configs/curves/default.yaml") == default_curves()
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (lambda d: d.update(version=2), r"version.*unsupported"),
+        (lambda d: d.update(colour="red"), r"colour: unknown key"),
+        (lambda d: d.update(d0=-1.0), r"d0: must be > 0"),
+        (lambda d: d["curves"]["k_y"].update(knots=[0.3, 0.1, 0.6]), r"k_y\.knots.*increasing"),
+        (lambda d: d["curves"]["k_y"].update(values=[1.0]), r"k_y\.values.*one value per knot"),
+        (lambda d: d["curves"]["k_x"].update(family="spline"), r"k_x\.family.*'constant'"),
+        (lambda d: d["curves"]["k_x"].update(value="big"), r"k_x\.value: expected a number"),
+        (lambda d: d["curves"]["k_x"].update(value=9.0), r"k_x\.value.*outside its bounds"),
+        (lambda d: d["curves"]["k_rz"].update(b=-1.0), r"k_rz\.b.*> 0"),
+        (lambda d: d["curves"]["k_rz"].update(c=1.0), r"k_rz: unknown key 'c'"),
+        (lambda d: d["curves"].pop("k_rz"), r"curves\.k_rz: missing"),
+        (lambda d: d["curves"]["k_x"].update(bounds={"value": [3, 1]}), r"bounds\.value"),
+    ],
+)
+def test_bad_files_name_the_field(mutate, message):
+    import yaml
+
+    data = yaml.safe_load(ISSUE_EXAMPLE)
+    mutate(data)
+    with pytest.raises(ConfigError, match=message):
+        GainCurves.from_dict(data)
+
+
+def test_missing_file_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="curve file not found"):
+        GainCurves.from_yaml(tmp_path / "nope.yaml")
+
+
+def test_knots_beyond_d0_rejected():
+    with pytest.raises(ConfigError, match=r"k_y\.knots.*d0"):
+        no_taper(k_y=PiecewiseLinear((0.1, 0.9), (1.0, 0.0)))
+
+
+def test_zeros_is_follow_only():
+    z = GainCurves.zeros()
+    assert not z.evaluate(np.linspace(0, 1, 11)).any()
+
+
+families = st.sampled_from(["constant", "piecewise", "power", "monotone"])
+
+
+@st.composite
+def gain_curves(draw):
+    def one():
+        fam = draw(families)
+        if fam == "constant":
+            return Constant(draw(st.floats(-5, 5)))
+        if fam == "power":
+            return Power(draw(st.floats(-5, 5)), draw(st.floats(0.25, 4)))
+        values = draw(st.lists(st.floats(-5, 5), min_size=3, max_size=3))
+        if fam == "monotone":
+            v0 = values[0]
+            ratios = [draw(st.floats(0, 1)) for _ in range(2)]
+            return Monotone((0.1, 0.3, 0.6), (0.0,) * 3).with_params([v0, *ratios])
+        return PiecewiseLinear((0.1, 0.3, 0.6), tuple(values))
+
+    return GainCurves(one(), one(), one(), d0=0.8, d_min=0.05)
+
+
+@settings(max_examples=150, deadline=None)
+@given(gain_curves())
+def test_property_vector_round_trip(c):
+    """from_vector(to_vector(c)) == c for every family."""
+    assert c.from_vector(c.to_vector()) == c
+
+
+@settings(max_examples=100, deadline=None)
+@given(gain_curves())
+def test_property_yaml_round_trip(c):
+    assert GainCurves.from_yaml(c.to_yaml()) == c
+
+
+@settings(max_examples=100, deadline=None)
+@given(gain_curves(), st.lists(st.floats(-1, 1), min_size=1, max_size=40))
+def test_property_vectorised_matches_scalar(c, ds):
+    d = np.asarray(ds) + 0.5
+    for name in ("k_x", "k_y", "k_rz"):
+        vec = c.k(name, d)
+        np.testing.assert_allclose(vec, [c.k(name, float(x)) for x in d], rtol=1e-12, atol=1e-12)

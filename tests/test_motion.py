@@ -1,0 +1,587 @@
+"""Tests of module 1005, motion control (patent [0092]-[0116], Fig. 4).
+
+Every expected number is worked out by hand in the comment next to it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from follow_env.controller.motion import (
+    KINEMATICS,
+    PID,
+    Differential,
+    FirstOrderMotor,
+    HeadController,
+    Mecanum,
+    Odometry,
+    OdometryConfig,
+    OmniThree,
+    PIDConfig,
+    WheelDrive,
+    WheelLoopConfig,
+    limit_twist,
+    make_kinematics,
+    saturate_wheels,
+)
+from follow_env.controller.robot import BASE_KINDS, BaseConfig, HeadConfig
+from follow_env.controller.schema import ConfigError, from_mapping
+
+SQRT3_2 = math.sqrt(3.0) / 2.0
+
+finite = st.floats(min_value=-3.0, max_value=3.0, allow_nan=False, allow_infinity=False)
+twists = st.tuples(finite, finite, finite).map(np.array)
+lengths = st.floats(min_value=0.02, max_value=1.0)
+
+
+# --------------------------------------------------------------------------------------------
+# Configs
+# --------------------------------------------------------------------------------------------
+
+
+def test_configs_reject_bad_values_naming_the_field() -> None:
+    """[0095]: the axis controllers are configured PIDs; bad values name their field."""
+    with pytest.raises(ConfigError, match="kp"):
+        PIDConfig(kp=-1.0)
+    with pytest.raises(ConfigError, match="out_limit"):
+        PIDConfig(kp=1.0, out_limit=0.0)
+    with pytest.raises(ConfigError, match="d_filter_tau"):
+        PIDConfig(kp=1.0, d_filter_tau=-0.1)
+    with pytest.raises(ConfigError, match="u_limit"):
+        WheelLoopConfig(u_limit=1.5)
+    with pytest.raises(ConfigError, match="motor_tau"):
+        WheelLoopConfig(motor_tau=0.0)
+    with pytest.raises(ConfigError, match="imu_weight"):
+        OdometryConfig(imu_weight=1.2)
+    with pytest.raises(ConfigError, match="allowed keys"):
+        from_mapping(PIDConfig, {"kp": 1.0, "kq": 2.0})
+    assert from_mapping(PIDConfig, {"kp": 2, "out_limit": 0.8}) == PIDConfig(kp=2.0, out_limit=0.8)
+    assert from_mapping(WheelLoopConfig, {"motor_tau": 0.1}).motor_tau == 0.1
+
+
+# --------------------------------------------------------------------------------------------
+# PID position loop
+# --------------------------------------------------------------------------------------------
+
+
+def test_pid_proportional_integral_hand_values() -> None:
+    """[0095]-[0096]: axis controller, PI part."""
+    pid = PID(PIDConfig(kp=1.0, ki=2.0))
+    # I = 2 * 1 * 0.1 = 0.2; u = 1 * 1 + 0.2 = 1.2
+    assert pid.step(1.0, 0.1) == pytest.approx(1.2)
+    # I = 0.2 + 0.2 = 0.4; u = 1 + 0.4 = 1.4
+    assert pid.step(1.0, 0.1) == pytest.approx(1.4)
+    # I = 0.4 + 2 * (-0.5) * 0.1 = 0.3; u = -0.5 + 0.3 = -0.2
+    assert pid.step(-0.5, 0.1) == pytest.approx(-0.2)
+    pid.reset()
+    assert pid.integral == 0.0
+    # after reset the integral starts from 0 again: u = 1 + 2 * 1 * 0.1 = 1.2
+    assert pid.step(1.0, 0.1) == pytest.approx(1.2)
+
+
+def test_pid_derivative_without_kick_and_filtered() -> None:
+    """[0095]: the D part; no derivative on the first step, first-order filter on D."""
+    pid = PID(PIDConfig(kp=1.0, kd=0.5))
+    # first step: no previous error -> D = 0; u = 1
+    assert pid.step(1.0, 0.1) == pytest.approx(1.0)
+    # D = 0.5 * (1.2 - 1.0) / 0.1 = 1.0; u = 1.2 + 1.0 = 2.2
+    assert pid.step(1.2, 0.1) == pytest.approx(2.2)
+
+    filtered = PID(PIDConfig(kp=1.0, kd=0.5, d_filter_tau=0.1))
+    filtered.step(1.0, 0.1)
+    # raw D = 1.0; alpha = dt / (tau + dt) = 0.1 / 0.2 = 0.5; D = 0 + 0.5 * (1.0 - 0) = 0.5
+    # u = 1.2 + 0.5 = 1.7
+    assert filtered.step(1.2, 0.1) == pytest.approx(1.7)
+    # raw D = 0.5 * (1.2 - 1.2) / 0.1 = 0; D = 0.5 + 0.5 * (0 - 0.5) = 0.25; u = 1.2 + 0.25
+    assert filtered.step(1.2, 0.1) == pytest.approx(1.45)
+
+
+def test_pid_output_saturation() -> None:
+    """[0096]: the position-loop output is a bounded body velocity."""
+    pid = PID(PIDConfig(kp=1.0, out_limit=0.5))
+    assert pid.step(2.0, 0.1) == 0.5    # 1 * 2 = 2 -> clipped to 0.5
+    assert pid.step(-2.0, 0.1) == -0.5  # -2 -> clipped to -0.5
+    assert pid.step(0.3, 0.1) == pytest.approx(0.3)
+
+
+def test_pid_anti_windup_integral_frozen_while_saturated() -> None:
+    """[0095]: anti-windup, the integral does not grow while the output is saturated."""
+    pid = PID(PIDConfig(kp=1.0, ki=1.0, out_limit=1.0))
+    for _ in range(10):
+        # candidate I = 0 + 1 * 2 * 0.1 = 0.2, u = 2 + 0.2 = 2.2 > 1 in the error's direction
+        # -> I stays 0, u = 1
+        assert pid.step(2.0, 0.1) == 1.0
+        assert pid.integral == 0.0
+    # recovery at once: I = 1 * 0.5 * 0.1 = 0.05, u = 0.5 + 0.05 = 0.55 (a wound-up integral
+    # of 10 * 0.2 = 2.0 would still saturate here)
+    assert pid.step(0.5, 0.1) == pytest.approx(0.55)
+
+
+def test_pid_anti_windup_integral_stops_at_the_limit() -> None:
+    """[0095]: pure integrator climbing into saturation stops there and unwinds at once."""
+    pid = PID(PIDConfig(kp=0.0, ki=1.0, out_limit=1.0))
+    # I: 0.25, 0.5, 0.75, 1.0 (|u| = 1.0 is not above the limit, accepted)
+    for expected in (0.25, 0.5, 0.75, 1.0):
+        assert pid.step(1.0, 0.25) == pytest.approx(expected)
+    for _ in range(5):
+        # candidate 1.25 -> u = 1.25 > 1 -> frozen at 1.0
+        assert pid.step(1.0, 0.25) == pytest.approx(1.0)
+        assert pid.integral == pytest.approx(1.0)
+    # I = 1.0 - 0.25 = 0.75
+    assert pid.step(-1.0, 0.25) == pytest.approx(0.75)
+
+
+def test_pid_integral_limit() -> None:
+    """[0095]: the integral term is clamped to i_limit."""
+    pid = PID(PIDConfig(kp=0.0, ki=1.0, i_limit=0.3))
+    # I: 0.25, min(0.5, 0.3) = 0.3, 0.3
+    assert [pid.step(1.0, 0.25) for _ in range(3)] == pytest.approx([0.25, 0.3, 0.3])
+
+
+def test_pid_rejects_non_positive_dt() -> None:
+    with pytest.raises(ValueError, match="dt"):
+        PID(PIDConfig(kp=1.0)).step(1.0, 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(errors=st.lists(st.floats(-5.0, 5.0), min_size=1, max_size=40),
+       kp=st.floats(0.0, 3.0), ki=st.floats(0.0, 5.0), out_limit=st.floats(0.1, 2.0),
+       i_limit=st.floats(0.0, 3.0))
+def test_pid_bounds_and_no_windup_property(errors: list[float], kp: float, ki: float,
+                                           out_limit: float, i_limit: float) -> None:
+    """[0095]: |u| <= out_limit, |I| <= i_limit, and I never moves further into saturation."""
+    pid = PID(PIDConfig(kp=kp, ki=ki, out_limit=out_limit, i_limit=i_limit))
+    for error in errors:
+        before = pid.integral
+        u = pid.step(error, 0.05)
+        assert abs(u) <= out_limit + 1e-12
+        assert abs(pid.integral) <= i_limit + 1e-12
+        if pid.integral != before:
+            unsaturated = kp * error + pid.integral
+            assert abs(unsaturated) <= out_limit + 1e-12 or error * unsaturated <= 0.0
+
+
+# --------------------------------------------------------------------------------------------
+# Twist limits
+# --------------------------------------------------------------------------------------------
+
+
+def test_limit_twist_hand_values() -> None:
+    """SPEC §1.4 / [0096]: body velocity saturated in acceleration, then speed, per axis."""
+    v = limit_twist(np.array([1.0, -1.0, 2.0]), np.zeros(3), np.array([0.5, 0.5, 0.3]),
+                    np.array([2.0, 2.0, 4.0]), 0.1)
+    # steps a*dt = (0.2, 0.2, 0.4) -> (0.2, -0.2, 0.4); speed limit -> (0.2, -0.2, 0.3)
+    np.testing.assert_allclose(v, [0.2, -0.2, 0.3])
+    v = limit_twist(np.array([1.0, 0.0, 0.0]), np.array([0.45, 0.1, 0.0]),
+                    np.array([0.5, 0.5, 1.0]), np.array([2.0, 2.0, 4.0]), 0.1)
+    # x: 0.45 + 0.2 = 0.65 -> 0.5; y: 0.1 - min(0.1, 0.2) = 0; z: 0
+    np.testing.assert_allclose(v, [0.5, 0.0, 0.0])
+
+
+@given(cmd=twists, prev=twists)
+def test_limit_twist_property(cmd: np.ndarray, prev: np.ndarray) -> None:
+    """[0096]: the limited twist respects both limits whenever the previous one did."""
+    v_max = np.array([1.0, 0.8, 2.0])
+    a_max = np.array([1.5, 1.5, 3.0])
+    prev = np.clip(prev, -v_max, v_max)
+    v = limit_twist(cmd, prev, v_max, a_max, 0.05)
+    assert np.all(np.abs(v) <= v_max + 1e-12)
+    assert np.all(np.abs(v - prev) <= a_max * 0.05 + 1e-12)
+
+
+# --------------------------------------------------------------------------------------------
+# Kinematic decomposition and synthesis
+# --------------------------------------------------------------------------------------------
+
+
+def test_differential_hand_values() -> None:
+    """[0107]: differential decomposition, wheels [left, right]."""
+    kin = Differential(wheel_radius=0.1, track_width=0.4)
+    # left = (1 - 1 * 0.2) / 0.1 = 8; right = (1 + 1 * 0.2) / 0.1 = 12
+    np.testing.assert_allclose(kin.inverse(np.array([1.0, 0.0, 1.0])), [8.0, 12.0])
+    # vy cannot be produced: ignored
+    np.testing.assert_allclose(kin.inverse(np.array([1.0, 5.0, 1.0])), [8.0, 12.0])
+    # vx = 0.1 * (8 + 12) / 2 = 1; vy = 0; wz = 0.1 * (12 - 8) / 0.4 = 1
+    np.testing.assert_allclose(kin.forward(np.array([8.0, 12.0])), [1.0, 0.0, 1.0], atol=1e-12)
+    assert kin.n_wheels == 2
+
+
+def test_mecanum_hand_values() -> None:
+    """[0102]: 4-wheel mecanum decomposition, wheels [FL, FR, RL, RR]."""
+    kin = Mecanum(wheel_radius=0.05, half_length=0.2, half_width=0.15)
+    # l = 0.35; twist (1, 0.5, 2): l * wz = 0.7
+    # FL = (1 - 0.5 - 0.7) / 0.05 = -4; FR = (1 + 0.5 + 0.7) / 0.05 = 44
+    # RL = (1 + 0.5 - 0.7) / 0.05 = 16; RR = (1 - 0.5 + 0.7) / 0.05 = 24
+    np.testing.assert_allclose(kin.inverse(np.array([1.0, 0.5, 2.0])), [-4.0, 44.0, 16.0, 24.0])
+    # strafe left (0, 1, 0): FL, RR backwards, FR, RL forwards, 1 / 0.05 = 20
+    np.testing.assert_allclose(kin.inverse(np.array([0.0, 1.0, 0.0])), [-20, 20, 20, -20])
+    # vx = r/4 * (-4 + 44 + 16 + 24) = 0.0125 * 80 = 1
+    # vy = r/4 * (4 + 44 + 16 - 24) = 0.0125 * 40 = 0.5
+    # wz = r/(4 l) * (4 + 44 - 16 + 24) = 0.05 / 1.4 * 56 = 2
+    np.testing.assert_allclose(kin.forward(np.array([-4.0, 44.0, 16.0, 24.0])), [1.0, 0.5, 2.0])
+    assert kin.n_wheels == 4
+
+
+def test_omni_three_hand_values() -> None:
+    """[0102]: 3-wheel omni decomposition, wheels at 0, 120, 240 degrees."""
+    kin = OmniThree(wheel_radius=0.05, omni_radius=0.2)
+    # (1, 0, 0): -sin(a) / 0.05 = (0, -0.8660 / 0.05, 0.8660 / 0.05) = (0, -17.3205, 17.3205)
+    np.testing.assert_allclose(kin.inverse(np.array([1.0, 0.0, 0.0])),
+                               [0.0, -SQRT3_2 / 0.05, SQRT3_2 / 0.05], atol=1e-12)
+    # (0, 1, 0): cos(a) / 0.05 = (20, -10, -10)
+    np.testing.assert_allclose(kin.inverse(np.array([0.0, 1.0, 0.0])), [20.0, -10.0, -10.0])
+    # (0, 0, 1): R / r = 0.2 / 0.05 = 4 on every wheel
+    np.testing.assert_allclose(kin.inverse(np.array([0.0, 0.0, 1.0])), [4.0, 4.0, 4.0])
+    # forward of (4, 4, 4) is pure rotation: wz = 4 * 0.05 / 0.2 = 1
+    np.testing.assert_allclose(kin.forward(np.full(3, 4.0)), [0.0, 0.0, 1.0], atol=1e-12)
+    assert kin.n_wheels == 3
+
+
+def test_omni_rejects_degenerate_wheel_layouts() -> None:
+    with pytest.raises(ConfigError, match="angles"):
+        OmniThree(0.05, 0.2, angles=(0.0, math.pi))
+    with pytest.raises(ConfigError, match="angles"):
+        OmniThree(0.05, 0.2, angles=(0.0, 0.0, 0.0))
+    with pytest.raises(ConfigError, match="wheel_radius"):
+        Mecanum(0.0, 0.2, 0.2)
+
+
+def test_wheel_matrix_matches_inverse_and_is_a_copy() -> None:
+    kin = Mecanum(0.05, 0.2, 0.15)
+    twist = np.array([0.3, -0.2, 0.7])
+    matrix = kin.wheel_matrix()
+    assert matrix.shape == (4, 3)
+    np.testing.assert_allclose(matrix @ twist, kin.inverse(twist))
+    matrix[:] = 0.0
+    assert np.any(kin.wheel_matrix() != 0.0)
+
+
+def test_make_kinematics_registry() -> None:
+    """[0098]: the base kinds of the patent, chosen by BaseConfig.kind."""
+    assert set(KINEMATICS) == set(BASE_KINDS)
+    expected = {"differential": Differential, "mecanum": Mecanum, "omni3": OmniThree}
+    for kind in BASE_KINDS:
+        base = BaseConfig(kind=kind)
+        kin = make_kinematics(base)
+        assert isinstance(kin, expected[kind])
+        assert kin.n_wheels == base.n_wheels
+    diff = make_kinematics(BaseConfig(kind="differential", wheel_radius=0.1, track_width=0.4))
+    np.testing.assert_allclose(diff.inverse(np.array([1.0, 0.0, 1.0])), [8.0, 12.0])
+    with pytest.raises(ConfigError, match=r"kind.*choose from"):
+        make_kinematics(BaseConfig(kind="tank"))  # type: ignore[arg-type]
+
+
+@given(twist=twists, r=lengths, lx=lengths, ly=lengths)
+def test_mecanum_inverse_then_forward_is_identity(twist: np.ndarray, r: float, lx: float,
+                                                  ly: float) -> None:
+    """[0097]: synthesis undoes decomposition for an omnidirectional base."""
+    kin = Mecanum(r, lx, ly)
+    np.testing.assert_allclose(kin.forward(kin.inverse(twist)), twist, atol=1e-9)
+
+
+@given(twist=twists, r=lengths, big_r=lengths, offset=st.floats(-math.pi, math.pi))
+def test_omni_inverse_then_forward_is_identity(twist: np.ndarray, r: float, big_r: float,
+                                               offset: float) -> None:
+    """[0097]: synthesis undoes decomposition for a 3-wheel omni base, any mounting angle."""
+    kin = OmniThree(r, big_r, angles=(offset, offset + 2.0, offset + 4.0))
+    np.testing.assert_allclose(kin.forward(kin.inverse(twist)), twist, atol=1e-9)
+
+
+@given(twist=twists, r=lengths, b=lengths)
+def test_differential_inverse_then_forward_is_identity_for_vy_zero(
+        twist: np.ndarray, r: float, b: float) -> None:
+    """[0105]: a differential base has 2 DOFs (X, Rz); vy comes back 0."""
+    kin = Differential(r, b)
+    back = kin.forward(kin.inverse(twist))
+    np.testing.assert_allclose(back, [twist[0], 0.0, twist[2]], atol=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# Wheel saturation
+# --------------------------------------------------------------------------------------------
+
+
+def test_saturate_wheels_hand_values() -> None:
+    wheels = np.array([10.0, -30.0, 20.0])
+    # peak 30 > 15 -> scale 15 / 30 = 0.5 -> (5, -15, 10)
+    np.testing.assert_allclose(saturate_wheels(wheels, 15.0), [5.0, -15.0, 10.0])
+    np.testing.assert_allclose(wheels, [10.0, -30.0, 20.0])  # input untouched
+    np.testing.assert_allclose(saturate_wheels(wheels, 40.0), wheels)
+
+
+@given(twist=twists, limit=st.floats(0.5, 30.0))
+def test_saturate_wheels_keeps_the_twist_direction(twist: np.ndarray, limit: float) -> None:
+    """[0097]: scaling all wheels together slows the twist without turning it."""
+    kin = Mecanum(0.05, 0.2, 0.15)
+    wheels = saturate_wheels(kin.inverse(twist), limit)
+    assert np.max(np.abs(wheels)) <= limit * (1 + 1e-12)
+    back = kin.forward(wheels)
+    scale = float(np.dot(back, twist) / max(np.dot(twist, twist), 1e-300))
+    assert 0.0 <= scale <= 1.0 + 1e-9
+    np.testing.assert_allclose(back, scale * twist, atol=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# Motors and wheel velocity loops
+# --------------------------------------------------------------------------------------------
+
+
+def test_first_order_motor_reaches_63_percent_at_tau() -> None:
+    """[0096]: wheel drive; a first-order motor reaches 1 - e^-1 = 63.2% after tau."""
+    motor = FirstOrderMotor(tau=0.05, gain=25.0)
+    for _ in range(50):
+        motor.step(1.0, 0.001)  # 50 * 1 ms = tau
+    # 25 * (1 - e^-1) = 25 * 0.6321206 = 15.803
+    assert motor.omega == pytest.approx(15.803014, rel=1e-6)
+    # exact discretisation: one step of tau gives the same
+    one = FirstOrderMotor(tau=0.05, gain=25.0)
+    assert one.step(1.0, 0.05) == pytest.approx(15.803014, rel=1e-6)
+    # decay from 10 with u = 0 over 0.1 s: 10 * e^-2 = 1.353353
+    one.omega = 10.0
+    assert one.step(0.0, 0.1) == pytest.approx(1.3533528)
+
+
+def test_wheel_drive_first_step_hand_value() -> None:
+    """[0096]: PI on the normalised encoder error, then the motor."""
+    drive = WheelDrive(1, BaseConfig(max_wheel_speed=25.0, motor_tau=0.05), WheelLoopConfig())
+    # e = 10 / 25 = 0.4; P = 0.8 * 0.4 = 0.32; I = 12 * 0.01 * 0.4 = 0.048; u = 0.368
+    # a = e^(-0.01 / 0.05) = 0.8187308; omega = (1 - a) * 25 * 0.368 = 0.1812692 * 9.2
+    #   = 1.667677
+    out = drive.step(np.array([10.0]), 0.01)
+    np.testing.assert_allclose(out, [1.667677], rtol=1e-6)
+    np.testing.assert_allclose(drive.integral, [0.048])
+    assert drive.wheel_speeds is out
+
+
+@pytest.mark.parametrize("dt", [0.001, 0.005])
+def test_wheel_drive_tracks_a_constant_setpoint(dt: float) -> None:
+    """[0096]: each wheel velocity loop reaches its set-point within 2% after 0.5 s."""
+    drive = WheelDrive(3, BaseConfig(), WheelLoopConfig())
+    setpoints = np.array([10.0, -15.0, 3.0])
+    for _ in range(round(0.5 / dt)):
+        out = drive.step(setpoints, dt)
+    np.testing.assert_allclose(out, setpoints, rtol=0.02)
+
+
+def test_wheel_drive_is_vectorised_and_wheels_are_independent() -> None:
+    base = BaseConfig()
+    both = WheelDrive(2, base, WheelLoopConfig())
+    left = WheelDrive(1, base, WheelLoopConfig())
+    right = WheelDrive(1, base, WheelLoopConfig())
+    for k in range(100):
+        sp = np.array([8.0 * math.sin(0.1 * k), -30.0])
+        out = both.step(sp, 0.005)
+        np.testing.assert_allclose(out, np.concatenate([left.step(sp[:1], 0.005),
+                                                        right.step(sp[1:], 0.005)]))
+    assert isinstance(both.wheel_speeds, np.ndarray)
+
+
+def test_wheel_drive_saturates_without_windup() -> None:
+    """[0096]: a wheel asked beyond max_wheel_speed holds the limit and does not wind up."""
+    base = BaseConfig(max_wheel_speed=25.0)
+    drive = WheelDrive(1, base, WheelLoopConfig())
+    for _ in range(400):
+        drive.step(np.array([40.0]), 0.005)
+    # u -> 1 -> omega -> 25 * 1 = 25. The integral only fills the headroom 1 - P: at the end
+    # e = (40 - 25) / 25 = 0.6, P = 0.8 * 0.6 = 0.48, I = 1 - 0.48 = 0.52 (unclamped it would
+    # have grown by 12 * 0.6 * 2 s = 14.4)
+    assert drive.wheel_speeds[0] == pytest.approx(25.0, rel=1e-6)
+    assert drive.integral[0] == pytest.approx(0.52, rel=1e-6)
+    for _ in range(100):
+        drive.step(np.array([10.0]), 0.005)
+    np.testing.assert_allclose(drive.wheel_speeds, [10.0], rtol=0.02)
+    drive.reset()
+    np.testing.assert_array_equal(drive.wheel_speeds, [0.0])
+    np.testing.assert_array_equal(drive.integral, [0.0])
+
+
+def test_wheel_drive_integral_held_when_p_alone_saturates() -> None:
+    """[0096]: from rest, 0.8 * 40 / 25 = 1.28 > 1 already saturates: the integral stays 0."""
+    drive = WheelDrive(2, BaseConfig(max_wheel_speed=25.0), WheelLoopConfig())
+    drive.step(np.array([40.0, -40.0]), 0.005)
+    np.testing.assert_array_equal(drive.integral, [0.0, 0.0])
+
+
+@settings(max_examples=50, deadline=None)
+@given(setpoints=st.lists(st.tuples(st.floats(-60.0, 60.0), st.floats(-60.0, 60.0)),
+                          min_size=1, max_size=30),
+       u_limit=st.floats(0.2, 1.0))
+def test_wheel_drive_bounds_property(setpoints: list[tuple[float, float]],
+                                     u_limit: float) -> None:
+    """[0096]: |I| <= u_limit and, from rest, |omega| <= u_limit * max_wheel_speed."""
+    drive = WheelDrive(2, BaseConfig(max_wheel_speed=25.0),
+                       WheelLoopConfig(u_limit=u_limit))
+    for sp in setpoints:
+        for _ in range(10):
+            out = drive.step(np.array(sp), 0.005)
+        assert np.all(np.abs(drive.integral) <= u_limit + 1e-12)
+        assert np.all(np.abs(out) <= 25.0 * u_limit + 1e-9)
+
+
+def test_wheel_loop_motor_tau_override() -> None:
+    base = BaseConfig(motor_tau=0.05)
+    assert WheelDrive(2, base, WheelLoopConfig()).tau == 0.05
+    assert WheelDrive(2, base, WheelLoopConfig(motor_tau=0.1)).tau == 0.1
+
+
+# --------------------------------------------------------------------------------------------
+# Odometry (kinematic synthesis)
+# --------------------------------------------------------------------------------------------
+
+
+def _diff_odometry(imu_weight: float = 0.98) -> Odometry:
+    return Odometry(Differential(0.1, 0.4), OdometryConfig(imu_weight=imu_weight))
+
+
+def test_odometry_straight_line() -> None:
+    """[0097], [0107]: encoders -> body pose; 0.5 m/s for 1 s."""
+    odom = _diff_odometry()
+    wheels = np.array([5.0, 5.0])  # vx = 0.1 * 5 = 0.5 m/s, wz = 0
+    for _ in range(100):
+        pose = odom.step(wheels, None, 0.01)
+    np.testing.assert_allclose(pose, [0.5, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(odom.twist, [0.5, 0.0, 0.0], atol=1e-12)
+    # from (1, 2) heading +y: 1 s at 0.5 m/s ends at (1, 2.5)
+    odom.reset(np.array([1.0, 2.0, math.pi / 2]))
+    for _ in range(100):
+        pose = odom.step(wheels, None, 0.01)
+    np.testing.assert_allclose(pose, [1.0, 2.5, math.pi / 2], atol=1e-12)
+
+
+def test_odometry_one_midpoint_step_by_hand() -> None:
+    """[0097]: midpoint integration of the twist (1, 0, 1) over 0.1 s."""
+    odom = _diff_odometry()
+    # wheels (8, 12) -> twist (1, 0, 1); yaw1 = 0.1, mid = 0.05
+    # x = 0.1 * cos(0.05) = 0.0998750, y = 0.1 * sin(0.05) = 0.0049979
+    pose = odom.step(np.array([8.0, 12.0]), None, 0.1)
+    np.testing.assert_allclose(pose, [0.0998750, 0.0049979, 0.1], atol=1e-7)
+
+
+def test_odometry_quarter_circle_arc() -> None:
+    """[0097]: twist (1, 0, 1) is a circle of radius 1; after pi/2 s the pose is (1, 1, pi/2)."""
+    odom = _diff_odometry()
+    n = 1000
+    dt = (math.pi / 2) / n
+    for _ in range(n):
+        pose = odom.step(np.array([8.0, 12.0]), None, dt)
+    # arc centre (0, 1), radius 1: (sin t, 1 - cos t) at t = pi/2 is (1, 1). Midpoint error
+    # per step dt - 2 sin(dt/2) ~ dt^3/24, total ~ (pi/2) dt^2 / 24 = 1.6e-7
+    np.testing.assert_allclose(pose, [1.0, 1.0, math.pi / 2], atol=1e-6)
+
+
+def test_odometry_omnidirectional_sideways_move_rotated() -> None:
+    """[0102]: mecanum synthesis; vy = 0.5 for 1 s while facing +y moves the robot to -x."""
+    kin = Mecanum(0.05, 0.2, 0.15)
+    odom = Odometry(kin, OdometryConfig())
+    odom.reset(np.array([0.0, 0.0, math.pi / 2]))
+    wheels = kin.inverse(np.array([0.0, 0.5, 0.0]))
+    for _ in range(10):
+        pose = odom.step(wheels, None, 0.1)
+    # world velocity = R(pi/2) (0, 0.5) = (-0.5, 0)
+    np.testing.assert_allclose(pose, [-0.5, 0.0, math.pi / 2], atol=1e-12)
+
+
+def test_odometry_imu_fusion_by_hand() -> None:
+    """[0107]: encoder pose fused with the IMU (complementary filter on yaw)."""
+    odom = _diff_odometry(imu_weight=0.5)
+    # first IMU sample fixes the offset: wheels still, yaw1 = 0 -> offset = 0.3 - 0 = 0.3
+    odom.step(np.zeros(2), 0.3, 0.1)
+    assert odom.pose[2] == pytest.approx(0.0)
+    # wheels (8, 12): wz = 1, wheel yaw 0 + 0.1 = 0.1; IMU 0.6 - 0.3 = 0.3
+    # fused = 0.1 + 0.5 * (0.3 - 0.1) = 0.2; mid = 0.1
+    # x = 0.1 * cos(0.1) = 0.0995004, y = 0.1 * sin(0.1) = 0.0099833
+    pose = odom.step(np.array([8.0, 12.0]), 0.6, 0.1)
+    np.testing.assert_allclose(pose, [0.0995004, 0.0099833, 0.2], atol=1e-7)
+
+
+def test_odometry_imu_weight_extremes_and_missing_imu() -> None:
+    """[0107]: weight 1 takes the IMU yaw, weight 0 or no IMU the wheel yaw."""
+    trust = _diff_odometry(imu_weight=1.0)
+    trust.step(np.zeros(2), -1.0, 0.1)          # offset = -1.0
+    trust.step(np.array([8.0, 12.0]), -0.5, 0.1)
+    assert trust.pose[2] == pytest.approx(0.5)  # -0.5 - (-1.0), wheels ignored
+    ignore = _diff_odometry(imu_weight=0.0)
+    ignore.step(np.zeros(2), -1.0, 0.1)
+    ignore.step(np.array([8.0, 12.0]), 2.0, 0.1)
+    assert ignore.pose[2] == pytest.approx(0.1)  # wheels only: 1 rad/s * 0.1 s
+    missing = _diff_odometry(imu_weight=1.0)
+    missing.step(np.array([8.0, 12.0]), float("nan"), 0.1)
+    assert missing.pose[2] == pytest.approx(0.1)
+
+
+def test_odometry_yaw_is_wrapped() -> None:
+    odom = _diff_odometry()
+    odom.reset(np.array([0.0, 0.0, math.pi - 0.05]))
+    pose = odom.step(np.array([-2.0, 2.0]), None, 0.1)  # wz = 0.1 * 4 / 0.4 = 1 rad/s
+    # pi - 0.05 + 0.1 = pi + 0.05 -> -pi + 0.05
+    assert pose[2] == pytest.approx(-math.pi + 0.05)
+    odom.reset()
+    np.testing.assert_array_equal(odom.pose, np.zeros(3))
+
+
+# --------------------------------------------------------------------------------------------
+# Head
+# --------------------------------------------------------------------------------------------
+
+
+def test_head_yaw_proportional_and_rate_limited() -> None:
+    """[0110]: the head Rz loop follows the target angle, at most max_rate."""
+    head = HeadController(HeadConfig(dof=1, max_rate=2.5, fixed_pitch=-0.1), kp=4.0)
+    # move = 4 * 0.1 * (0.5 - 0) = 0.2 <= 2.5 * 0.1 = 0.25; pitch stays fixed at -0.1
+    np.testing.assert_allclose(head.step(0.5, 0.4, 0.0, 0.0, 0.1), [0.2, -0.1])
+    # move = 4 * 0.1 * 2.0 = 0.8 > 0.25 -> 0.25
+    np.testing.assert_allclose(head.step(2.0, 0.0, 0.0, 0.0, 0.1), [0.25, -0.1])
+    # kp * dt = 2 > 1: never past the target; 0.3 < 2.5 * 0.5 = 1.25 -> exactly 0.3
+    np.testing.assert_allclose(head.step(0.3, 0.0, 0.0, 0.0, 0.5), [0.3, -0.1])
+
+
+def test_head_joint_limits() -> None:
+    """[0110]: the yaw joint stops at its limit whatever the target."""
+    head = HeadController(HeadConfig(dof=1, yaw_limits=(-2.5, 2.5)), kp=4.0)
+    # target 3.0 -> clipped 2.5; move = 0.4 * (2.5 - 2.4) = 0.04 -> 2.44
+    assert head.step(3.0, 0.0, 2.4, 0.0, 0.1)[0] == pytest.approx(2.44)
+    yaw = 0.0
+    for _ in range(100):
+        yaw = float(head.step(-4.0, 0.0, yaw, 0.0, 0.1)[0])
+        assert yaw >= -2.5
+    assert yaw == pytest.approx(-2.5)
+
+
+def test_head_two_dof_and_zero_dof() -> None:
+    """[0115]: 2 DOF head moves yaw and pitch; [0099] fixed head stays put."""
+    two = HeadController(HeadConfig(dof=2), kp=4.0)
+    # yaw 0.4 * 0.5 = 0.2; pitch 0.4 * 0.4 = 0.16
+    np.testing.assert_allclose(two.step(0.5, 0.4, 0.0, 0.0, 0.1), [0.2, 0.16])
+    # pitch target 1.0 beyond the limit 0.6 from 0.55: 0.4 * 0.05 = 0.02 -> 0.57
+    assert two.step(0.0, 1.0, 0.0, 0.55, 0.1)[1] == pytest.approx(0.57)
+    fixed = HeadController(HeadConfig(dof=0, fixed_pitch=0.2))
+    np.testing.assert_allclose(fixed.step(1.0, 1.0, 0.0, 0.0, 0.1), [0.0, 0.2])
+
+
+def test_head_holds_on_missing_target() -> None:
+    head = HeadController(HeadConfig(dof=2))
+    np.testing.assert_allclose(head.step(float("nan"), float("nan"), 0.3, -0.2, 0.1),
+                               [0.3, -0.2])
+    with pytest.raises(ConfigError, match="kp"):
+        HeadController(HeadConfig(), kp=0.0)
+
+
+@given(target=st.tuples(st.floats(-4.0, 4.0), st.floats(-2.0, 2.0)),
+       start=st.tuples(st.floats(-2.5, 2.5), st.floats(-0.6, 0.6)),
+       dt=st.floats(0.001, 0.2))
+def test_head_limits_and_rate_property(target: tuple[float, float],
+                                       start: tuple[float, float], dt: float) -> None:
+    """[0110], [0115]: every step stays within the joint limits and the rate limit."""
+    config = HeadConfig(dof=2, yaw_limits=(-2.5, 2.5), pitch_limits=(-0.6, 0.6), max_rate=2.5)
+    head = HeadController(config, kp=4.0)
+    angles = np.array(start)
+    for _ in range(5):
+        nxt = head.step(target[0], target[1], angles[0], angles[1], dt)
+        assert np.all(np.abs(nxt - angles) <= 2.5 * dt + 1e-12)
+        assert -2.5 <= nxt[0] <= 2.5 and -0.6 <= nxt[1] <= 0.6
+        angles = nxt
