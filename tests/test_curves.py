@@ -221,3 +221,13 @@ def test_property_vectorised_matches_scalar(c, ds):
     for name in ("k_x", "k_y", "k_rz"):
         vec = c.k(name, d)
         np.testing.assert_allclose(vec, [c.k(name, float(x)) for x in d], rtol=1e-12, atol=1e-12)
+
+
+def test_from_params_real_units():
+    """from_params takes real parameter values: k_x = -1.5, k_rz = (a=2, b=0.5)."""
+    c = default_curves()
+    new = c.from_params([-1.5, 2.0, 0.5], ["k_x", "k_rz"])
+    assert new.k_x.value == pytest.approx(-1.5)
+    assert (new.k_rz.a, new.k_rz.b) == pytest.approx((2.0, 0.5))
+    np.testing.assert_allclose(new.params(["k_x", "k_rz"]), [-1.5, 2.0, 0.5])
+    assert c.param_bounds(["k_x"]) == [(-5.0, 5.0)]

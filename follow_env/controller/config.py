@@ -24,10 +24,9 @@ from typing import Any, Literal
 
 from follow_env.controller.follow_path import FollowConfig
 from follow_env.controller.motion import OdometryConfig, PIDConfig, WheelLoopConfig
+from follow_env.controller.obstacle import OBSTACLE_SENSORS
 from follow_env.controller.robot import RobotConfig
 from follow_env.controller.schema import ConfigError, choice, from_mapping, require
-
-OBSTACLE_SENSORS = ("lidar", "ir", "ultrasonic")
 
 
 @dataclass(frozen=True)

@@ -35,13 +35,16 @@ from follow_env.controller.motion import (
     make_kinematics,
     saturate_wheels,
 )
-from follow_env.controller.obstacle import ObstacleReading, clusters, detect, lidar_points
+from follow_env.controller.obstacle import (
+    NO_OBSTACLE,
+    ObstacleReading,
+    clusters,
+    detect,
+    lidar_points,
+)
 from follow_env.controller.potential import potential_field, potential_field_sum
 from follow_env.controller.readings import Command, Observation
 from follow_env.controller.synthesis import synthesize
-
-_NO_OBSTACLE = ObstacleReading(d=math.inf, theta=math.nan, r=np.full(2, np.nan),
-                               point=np.full(2, np.nan))
 
 
 def _wrap(angle: float) -> float:
@@ -105,7 +108,7 @@ class PatentController:
         self._t_last: float | None = None
         self._person_z = float("nan")
         self.last_command: Command | None = None
-        self.last_obstacle: ObstacleReading = _NO_OBSTACLE
+        self.last_obstacle: ObstacleReading = NO_OBSTACLE
 
     # ---------------------------------------------------------------- the tick
     def step(self, obs: Observation) -> Command:

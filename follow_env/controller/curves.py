@@ -489,6 +489,25 @@ class GainCurves:
                 out += [f"{name}.{key}" for key in curve.param_keys]
         return out
 
+    def param_bounds(self, active: Iterable[str] | None = None) -> list[Bounds]:
+        """``(low, high)`` of each vector entry in real units (a tuner's search space)."""
+        return [b for n in self._active(active) for b in self.curve(n).param_bounds()]
+
+    def params(self, active: Iterable[str] | None = None) -> np.ndarray:
+        """The active curves' parameters in real units, in vector order, shape (n,)."""
+        return np.array([v for n in self._active(active) for v in self.curve(n).params()])
+
+    def from_params(self, values: Sequence[float] | np.ndarray,
+                    active: Iterable[str] | None = None) -> GainCurves:
+        """Like :meth:`from_vector`, but ``values`` are in real units (clipped to the bounds)."""
+        names = self._active(active)
+        bounds = self.param_bounds(names)
+        values = np.asarray(values, dtype=float).reshape(-1)
+        if values.shape != (len(bounds),):
+            raise ValueError(f"expected {len(bounds)} parameters for {list(names)}, "
+                             f"got {values.size}")
+        return self.from_vector([_to_unit(v, b) for v, b in zip(values, bounds)], names)
+
     def to_vector(self, active: Iterable[str] | None = None) -> np.ndarray:
         """The active curves' parameters scaled into ``[-1, 1]`` by their bounds, shape (n,)."""
         return np.array([x for n in self._active(active) for x in self.curve(n).to_unit()])
