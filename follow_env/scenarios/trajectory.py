@@ -1,0 +1,326 @@
+"""Walking along waypoints with a speed profile: the person's and the pedestrians' motion.
+
+Path. The waypoint polyline with every corner rounded by a circular arc tangent to both
+segments (radius ``turn_radius``, shrunk so the arc uses at most half of each adjacent
+segment), so the heading is continuous. A corner is not rounded, and the walker stops on it,
+when it is a pause waypoint, a reversal (turn of 180 degrees) or ``turn_radius`` is 0.
+
+Speed. Each piece of the path (a straight part or an arc) has a speed cap: the segment's
+cruising speed on a straight part; on an arc of radius ``R`` turning by ``phi``
+``min(v * (1 - turn_slowdown * phi / pi), sqrt(lateral_accel * R))``. The walker starts and
+ends at rest and stops at pauses; between those it accelerates and brakes at ``accel``
+(a forward and a backward pass over the junction speeds, then a trapezoidal profile on each
+piece). Position and velocity are therefore continuous in time; the acceleration is bounded
+by ``accel`` along the path and ``lateral_accel`` across it.
+
+Time. The person walks once and then stands at the last waypoint. A pedestrian waits
+``delay`` seconds and then repeats its cycle forever (there and back, or round the loop).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from follow_env.scenarios.spec import Pedestrian, PersonSpec, Point
+
+__all__ = ["PEDESTRIAN_PROFILE", "PersonTrajectory"]
+
+PEDESTRIAN_PROFILE = {"turn_radius": 0.5, "turn_slowdown": 0.3, "lateral_accel": 1.0,
+                      "accel": 1.0}
+"""Speed-profile knobs of every pedestrian (same meaning as PersonSpec's): [m], [-],
+[m/s^2], [m/s^2]."""
+
+_ANGLE_EPS = 1e-9  # [rad] turns below this are straight
+_REVERSAL = math.pi - 1e-6  # [rad] turns above this are reversals (no arc, stop)
+_LENGTH_EPS = 1e-12  # [m] pieces shorter than this are dropped
+
+
+class _Line:
+    """A straight piece from (x0, y0) along the unit vector (ux, uy)."""
+
+    __slots__ = ("length", "ux", "uy", "x0", "y0")
+
+    def __init__(self, start: Point, u: Point, length: float) -> None:
+        self.x0, self.y0 = start
+        self.ux, self.uy = u
+        self.length = length
+
+    def at(self, s: float) -> tuple[float, float, float, float]:
+        """Point and unit tangent ``(x, y, tx, ty)`` at arc length ``s`` into the piece."""
+        return self.x0 + self.ux * s, self.y0 + self.uy * s, self.ux, self.uy
+
+
+class _Arc:
+    """A circular piece around (cx, cy); ``sign`` +1 turns left (counter-clockwise)."""
+
+    __slots__ = ("alpha0", "cx", "cy", "length", "radius", "sign")
+
+    def __init__(self, start: Point, u_in: Point, radius: float, phi: float) -> None:
+        self.sign = 1.0 if phi > 0.0 else -1.0
+        self.radius = radius
+        self.cx = start[0] - self.sign * radius * u_in[1]
+        self.cy = start[1] + self.sign * radius * u_in[0]
+        self.alpha0 = math.atan2(start[1] - self.cy, start[0] - self.cx)
+        self.length = radius * abs(phi)
+
+    def at(self, s: float) -> tuple[float, float, float, float]:
+        """Point and unit tangent ``(x, y, tx, ty)`` at arc length ``s`` into the piece."""
+        alpha = self.alpha0 + self.sign * s / self.radius
+        c, sn = math.cos(alpha), math.sin(alpha)
+        return (self.cx + self.radius * c, self.cy + self.radius * sn,
+                -self.sign * sn, self.sign * c)
+
+
+def _turn(u_in: Point, u_out: Point) -> float:
+    """Signed turn angle from direction u_in to u_out [rad], in (-pi, pi]; left positive."""
+    return math.atan2(u_in[0] * u_out[1] - u_in[1] * u_out[0],
+                      u_in[0] * u_out[0] + u_in[1] * u_out[1])
+
+
+def _build_pieces(points: Sequence[Point], cruise: Sequence[float], pauses: dict[int, float],
+                  turn_radius: float, turn_slowdown: float, lateral_accel: float
+                  ) -> tuple[list[_Line | _Arc], list[float], dict[int, float]]:
+    """Cut the rounded polyline into pieces.
+
+    Returns:
+        ``(pieces, caps, stops)``: the pieces in order; each piece's speed cap [m/s]; the
+        junctions where the walker stops (junction k is the start of piece k, junction
+        len(pieces) the end) with the pause there [s].
+    """
+    n = len(points)
+    lengths = [math.dist(points[i], points[i + 1]) for i in range(n - 1)]
+    units = [((points[i + 1][0] - points[i][0]) / lengths[i],
+              (points[i + 1][1] - points[i][1]) / lengths[i]) for i in range(n - 1)]
+    cut = [0.0] * n  # how far each corner's arc reaches back/forward along its segments [m]
+    radius = [0.0] * n
+    phis = [0.0] * n
+    stop_corner = [False] * n
+    for j in range(1, n - 1):
+        phi = _turn(units[j - 1], units[j])
+        phis[j] = phi
+        turning = abs(phi) > _ANGLE_EPS
+        if j in pauses or abs(phi) >= _REVERSAL or (turning and turn_radius == 0.0):
+            stop_corner[j] = True
+        elif turning:
+            half = math.tan(0.5 * abs(phi))
+            cut[j] = min(turn_radius * half, 0.5 * lengths[j - 1], 0.5 * lengths[j])
+            radius[j] = cut[j] / half
+
+    pieces: list[_Line | _Arc] = []
+    caps: list[float] = []
+    stops = {0: pauses.get(0, 0.0)}
+    for i in range(n - 1):
+        ux, uy = units[i]
+        start = (points[i][0] + ux * cut[i], points[i][1] + uy * cut[i])
+        line_length = lengths[i] - cut[i] - cut[i + 1]
+        if line_length > _LENGTH_EPS:
+            pieces.append(_Line(start, units[i], line_length))
+            caps.append(cruise[i])
+        j = i + 1
+        if j == n - 1:
+            continue
+        if stop_corner[j]:
+            stops[len(pieces)] = pauses.get(j, 0.0)
+        elif radius[j] > 0.0:
+            arc_start = (points[j][0] - ux * cut[j], points[j][1] - uy * cut[j])
+            pieces.append(_Arc(arc_start, units[i], radius[j], phis[j]))
+            slowed = min(cruise[i], cruise[j]) * (1.0 - turn_slowdown * abs(phis[j]) / math.pi)
+            caps.append(min(slowed, math.sqrt(lateral_accel * radius[j])))
+    stops[len(pieces)] = pauses.get(n - 1, 0.0)
+    return pieces, caps, stops
+
+
+def _junction_speeds(lengths: Sequence[float], caps: Sequence[float], stops: dict[int, float],
+                     accel: float) -> list[float]:
+    """Speed at each junction [m/s]: the caps, then reachable forward and backward at accel."""
+    n = len(lengths)
+    u = [0.0] * (n + 1)
+    for k in range(1, n):
+        u[k] = 0.0 if k in stops else min(caps[k - 1], caps[k])
+    for k in range(n):
+        u[k + 1] = min(u[k + 1], math.sqrt(u[k] ** 2 + 2.0 * accel * lengths[k]))
+    for k in range(n - 1, -1, -1):
+        u[k] = min(u[k], math.sqrt(u[k + 1] ** 2 + 2.0 * accel * lengths[k]))
+    return u
+
+
+class _Timeline:
+    """Phases of constant acceleration: start time, duration, start arc length, start speed,
+    acceleration and the piece they run on."""
+
+    def __init__(self) -> None:
+        self.t0: list[float] = []
+        self.dur: list[float] = []
+        self.s0: list[float] = []
+        self.v0: list[float] = []
+        self.acc: list[float] = []
+        self.piece: list[int] = []
+        self.end = 0.0
+
+    def add(self, duration: float, s0: float, v0: float, acc: float, piece: int) -> None:
+        if duration <= 0.0:
+            return
+        for name, value in (("t0", self.end), ("dur", duration), ("s0", s0), ("v0", v0),
+                            ("acc", acc), ("piece", piece)):
+            getattr(self, name).append(value)
+        self.end += duration
+
+    def add_trapezoid(self, s0: float, length: float, u0: float, u1: float, v_cap: float,
+                      accel: float, piece: int) -> None:
+        """Accelerate from u0, cruise at the peak, brake to u1 over ``length`` [m]."""
+        peak = min(v_cap, math.sqrt(accel * length + 0.5 * (u0 * u0 + u1 * u1)))
+        peak = max(peak, u0, u1)
+        d_up = max(0.0, (peak * peak - u0 * u0) / (2.0 * accel))
+        d_down = max(0.0, (peak * peak - u1 * u1) / (2.0 * accel))
+        d_cruise = max(0.0, length - d_up - d_down)
+        self.add((peak - u0) / accel, s0, u0, accel, piece)
+        if peak > 0.0:
+            self.add(d_cruise / peak, s0 + d_up, peak, 0.0, piece)
+        self.add((peak - u1) / accel, s0 + d_up + d_cruise, peak, -accel, piece)
+
+
+class _Walk:
+    """One pass along a polyline with the speed profile of the module docstring."""
+
+    def __init__(self, points: Sequence[Point], cruise: Sequence[float],
+                 pauses: dict[int, float], turn_radius: float, turn_slowdown: float,
+                 lateral_accel: float, accel: float) -> None:
+        self.pieces, caps, stops = _build_pieces(points, cruise, pauses, turn_radius,
+                                                 turn_slowdown, lateral_accel)
+        lengths = [p.length for p in self.pieces]
+        self.piece_s0 = [0.0]
+        for length in lengths:
+            self.piece_s0.append(self.piece_s0[-1] + length)
+        self.length = self.piece_s0[-1]
+        speeds = _junction_speeds(lengths, caps, stops, accel)
+        timeline = _Timeline()
+        for k, piece_length in enumerate(lengths):
+            timeline.add(stops.get(k, 0.0), self.piece_s0[k], 0.0, 0.0, k)
+            timeline.add_trapezoid(self.piece_s0[k], piece_length, speeds[k], speeds[k + 1],
+                                   caps[k], accel, k)
+        timeline.add(stops.get(len(lengths), 0.0), self.length, 0.0, 0.0, len(lengths) - 1)
+        self.timeline = timeline
+        self.end_point = self.pieces[-1].at(self.pieces[-1].length)[:2]
+
+    def point_at(self, s: float) -> tuple[float, float, float, float]:
+        """``(x, y, tx, ty)`` at arc length ``s`` [m] (clamped to the path)."""
+        s = min(max(s, 0.0), self.length)
+        k = min(bisect.bisect_right(self.piece_s0, s) - 1, len(self.pieces) - 1)
+        return self.pieces[k].at(s - self.piece_s0[k])
+
+    def state(self, tau: float) -> tuple[float, float, float, float]:
+        """``(x, y, vx, vy)`` at time ``tau`` [s] into the walk (at rest outside it)."""
+        tl = self.timeline
+        if tau >= tl.end:
+            return self.end_point[0], self.end_point[1], 0.0, 0.0
+        i = max(bisect.bisect_right(tl.t0, tau) - 1, 0)
+        dt = min(max(tau - tl.t0[i], 0.0), tl.dur[i])
+        v = max(tl.v0[i] + tl.acc[i] * dt, 0.0)
+        s = tl.s0[i] + tl.v0[i] * dt + 0.5 * tl.acc[i] * dt * dt
+        k = tl.piece[i]
+        piece = self.pieces[k]
+        x, y, tx, ty = piece.at(min(max(s - self.piece_s0[k], 0.0), piece.length))
+        return x, y, v * tx, v * ty
+
+    def time_at(self, s: float) -> float:
+        """First time [s] the walker has covered arc length ``s`` [m] (clamped to the path)."""
+        s = min(max(s, 0.0), self.length)
+        tl = self.timeline
+        for i in range(len(tl.t0)):
+            v0, acc, dur = tl.v0[i], tl.acc[i], tl.dur[i]
+            covered = v0 * dur + 0.5 * acc * dur * dur
+            if covered <= 0.0 or s > tl.s0[i] + covered:
+                continue
+            ds = max(s - tl.s0[i], 0.0)
+            if acc == 0.0:
+                return tl.t0[i] + ds / v0
+            disc = max(v0 * v0 + 2.0 * acc * ds, 0.0)
+            return tl.t0[i] + min((math.sqrt(disc) - v0) / acc, dur)
+        return tl.end
+
+
+class PersonTrajectory:
+    """Position and velocity over time of the person or of a pedestrian.
+
+    Args:
+        spec: a :class:`PersonSpec` (walks once, then stands at the last waypoint) or a
+            :class:`Pedestrian` (waits ``delay``, then repeats its cycle forever).
+
+    Attributes:
+        spec: the spec it was built from.
+        cyclic: True for a pedestrian.
+        length: path length of the walk (person) or of one cycle (pedestrian) [m].
+        walk_time: time of the walk including pauses (person) or of one cycle (pedestrian) [s].
+    """
+
+    def __init__(self, spec: PersonSpec | Pedestrian) -> None:
+        self.spec = spec
+        if isinstance(spec, PersonSpec):
+            n = len(spec.waypoints)
+            self.cyclic, self._delay = False, 0.0
+            self._walk = _Walk(spec.waypoints, [spec.segment_speed(i) for i in range(n - 1)],
+                               dict(spec.pauses), spec.turn_radius, spec.turn_slowdown,
+                               spec.lateral_accel, spec.accel)
+        elif isinstance(spec, Pedestrian):
+            points = self._cycle(spec)
+            self.cyclic, self._delay = True, spec.delay
+            self._walk = _Walk(points, [spec.speed] * (len(points) - 1), {},
+                               **PEDESTRIAN_PROFILE)
+        else:
+            raise TypeError(f"expected a PersonSpec or a Pedestrian, got {type(spec).__name__}")
+        self.length = self._walk.length
+        self.walk_time = self._walk.timeline.end
+
+    @staticmethod
+    def _cycle(spec: Pedestrian) -> list[Point]:
+        """Waypoints of one pedestrian cycle, ending where it starts."""
+        points = list(spec.waypoints)
+        if not spec.loop:
+            return points + points[-2::-1]
+        if math.dist(points[0], points[-1]) <= 1e-9:
+            return points
+        return [*points, points[0]]
+
+    def _tau(self, t: float) -> float:
+        """Time into the walk at world time ``t`` [s]."""
+        if not self.cyclic:
+            return t
+        tau = t - self._delay
+        return 0.0 if tau <= 0.0 else math.fmod(tau, self.walk_time)
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Position (2,) [m] and velocity (2,) [m/s] at time ``t`` [s], world frame."""
+        x, y, vx, vy = self._walk.state(self._tau(float(t)))
+        return np.array([x, y]), np.array([vx, vy])
+
+    def position(self, t: float) -> np.ndarray:
+        """Position (2,) [m] at time ``t`` [s]."""
+        return self.state(t)[0]
+
+    def velocity(self, t: float) -> np.ndarray:
+        """Velocity (2,) [m/s] at time ``t`` [s]."""
+        return self.state(t)[1]
+
+    def positions(self, times: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Positions (n, 2) [m] at the given (n,) times [s]."""
+        return np.array([self._walk.state(self._tau(float(t)))[:2] for t in times]
+                        ).reshape(-1, 2)
+
+    def point_at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Point (2,) [m] and unit tangent (2,) at arc length ``s`` [m] along the path."""
+        x, y, tx, ty = self._walk.point_at(float(s))
+        return np.array([x, y]), np.array([tx, ty])
+
+    def time_at(self, s: float) -> float:
+        """First time [s] the walker has covered arc length ``s`` [m] (pedestrians: in the
+        first cycle, ``delay`` included)."""
+        return self._delay + self._walk.time_at(float(s))
+
+    def path(self, spacing: float = 0.05) -> np.ndarray:
+        """Points (k, 2) [m] along the path (arcs included), at most ``spacing`` [m] apart."""
+        n = max(2, math.ceil(self.length / spacing) + 1)
+        return np.array([self._walk.point_at(s)[:2] for s in np.linspace(0.0, self.length, n)])

@@ -1,0 +1,42 @@
+"""The simulated world (pymunk, top-down): robot base, person, pedestrians, static obstacles.
+
+``World(scenario, robot, config)`` builds one scenario; ``World.step(wheel_setpoints,
+head_targets, duration)`` advances one control period; ``World.snapshot()`` gives the true
+state to the sensors. The robot is driven through its wheels with traction-limited joints
+(:mod:`~follow_env.world.robot_body`), the person and the pedestrians walk their trajectories
+as kinematic bodies (:mod:`~follow_env.world.agents`), the obstacles are static shapes
+(:mod:`~follow_env.world.obstacles`). Nothing here imports gymnasium or the env.
+"""
+
+from follow_env.world.agents import KinematicAgent
+from follow_env.world.config import CollisionType, G, WorldConfig
+from follow_env.world.obstacles import (
+    add_static_geometry,
+    add_static_obstacles,
+    smallest_feature,
+)
+from follow_env.world.robot_body import (
+    RobotBody,
+    outline_moment,
+    torque_limit,
+    traction_arm,
+    traction_force,
+)
+from follow_env.world.world import World, substep_count
+
+__all__ = [
+    "CollisionType",
+    "G",
+    "KinematicAgent",
+    "RobotBody",
+    "World",
+    "WorldConfig",
+    "add_static_geometry",
+    "add_static_obstacles",
+    "outline_moment",
+    "smallest_feature",
+    "substep_count",
+    "torque_limit",
+    "traction_arm",
+    "traction_force",
+]

@@ -1,0 +1,187 @@
+"""The robot base as a pymunk body driven through its wheels (patent [0092]-[0098]).
+
+The base is a dynamic body with the robot's outline (circle or rectangle, ``OutlineConfig``).
+It is driven the way pymunk's ``examples/tank.py`` drives its tank: a kinematic *control
+body* carries the velocity the wheels ask for, and two joints tie the base to it
+
+* a ``PivotJoint`` at the base centre, ``max_bias = 0`` (match velocities, never positions)
+  and ``max_force`` = traction ``friction * mass * G``: the floor can push the base toward the
+  wheel velocity with at most the friction force, in any direction, so a differential base
+  does not slide sideways unless something pushes harder than its tyres grip;
+* a ``GearJoint``, ``max_bias = 0`` and ``max_force`` = the friction torque
+  ``friction * mass * G * arm`` (``arm`` = mean distance of the wheel contacts from the
+  centre), which makes the base turn at the wheel yaw rate.
+
+The velocity of the control body is the body twist that forward kinematics (helper A's
+``Kinematics.forward``) gives for the actual wheel speeds of helper A's ``WheelDrive`` (PI
+loop + first-order motor per wheel), rotated into the world frame. An obstacle therefore
+really pushes back: the joints can only pull the base as hard as traction allows, and the
+wheels keep spinning (slip) while the base is held.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+
+from follow_env.controller.motion import WheelDrive, WheelLoopConfig, make_kinematics
+from follow_env.controller.robot import BaseConfig, OutlineConfig, RobotConfig
+from follow_env.world.config import CollisionType, G
+
+__all__ = [
+    "RobotBody",
+    "outline_moment",
+    "torque_limit",
+    "traction_arm",
+    "traction_force",
+]
+
+
+def traction_force(base: BaseConfig) -> float:
+    """Largest force the floor can exert on the base, ``friction * mass * G`` [N]."""
+    return base.friction * base.mass * G
+
+
+def traction_arm(base: BaseConfig) -> float:
+    """Mean distance of the wheel contact points from the base centre [m].
+
+    differential: ``track_width / 2``; mecanum: ``hypot(half_length, half_width)``;
+    omni3: ``omni_radius``.
+    """
+    arms = {
+        "differential": 0.5 * base.track_width,
+        "mecanum": math.hypot(base.half_length, base.half_width),
+        "omni3": base.omni_radius,
+    }
+    return arms[base.kind]
+
+
+def torque_limit(base: BaseConfig) -> float:
+    """Largest yaw torque the floor can exert, ``traction_force * traction_arm`` [N m]."""
+    return traction_force(base) * traction_arm(base)
+
+
+def outline_moment(outline: OutlineConfig, mass: float) -> float:
+    """Moment of inertia of a uniform base about its centre [kg m^2].
+
+    Circle of radius ``R``: ``m R^2 / 2``; rectangle ``L x W``: ``m (L^2 + W^2) / 12``.
+    """
+    if outline.shape == "circle":
+        return 0.5 * mass * outline.radius**2
+    return mass * (outline.length**2 + outline.width**2) / 12.0
+
+
+def _outline_shape(body: pymunk.Body, outline: OutlineConfig) -> pymunk.Shape:
+    if outline.shape == "circle":
+        return pymunk.Circle(body, outline.radius)
+    return pymunk.Poly.create_box(body, (outline.length, outline.width))
+
+
+class RobotBody:
+    """The robot base in a pymunk space: dynamic body, outline shape, control body, joints.
+
+    Args:
+        space: the space to add the bodies, shape and joints to.
+        robot: outline, base (mass, friction, wheels) and head of the robot.
+        pose: (3,) start pose (x [m], y [m], yaw [rad]) in the world frame.
+        wheel_loop: the wheel velocity loop settings for ``WheelDrive``.
+        friction: Coulomb friction of the outline against what it touches.
+        elasticity: restitution of the outline's contacts, in [0, 1].
+
+    Attributes:
+        body: the dynamic base body (position = base centre, angle = yaw).
+        shape: its outline shape, collision type ``CollisionType.ROBOT``.
+        control: the kinematic control body.
+        pivot: the traction ``PivotJoint``; ``pivot.max_force == traction_force(base)``.
+        gear: the yaw ``GearJoint``; ``gear.max_force == torque_limit(base)``.
+        drive: the wheels (``WheelDrive``); ``drive.wheel_speeds`` are the actual speeds.
+        kinematics: the base's kinematics (``make_kinematics(robot.base)``).
+    """
+
+    def __init__(self, space: pymunk.Space, robot: RobotConfig, pose: np.ndarray,
+                 wheel_loop: WheelLoopConfig, friction: float, elasticity: float) -> None:
+        base = robot.base
+        self.robot = robot
+        self.body = pymunk.Body(base.mass, outline_moment(robot.outline, base.mass))
+        self.shape = _outline_shape(self.body, robot.outline)
+        self.shape.collision_type = CollisionType.ROBOT
+        self.shape.friction = friction
+        self.shape.elasticity = elasticity
+        self.control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        self.pivot = pymunk.PivotJoint(self.control, self.body, (0.0, 0.0), (0.0, 0.0))
+        self.pivot.max_bias = 0.0
+        self.pivot.max_force = traction_force(base)
+        self.gear = pymunk.GearJoint(self.control, self.body, 0.0, 1.0)
+        self.gear.max_bias = 0.0
+        self.gear.max_force = torque_limit(base)
+        space.add(self.body, self.shape, self.control, self.pivot, self.gear)
+        self.kinematics = make_kinematics(base)
+        self.drive = WheelDrive(self.kinematics.n_wheels, base, wheel_loop)
+        self.set_pose(pose)
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(3,) (x [m], y [m], yaw [rad]) of the base in the world frame (yaw unwrapped)."""
+        x, y = self.body.position
+        return np.array([x, y, self.body.angle])
+
+    @property
+    def twist_world(self) -> np.ndarray:
+        """(3,) (vx [m/s], vy [m/s], wz [rad/s]) of the base in the world frame."""
+        vx, vy = self.body.velocity
+        return np.array([vx, vy, self.body.angular_velocity])
+
+    def set_pose(self, pose: np.ndarray) -> None:
+        """Place the base (and its control body) at rest at ``pose`` (x [m], y [m], yaw [rad])."""
+        x, y, yaw = (float(v) for v in pose)
+        for body in (self.body, self.control):
+            body.position = (x, y)
+            body.angle = yaw
+            body.velocity = (0.0, 0.0)
+            body.angular_velocity = 0.0
+        if self.body.space is not None:
+            self.body.space.reindex_shapes_for_body(self.body)
+
+    def drive_wheels(self, setpoints: np.ndarray, dt: float) -> tuple[float, float, float]:
+        """Run the wheel loops for ``dt`` and steer the control body with the result.
+
+        Args:
+            setpoints: (n_wheels,) wheel speed set-points [rad/s].
+            dt: the coming physics step [s], > 0.
+
+        Returns:
+            The body twist (vx [m/s], vy [m/s], wz [rad/s]) of the actual wheel speeds, robot
+            frame (forward kinematics), now the control body's velocity. The linear part is
+            rotated by the heading at mid-step, so a turning base moves along the chord of
+            its arc (midpoint rule) rather than along its start heading.
+        """
+        twist = self.kinematics.forward(self.drive.step(setpoints, dt))
+        vx, vy, wz = float(twist[0]), float(twist[1]), float(twist[2])
+        heading = self.body.angle + 0.5 * wz * dt
+        c, s = math.cos(heading), math.sin(heading)
+        self.control.velocity = (c * vx - s * vy, s * vx + c * vy)
+        self.control.angular_velocity = wz
+        return vx, vy, wz
+
+    def sync_control(self) -> None:
+        """Move the control body onto the base, so the two never drift apart.
+
+        The joints have ``max_bias = 0`` and act on velocities only, so this changes no force;
+        it only keeps the kinematic body's integrated position bounded.
+        """
+        self.control.position = self.body.position
+        self.control.angle = self.body.angle
+
+    def clamp_speed(self, max_speed: float, max_spin: float) -> None:
+        """Scale the base velocity down to ``max_speed`` [m/s] and its spin to ``max_spin``."""
+        body = self.body
+        vx, vy = body.velocity
+        speed = math.hypot(vx, vy)
+        if speed > max_speed:
+            scale = max_speed / speed
+            body.velocity = (vx * scale, vy * scale)
+        w = body.angular_velocity
+        if abs(w) > max_spin:
+            body.angular_velocity = math.copysign(max_spin, w)
