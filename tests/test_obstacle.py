@@ -343,7 +343,7 @@ def test_clusters_split_at_gaps_and_wrap_around():
 
 
 # ------------------------------------------------------------------------ properties
-_xy = st.floats(-3.0, 3.0, allow_nan=False)
+_xy = st.floats(-3.0, 3.0, allow_nan=False, allow_subnormal=False)
 _points = st.lists(st.tuples(_xy, _xy), min_size=1, max_size=30).map(np.array)
 _outlines = st.one_of(
     st.builds(OutlineConfig, shape=st.just("circle"), radius=st.floats(0.05, 1.0)),

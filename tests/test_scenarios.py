@@ -63,9 +63,34 @@ def _scenario(person: PersonSpec, obstacles=(), pedestrians=(), duration=30.0) -
 
 
 # ------------------------------------------------------------------------------ YAML files
-def test_issue_example_loads():
-    """The example of issue #3, copied verbatim to configs/scenarios/, loads as written."""
+ISSUE_EXAMPLE = """\
+version: 1
+name: hall_with_pillars
+duration: 40.0
+robot: {pose: [0.0, 0.0, 0.0]}            # x, y, yaw
+person: {waypoints: [[1.5, 0.0], [6.0, 0.0], [9.0, 2.0]], speed: 1.0, height: 1.6}
+obstacles:
+  - {type: circle, center: [3.0, 0.3], radius: 0.35}
+  - {type: box, center: [5.0, -1.0], size: [1.0, 0.6], angle: 0.0}
+  - {type: wall, start: [0.0, 2.0], end: [10.0, 2.0], thickness: 0.1}
+  - {type: pedestrian, waypoints: [[7.0, -3.0], [7.0, 3.0]], speed: 0.8, radius: 0.25}
+"""
+
+
+def test_shipped_example_is_the_issue_example_made_feasible():
+    """configs/scenarios/hall_with_pillars.yaml: the issue's layout, moved clear of the path."""
     sc = load_scenario(EXAMPLE)
+    assert sc.name == "hall_with_pillars" and sc.person.waypoints[-1] == (9.0, 1.4)
+    assert sc.obstacles[0] == CircleObstacle(center=(3.0, 0.75), radius=0.35)
+    assert check_feasible(sc)
+    assert not check_feasible(scenario_from_yaml(ISSUE_EXAMPLE))
+
+
+def test_issue_example_loads(tmp_path):
+    """The example of issue #3, verbatim, loads as written (loading never checks feasibility)."""
+    path = tmp_path / "issue.yaml"
+    path.write_text(ISSUE_EXAMPLE)
+    sc = load_scenario(path)
     assert sc.version == 1 and sc.name == "hall_with_pillars" and sc.duration == 40.0
     assert sc.robot_pose == (0.0, 0.0, 0.0)
     assert sc.person.waypoints == ((1.5, 0.0), (6.0, 0.0), (9.0, 2.0))
@@ -212,7 +237,7 @@ def test_static_geometry_matches_the_obstacles():
     pytest.importorskip("follow_env.geometry")
     sc = load_scenario(EXAMPLE)
     static = sc.static_geometry()
-    np.testing.assert_allclose(static.circles, [[3.0, 0.3, 0.35]])
+    np.testing.assert_allclose(static.circles, [[3.0, 0.75, 0.35]])
     assert len(static.polygons) == 2
     # the wall (0, 2)-(10, 2), 0.1 thick: x in [0, 10], y in [1.95, 2.05]
     wall = static.polygons[1]

@@ -42,6 +42,8 @@ class AvoidanceConfig:
         multi_obstacle: extension, not in the patent: sum the field over obstacle clusters
             instead of using the nearest point only.
         cluster_gap: distance between consecutive points that starts a new cluster [m].
+        person_gate: range points within this radius of the person estimate are the person,
+            not an obstacle [m]; 0 disables (see ``obstacle.exclude_person``).
     """
 
     enabled: bool = True
@@ -51,8 +53,11 @@ class AvoidanceConfig:
     sensors: tuple[str, ...] = OBSTACLE_SENSORS
     multi_obstacle: bool = False
     cluster_gap: float = 0.3
+    person_gate: float = 0.5
 
     def __post_init__(self) -> None:
+        require(self.person_gate >= 0.0, "person_gate",
+                f"must be >= 0 [m], got {self.person_gate}")
         require(self.preferred_side in (1.0, -1.0), "preferred_side",
                 f"must be 1 (left) or -1 (right), got {self.preferred_side}")
         require(len(self.sensors) > 0, "sensors", f"name at least one of {list(OBSTACLE_SENSORS)}")
@@ -76,18 +81,19 @@ class MotionConfig:
         v_max: (vx [m/s], vy [m/s], wz [rad/s]) body speed limits.
         a_max: (ax [m/s^2], ay [m/s^2], alpha [rad/s^2]) body acceleration limits.
         heading_gate: differential only, an addition to the patent's independent loops:
-            scale vx by ``max(cos(Rz error), 0)`` so the base turns toward the set-point
-            before it drives (off = the literal independent loops).
+            scale a forward vx by ``max(cos(Rz error), 0)`` so the base turns toward the
+            set-point before it drives forward (backing off is never gated; off = the
+            literal independent loops).
         face_person: omni only: turn the base toward the person (needed by a fixed camera).
         wheel_loop: per-wheel PI velocity loop.
         odometry: encoder + IMU fusion.
         head_kp: head joint proportional gain [1/s].
     """
 
-    pid_x: PIDConfig = field(default_factory=lambda: _pid(1.2, 0.05, 0.1, 1.2))
-    pid_y: PIDConfig = field(default_factory=lambda: _pid(1.2, 0.05, 0.1, 0.8))
+    pid_x: PIDConfig = field(default_factory=lambda: _pid(1.2, 0.05, 0.1, 1.5))
+    pid_y: PIDConfig = field(default_factory=lambda: _pid(1.2, 0.05, 0.1, 1.0))
     pid_rz: PIDConfig = field(default_factory=lambda: _pid(2.5, 0.0, 0.1, 2.0))
-    v_max: tuple[float, float, float] = (1.2, 0.8, 2.0)
+    v_max: tuple[float, float, float] = (1.5, 1.0, 2.0)
     a_max: tuple[float, float, float] = (1.5, 1.5, 5.0)
     heading_gate: bool = True
     face_person: bool = True

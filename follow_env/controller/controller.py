@@ -40,16 +40,12 @@ from follow_env.controller.obstacle import (
     ObstacleReading,
     clusters,
     detect,
+    exclude_person,
     lidar_points,
 )
 from follow_env.controller.potential import potential_field, potential_field_sum
 from follow_env.controller.readings import Command, Observation
 from follow_env.controller.synthesis import synthesize
-
-
-def _wrap(angle: float) -> float:
-    """Wrap an angle to ``(-pi, pi]`` [rad]."""
-    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 class PatentController:
@@ -140,7 +136,7 @@ class PatentController:
         p1, following = self.follow.setpoint(obs.t, pose)
 
         # 1002 + 1003: obstacle and potential field
-        reading, p2 = self._avoidance(obs)
+        reading, p2 = self._avoidance(obs, self.follow.person_relative(pose))
 
         # 1004: synthesis
         p12 = synthesize(p1, p2)
@@ -172,17 +168,26 @@ class PatentController:
         return command
 
     # ------------------------------------------------------------------ parts
-    def _avoidance(self, obs: Observation) -> tuple[ObstacleReading, np.ndarray]:
+    def detect_obstacle(self, obs: Observation,
+                        person: np.ndarray | None = None) -> ObstacleReading:
+        """Module 1002 on ``obs``, the followed person excluded (``avoidance.person_gate``)."""
+        cfg = self.config
+        return detect(obs, cfg.robot.outline, cfg.avoidance.sensors, person,
+                      cfg.avoidance.person_gate)
+
+    def _avoidance(self, obs: Observation,
+                   person: np.ndarray | None) -> tuple[ObstacleReading, np.ndarray]:
         """Modules 1002 and 1003: nearest obstacle and the offset ``p2`` in the base DOFs."""
         cfg = self.config
         outline = cfg.robot.outline
-        reading = detect(obs, outline, cfg.avoidance.sensors)
+        reading = self.detect_obstacle(obs, person)
         p2 = np.zeros(2)
         if not cfg.avoidance.enabled or not reading.d <= self.curves.d0:
             return reading, p2
         dofs = cfg.dofs
         if cfg.avoidance.multi_obstacle and obs.lidar is not None:
-            groups = clusters(lidar_points(obs.lidar), outline, cfg.avoidance.cluster_gap)
+            points = exclude_person(lidar_points(obs.lidar), person, cfg.avoidance.person_gate)
+            groups = clusters(points, outline, cfg.avoidance.cluster_gap)
             offset = potential_field_sum(((g.d, g.theta) for g in groups), self.curves,
                                          dofs=dofs, form=cfg.avoidance.form,
                                          preferred_side=cfg.avoidance.preferred_side)
@@ -210,9 +215,11 @@ class PatentController:
             else:
                 self.pid_rz.reset()
             return np.array([vx, vy, wz])
-        e_rz = _wrap(e2)
+        # p12_rz = p1_rz + f_rz is a heading set-point: p1_rz is in (-pi, pi] and f_rz grows
+        # like 1/d, so saturate (never wrap, which would flip the turn) at +-pi.
+        e_rz = min(max(e2, -math.pi), math.pi)
         vx = self.pid_x.step(ex, dt)
-        if cfg.motion.heading_gate:
+        if cfg.motion.heading_gate and vx > 0.0:
             vx *= max(math.cos(e_rz), 0.0)
         wz = self.pid_rz.step(e_rz, dt)
         if not following and abs(ex) < 1e-12:

@@ -330,8 +330,33 @@ def sensor_points(
     return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
+def exclude_person(points: np.ndarray, person: np.ndarray | None, gate: float) -> np.ndarray:
+    """Drop the points within ``gate`` of the tracked person (they are the person, not an
+    obstacle).
+
+    The range sensors see the followed person too, and at the follow distance ``Ds`` the person
+    is inside ``d0``: without this gate the field would push the robot away from the very
+    person it follows. The patent's obstacle is everything but the target; this is how we
+    tell them apart (an addition the patent does not spell out).
+
+    Args:
+        points: (m, 2) obstacle points, robot frame [m].
+        person: (2,) person estimate in the robot frame [m], or None (nothing dropped).
+        gate: radius around the person estimate [m]; 0 disables the gate.
+    """
+    if person is None or gate <= 0.0 or len(points) == 0:
+        return points
+    dx = points[:, 0] - person[0]
+    dy = points[:, 1] - person[1]
+    return points[dx * dx + dy * dy > gate * gate]
+
+
 def detect(
-    observation: Observation, outline: OutlineConfig, sensors: tuple[str, ...] = OBSTACLE_SENSORS
+    observation: Observation,
+    outline: OutlineConfig,
+    sensors: tuple[str, ...] = OBSTACLE_SENSORS,
+    person: np.ndarray | None = None,
+    person_gate: float = 0.0,
 ) -> ObstacleReading:
     """Module 1002: the nearest obstacle over the union of the named, fitted sensors.
 
@@ -339,6 +364,9 @@ def detect(
         observation: this tick's readings.
         outline: the robot footprint.
         sensors: which sensors to pool, from ``("lidar", "ir", "ultrasonic")``.
+        person: (2,) the followed person's estimate in the robot frame [m], or None.
+        person_gate: points within this radius of ``person`` are ignored [m]
+            (:func:`exclude_person`).
 
     Returns:
         The nearest obstacle reading (:data:`NO_OBSTACLE` if nothing is seen).
@@ -346,7 +374,8 @@ def detect(
     Raises:
         ConfigError: an unknown sensor name.
     """
-    return nearest_obstacle(sensor_points(observation, outline, sensors), outline)
+    points = exclude_person(sensor_points(observation, outline, sensors), person, person_gate)
+    return nearest_obstacle(points, outline)
 
 
 # ------------------------------------------------------------------- extensions

@@ -82,8 +82,9 @@ FOLLOW_TAIL = 8.0
 """Time after the person's walk ends for the robot to close up [s]."""
 MIN_TAIL = 3.0
 """Least time between the end of the walk and the end of the episode [s]."""
-MAX_PERSON_SPEED = 1.3
-"""Fastest cruising speed of the person [m/s]: the default base drives 1.5 m/s."""
+MAX_PERSON_SPEED = 1.1
+"""Fastest cruising speed of the person [m/s]: the default base drives 1.5 m/s, and a
+follower that is slowed by avoidance must be able to catch up."""
 MAX_ATTEMPTS = 200
 """Draws per :func:`generate` call before it gives up."""
 WALL_THICKNESS = 0.15
@@ -127,7 +128,7 @@ def _person(rng: np.random.Generator, d: float, waypoints: list[Point], pause_ra
         speed_change: segment speed factors are drawn in [1 - c, 1 + c/2].
         knobs: other PersonSpec fields (turn_radius, ...).
     """
-    speed = rng.uniform(0.6, 0.9) + 0.3 * d
+    speed = rng.uniform(0.5, 0.8) + 0.2 * d
     pauses = tuple((j, float(rng.uniform(1.0, 1.5 + 2.0 * d)))
                    for j in range(1, len(waypoints) - 1) if rng.random() < pause_rate)
     factors = rng.uniform(1.0 - speed_change, 1.0 + 0.5 * speed_change, len(waypoints) - 1)
@@ -227,25 +228,58 @@ def _open(rng: np.random.Generator, d: float) -> Layout:
 
 
 def _pillars(rng: np.random.Generator, d: float) -> Layout:
-    """Pillars beside a gently bending walk, mostly on the inside of its bends."""
+    """Pillars the walk detours around, standing on the chord a follower cuts, plus pillars
+    beside the walk.
+
+    The person steps round each *detour pillar* (out to the side and back onto the line), so
+    the pillar stands where a follower that heads straight for the person would drive: plain
+    following meets it, a working avoidance goes round. The side pillars are where a robot
+    that swerves too far would meet them.
+    """
     lead = rng.uniform(*PERSON_LEAD)
-    n_turns = 1 + int(rng.integers(0, 2))
-    waypoints = _wander(rng, (lead, 0.0), rng.uniform(9.0, 16.0), n_turns,
-                        math.radians(20.0 + 30.0 * d), y_limit=3.0)
-    person = _person(rng, d, waypoints, pause_rate=0.1 + 0.2 * d, speed_change=0.1)
+    n_detours = 1 + int(rng.integers(0, 2)) + round(d)
+    leg = rng.uniform(1.3, 1.8) - 0.3 * d  # half-length of a detour [m]
+    x = lead
+    waypoints: list[Point] = [(lead, 0.0)]
+    detours: list[tuple[float, float, float]] = []  # (x, radius, side)
+    for _ in range(n_detours):
+        x += rng.uniform(1.0, 2.5)
+        radius = rng.uniform(0.15, 0.22 + 0.1 * d)
+        detours.append((x + leg, radius, float(rng.choice([-1.0, 1.0]))))
+        x += 2.0 * leg
+    end = (x + rng.uniform(2.0, 4.0), rng.uniform(-1.5, 1.5))
+    pillars: list[Obstacle] = [CircleObstacle(center=(px, 0.0), radius=r) for px, r, _ in detours]
+    margin = CLEAR + _SLACK + rng.uniform(0.0, 0.15) + 0.25 * (1.0 - d)
+
+    def walk(extra: float) -> list[Point]:
+        out: list[Point] = [(lead, 0.0)]
+        for px, r, side in detours:
+            out += [(px - leg, 0.0), (px, side * (r + margin + extra)), (px + leg, 0.0)]
+        return [*out, end]
+
+    extra = 0.0
+    person = _person(rng, d, walk(extra), pause_rate=0.05 + 0.1 * d, speed_change=0.1,
+                     turn_radius=0.4)
+    for _ in range(8):  # widen the detours until the rounded corners keep the margin
+        path = PersonTrajectory(person).path(0.02)
+        deficit = max(
+            r + margin - float(np.min(np.hypot(path[:, 0] - px, path[:, 1])))
+            for px, r, _ in detours)
+        if deficit <= 1e-3:
+            break
+        extra += deficit + 1e-3
+        person = replace(person, waypoints=tuple(walk(extra)))
+    del waypoints
     trajectory = PersonTrajectory(person)
     route = route_points((0.0, 0.0), trajectory, 0.1)
-    bends = _bend_sides(waypoints, lead)
     total = lead + trajectory.length
-    pillars: list[Obstacle] = []
-    for _ in range(4 + round(6.0 * d)):
+    for _ in range(2 + round(4.0 * d)):
         for _ in range(_PLACE_TRIES):
             s = rng.uniform(0.8, total - 0.5)
             point, tangent = _along(trajectory, lead, s)
-            near = [side for s_bend, side in bends if abs(s - s_bend) < 2.0]
-            side = near[0] if near and rng.random() < 0.7 else float(rng.choice([-1.0, 1.0]))
             radius = rng.uniform(0.15, 0.25 + 0.15 * d)
-            offset = CLEAR + rng.uniform(0.05, 0.2 + 0.6 * (1.0 - d)) + radius
+            offset = CLEAR + rng.uniform(0.1, 0.3 + 0.6 * (1.0 - d)) + radius
+            side = float(rng.choice([-1.0, 1.0]))
             normal = np.array([-tangent[1], tangent[0]])
             candidate = CircleObstacle(center=tuple(point + side * offset * normal),
                                        radius=radius)

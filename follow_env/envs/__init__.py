@@ -1,0 +1,6 @@
+"""The Gymnasium environment: action = gain curves, observation = what the robot senses."""
+
+from follow_env.envs.config import EnvConfig, RenderConfig, RewardConfig
+from follow_env.envs.person_follow import PersonFollowEnv
+
+__all__ = ["EnvConfig", "PersonFollowEnv", "RenderConfig", "RewardConfig"]

@@ -1,0 +1,116 @@
+"""Configuration of :class:`~follow_env.envs.person_follow.PersonFollowEnv`.
+
+Every key can be given to ``gym.make(id, **kwargs)``; mappings are deep-merged into the
+registered defaults inside the env (``gym.make`` itself would replace a dict kwarg whole).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from follow_env.controller.curves import CURVE_NAMES
+from follow_env.controller.presets import PRESETS
+from follow_env.controller.schema import choice, require
+
+SPLITS = ("train", "validation", "test")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the named reward terms (each term is also logged in ``info["reward_terms"]``).
+
+    Per control step::
+
+        tracking   = -tracking   * min(| |p| - Ds |, 2)    |p|: true robot-person distance [m]
+        lost       = -lost       * (camera missed the person)
+        clearance  = -clearance  * max(0, 1 - d_oracle / clearance_margin)
+        smoothness = -smoothness * |a_body| / a_max               (body acceleration, normalised)
+        collision  = -collision  * (new contact events this step)
+        alive      = +alive
+    """
+
+    tracking: float = 1.0
+    lost: float = 0.5
+    clearance: float = 1.0
+    clearance_margin: float = 0.25
+    smoothness: float = 0.05
+    collision: float = 20.0
+    alive: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("tracking", "lost", "clearance", "smoothness", "collision", "alive"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0.0, name, f"must be >= 0, got {value}")
+        require(self.clearance_margin > 0.0, "clearance_margin",
+                f"must be > 0 [m], got {self.clearance_margin}")
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Image size and scale of ``render()``."""
+
+    width: int = 640
+    height: int = 480
+    pixels_per_metre: float = 50.0
+    follow_robot: bool = True
+
+    def __post_init__(self) -> None:
+        require(16 <= self.width <= 4096, "width", f"must be in [16, 4096], got {self.width}")
+        require(16 <= self.height <= 4096, "height", f"must be in [16, 4096], got {self.height}")
+        require(self.pixels_per_metre > 0, "pixels_per_metre", "must be > 0")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything the env needs: the controller, curves, scenarios, world, sensors, reward.
+
+    Attributes:
+        preset: patent configuration (see ``follow_env.controller.presets``).
+        controller: overrides deep-merged into the preset's controller config.
+        curves: curve file path, or a curve-file mapping; ``None`` = the hand-set defaults.
+            It is the action's template: families, knots and bounds.
+        active_curves: curves the action drives; ``None`` = those of the configuration's DOFs
+            (k_x, k_y omni; k_x, k_rz differential; one curve in 1-D mode).
+        scenario: a family name, ``"mix"`` (sample the families) or a scenario YAML path.
+        split: which seeds scenarios come from: ``train``, ``validation`` or ``test``.
+        difficulty: family difficulty in [0, 1]; ``None`` = drawn uniformly each episode.
+        world: WorldConfig overrides (``follow_env.world``).
+        sensors: SensorSuiteConfig overrides (``follow_env.sensors``).
+        reward: reward weights.
+        lost_timeout: the episode terminates when the person is not detected this long [s].
+        terminate_on_collision: end the episode at the first contact.
+        n_sectors: per-sector minimum ranges in the observation.
+        render: image settings.
+    """
+
+    preset: str = "diff_yaw_head"
+    controller: dict[str, Any] = field(default_factory=dict)
+    curves: Any = None
+    active_curves: tuple[str, ...] | None = None
+    scenario: str = "mix"
+    split: Literal["train", "validation", "test"] = "train"
+    difficulty: float | None = None
+    world: dict[str, Any] = field(default_factory=dict)
+    sensors: dict[str, Any] = field(default_factory=dict)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    lost_timeout: float = 5.0
+    terminate_on_collision: bool = True
+    n_sectors: int = 8
+    render: RenderConfig = field(default_factory=RenderConfig)
+
+    def __post_init__(self) -> None:
+        choice(self.preset, "preset", PRESETS)
+        choice(self.split, "split", SPLITS)
+        if self.active_curves is not None:
+            require(len(self.active_curves) > 0, "active_curves",
+                    f"name at least one of {list(CURVE_NAMES)}")
+            for i, name in enumerate(self.active_curves):
+                choice(name, f"active_curves[{i}]", CURVE_NAMES)
+        if self.difficulty is not None:
+            require(0.0 <= self.difficulty <= 1.0, "difficulty",
+                    f"must be in [0, 1] or null, got {self.difficulty}")
+        require(self.lost_timeout > 0.0, "lost_timeout",
+                f"must be > 0 [s], got {self.lost_timeout}")
+        require(1 <= self.n_sectors <= 72, "n_sectors", f"must be in [1, 72], got {self.n_sectors}")

@@ -1,0 +1,608 @@
+"""Planar geometry of the simulated world: obstacle shapes, ray casting and exact distances.
+
+Everything here is in the world frame (x, y on the floor, angles counter-clockwise from +x)
+and in metres, except where a function says it works in the robot frame. Obstacles are
+solid: a circle ``(cx, cy, radius)`` or a convex polygon. Boxes and walls become polygons
+(a wall is a box of the given thickness whose centre line runs from ``start`` to ``end``; its
+ends are flat, not rounded). Polygons are stored counter-clockwise and flattened into edge
+segments, so a query over every edge is one numpy expression.
+
+The sensors (``follow_env.sensors``) cast their rays here and the oracle distance of SPEC
+§2.1 (the exact shortest distance between the robot outline and the nearest obstacle, patent
+[0064]-[0071]) is :func:`outline_clearance`. Every per-step function is vectorised over rays,
+points and primitives: there is no Python loop over rays, beams or obstacles.
+
+Moving obstacles (pedestrians, and the person for the range sensors) are passed separately as
+``dynamic_circles``: an ``(m, 3)`` array of ``(cx, cy, radius)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from follow_env.controller.robot import OutlineConfig
+from follow_env.controller.schema import ConfigError, require
+
+NO_CIRCLES = np.zeros((0, 3))
+"""An empty ``(0, 3)`` circle array: no dynamic obstacles."""
+
+CIRCLE_OUTLINE_VERTICES = 32
+"""Vertices of the polygon that draws a circular robot outline."""
+
+_EPS = 1e-12
+
+
+def box_corners(cx: float, cy: float, w: float, h: float, angle: float) -> np.ndarray:
+    """Corners of a rotated box, counter-clockwise.
+
+    Args:
+        cx, cy: box centre [m].
+        w: extent along the box's own x axis [m].
+        h: extent along the box's own y axis [m].
+        angle: rotation of the box's x axis from the world +x axis [rad].
+
+    Returns:
+        (4, 2) corners [m], counter-clockwise, starting at the local (-w/2, -h/2) corner.
+    """
+    c, s = math.cos(angle), math.sin(angle)
+    local = np.array([[-0.5 * w, -0.5 * h], [0.5 * w, -0.5 * h],
+                      [0.5 * w, 0.5 * h], [-0.5 * w, 0.5 * h]])
+    rotation = np.array([[c, -s], [s, c]])
+    return local @ rotation.T + np.array([cx, cy])
+
+
+def wall_corners(x0: float, y0: float, x1: float, y1: float, thickness: float) -> np.ndarray:
+    """Corners of a thick wall: the box of width ``thickness`` around ``(x0, y0)-(x1, y1)``.
+
+    The box extends ``thickness / 2`` to each side of the centre line and ends flush with the
+    end points (no end caps).
+
+    Args:
+        x0, y0: start of the centre line [m].
+        x1, y1: end of the centre line [m].
+        thickness: wall thickness [m].
+
+    Returns:
+        (4, 2) corners [m], counter-clockwise.
+    """
+    length = math.hypot(x1 - x0, y1 - y0)
+    return box_corners(0.5 * (x0 + x1), 0.5 * (y0 + y1), length, thickness,
+                       math.atan2(y1 - y0, x1 - x0))
+
+
+def _signed_area(polygon: np.ndarray) -> float:
+    """Shoelace area of a (k, 2) polygon [m^2]; positive when counter-clockwise."""
+    x, y = polygon[:, 0], polygon[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def _convex_ccw(polygon: np.ndarray, where: str) -> np.ndarray:
+    """Return ``polygon`` counter-clockwise, or raise ConfigError if it is not convex."""
+    polygon = np.asarray(polygon, dtype=float)
+    require(polygon.ndim == 2 and polygon.shape[0] >= 3 and polygon.shape[1] == 2, where,
+            f"must be a (k >= 3, 2) array of vertices, got shape {polygon.shape}")
+    require(bool(np.isfinite(polygon).all()), where, "vertices must be finite")
+    area = _signed_area(polygon)
+    require(abs(area) > _EPS, where, "must have a non-zero area")
+    if area < 0.0:
+        polygon = polygon[::-1].copy()
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    turns = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
+    require(bool((turns >= -_EPS).all()), where, "must be convex")
+    return polygon
+
+
+def _check_circles(circles: np.ndarray, where: str) -> np.ndarray:
+    circles = np.asarray(circles, dtype=float).reshape(-1, 3)
+    require(bool(np.isfinite(circles).all()), where, "must be finite")
+    bad = np.flatnonzero(circles[:, 2] <= 0.0)
+    if bad.size:
+        raise ConfigError(f"{where}[{bad[0]}].radius: must be > 0 [m], "
+                          f"got {circles[bad[0], 2]}")
+    return circles
+
+
+@dataclass(frozen=True, eq=False)
+class StaticGeometry:
+    """The static obstacles of one episode, laid out for vectorised queries.
+
+    Build it with :meth:`from_obstacles` (circles, boxes, walls) or :meth:`from_polygons`;
+    the constructor takes already flattened arrays and expects every polygon
+    counter-clockwise with its edges contiguous in ``segments``.
+
+    Attributes:
+        circles: (nc, 3) circles ``(cx, cy, radius)`` [m].
+        segments: (ns, 4) polygon edges ``(x0, y0, x1, y1)`` [m]; edge ``i`` of a polygon runs
+            from its vertex ``i`` to vertex ``i + 1``.
+        poly_index: (ns,) index into ``polygons`` of the polygon each edge belongs to.
+        polygons: the convex polygons, each a (k, 2) counter-clockwise vertex array [m].
+        p0: (ns, 2) edge start points [m] (derived).
+        e: (ns, 2) edge vectors ``end - start`` [m] (derived).
+        e_len2: (ns,) squared edge lengths [m^2] (derived).
+        poly_starts: (npoly,) index of each polygon's first edge in ``segments`` (derived).
+        edge_cross: (ns, 2) rows ``(ey, -ex)``: ``edge_cross @ v = v x e`` (derived).
+        p0_perp: (ns, 2) rows ``(-p0y, p0x)``: ``p0_perp @ v = p0 x v`` [m] (derived).
+        p0_cross_e: (ns,) ``p0 x e`` [m^2] (derived, for ray_cast).
+    """
+
+    circles: np.ndarray = field(default_factory=lambda: NO_CIRCLES.copy())
+    segments: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    poly_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    polygons: tuple[np.ndarray, ...] = ()
+    p0: np.ndarray = field(init=False, repr=False)
+    e: np.ndarray = field(init=False, repr=False)
+    e_len2: np.ndarray = field(init=False, repr=False)
+    poly_starts: np.ndarray = field(init=False, repr=False)
+    edge_cross: np.ndarray = field(init=False, repr=False)
+    p0_perp: np.ndarray = field(init=False, repr=False)
+    p0_cross_e: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        circles = _check_circles(self.circles, "circles")
+        segments = np.asarray(self.segments, dtype=float).reshape(-1, 4)
+        poly_index = np.asarray(self.poly_index, dtype=int).reshape(-1)
+        require(poly_index.shape[0] == segments.shape[0], "poly_index",
+                f"needs one entry per segment ({segments.shape[0]}), got {poly_index.shape[0]}")
+        require(bool((np.diff(poly_index) >= 0).all()), "poly_index",
+                "edges of each polygon must be contiguous and in polygon order")
+        p0 = segments[:, :2].copy()
+        e = segments[:, 2:] - segments[:, :2]
+        e_len2 = np.einsum("ij,ij->i", e, e)
+        require(bool((e_len2 > 0.0).all()), "segments", "every edge must have a length > 0")
+        starts = np.flatnonzero(np.r_[True, poly_index[1:] != poly_index[:-1]]) \
+            if poly_index.size else np.zeros(0, dtype=int)
+        edge_cross = np.column_stack((e[:, 1], -e[:, 0]))
+        p0_perp = np.column_stack((-p0[:, 1], p0[:, 0]))
+        p0_cross_e = p0[:, 0] * e[:, 1] - p0[:, 1] * e[:, 0]
+        for name, value in (("circles", circles), ("segments", segments),
+                            ("poly_index", poly_index), ("polygons", tuple(self.polygons)),
+                            ("p0", p0), ("e", e), ("e_len2", e_len2), ("poly_starts", starts),
+                            ("edge_cross", edge_cross), ("p0_perp", p0_perp),
+                            ("p0_cross_e", p0_cross_e)):
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def empty(cls) -> StaticGeometry:
+        """A world without static obstacles."""
+        return cls()
+
+    @classmethod
+    def from_polygons(cls, circles: Sequence[Sequence[float]] | np.ndarray = (),
+                      polygons: Sequence[np.ndarray] = ()) -> StaticGeometry:
+        """Build from circles and convex polygons (any orientation; stored counter-clockwise).
+
+        Args:
+            circles: (nc, 3) ``(cx, cy, radius)`` [m].
+            polygons: convex (k, 2) vertex arrays [m].
+
+        Raises:
+            ConfigError: a radius <= 0, or a polygon that is degenerate or not convex.
+        """
+        ccw = tuple(_convex_ccw(p, f"polygons[{i}]") for i, p in enumerate(polygons))
+        if ccw:
+            segments = np.concatenate([np.hstack([p, np.roll(p, -1, axis=0)]) for p in ccw])
+            poly_index = np.concatenate([np.full(len(p), i) for i, p in enumerate(ccw)])
+        else:
+            segments, poly_index = np.zeros((0, 4)), np.zeros(0, dtype=int)
+        return cls(circles=np.asarray(circles, dtype=float).reshape(-1, 3), segments=segments,
+                   poly_index=poly_index, polygons=ccw)
+
+    @classmethod
+    def from_obstacles(cls, circles: Sequence[Sequence[float]] = (),
+                       boxes: Sequence[Sequence[float]] = (),
+                       walls: Sequence[Sequence[float]] = ()) -> StaticGeometry:
+        """Build from the scenario's obstacle list.
+
+        Args:
+            circles: ``(cx, cy, radius)`` tuples [m].
+            boxes: ``(cx, cy, w, h, angle)`` tuples [m, m, m, m, rad] (see :func:`box_corners`).
+            walls: ``(x0, y0, x1, y1, thickness)`` tuples [m] (see :func:`wall_corners`).
+
+        Raises:
+            ConfigError: naming the entry, e.g. ``"boxes[1].size: must be > 0"``.
+        """
+        polygons = []
+        for i, (cx, cy, w, h, angle) in enumerate(boxes):
+            require(w > 0.0 and h > 0.0, f"boxes[{i}].size", f"must be > 0 [m], got ({w}, {h})")
+            polygons.append(box_corners(cx, cy, w, h, angle))
+        for i, (x0, y0, x1, y1, thickness) in enumerate(walls):
+            require(thickness > 0.0, f"walls[{i}].thickness", f"must be > 0 [m], got {thickness}")
+            require(math.hypot(x1 - x0, y1 - y0) > 0.0, f"walls[{i}]",
+                    "start and end must differ")
+            polygons.append(wall_corners(x0, y0, x1, y1, thickness))
+        return cls.from_polygons(circles, polygons)
+
+    @property
+    def n_primitives(self) -> int:
+        """Number of circles plus number of polygon edges."""
+        return int(self.circles.shape[0] + self.segments.shape[0])
+
+
+def _all_circles(static: StaticGeometry, dynamic_circles: np.ndarray | None) -> np.ndarray:
+    """Static and dynamic circles in one (m, 3) array."""
+    if dynamic_circles is None or len(dynamic_circles) == 0:
+        return static.circles
+    dynamic = np.asarray(dynamic_circles, dtype=float).reshape(-1, 3)
+    if static.circles.shape[0] == 0:
+        return dynamic
+    return np.concatenate((static.circles, dynamic))
+
+
+def _inside_polygons(cross: np.ndarray, static: StaticGeometry) -> np.ndarray:
+    """Which query points lie inside (or on) some polygon.
+
+    Args:
+        cross: (ns, n) ``cross(e, q - p0)`` of every edge against every query point; a point
+            is inside a counter-clockwise convex polygon when it is >= 0 for all its edges.
+
+    Returns:
+        (n,) bool.
+    """
+    return (np.minimum.reduceat(cross, static.poly_starts, axis=0) >= 0.0).any(axis=0)
+
+
+def _hits_shared_origin(origin: np.ndarray, u: np.ndarray, static: StaticGeometry,
+                        circles: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Ray parameters of every primitive for rays that all start at ``origin``.
+
+    Circles (``f = c - o``): ``|t u - f|^2 = r^2`` gives the nearer root
+    ``t = b - sqrt(b^2 - cc)`` with ``b = u . f`` and ``cc = |f|^2 - r^2`` (``cc <= 0``: the
+    origin is inside). Edges (``w = p0 - o``, ``D = u x e``): ``o + t u = p0 + s e`` gives
+    ``t = (w x e) / D`` and ``s = (w x u) / D``; a hit needs ``0 <= s <= 1``. Parallel pairs
+    (``D = 0``) give ``inf``/``nan`` and never hit (the neighbouring edges do).
+    ``w x e = cross(e, o - p0)`` is also the inside test of the origin. The three products
+    with ``u`` (``b``, ``D``, ``w x u``) are one matrix product.
+
+    Args:
+        origin: (2,) the shared ray origin [m].
+        u: (2, n) unit ray directions.
+        static: the polygons.
+        circles: (m, 3) static and dynamic circles [m].
+        out: (m + ns, n) receives ``t`` [m]: circles first, then edges; negative or ``nan``
+            where there is no hit.
+
+    Returns:
+        (1,) True when the origin lies inside an obstacle.
+    """
+    m, ns = circles.shape[0], static.segments.shape[0]
+    ox, oy = origin
+    f = circles[:, :2] - origin
+    cc = np.einsum("ij,ij->i", f, f) - circles[:, 2] ** 2
+    products = np.concatenate((f, static.edge_cross, static.p0_perp + np.array((oy, -ox)))) @ u
+    b, u_cross_e, w_cross_u = products[:m], products[m:m + ns], products[m + ns:]
+    np.subtract(b, np.sqrt(b * b - cc[:, None]), out=out[:m])
+    w_cross_e = static.p0_cross_e - static.edge_cross @ origin
+    np.divide(w_cross_e[:, None], u_cross_e, out=out[m:])
+    s = w_cross_u / u_cross_e
+    np.putmask(out[m:], (s < 0.0) | (s > 1.0), np.nan)
+    inside = (m > 0 and cc.min() <= 0.0) or (
+        ns > 0 and (np.minimum.reduceat(w_cross_e, static.poly_starts) >= 0.0).any())
+    return np.array([inside])
+
+
+def _hits_per_ray(origins: np.ndarray, u: np.ndarray, static: StaticGeometry,
+                  circles: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Ray parameters of every primitive for rays with their own origins.
+
+    Same formulas as :func:`_hits_shared_origin`, broadcast over (primitive, ray).
+
+    Args:
+        origins: (n, 2) ray origins [m].
+        u: (2, n) unit ray directions.
+        static: the polygons.
+        circles: (m, 3) static and dynamic circles [m].
+        out: (m + ns, n) receives ``t`` [m] as in :func:`_hits_shared_origin`.
+
+    Returns:
+        (n,) True where a ray's origin lies inside an obstacle.
+    """
+    m = circles.shape[0]
+    inside = np.zeros(origins.shape[0], dtype=bool)
+    if m:
+        fx = circles[:, 0:1] - origins[:, 0]
+        fy = circles[:, 1:2] - origins[:, 1]
+        b = fx * u[0] + fy * u[1]
+        cc = fx * fx + fy * fy - (circles[:, 2] ** 2)[:, None]
+        np.subtract(b, np.sqrt(b * b - cc), out=out[:m])
+        inside |= (cc <= 0.0).any(axis=0)
+    if static.segments.shape[0]:
+        u_cross_e = static.edge_cross @ u
+        w_cross_u = static.p0_perp @ u - (origins[:, 0] * u[1] - origins[:, 1] * u[0])
+        w_cross_e = static.p0_cross_e[:, None] - static.edge_cross @ origins.T
+        np.divide(w_cross_e, u_cross_e, out=out[m:])
+        s = w_cross_u / u_cross_e
+        np.putmask(out[m:], (s < 0.0) | (s > 1.0), np.nan)
+        inside |= _inside_polygons(w_cross_e, static)
+    return inside
+
+
+def ray_cast(origins: np.ndarray, directions: np.ndarray, max_range: float,
+             static: StaticGeometry, dynamic_circles: np.ndarray | None = None) -> np.ndarray:
+    """Distance along each ray to the first obstacle it hits.
+
+    Obstacles are solid: a ray starting inside one returns 0. Vectorised over rays x circles
+    and rays x polygon edges (primitives along axis 0, rays along axis 1); a single shared
+    origin (a lidar) takes a faster path.
+
+    Args:
+        origins: (n, 2) ray origins in the world frame [m], or (2,) shared by every ray.
+        directions: (n,) ray directions in the world frame [rad].
+        max_range: hits farther than this are dropped [m].
+        static: static obstacles.
+        dynamic_circles: (m, 3) moving circles ``(cx, cy, radius)`` [m], or ``None``.
+
+    Returns:
+        (n,) distance to the first hit [m]; ``inf`` when nothing is hit within ``max_range``.
+    """
+    origins = np.asarray(origins, dtype=float).reshape(-1, 2)
+    directions = np.asarray(directions, dtype=float)
+    n = directions.shape[0]
+    circles = _all_circles(static, dynamic_circles)
+    if circles.shape[0] + static.segments.shape[0] == 0:
+        return np.full(n, np.inf)
+    u = np.empty((2, n))
+    np.cos(directions, out=u[0])
+    np.sin(directions, out=u[1])
+    t = np.empty((circles.shape[0] + static.segments.shape[0], n))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if origins.shape[0] == 1:
+            inside = _hits_shared_origin(origins[0], u, static, circles, t)
+        else:
+            inside = _hits_per_ray(origins, u, static, circles, t)
+        np.putmask(t, ~(t >= 0.0), np.inf)
+    first = t.min(axis=0)
+    np.putmask(first, first > max_range, np.inf)
+    if inside.any():
+        first = np.where(inside, 0.0, first)
+    return first
+
+
+def segment_blocked(a: np.ndarray, b: np.ndarray, static: StaticGeometry,
+                    dynamic_circles: np.ndarray | None = None) -> bool:
+    """Line of sight: does the segment from ``a`` to ``b`` touch any obstacle?
+
+    Args:
+        a: (2,) start, e.g. the camera position [m], world frame.
+        b: (2,) end, e.g. the person's centre [m], world frame.
+        static: static obstacles.
+        dynamic_circles: (m, 3) moving circles [m] (leave the target itself out).
+
+    Returns:
+        True if an obstacle lies on the segment (``a`` inside an obstacle counts).
+    """
+    dx, dy = float(b[0]) - float(a[0]), float(b[1]) - float(a[1])
+    length = math.hypot(dx, dy)
+    t = ray_cast(np.asarray(a, dtype=float), np.array([math.atan2(dy, dx)]), length, static,
+                 dynamic_circles)
+    return bool(t[0] <= length)
+
+
+def distance_to_geometry(points: np.ndarray, static: StaticGeometry,
+                         dynamic_circles: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Distance from each point to the nearest obstacle, and that obstacle's nearest point.
+
+    Args:
+        points: (n, 2) query points in the world frame [m].
+        static: static obstacles.
+        dynamic_circles: (m, 3) moving circles [m], or ``None``.
+
+    Returns:
+        ``(distance, nearest)``: (n,) distances [m], 0 for a point inside an obstacle, ``inf``
+        when there are no obstacles; (n, 2) nearest obstacle points [m] (the query point
+        itself when inside, ``nan`` when there are no obstacles).
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    qx, qy = points[:, 0:1], points[:, 1:2]
+    dists, near_x, near_y = [], [], []
+    circles = _all_circles(static, dynamic_circles)
+    if circles.shape[0]:
+        dx = qx - circles[:, 0]
+        dy = qy - circles[:, 1]
+        radius = circles[:, 2]
+        dc = np.hypot(dx, dy)
+        scale = radius / np.maximum(dc, radius)
+        dists.append(dc - radius)
+        near_x.append(circles[:, 0] + dx * scale)
+        near_y.append(circles[:, 1] + dy * scale)
+    inside = np.zeros(points.shape[0], dtype=bool)
+    if static.segments.shape[0]:
+        ex, ey = static.e[:, 0], static.e[:, 1]
+        wx = qx - static.p0[:, 0]
+        wy = qy - static.p0[:, 1]
+        u = np.clip((wx * ex + wy * ey) / static.e_len2, 0.0, 1.0)
+        nx = static.p0[:, 0] + u * ex
+        ny = static.p0[:, 1] + u * ey
+        dists.append(np.hypot(qx - nx, qy - ny))
+        near_x.append(nx)
+        near_y.append(ny)
+        inside = _inside_polygons((ex * wy - ey * wx).T, static)
+    if not dists:
+        return np.full(points.shape[0], np.inf), np.full(points.shape, np.nan)
+    dist_all = np.hstack(dists)
+    k = dist_all.argmin(axis=1)
+    rows = np.arange(points.shape[0])
+    distance = np.maximum(dist_all[rows, k], 0.0)
+    nearest = np.column_stack((np.hstack(near_x)[rows, k], np.hstack(near_y)[rows, k]))
+    distance[inside] = 0.0
+    nearest[inside] = points[inside]
+    return distance, nearest
+
+
+def robot_outline_polygon(outline: OutlineConfig, pose: np.ndarray,
+                          n_circle: int = CIRCLE_OUTLINE_VERTICES) -> np.ndarray:
+    """The robot footprint as a world-frame polygon (for drawing and spawn checks).
+
+    Args:
+        outline: circle or rectangle footprint.
+        pose: (3,) robot pose ``(x, y, yaw)`` [m, m, rad], world frame.
+        n_circle: vertices used for a circular outline.
+
+    Returns:
+        (k, 2) counter-clockwise vertices [m]: the 4 rectangle corners, or ``n_circle``
+        points on the circle (the first one straight ahead).
+    """
+    x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
+    if outline.shape == "rectangle":
+        return box_corners(x, y, outline.length, outline.width, yaw)
+    angles = yaw + np.linspace(0.0, 2.0 * math.pi, n_circle, endpoint=False)
+    return np.column_stack((x + outline.radius * np.cos(angles),
+                            y + outline.radius * np.sin(angles)))
+
+
+def _circle_outline_clearance(radius: float, centre: np.ndarray, static: StaticGeometry,
+                              circles: np.ndarray | None
+                              ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Clearance of a circular robot: centre distance minus radius (see outline_clearance)."""
+    dist, nearest = distance_to_geometry(centre[None, :], static, circles)
+    dc, obstacle_point = float(dist[0]), nearest[0]
+    if not math.isfinite(dc):
+        return math.inf, np.full(2, np.nan), np.full(2, np.nan)
+    if dc <= radius:
+        return 0.0, obstacle_point, obstacle_point.copy()
+    robot_point = centre + (obstacle_point - centre) * (radius / dc)
+    return dc - radius, obstacle_point, robot_point
+
+
+def _point_box_distance(px: np.ndarray, py: np.ndarray, hx: float, hy: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distance from robot-frame points to the box ``|X| <= hx, |Y| <= hy`` [m].
+
+    Returns:
+        ``(distance, bx, by)``: distances (0 inside) and the nearest box points.
+    """
+    bx = np.clip(px, -hx, hx)
+    by = np.clip(py, -hy, hy)
+    return np.hypot(px - bx, py - by), bx, by
+
+
+def _segments_cross_box(p0: np.ndarray, p1: np.ndarray, hx: float, hy: float) -> np.ndarray:
+    """Separating-axis test of each segment against the box ``|X| <= hx, |Y| <= hy``.
+
+    Args:
+        p0, p1: (ns, 2) segment end points in the robot frame [m].
+
+    Returns:
+        (ns,) True where the segment touches the box.
+    """
+    sep_x = (np.maximum(p0[:, 0], p1[:, 0]) < -hx) | (np.minimum(p0[:, 0], p1[:, 0]) > hx)
+    sep_y = (np.maximum(p0[:, 1], p1[:, 1]) < -hy) | (np.minimum(p0[:, 1], p1[:, 1]) > hy)
+    nx = p0[:, 1] - p1[:, 1]
+    ny = p1[:, 0] - p0[:, 0]
+    sep_n = np.abs(nx * p0[:, 0] + ny * p0[:, 1]) > hx * np.abs(nx) + hy * np.abs(ny)
+    return ~(sep_x | sep_y | sep_n)
+
+
+def _clip_to_box(p0: np.ndarray, p1: np.ndarray, hx: float, hy: float) -> np.ndarray:
+    """A point of segment ``p0-p1`` inside the box (Liang-Barsky entry point).
+
+    Only called for a segment that :func:`_segments_cross_box` says touches the box.
+    """
+    t_in, t_out = 0.0, 1.0
+    for start, delta, half in ((p0[0], p1[0] - p0[0], hx), (p0[1], p1[1] - p0[1], hy)):
+        if delta == 0.0:
+            continue
+        t_a, t_b = (-half - start) / delta, (half - start) / delta
+        t_in = max(t_in, min(t_a, t_b))
+        t_out = min(t_out, max(t_a, t_b))
+    # t_in <= t_out for a touching segment; min() only guards against rounding
+    return p0 + min(t_in, t_out) * (p1 - p0)
+
+
+def _rectangle_outline_clearance(length: float, width: float, pose: np.ndarray,
+                                 static: StaticGeometry, circles: np.ndarray
+                                 ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Exact clearance of a rectangular robot (see outline_clearance), in the robot frame.
+
+    The box is ``|X| <= hx, |Y| <= hy``. For disjoint convex shapes the closest pair has a
+    vertex on one side, so the candidates are: circle centre to box minus radius; every
+    polygon vertex to the box; every box corner to every polygon edge. Overlap (distance 0)
+    is a touching candidate, a polygon edge crossing the box, or the centre inside a polygon.
+    """
+    hx, hy = 0.5 * length, 0.5 * width
+    x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
+    c, s = math.cos(yaw), math.sin(yaw)
+    best_d, best_robot, best_obstacle = math.inf, None, None
+    if circles.shape[0]:
+        qx = c * (circles[:, 0] - x) + s * (circles[:, 1] - y)
+        qy = -s * (circles[:, 0] - x) + c * (circles[:, 1] - y)
+        dist, bx, by = _point_box_distance(qx, qy, hx, hy)
+        k = int(np.argmin(dist - circles[:, 2]))
+        robot_point = np.array([bx[k], by[k]])
+        centre = np.array([qx[k], qy[k]])
+        radius = float(circles[k, 2])
+        if dist[k] > radius:
+            best_d = float(dist[k]) - radius
+            best_obstacle = centre + (robot_point - centre) * (radius / dist[k])
+        else:
+            best_d, best_obstacle = 0.0, robot_point
+        best_robot = robot_point
+    if static.segments.shape[0]:
+        rot = np.array([[c, s], [-s, c]])
+        p0 = (static.p0 - (x, y)) @ rot.T
+        p1 = (static.segments[:, 2:] - (x, y)) @ rot.T
+        e = p1 - p0
+        # every polygon vertex is the start of one of its edges
+        dv, bx, by = _point_box_distance(p0[:, 0], p0[:, 1], hx, hy)
+        kv = int(np.argmin(dv))
+        if dv[kv] < best_d:
+            best_d, best_robot, best_obstacle = float(dv[kv]), np.array([bx[kv], by[kv]]), p0[kv]
+        corners = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
+        wx = corners[:, 0:1] - p0[:, 0]
+        wy = corners[:, 1:2] - p0[:, 1]
+        u = np.clip((wx * e[:, 0] + wy * e[:, 1]) / static.e_len2, 0.0, 1.0)
+        nx = p0[:, 0] + u * e[:, 0]
+        ny = p0[:, 1] + u * e[:, 1]
+        dc = np.hypot(corners[:, 0:1] - nx, corners[:, 1:2] - ny)
+        kc = np.unravel_index(int(np.argmin(dc)), dc.shape)
+        if dc[kc] < best_d:
+            best_d = float(dc[kc])
+            best_robot, best_obstacle = corners[kc[0]], np.array([nx[kc], ny[kc]])
+        if best_d > 0.0:
+            crossing = np.flatnonzero(_segments_cross_box(p0, p1, hx, hy))
+            centre_cross = e[:, 1] * p0[:, 0] - e[:, 0] * p0[:, 1]
+            centre_inside = _inside_polygons(centre_cross[:, None], static)[0]
+            if crossing.size:
+                best_d = 0.0
+                best_robot = _clip_to_box(p0[crossing[0]], p1[crossing[0]], hx, hy)
+                best_obstacle = best_robot
+            elif centre_inside:
+                best_d, best_robot, best_obstacle = 0.0, np.zeros(2), np.zeros(2)
+    if best_robot is None:
+        return math.inf, np.full(2, np.nan), np.full(2, np.nan)
+    to_world = np.array([[c, -s], [s, c]])
+    origin = np.array([x, y])
+    return (best_d, to_world @ np.asarray(best_obstacle) + origin,
+            to_world @ np.asarray(best_robot) + origin)
+
+
+def outline_clearance(outline: OutlineConfig, pose: np.ndarray, static: StaticGeometry,
+                      dynamic_circles: np.ndarray | None = None
+                      ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Exact shortest distance between the robot outline and any obstacle (the oracle).
+
+    Patent [0064]-[0071]: ``d`` is the distance between the robot's outline and the obstacle's
+    outline. Circle outline: centre distance minus radius. Rectangle: exact polygon-polygon /
+    polygon-circle distance.
+
+    Args:
+        outline: robot footprint.
+        pose: (3,) robot pose ``(x, y, yaw)`` [m, m, rad], world frame.
+        static: static obstacles.
+        dynamic_circles: (m, 3) moving circles [m], or ``None``.
+
+    Returns:
+        ``(d, obstacle_point, robot_point)``: ``d`` [m] (0 when touching or overlapping,
+        ``inf`` when there is no obstacle); the (2,) closest points on the obstacle and on the
+        robot outline, world frame [m] (one common point when ``d == 0``, ``nan`` when there is
+        no obstacle). ``r = robot_point - obstacle_point`` points from the obstacle to the robot.
+    """
+    pose = np.asarray(pose, dtype=float)
+    if outline.shape == "circle":
+        return _circle_outline_clearance(outline.radius, pose[:2], static, dynamic_circles)
+    circles = _all_circles(static, dynamic_circles)
+    return _rectangle_outline_clearance(outline.length, outline.width, pose, static, circles)

@@ -1,0 +1,45 @@
+"""Simulated sensors: lidar, IR ring, ultrasonic ring, head camera, encoders and IMU, oracle.
+
+Pure numpy (plus :mod:`follow_env.geometry`): every device reads a :class:`WorldSnapshot`
+that the world fills and returns the controller's reading types
+(:mod:`follow_env.controller.readings`). All randomness comes from the generator passed to
+``read``. The range sensors see the person as an obstacle; the oracle does not.
+"""
+
+from follow_env.sensors.camera import Camera, CameraConfig
+from follow_env.sensors.ir import IRConfig, IRRing
+from follow_env.sensors.lidar import Lidar, LidarConfig
+from follow_env.sensors.odometry import OdometrySensorConfig, OdometrySensors
+from follow_env.sensors.oracle import oracle, person_clearance
+from follow_env.sensors.snapshot import WorldSnapshot
+from follow_env.sensors.suite import (
+    SENSORS,
+    ObstacleSensor,
+    SensorEntry,
+    SensorSuite,
+    SensorSuiteConfig,
+    make_sensor,
+)
+from follow_env.sensors.ultrasonic import UltrasonicConfig, UltrasonicRing
+
+__all__ = [
+    "SENSORS",
+    "Camera",
+    "CameraConfig",
+    "IRConfig",
+    "IRRing",
+    "Lidar",
+    "LidarConfig",
+    "ObstacleSensor",
+    "OdometrySensorConfig",
+    "OdometrySensors",
+    "SensorEntry",
+    "SensorSuite",
+    "SensorSuiteConfig",
+    "UltrasonicConfig",
+    "UltrasonicRing",
+    "WorldSnapshot",
+    "make_sensor",
+    "oracle",
+    "person_clearance",
+]

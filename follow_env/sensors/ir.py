@@ -1,0 +1,80 @@
+"""Simulated ring of infrared range sensors (patent [0065]: a ring of IR sensors on the body).
+
+``n`` narrow beams sit on the robot outline and point outward (see
+:func:`follow_env.sensors._common.ring_mounts`); each reports the range along its single ray.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from follow_env.controller.readings import RangeRing
+from follow_env.controller.schema import require
+from follow_env.geometry import ray_cast
+from follow_env.sensors._common import (
+    check_noise,
+    check_range_limits,
+    measure_ranges,
+    ring_mounts,
+    robot_to_world,
+)
+from follow_env.sensors.snapshot import WorldSnapshot
+
+
+@dataclass(frozen=True)
+class IRConfig:
+    """A ring of IR range sensors.
+
+    Attributes:
+        n: number of beams (>= 1), evenly spaced in bearing, the first straight ahead.
+        range_min: closer returns are dropped [m] (> 0).
+        range_max: farther returns are dropped [m] (> range_min).
+        noise_std: standard deviation of the Gaussian range noise [m] (>= 0).
+        dropout: probability that a beam returns nothing, in [0, 1).
+    """
+
+    n: int = 12
+    range_min: float = 0.02
+    range_max: float = 1.0
+    noise_std: float = 0.01
+    dropout: float = 0.02
+
+    def __post_init__(self) -> None:
+        require(self.n >= 1, "n", f"must be >= 1, got {self.n}")
+        check_range_limits(self.range_min, self.range_max)
+        check_noise(self.noise_std, self.dropout)
+
+
+class IRRing:
+    """Reads the IR ring as a :class:`RangeRing` (``kind="ir"``, ``half_angle=0``)."""
+
+    name = "ir"
+
+    def __init__(self, config: IRConfig) -> None:
+        self.config = config
+
+    def reset(self) -> None:
+        """The ring keeps no state between readings."""
+
+    def read(self, snapshot: WorldSnapshot, rng: np.random.Generator) -> RangeRing:
+        """One reading of every beam.
+
+        Args:
+            snapshot: the true world state (the person is an obstacle to the beams).
+            rng: random generator for noise and dropout.
+
+        Returns:
+            Mounts and directions in the robot frame; ranges [m], ``nan`` = no echo.
+        """
+        cfg = self.config
+        positions, directions = ring_mounts(snapshot.robot.outline, cfg.n)
+        pose = np.asarray(snapshot.pose, dtype=float)
+        true_ranges = ray_cast(robot_to_world(pose, positions), pose[2] + directions,
+                               cfg.range_max, snapshot.static, snapshot.range_circles)
+        ranges = measure_ranges(true_ranges, cfg.range_min, cfg.range_max, cfg.noise_std,
+                                cfg.dropout, rng)
+        return RangeRing(positions=positions, directions=directions, ranges=ranges,
+                         half_angle=0.0, range_max=cfg.range_max, kind="ir")
+

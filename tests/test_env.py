@@ -1,0 +1,259 @@
+"""The Gymnasium env: checkers, determinism, bad actions, rollouts, rendering (issue 2)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import pickle
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+
+import follow_env
+from follow_env.controller import GainCurves
+from follow_env.evaluation import ConstantPolicy, EpisodeSpec, run_episode
+from follow_env.scenarios import FAMILIES
+
+DEFAULT_ID = "FollowEnv/PersonFollow-v0"
+
+
+def make(env_id: str = DEFAULT_ID, **kwargs):
+    return gym.make(env_id, **kwargs)
+
+
+@pytest.mark.parametrize("env_id", sorted(follow_env.ENV_IDS))
+def test_gymnasium_env_checker(env_id):
+    env = make(env_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # any checker warning fails the test
+        gym_check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", sorted(follow_env.ENV_IDS))
+def test_sb3_env_checker(env_id):
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = make(env_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_checker.check_env(env.unwrapped, warn=True)
+    env.close()
+
+
+def test_action_space_is_the_active_curves():
+    """Differential base: k_x (constant, 1 param) and k_rz (power, 2 params) -> n = 3."""
+    env = make()
+    u = env.unwrapped
+    assert u.active_curves == ("k_x", "k_rz")
+    assert env.action_space.shape == (3,)
+    assert u.template.param_names(u.active_curves) == ["k_x.value", "k_rz.a", "k_rz.b"]
+    omni = make("FollowEnv/OmniFixedHead-v0").unwrapped
+    assert omni.active_curves == ("k_x", "k_y")
+    one_d = make("FollowEnv/DiffFixedHead-v0", controller={"avoidance": {"mode": "1d"}})
+    assert one_d.unwrapped.active_curves == ("k_rz",)
+
+
+def test_action_changes_the_curves_in_the_controller():
+    env = make()
+    env.reset(seed=0)
+    env.step(np.array([-1.0, 1.0, 1.0], dtype=np.float32))
+    curves = env.unwrapped.controller.curves
+    assert curves.k_x.value == pytest.approx(-5.0)
+    assert curves.k_rz.a == pytest.approx(5.0)
+
+
+def rollout(env, actions, seed):
+    obs, info = env.reset(seed=seed)
+    out = [obs]
+    for a in actions:
+        obs, r, te, tr, info = env.step(a)
+        out.append((obs, r, te, tr, json.dumps(_plain(info), sort_keys=True)))
+        if te or tr:
+            break
+    return out
+
+
+def _plain(info):
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in info.items()
+            if k != "reward_terms"} | {"terms": info.get("reward_terms")}
+
+
+def _same(a, b):
+    assert len(a) == len(b)
+    np.testing.assert_array_equal(a[0], b[0])
+    for x, y in zip(a[1:], b[1:]):
+        np.testing.assert_array_equal(x[0], y[0])
+        assert x[1:] == y[1:]
+
+
+def test_same_seed_same_actions_is_bit_identical():
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1, 1, size=(150, 3)).astype(np.float32)
+    _same(rollout(make(), actions, 7), rollout(make(), actions, 7))
+
+
+def test_determinism_across_processes():
+    """A fresh interpreter reproduces the same rollout (no hidden global state)."""
+    code = (
+        "import gymnasium as gym, numpy as np, follow_env, hashlib\n"
+        "env = gym.make('FollowEnv/PersonFollow-v0')\n"
+        "obs, _ = env.reset(seed=3)\n"
+        "h = hashlib.sha256(obs.tobytes())\n"
+        "for i in range(100):\n"
+        "    obs, r, te, tr, info = env.step(np.full(3, 0.1, dtype=np.float32))\n"
+        "    h.update(obs.tobytes()); h.update(np.float64(r).tobytes())\n"
+        "    if te or tr: break\n"
+        "print(h.hexdigest())\n"
+    )
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           check=True).stdout for _ in range(2)]
+    assert runs[0] == runs[1] and len(runs[0]) > 10
+
+
+def test_different_seeds_give_different_scenarios():
+    env = make()
+    names = set()
+    for seed in range(6):
+        env.reset(seed=seed)
+        s = env.unwrapped.scenario
+        names.add((s.family, s.seed, s.difficulty))
+    assert len(names) >= 5
+
+
+def test_pickle_and_deepcopy_continue_identically():
+    env = make().unwrapped
+    env.reset(seed=2)
+    a = np.zeros(3, dtype=np.float32)
+    for _ in range(10):
+        env.step(a)
+    clone = copy.deepcopy(env)
+    restored = pickle.loads(pickle.dumps(env))
+    for _ in range(20):
+        o1 = env.step(a)[0]
+        o2 = clone.step(a)[0]
+        o3 = restored.step(a)[0]
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(o1, o3)
+
+
+def test_bad_actions():
+    env = make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.inf, 0.0, 0.0]))
+    with pytest.raises(ValueError, match=r"expected \(3,\)"):
+        env.step(np.zeros(4))
+    obs, *_ = env.step(np.array([5.0, -5.0, 9.0]))  # clipped, documented
+    np.testing.assert_allclose(obs[-3:], [1.0, -1.0, 1.0])
+
+
+def test_bad_kwargs_name_the_field():
+    from follow_env.controller import ConfigError
+
+    with pytest.raises(ConfigError, match=r"scenario.*'pillars'"):
+        make(scenario="volcano")
+    with pytest.raises(ConfigError, match=r"split.*'validation'"):
+        make(split="dev")
+    with pytest.raises(ConfigError, match=r"unknown key 'speed'"):
+        make(speed=3)
+    with pytest.raises(ConfigError, match=r"world"):
+        make(world={"physics_rate": 10.0})
+
+
+def test_custom_scenario_file_and_family_kwargs():
+    env = make(scenario="configs/scenarios/hall_with_pillars.yaml")
+    env.reset(seed=0)
+    assert env.unwrapped.scenario.name == "hall_with_pillars"
+    env = make(scenario="pillars", split="validation")
+    env.reset(seed=0)
+    assert env.unwrapped.scenario.family == "pillars"
+    assert env.unwrapped.scenario.seed % 3 == 1  # validation seeds are 3k + 1
+
+
+def test_no_nan_observation_and_fault_truncates():
+    env = make()
+    env.reset(seed=0)
+    u = env.unwrapped
+    u.world.fault = "injected fault"
+    obs, r, te, tr, info = env.step(np.zeros(3, dtype=np.float32))
+    assert tr and info["sim_fault"]
+    assert np.all(np.isfinite(obs))
+
+
+def test_info_contents_and_metrics_at_end():
+    env = make(scenario="open")
+    obs, info = env.reset(seed=0)
+    for _ in range(5000):
+        obs, r, te, tr, info = env.step(env.unwrapped.template.to_vector(("k_x", "k_rz")))
+        for key in ("d", "theta", "p1", "p2", "p12", "cost", "reward_terms"):
+            assert key in info
+        assert r == pytest.approx(sum(info["reward_terms"].values()))
+        if te or tr:
+            break
+    metrics = info["episode_metrics"]
+    for name in ("success", "collisions", "tracking_error_m", "min_clearance_m", "seen_fraction",
+                 "path_efficiency", "rms_accel", "rms_jerk", "setpoint_jump",
+                 "oscillation_per_m"):
+        assert name in metrics
+    assert "is_success" in info
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_rollout_of_each_family_with_default_curves(family):
+    env = make(scenario=family).unwrapped
+    policy = ConstantPolicy(env.template.to_vector(env.active_curves))
+    row = run_episode(env, policy, EpisodeSpec(family, 3 * 5, 0.5), seed=0)
+    assert row["steps"] > 20
+    assert np.isfinite(row["tracking_error_m"])
+    assert row["sim_fault"] is None
+
+
+@pytest.mark.slow
+def test_follow_only_collides_in_pillars_more_than_default():
+    """All k = 0 collides in `pillars`; the default curves pass more often (measured rate)."""
+    seeds = [3 * k for k in range(12)]
+    rates = {}
+    for name, curves in (("follow_only", GainCurves.zeros()), ("default", None)):
+        env = make(scenario="pillars", curves=None if curves is None else curves).unwrapped
+        policy = ConstantPolicy(env.template.to_vector(env.active_curves))
+        rows = [run_episode(env, policy, EpisodeSpec("pillars", s, 0.8), seed=s) for s in seeds]
+        rates[name] = float(np.mean([r["collisions"] > 0 for r in rows]))
+    assert rates["follow_only"] >= 0.25, rates
+    assert rates["default"] <= rates["follow_only"] - 0.2, rates
+
+
+def test_render_rgb_array():
+    env = make(render_mode="rgb_array", scenario="pillars")
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step(np.zeros(3, dtype=np.float32))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.shape[:2] == (480, 640)
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5  # something was drawn
+
+
+@pytest.mark.slow
+def test_soak_1e5_steps_flat_memory():
+    """1e5 steps: resident memory after warm-up does not keep growing."""
+    import resource
+
+    env = make()
+    env.reset(seed=0)
+    a = np.zeros(3, dtype=np.float32)
+    marks = []
+    for i in range(100_000):
+        _, _, te, tr, _ = env.step(a)
+        if te or tr:
+            env.reset()
+        if i % 20_000 == 19_999:
+            marks.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    # ru_maxrss is in KiB on Linux; allow 20 MiB of drift after the first 20k steps
+    assert marks[-1] - marks[0] < 20 * 1024, marks
