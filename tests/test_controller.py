@@ -86,8 +86,8 @@ def test_step_exposes_every_intermediate():
     np.testing.assert_allclose(cmd.p12, cmd.p1 + cmd.p2)
     # p1 (diff): (sqrt(X^2 + Y^2) - Ds, atan2(Y, X)) = (3 - 1, 0) [0063]
     np.testing.assert_allclose(cmd.p1, [2.0, 0.0], atol=1e-9)
-    # f_x = k_x(0.3) (d0 - |d cos θ|) = -0.6 * 1 (taper 1 at 0.3) * (0.8 - 0.3) = -0.3
-    assert cmd.p2[0] == pytest.approx(-0.3)
+    # f_x = k_x(0.3) (d0 - |d cos θ|) = -0.1 * 1 (taper 1 at 0.3) * (0.8 - 0.3) = -0.05
+    assert cmd.p2[0] == pytest.approx(-0.05)
     assert cmd.wheel_speeds.shape == (2,)
 
 
@@ -108,8 +108,8 @@ def test_one_d_mode_leaves_x_untouched():
     # obstacle on the right at 0.55 m -> d = 0.3, r points left, theta = +pi/2
     cmd = ctrl.step(observe(cfg, (3.0, 0.0), lidar_point=(0.0, -0.55)))
     assert cmd.p2[0] == 0.0
-    # f_rz = k_rz(0.3) / d = 0.4 * (0.5 / 0.8) / 0.3 = 0.8333 (power a=0.4, b=1), left turn
-    assert cmd.p2[1] == pytest.approx(0.4 * (0.5 / 0.8) / 0.3)
+    # f_rz = k_rz(0.3) / d = 0.3 * (0.5 / 0.8) ** 2.5 / 0.3 = 0.30882 (power a=0.3, b=2.5)
+    assert cmd.p2[1] == pytest.approx(0.3 * (0.5 / 0.8) ** 2.5 / 0.3)
 
 
 def test_follow_only_has_zero_offset():

@@ -111,7 +111,7 @@ def test_from_vector_keeps_inactive_curves_and_clips():
     c = default_curves()
     new = c.from_vector([1.5, 0.0, 0.0, 0.0], ["k_x", "k_y"])
     assert new.k_rz == c.k_rz
-    assert new.k_x.value == pytest.approx(5.0)  # 1.5 clipped to 1 -> upper bound
+    assert new.k_x.value == pytest.approx(2.0)  # 1.5 clipped to 1 -> upper bound of [-2, 2]
     with pytest.raises(ValueError, match="expected a vector of 4"):
         c.from_vector([0.0, 0.0], ["k_x", "k_y"])
     with pytest.raises(ValueError, match="finite"):
@@ -230,4 +230,4 @@ def test_from_params_real_units():
     assert new.k_x.value == pytest.approx(-1.5)
     assert (new.k_rz.a, new.k_rz.b) == pytest.approx((2.0, 0.5))
     np.testing.assert_allclose(new.params(["k_x", "k_rz"]), [-1.5, 2.0, 0.5])
-    assert c.param_bounds(["k_x"]) == [(-5.0, 5.0)]
+    assert c.param_bounds(["k_x"]) == [(-2.0, 2.0)]

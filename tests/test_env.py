@@ -181,17 +181,18 @@ def test_no_nan_observation_and_fault_truncates():
     env = make()
     env.reset(seed=0)
     u = env.unwrapped
-    u.world.fault = "injected fault"
-    obs, r, te, tr, info = env.step(np.zeros(3, dtype=np.float32))
-    assert tr and info["sim_fault"]
+    env.step(np.zeros(3, dtype=np.float32))
+    u.world.robot_body.body.velocity = (float("nan"), 0.0)  # a physics fault
+    obs, _, _, truncated, info = env.step(np.zeros(3, dtype=np.float32))
+    assert truncated and info["sim_fault"]
     assert np.all(np.isfinite(obs))
 
 
 def test_info_contents_and_metrics_at_end():
     env = make(scenario="open")
-    obs, info = env.reset(seed=0)
+    env.reset(seed=0)
     for _ in range(5000):
-        obs, r, te, tr, info = env.step(env.unwrapped.template.to_vector(("k_x", "k_rz")))
+        _, r, te, tr, info = env.step(env.unwrapped.template.to_vector(("k_x", "k_rz")))
         for key in ("d", "theta", "p1", "p2", "p12", "cost", "reward_terms"):
             assert key in info
         assert r == pytest.approx(sum(info["reward_terms"].values()))

@@ -1,6 +1,7 @@
 # Patent configuration 4 [0113]-[0116]: head with yaw and pitch + differential base; pitch tracks the person's height.
 # Every key is shown with its value; units: m, s, rad, Hz. Load with
-# ControllerConfig.from_yaml(path) or PatentController.from_yaml(path, curves_path).
+# ControllerConfig.from_yaml(path) or
+# PatentController.from_yaml(path, curves_path).
 robot:
   outline: {shape: circle, radius: 0.25, length: 0.55, width: 0.45}
   base: {kind: differential, wheel_radius: 0.06, track_width: 0.4, half_length: 0.18,
@@ -23,11 +24,13 @@ avoidance:
   sensors: [lidar, ir, ultrasonic]
   multi_obstacle: false
   cluster_gap: 0.3
+  person_gate: 0.5
 motion:
-  pid_x: {kp: 1.2, ki: 0.05, kd: 0.1, out_limit: 1.2, i_limit: 0.6, d_filter_tau: 0.05}
-  pid_y: {kp: 1.2, ki: 0.05, kd: 0.1, out_limit: 0.8, i_limit: 0.4, d_filter_tau: 0.05}
-  pid_rz: {kp: 2.5, ki: 0.0, kd: 0.1, out_limit: 2.0, i_limit: 1.0, d_filter_tau: 0.05}
-  v_max: [1.2, 0.8, 2.0]
+  pid_x: {kp: 1.2, ki: 0.05, kd: 0.1, out_limit: 1.5, i_limit: 0.15000000000000002,
+    d_filter_tau: 0.05}
+  pid_y: {kp: 1.2, ki: 0.05, kd: 0.1, out_limit: 1.0, i_limit: 0.1, d_filter_tau: 0.05}
+  pid_rz: {kp: 2.5, ki: 0.0, kd: 0.1, out_limit: 2.0, i_limit: 0.2, d_filter_tau: 0.05}
+  v_max: [1.5, 1.0, 2.0]
   a_max: [1.5, 1.5, 5.0]
   heading_gate: true
   face_person: true

@@ -67,7 +67,8 @@ class AvoidanceConfig:
 
 
 def _pid(kp: float, ki: float, kd: float, out: float) -> PIDConfig:
-    return PIDConfig(kp=kp, ki=ki, kd=kd, out_limit=out, i_limit=0.5 * out, d_filter_tau=0.05)
+    """A position loop whose integral may supply at most 10 % of the output limit."""
+    return PIDConfig(kp=kp, ki=ki, kd=kd, out_limit=out, i_limit=0.1 * out, d_filter_tau=0.05)
 
 
 @dataclass(frozen=True)

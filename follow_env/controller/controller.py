@@ -205,6 +205,12 @@ class PatentController:
         """One PID per DOF on the set-point error (= ``p12`` in the robot frame) -> twist."""
         cfg = self.config
         ex, e2 = float(p12[0]), float(p12[1])
+        if not following:
+            # No follow target ([0063]: inside Ds, or the person is lost): the translation
+            # loops restart from rest so no integral keeps the base creeping on; only the
+            # avoidance offset (if any) acts, through P and D.
+            self.pid_x.reset()
+            self.pid_y.reset()
         if cfg.robot.base.omnidirectional:
             vx = self.pid_x.step(ex, dt)
             vy = self.pid_y.step(e2, dt)
@@ -222,8 +228,6 @@ class PatentController:
         if cfg.motion.heading_gate and vx > 0.0:
             vx *= max(math.cos(e_rz), 0.0)
         wz = self.pid_rz.step(e_rz, dt)
-        if not following and abs(ex) < 1e-12:
-            self.pid_x.reset()
         return np.array([vx, 0.0, wz])
 
     def _head_targets(self, pose: np.ndarray, yaw: float, pitch: float, dt: float) -> np.ndarray:

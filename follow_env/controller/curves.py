@@ -637,13 +637,17 @@ class GainCurves:
 def default_curves() -> GainCurves:
     """The hand-set curves an engineer would start from (same as ``configs/curves/default.yaml``).
 
-    ``k_x < 0`` so that, in the literal ``patent`` form, the X set-point is pulled back by
-    up to ``|k_x| * d0`` when an obstacle is close in X; ``k_y`` and ``k_rz`` fall with distance.
+    A small negative ``k_x``: in the literal ``patent`` form it pulls the X set-point back by
+    up to ``0.1 * d0`` near an obstacle. ``k_y`` (omni) falls with distance; ``k_rz``
+    (differential) is a steep power law, strong only close in. The bounds are the search
+    space the tuner and the env's action use: ``k_x`` may take either sign (SPEC §1.3),
+    ``k_y`` and ``k_rz`` push away from the obstacle.
     """
     return GainCurves(
-        k_x=Constant(-0.6),
-        k_y=PiecewiseLinear(knots=(0.1, 0.3, 0.6), values=(3.0, 1.5, 0.5)),
-        k_rz=Power(a=0.4, b=1.0),
+        k_x=Constant(-0.1, bounds={"value": (-2.0, 2.0)}),
+        k_y=PiecewiseLinear(knots=(0.1, 0.3, 0.6), values=(4.0, 2.0, 0.5),
+                            bounds={"values": (0.0, 6.0)}),
+        k_rz=Power(a=0.3, b=2.5, bounds={"a": (0.0, 2.0), "b": (0.5, 4.0)}),
         d0=0.8,
         d_min=0.05,
         vanish_at_d0=True,
