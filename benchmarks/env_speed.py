@@ -18,7 +18,6 @@ import os
 import time
 
 import gymnasium as gym
-import numpy as np
 
 import follow_env
 

@@ -3,15 +3,24 @@
 A *policy* is anything with SB3's ``predict(obs, state=None, episode_start=None,
 deterministic=True) -> (action, state)``; a fixed set of curves is :class:`ConstantPolicy`
 (the env's action held for the whole episode), a PPO model is itself such a policy. An
-:class:`EpisodeSpec` names one scenario exactly (family, seed, difficulty), so every
-controller is scored on identical scenarios.
+:class:`EpisodeSpec` names one scenario exactly (family, seed, difficulty, or a scenario
+file), and :func:`env_seed` gives the env seed (sensor noise) of an episode, so every
+controller is scored on identical scenarios and identical noise.
+
+:func:`summarize` gives each metric's mean, its standard error (``<metric>_se``) and a 95 %
+confidence interval (``<metric>_ci_low``, ``<metric>_ci_high``): Student's t interval for the
+means, Wilson's score interval for the rates (success, collision), which stays inside [0, 1]
+and is not empty when every episode succeeds or fails.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
+from pathlib import Path
+from statistics import NormalDist
 from typing import Any, Protocol
 
 import numpy as np
@@ -44,15 +53,39 @@ class ConstantPolicy:
 
 @dataclass(frozen=True)
 class EpisodeSpec:
-    """One exactly reproducible episode: scenario family, scenario seed, difficulty."""
+    """One exactly reproducible episode: scenario family, scenario seed, difficulty.
+
+    Attributes:
+        family: scenario family (for a scenario file: the file's scenario name).
+        seed: scenario seed; for a scenario file, the episode index (it only shifts the env
+            seed, the scenario itself is the file's).
+        difficulty: family difficulty in [0, 1] (NaN for a scenario file).
+        scenario_file: a scenario YAML path, or ``None`` for a generated scenario.
+    """
 
     family: str
     seed: int
     difficulty: float
+    scenario_file: str | None = None
 
     def options(self) -> dict[str, Any]:
         """``reset(options=...)`` that replays this scenario."""
+        if self.scenario_file is not None:
+            return {"scenario": _load_scenario_file(self.scenario_file)}
         return {"family": self.family, "scenario_seed": self.seed, "difficulty": self.difficulty}
+
+
+@functools.lru_cache(maxsize=64)
+def _load_scenario_file(path: str) -> Any:
+    from follow_env.scenarios import load_scenario
+
+    return load_scenario(path)
+
+
+def env_seed(spec: EpisodeSpec, seed: int = 0) -> int:
+    """Env seed (sensor noise) of an episode, ``seed + spec.seed``: the same for every
+    controller scored on ``spec`` (the tuner uses the same rule)."""
+    return int(seed) + int(spec.seed)
 
 
 def episode_specs(split: str, families: Iterable[str], n_per_family: int, start: int = 0,
@@ -71,6 +104,24 @@ def episode_specs(split: str, families: Iterable[str], n_per_family: int, start:
             if level is None:
                 level = float(np.random.default_rng(seed).uniform(0.2, 1.0))
             specs.append(EpisodeSpec(family, int(seed), float(level)))
+    return specs
+
+
+def scenario_file_specs(paths: Iterable[str | Path], n_per_file: int) -> list[EpisodeSpec]:
+    """``n_per_file`` episodes of each scenario file (episode ``i`` has ``seed = i``).
+
+    Raises:
+        ConfigError: a file is missing or not a valid scenario (the message names it).
+    """
+    from follow_env.controller.schema import ConfigError
+
+    specs = []
+    for path in paths:
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"scenarios: file not found: {path}")
+        scenario = _load_scenario_file(str(path))
+        specs += [EpisodeSpec(scenario.name, i, math.nan, str(path)) for i in range(n_per_file)]
     return specs
 
 
@@ -106,24 +157,95 @@ def run_episode(env: Any, policy: Policy, spec: EpisodeSpec, seed: int = 0,
     return metrics
 
 
+RATES = ("success", "success_rate", "collision_rate")
+"""Metrics that are proportions of episodes (Wilson interval)."""
+
+
+@functools.lru_cache(maxsize=256)
+def t_quantile(df: int, level: float = 0.95) -> float:
+    """Two-sided Student-t quantile: ``P(|T| < t) = level`` for ``df`` degrees of freedom.
+
+    Exact: the closed-form CDF for integer ``df`` (Abramowitz & Stegun 26.7.3-4) inverted by
+    bisection. ``t_quantile(1) = 12.706``, ``t_quantile(10) = 2.228``; large ``df`` -> 1.960.
+    """
+    if df < 1:
+        raise ValueError(f"df: must be >= 1, got {df}")
+    lo, hi = 0.0, 1e4
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if _t_central(mid, df) < level:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _t_central(t: float, df: int) -> float:
+    """``A(t | df) = P(|T| < t)`` for integer ``df`` (A&S 26.7.3 odd, 26.7.4 even)."""
+    theta = math.atan(t / math.sqrt(df))
+    c2 = math.cos(theta) ** 2
+    if df % 2 == 1:
+        total, term = 0.0, math.cos(theta)
+        for k in range(1, (df - 1) // 2 + 1):  # cos, (2/3) cos^3, (2*4)/(3*5) cos^5, ...
+            total += term
+            term *= c2 * (2 * k) / (2 * k + 1)
+        return 2.0 / math.pi * (theta + math.sin(theta) * total)
+    total, term = 0.0, 1.0
+    for k in range(1, df // 2 + 1):  # 1, (1/2) cos^2, (1*3)/(2*4) cos^4, ...
+        total += term
+        term *= c2 * (2 * k - 1) / (2 * k)
+    return math.sin(theta) * total
+
+
+def mean_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float, float]:
+    """``(mean, standard error, low, high)``: Student's t interval of the mean.
+
+    One value gives ``se = 0`` and the interval ``[mean, mean]``; no values give NaNs.
+    """
+    n = len(values)
+    if n == 0:
+        return math.nan, math.nan, math.nan, math.nan
+    mean = float(np.mean(values))
+    if n == 1:
+        return mean, 0.0, mean, mean
+    se = float(np.std(values, ddof=1) / math.sqrt(n))
+    half = t_quantile(n - 1, level) * se
+    return mean, se, mean - half, mean + half
+
+
+def wilson_interval(successes: float, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a proportion ``successes / n`` (``(nan, nan)`` for n = 0)."""
+    if n == 0:
+        return math.nan, math.nan
+    z = NormalDist().inv_cdf(0.5 + 0.5 * level)
+    p = successes / n
+    denominator = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denominator
+    half = z / denominator * math.sqrt(max(p * (1.0 - p), 0.0) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
-    """Mean of every metric over episodes, plus ``success_rate``, ``collision_rate`` and
-    the standard error of each mean (``<metric>_se``)."""
+    """Mean of every metric over episodes, plus ``success_rate`` and ``collision_rate``.
+
+    For each metric ``m`` also ``m_se`` (standard error of the mean) and ``m_ci_low``,
+    ``m_ci_high`` (95 % interval: Student's t for means, Wilson for the rates). Non-finite
+    values (e.g. a path efficiency with no person motion) are left out of that metric.
+    """
     out: dict[str, float] = {"episodes": float(len(rows))}
     if not rows:
         return out
     names = [m for m in METRIC_NAMES if m in rows[0]] + ["return"]
-    for name in names:
-        values = np.asarray([r[name] for r in rows], dtype=float)
+    columns = {name: np.asarray([r[name] for r in rows], dtype=float) for name in names}
+    columns["success_rate"] = columns["success"]
+    columns["collision_rate"] = np.asarray([r["collisions"] > 0 for r in rows], dtype=float)
+    for name, values in columns.items():
         values = values[np.isfinite(values)]
-        mean = float(values.mean()) if len(values) else math.nan
-        se = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else 0.0
+        mean, se, low, high = mean_interval(values)
+        if name in RATES and len(values):
+            low, high = wilson_interval(float(values.sum()), len(values))
         out[name] = mean
         out[f"{name}_se"] = se
-    out["success_rate"] = out["success"]
-    out["success_rate_se"] = out["success_se"]
-    collided = np.asarray([r["collisions"] > 0 for r in rows], dtype=float)
-    out["collision_rate"] = float(collided.mean())
-    out["collision_rate_se"] = (float(collided.std(ddof=1) / math.sqrt(len(rows)))
-                                if len(rows) > 1 else 0.0)
+        out[f"{name}_ci_low"] = low
+        out[f"{name}_ci_high"] = high
     return out

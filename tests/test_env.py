@@ -63,8 +63,8 @@ def test_action_changes_the_curves_in_the_controller():
     env.reset(seed=0)
     env.step(np.array([-1.0, 1.0, 1.0], dtype=np.float32))
     curves = env.unwrapped.controller.curves
-    assert curves.k_x.value == pytest.approx(-5.0)
-    assert curves.k_rz.a == pytest.approx(5.0)
+    assert curves.k_x.value == pytest.approx(-2.0)  # bounds of k_x: [-2, 2]
+    assert curves.k_rz.a == pytest.approx(2.0)  # bounds of k_rz.a: [0, 2]
 
 
 def rollout(env, actions, seed):
@@ -218,16 +218,20 @@ def test_rollout_of_each_family_with_default_curves(family):
 
 @pytest.mark.slow
 def test_follow_only_collides_in_pillars_more_than_default():
-    """All k = 0 collides in `pillars`; the default curves pass more often (measured rate)."""
-    seeds = [3 * k for k in range(12)]
+    """All k = 0 collides in `pillars`; the default curves pass more often (measured rate).
+
+    16 validation-free train scenarios at difficulties 0.3-0.9; measured when written:
+    follow-only 75 % of episodes with a collision, default curves 25 %.
+    """
+    specs = [EpisodeSpec("pillars", 3 * k, 0.3 + 0.2 * (k % 4)) for k in range(16)]
     rates = {}
     for name, curves in (("follow_only", GainCurves.zeros()), ("default", None)):
-        env = make(scenario="pillars", curves=None if curves is None else curves).unwrapped
+        env = make(scenario="pillars", curves=curves).unwrapped
         policy = ConstantPolicy(env.template.to_vector(env.active_curves))
-        rows = [run_episode(env, policy, EpisodeSpec("pillars", s, 0.8), seed=s) for s in seeds]
+        rows = [run_episode(env, policy, spec, seed=k) for k, spec in enumerate(specs)]
         rates[name] = float(np.mean([r["collisions"] > 0 for r in rows]))
-    assert rates["follow_only"] >= 0.25, rates
-    assert rates["default"] <= rates["follow_only"] - 0.2, rates
+    assert rates["follow_only"] >= 0.5, rates
+    assert rates["default"] <= rates["follow_only"] - 0.25, rates
 
 
 def test_render_rgb_array():

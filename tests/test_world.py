@@ -110,9 +110,11 @@ def test_substep_count_by_hand():
     assert substep_count(0.005, 3.0, 0.25, 3.0, [0.22], 0.005) == 6
     # a fast agent: (3 + 40) * 5 mm = 215 mm / (0.5 * 0.22 = 110 mm) = 1.95 -> 2 parts
     assert substep_count(0.005, 3.0, 0.25, 40.0, [0.22], math.inf) == 2
-    # a world with a 5 mm pin: same numbers as the 1 cm wall
+    # a world with a 5 mm pin at the defaults (100 Hz, robot clamp 2.5 m/s, agents 3 m/s):
+    # 2.5 m/s * 10 ms = 25 mm / (0.5 * 5 mm) = 10 parts; agents (2.5 + 3) * 10 ms = 55 mm
+    # <= 0.5 * min(0.25, 0.22) = 110 mm
     thin = world([CircleObstacle(center=(2.0, 1.0), radius=0.005)])
-    assert thin.n_substeps == 6
+    assert thin.n_substeps == 10
 
 
 def test_smallest_feature_by_hand():
@@ -135,8 +137,8 @@ def test_robot_driven_into_wall_stops_at_it_and_counts_one_collision():
     x = np.array([p[0] for p in poses])
     # the robot (R = 0.25) touches the wall face x = 1.95 at x = 1.70. A contact is found
     # once the shapes overlap, so the robot sinks in by at most one physics step's travel
-    # (0.06 m * 25 rad/s = 1.5 m/s * 5 ms = 7.5 mm), then rests at the collision slop (2 mm)
-    assert x.max() <= 1.70 + 0.0075
+    # (0.06 m * 25 rad/s = 1.5 m/s * 10 ms = 15 mm), then rests at the collision slop (2 mm)
+    assert x.max() <= 1.70 + 0.015
     assert x[-1] == pytest.approx(1.70 + 0.002, abs=0.001)
     assert w.collisions == 1 and w.person_collisions == 0
     assert w.in_contact
@@ -157,20 +159,21 @@ def test_contact_pushes_back_and_each_new_contact_counts_once():
 
 
 @pytest.mark.parametrize(("obstacle", "face", "parts"), [
-    # a wall 0.1 m thick, face at x = 1.95; 3 m/s * 5 ms = 15 mm <= 0.5 * 0.05 -> 1 part
+    # a wall 0.1 m thick, face at x = 1.95; 2.5 m/s * 10 ms = 25 mm <= 0.5 * 0.05 -> 1 part
     (WALL, 1.95, 1),
-    # a pin of radius 1 cm at x = 2: 15 mm / (0.5 * 10 mm) = 3 parts of 5 mm
-    (CircleObstacle(center=(2.0, 0.0), radius=0.01), 1.99, 3),
+    # a pin of radius 1 cm at x = 2: 25 mm / (0.5 * 10 mm) = 5 parts of 5 mm
+    (CircleObstacle(center=(2.0, 0.0), radius=0.01), 1.99, 5),
 ])
 def test_fastest_robot_never_passes_through_an_obstacle(obstacle, face, parts):
-    # max_wheel_speed 50 rad/s * 0.06 m = 3 m/s = the default speed clamp; sample every
-    # physics step (5 ms). Sink-in bound: one part's travel, 15 mm / parts.
+    # max_wheel_speed 50 rad/s * 0.06 m = 3 m/s, above the default speed clamp of 2.5 m/s;
+    # sample every physics step (10 ms). Sink-in bound: one part's travel, 25 mm / parts.
     robot = RobotConfig(base=BaseConfig(max_wheel_speed=50.0))
     w = world([obstacle], robot=robot)
     assert w.n_substeps == parts
-    poses = run(w, [50.0, 50.0], 3.0, duration=0.005)
-    assert max(p[0] for p in poses) <= face - 0.25 + 0.015 / parts
-    assert poses[-1][0] == pytest.approx(face - 0.25, abs=0.002)  # rests within the slop
+    poses = run(w, [50.0, 50.0], 3.0, duration=0.01)
+    assert max(p[0] for p in poses) <= face - 0.25 + 0.025 / parts
+    # rests sunk in by the collision slop (2 mm), as in the wall test above
+    assert poses[-1][0] == pytest.approx(face - 0.25 + 0.002, abs=0.001)
     assert abs(poses[-1][1]) < 1e-6  # pushed straight, no sideways escape round the pin
     assert w.collisions == 1
 
@@ -222,8 +225,8 @@ def test_differential_arc_has_no_sideways_slip():
         x, y, yaw = w.pose
         lateral = -math.sin(yaw) * vx + math.cos(yaw) * vy
         # the velocity follows the mid-step heading, half a step's turn behind the end heading:
-        # |lateral| = v sin(wz h / 2) = 0.75 * sin(0.75 * 0.005 / 2) = 1.406e-3 m/s, no more
-        assert abs(lateral) <= 1.4063e-3
+        # |lateral| = v sin(wz h / 2) = 0.75 * sin(0.75 * 0.01 / 2) = 2.8125e-3 m/s, no more
+        assert abs(lateral) <= 2.8125e-3
         if k >= 20:
             positions.append((x, y))
     # v = r (w_L + w_R) / 2 = 0.06 * 12.5 = 0.75 m/s, wz = 0.06 * 5 / 0.4 = 0.75 rad/s

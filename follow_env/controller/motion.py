@@ -183,11 +183,15 @@ def limit_twist(v_cmd: np.ndarray, v_prev: np.ndarray, v_max: np.ndarray,
         (3,) twist with ``|v - v_prev| <= a_max * dt`` and then ``|v| <= v_max``.
     """
     _check_dt(dt)
-    v_prev = np.asarray(v_prev, dtype=float)
-    step = np.asarray(a_max, dtype=float) * dt
-    v = v_prev + np.clip(np.asarray(v_cmd, dtype=float) - v_prev, -step, step)
-    v_max = np.asarray(v_max, dtype=float)
-    return np.clip(v, -v_max, v_max)
+    out = []
+    for cmd, prev, top, acc in zip(np.asarray(v_cmd, dtype=float).tolist(),
+                                   np.asarray(v_prev, dtype=float).tolist(),
+                                   np.asarray(v_max, dtype=float).tolist(),
+                                   np.asarray(a_max, dtype=float).tolist()):
+        step = acc * dt
+        v = prev + min(max(cmd - prev, -step), step)
+        out.append(min(max(v, -top), top))
+    return np.array(out)
 
 
 # --------------------------------------------------------------------------------------------
@@ -475,6 +479,8 @@ class WheelDrive:
         self._ki_dt = 0.0
         self.wheel_speeds = np.zeros(n_wheels)
         self.integral = np.zeros(n_wheels)
+        self._plans: dict[tuple[float, int], np.ndarray] = {}
+        self._state = np.empty((3, n_wheels))  # (omega_0, I_0, s) rows for step_many
 
     def reset(self) -> None:
         """Stop all wheels and clear the integrals."""
@@ -513,6 +519,73 @@ class WheelDrive:
         self.integral = integral
         self.wheel_speeds = self._a * self.wheel_speeds + self._b * u
         return self.wheel_speeds
+
+    def step_many(self, setpoints: np.ndarray, dt: float, n: int) -> np.ndarray:
+        """Run the wheel loops and motors for ``n`` steps of ``dt`` [s], set-points held.
+
+        Between saturations the PI loop and the motor are linear: with ``g`` the motor gain,
+        ``e = (s - omega) / g``, ``c = (kp + ki dt) / g`` and ``q = ki dt / g``, one step of
+        :meth:`step` is ``x <- A x + B s`` on the state ``x = (omega, I)`` with
+        ``A = [[a - b c, b], [-q, 1]]``, ``B = (b c, q)``, ``a = exp(-dt / tau)``,
+        ``b = (1 - a) g``, and the command is ``u = c (s - omega) + I``. So all ``n`` steps are
+        one product of a precomputed ``(2n + 1, 3)`` matrix (rows ``A^k``, ``sum A^j B`` per
+        step, cached per ``(dt, n)``) with ``(omega_0, I_0, s)`` per wheel. When no command
+        reaches ``|u| = u_limit`` neither the anti-windup clamp nor the output limit acts and
+        this is exactly :meth:`step` repeated (up to rounding); otherwise the steps are run one
+        by one with :meth:`step`.
+
+        Args:
+            setpoints: (n_wheels,) wheel speed set-points [rad/s].
+            dt: step [s], > 0.
+            n: number of steps, >= 1.
+
+        Returns:
+            (n, n_wheels) actual wheel speeds after each step [rad/s]; ``wheel_speeds`` and
+            ``integral`` end at the last step.
+        """
+        setpoints = np.asarray(setpoints, dtype=float)
+        plan = self._plan(dt, n)
+        state = self._state
+        state[0] = self.wheel_speeds
+        state[1] = self.integral
+        state[2] = setpoints
+        rows = plan @ state
+        commands = rows[n + 1:]
+        if commands.max() <= self._u_limit and commands.min() >= -self._u_limit:
+            self.integral = rows[n].copy()
+            self.wheel_speeds = rows[n - 1].copy()
+            return rows[:n]
+        speeds = np.empty((n, self.n_wheels))
+        for k in range(n):
+            speeds[k] = self.step(setpoints, dt)
+        return speeds
+
+    def _plan(self, dt: float, n: int) -> np.ndarray:
+        """The cached ``(2n + 1, 3)`` matrix of :meth:`step_many` for ``(dt, n)``.
+
+        Rows ``0..n-1``: ``omega_k`` (k = 1..n); row ``n``: ``I_n``; rows ``n+1..2n``: the
+        command ``u_k`` (k = 0..n-1); columns: coefficients of ``omega_0``, ``I_0``, ``s``.
+        """
+        key = (dt, n)
+        plan = self._plans.get(key)
+        if plan is not None:
+            return plan
+        _check_dt(dt)
+        require(n >= 1, "n", f"must be >= 1, got {n}")
+        a = math.exp(-dt / self.tau)
+        b = (1.0 - a) * self._gain
+        c = (self._kp + self._ki * dt) * self._inv_gain
+        q = self._ki * dt * self._inv_gain
+        step = np.array([[a - b * c, b, b * c], [-q, 1.0, q], [0.0, 0.0, 1.0]])
+        plan = np.empty((2 * n + 1, 3))
+        power = np.eye(3)  # maps (omega_0, I_0, s) to (omega_k, I_k, s)
+        for k in range(n):
+            plan[n + 1 + k] = (-c * power[0] + power[1]) + np.array([0.0, 0.0, c])
+            power = step @ power
+            plan[k] = power[0]
+        plan[n] = power[1]
+        self._plans[key] = plan
+        return plan
 
 
 # --------------------------------------------------------------------------------------------

@@ -189,14 +189,26 @@ def lidar_points(scan: LidarScan) -> np.ndarray:
         scan: the scan; ``nan``/``inf``/non-positive ranges are no return.
 
     Returns:
-        (m, 2) points ``origin + range * (cos angle, sin angle)`` [m], robot frame.
+        (m, 2) points ``origin + range * (cos angle, sin angle)`` [m], robot frame, read-only
+        (the last scan's points are memoised).
     """
+    if _LAST_SCAN[0] is scan:
+        return _LAST_SCAN[1]
     rho = np.asarray(scan.ranges, dtype=float)
     angles = np.asarray(scan.angles, dtype=float)
     valid = np.isfinite(rho) & (rho > 0.0)
     if not valid.all():
         rho, angles = rho[valid], angles[valid]
-    return _polar(np.asarray(scan.origin, dtype=float), rho, angles)
+    points = _polar(np.asarray(scan.origin, dtype=float), rho, angles)
+    points.setflags(write=False)
+    _LAST_SCAN[:] = [scan, points]
+    return points
+
+
+_LAST_SCAN: list = [None, None]
+"""One-entry memo of :func:`lidar_points`: ``[scan, points]``. A control tick asks for the
+points of the same (frozen) scan several times (the controller's detection, the env's
+observation and sector minima); the read-only result is shared."""
 
 
 def _clip_to_cone(direction: np.ndarray, axis: np.ndarray, half_angle: float) -> np.ndarray:

@@ -69,25 +69,23 @@ def build_observation(
         sectors: (n_sectors,) minimum range per sector [m].
         previous_action: (n_action,) the last action.
     """
-    n_sectors = len(sectors)
-    out = np.zeros(N_FIXED + n_sectors + len(previous_action), dtype=np.float64)
+    px = py = known = 0.0
     if person is not None:
-        out[0] = person[0] / PERSON_RANGE
-        out[1] = person[1] / PERSON_RANGE
-        out[2] = 1.0 if fresh else 0.5
+        px = float(person[0]) / PERSON_RANGE
+        py = float(person[1]) / PERSON_RANGE
+        known = 1.0 if fresh else 0.5
     if math.isfinite(d) and math.isfinite(theta):
-        out[3] = min(d, OBSTACLE_RANGE) / OBSTACLE_RANGE
-        out[4] = math.cos(theta)
-        out[5] = math.sin(theta)
+        obstacle = (min(d, OBSTACLE_RANGE) / OBSTACLE_RANGE, math.cos(theta), math.sin(theta))
     else:
-        out[3] = 1.0
-    out[6:9] = np.asarray(twist) / v_max
-    out[9] = head_angles[0] / math.pi
-    out[10] = head_angles[1] / (0.5 * math.pi)
-    out[N_FIXED:N_FIXED + n_sectors] = np.minimum(sectors, OBSTACLE_RANGE) / OBSTACLE_RANGE
-    out[N_FIXED + n_sectors:] = previous_action
-    out = np.nan_to_num(out, nan=0.0, posinf=1.0, neginf=-1.0)
+        obstacle = (1.0, 0.0, 0.0)
+    vx, vy, wz = (np.asarray(twist, dtype=float) / v_max).tolist()
+    fixed = [px, py, known, *obstacle, vx, vy, wz, float(head_angles[0]) / math.pi,
+             float(head_angles[1]) / (0.5 * math.pi)]
+    out = np.concatenate((fixed, np.minimum(sectors, OBSTACLE_RANGE) / OBSTACLE_RANGE,
+                          np.asarray(previous_action, dtype=np.float64)))
+    # clip maps +-inf to +-1; nan -> 0 (same result as nan_to_num then clip)
     np.clip(out, -1.0, 1.0, out=out)
+    np.copyto(out, 0.0, where=np.isnan(out))
     out[2] = max(out[2], 0.0)
     out[3] = max(out[3], 0.0)
     return out.astype(np.float32)

@@ -86,6 +86,10 @@ class PersonFollowEnv(gym.Env):
     * Truncation: the scenario's duration is reached, or a physics fault (non-finite state;
       ``info["sim_fault"]`` says what).
 
+    Every step ``info`` holds ``d`` [m] (``inf`` when no obstacle is seen; ``theta`` is then 0),
+    ``theta`` [rad], ``p1``, ``p2``, ``p12``, ``avoiding``, ``person_seen``, ``clearance`` (exact
+    oracle distance [m]), ``distance_to_person``, ``cost`` (1 on a collision step, as in
+    safety-gymnasium), ``reward_terms`` and ``collisions``.
     At the end ``info["episode_metrics"]`` holds every SPEC §2.2 metric and
     ``info["is_success"]`` the success flag.
 
@@ -265,7 +269,7 @@ class PersonFollowEnv(gym.Env):
 
         info: dict[str, Any] = {
             "d": command.d,
-            "theta": command.theta,
+            "theta": command.theta if math.isfinite(command.theta) else 0.0,
             "p1": command.p1.copy(),
             "p2": command.p2.copy(),
             "p12": command.p12.copy(),

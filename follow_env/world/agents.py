@@ -12,6 +12,7 @@ the next step rather than as contact speed.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
@@ -23,7 +24,11 @@ __all__ = ["KinematicAgent", "Trajectory"]
 
 
 class Trajectory(Protocol):
-    """Anything with ``state(t) -> (position (2,) [m], velocity (2,) [m/s])``, world frame."""
+    """Anything with ``state(t) -> (position (2,) [m], velocity (2,) [m/s])``, world frame.
+
+    An optional ``positions(times) -> (n, 2)`` (as ``PersonTrajectory`` has) is used to get
+    all the points of a control period in one call.
+    """
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]: ...
 
@@ -86,6 +91,27 @@ class KinematicAgent:
         x1, y1 = self.position_at(t_end)
         if not (math.isfinite(x1) and math.isfinite(y1)):
             return False
+        self.move_to(x1, y1, dt)
+        return True
+
+    def positions_at(self, times: Sequence[float]) -> list[list[float]]:
+        """Trajectory points at the world times ``times`` (n floats) [s] -> n ``[x, y]`` [m].
+
+        One call for all the physics steps of a control period (the same points as
+        :meth:`position_at`, which may be non-finite: the caller checks).
+        """
+        shifted = [t + self.time_offset for t in times]
+        positions = getattr(self.trajectory, "positions", None)
+        if positions is None:  # a bare ``Trajectory``: one ``state`` call per time
+            return [[float(v) for v in self.trajectory.state(t)[0]] for t in shifted]
+        return positions(shifted).tolist()
+
+    def move_to(self, x1: float, y1: float, dt: float) -> None:
+        """Set up a physics step of ``dt`` [s] that carries the body to ``(x1, y1)`` [m].
+
+        The body is put on the current point and given the (clamped) velocity to the new
+        point, which becomes the current point. ``(x1, y1)`` must be finite.
+        """
         dx, dy = x1 - self.x, y1 - self.y
         step = math.hypot(dx, dy)
         scale = 1.0 / dt
@@ -95,7 +121,6 @@ class KinematicAgent:
         self.body.velocity = (dx * scale, dy * scale)
         self.path_length += step
         self.x, self.y = x1, y1
-        return True
 
     def circle(self) -> tuple[float, float, float]:
         """``(x, y, radius)`` [m] of the current trajectory point."""

@@ -54,8 +54,8 @@ class WorldConfig:
         wheel_loop: the wheel velocity loops (helper A's PI loop + first-order motor).
     """
 
-    physics_rate: float = 200.0
-    max_robot_speed: float = 3.0
+    physics_rate: float = 100.0
+    max_robot_speed: float = 2.5
     max_robot_spin: float = 10.0
     max_agent_speed: float = 3.0
     contact_friction: float = 0.3

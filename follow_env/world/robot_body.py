@@ -159,11 +159,40 @@ class RobotBody:
         """
         twist = self.kinematics.forward(self.drive.step(setpoints, dt))
         vx, vy, wz = float(twist[0]), float(twist[1]), float(twist[2])
+        self.steer(vx, vy, wz, dt)
+        return vx, vy, wz
+
+    def drive_period(self, setpoints: np.ndarray, dt: float,
+                     n: int) -> list[tuple[float, float, float]]:
+        """Run the wheel loops for ``n`` physics steps of ``dt`` at once (set-points held).
+
+        The wheel speeds of every step come from one call of ``WheelDrive.step_many`` (exact
+        linear propagation between saturations) and their body twists from one forward
+        kinematics product; :meth:`steer` then applies them step by step.
+
+        Args:
+            setpoints: (n_wheels,) wheel speed set-points [rad/s].
+            dt: one physics step [s], > 0.
+            n: number of physics steps, >= 1.
+
+        Returns:
+            ``n`` body twists ``(vx [m/s], vy [m/s], wz [rad/s])``, robot frame, one per step
+            (forward kinematics of the wheel speeds at the end of that step).
+        """
+        speeds = self.drive.step_many(setpoints, dt, n)
+        return self.kinematics.forward(speeds.T).T.tolist()
+
+    def steer(self, vx: float, vy: float, wz: float, dt: float) -> None:
+        """Give the control body the robot-frame twist ``(vx, vy, wz)`` for the coming step.
+
+        The linear part is rotated by the heading at mid-step (``angle + wz dt / 2``), so a
+        turning base moves along the chord of its arc (midpoint rule).
+        """
         heading = self.body.angle + 0.5 * wz * dt
         c, s = math.cos(heading), math.sin(heading)
-        self.control.velocity = (c * vx - s * vy, s * vx + c * vy)
-        self.control.angular_velocity = wz
-        return vx, vy, wz
+        control = self.control
+        control.velocity = (c * vx - s * vy, s * vx + c * vy)
+        control.angular_velocity = wz
 
     def sync_control(self) -> None:
         """Move the control body onto the base, so the two never drift apart.
@@ -174,14 +203,22 @@ class RobotBody:
         self.control.position = self.body.position
         self.control.angle = self.body.angle
 
-    def clamp_speed(self, max_speed: float, max_spin: float) -> None:
-        """Scale the base velocity down to ``max_speed`` [m/s] and its spin to ``max_spin``."""
+    def clamp_speed(self, max_speed: float, max_spin: float) -> tuple[float, float, float]:
+        """Scale the base velocity down to ``max_speed`` [m/s] and its spin to ``max_spin``.
+
+        Returns:
+            The base's world-frame velocity after the clamp, ``(vx [m/s], vy [m/s],
+            wz [rad/s])``.
+        """
         body = self.body
         vx, vy = body.velocity
         speed = math.hypot(vx, vy)
         if speed > max_speed:
             scale = max_speed / speed
-            body.velocity = (vx * scale, vy * scale)
+            vx, vy = vx * scale, vy * scale
+            body.velocity = (vx, vy)
         w = body.angular_velocity
         if abs(w) > max_spin:
-            body.angular_velocity = math.copysign(max_spin, w)
+            w = math.copysign(max_spin, w)
+            body.angular_velocity = w
+        return vx, vy, w

@@ -329,8 +329,13 @@ class World:
         n_steps, h = self._schedule(float(duration))
         saved = self._save()
         t0 = self.t
-        for k in range(1, n_steps + 1):
-            message = self._physics_step(setpoints, t0 + k * h, h)
+        # The wheel loops of the whole period in one vectorised call and the walkers' points
+        # of every step in one trajectory call each; the steps then only apply them.
+        twists = self.robot_body.drive_period(setpoints, h, n_steps)
+        times = [t0 + k * h for k in range(1, n_steps + 1)]
+        paths = zip(*(agent.positions_at(times) for agent in self._agents))
+        for k, (twist, points) in enumerate(zip(twists, paths), start=1):
+            message = self._physics_step(twist, points, t0 + k * h, h)
             if message is not None:
                 self._restore(saved)
                 self.fault = f"t={t0 + k * h:.4f} s: {message}"
@@ -360,24 +365,34 @@ class World:
             self._schedule_cache[duration] = cached
         return cached
 
-    def _physics_step(self, setpoints: np.ndarray, t_end: float, h: float) -> str | None:
-        """One physics step ending at ``t_end`` [s]; returns a fault message or None."""
+    def _physics_step(self, twist: Sequence[float], points: Sequence[Sequence[float]],
+                      t_end: float, h: float) -> str | None:
+        """One physics step ending at ``t_end`` [s]; returns a fault message or None.
+
+        Args:
+            twist: the robot-frame body twist ``(vx, vy, wz)`` of the wheels for this step.
+            points: the trajectory point ``(x, y)`` [m] at ``t_end`` of each walker (the
+                person, then the pedestrians).
+            t_end: end time of the step [s].
+            h: step length [s].
+        """
         self._t_physics = t_end
         robot = self.robot_body
-        vx, vy, wz = robot.drive_wheels(setpoints, h)
+        vx, vy, wz = twist
         if not math.isfinite(vx + vy + wz):
             return f"wheel speeds not finite {robot.drive.wheel_speeds.tolist()}"
-        for agent in self._agents:
-            if not agent.begin_step(t_end, h):
+        robot.steer(vx, vy, wz, h)
+        for agent, (x1, y1) in zip(self._agents, points):
+            if not (math.isfinite(x1) and math.isfinite(y1)):
                 kind = CollisionType(agent.shape.collision_type).name.lower()
                 return f"trajectory of the {kind} not finite"
+            agent.move_to(x1, y1, h)
         self.space.step(h)
         config = self.config
-        robot.clamp_speed(config.max_robot_speed, config.max_robot_spin)
+        bvx, bvy, bw = robot.clamp_speed(config.max_robot_speed, config.max_robot_spin)
         body = robot.body
         x, y = body.position
-        bvx, bvy = body.velocity
-        if not math.isfinite(x + y + body.angle + bvx + bvy + body.angular_velocity):
+        if not math.isfinite(x + y + body.angle + bvx + bvy + bw):
             return "robot body state not finite"
         self.robot_path_length += math.hypot(x - self._x, y - self._y)
         self._x, self._y = x, y

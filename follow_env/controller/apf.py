@@ -1,0 +1,139 @@
+"""Khatib's classic artificial potential field: the baseline the patent's field is measured against.
+
+O. Khatib, "Real-time obstacle avoidance for manipulators and mobile robots", IJRR 5(1), 1986.
+The goal attracts, every obstacle closer than the influence distance ``rho0`` repels::
+
+    U_att(x) = 1/2 k_att |x - x_goal|^2                      F_att = k_att (x_goal - x)
+    U_rep(x) = 1/2 eta (1/rho - 1/rho0)^2   (rho <= rho0)    F_rep = eta (1/rho - 1/rho0) / rho^2 * grad(rho)
+
+Here the inputs are those of the patent controller (SPEC §1.1): ``rho = d`` is the shortest
+outline-to-outline distance [m] from module 1002 and ``grad(rho)`` is the unit vector of ``r``
+(pointing **from the obstacle to the robot**), ``(cos theta, sin theta)`` in the robot frame.
+The attractive term is the follow set-point ``p1`` of module 1001 driven by the position loops
+(their proportional gain plays ``k_att``), so the repulsive force enters as the set-point offset
+``p2`` [m] and ``p12 = p1 + p2`` is the total field's set-point. Mapping into the base DOFs:
+
+========  =============================================================================
+dofs      ``p2`` (2,) in the controller's layout
+========  =============================================================================
+``xy``    ``(F_x, F_y)``: an omnidirectional base moves along the total force
+``xrz``   ``(F_x, dRz)``: a differential base cannot move sideways; it turns toward the
+          total force acting on the goal, ``dRz = atan2(g + F) - atan2(g)``, and ``F_x`` slows
+          (or backs) it
+``y``     ``(0, F_y)``: 1-D, X untouched
+``rz``    ``(0, dRz)``: 1-D, X untouched
+========  =============================================================================
+
+``g`` is the goal point in the robot frame: the person estimate when there is one (the follow
+set-point lies on the line of sight, so it has the same bearing), else the point ``Ds`` straight
+ahead. An obstacle dead ahead of the goal gives ``dRz = 0``: the classic local minimum of the
+potential field, kept on purpose (the ``u_trap`` scenario family measures it).
+
+Not the patent's field: no ``k(d)`` curves; the strength is ``eta``, the reach ``rho0``.
+Pure numpy and the standard library (it runs on the robot like the rest of the controller).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from follow_env.controller.schema import require
+
+APF_DOFS = ("xy", "xrz", "y", "rz")
+
+
+@dataclass(frozen=True)
+class KhatibConfig:
+    """Gains of the Khatib repulsive field.
+
+    Attributes:
+        eta: repulsive gain ``eta`` [m^4] (``F`` [m] = ``eta (1/d - 1/rho0) / d^2``).
+        rho0: influence distance ``rho0`` [m]; no repulsion for ``d >= rho0``.
+        d_min: distances below this are clamped to it [m] (``F`` grows like ``1/d^3``).
+        max_offset: the force vector is scaled down to at most this length [m].
+    """
+
+    eta: float = 0.02
+    rho0: float = 0.8
+    d_min: float = 0.05
+    max_offset: float = 1.5
+
+    def __post_init__(self) -> None:
+        require(math.isfinite(self.eta) and self.eta >= 0.0, "eta",
+                f"must be >= 0 [m^4], got {self.eta}")
+        require(math.isfinite(self.rho0) and self.rho0 > 0.0, "rho0",
+                f"must be > 0 [m], got {self.rho0}")
+        require(0.0 < self.d_min < self.rho0, "d_min",
+                f"must be in (0, rho0 = {self.rho0}) [m], got {self.d_min}")
+        require(math.isfinite(self.max_offset) and self.max_offset > 0.0, "max_offset",
+                f"must be > 0 [m], got {self.max_offset}")
+
+
+def repulsive_potential(d: float, eta: float, rho0: float) -> float:
+    """``U_rep = 1/2 eta (1/d - 1/rho0)^2`` for ``0 < d < rho0``, else 0 [m^2]."""
+    if not (0.0 < d < rho0):
+        return 0.0
+    return 0.5 * eta * (1.0 / d - 1.0 / rho0) ** 2
+
+
+def repulsive_magnitude(d: float, eta: float, rho0: float) -> float:
+    """``|F_rep| = eta (1/d - 1/rho0) / d^2`` for ``0 < d < rho0``, else 0 [m]."""
+    if not (0.0 < d < rho0):
+        return 0.0
+    return eta * (1.0 / d - 1.0 / rho0) / (d * d)
+
+
+def repulsive_force(d: float, theta: float, config: KhatibConfig) -> np.ndarray:
+    """``F_rep`` (2,) in the robot frame [m]: along ``r`` (away from the obstacle), clamped.
+
+    Args:
+        d: shortest outline distance to the obstacle [m]; ``inf``/``nan`` = none.
+        theta: angle of ``r`` (obstacle -> robot) to the robot X axis [rad].
+        config: the gains.
+    """
+    if not (d < config.rho0) or not math.isfinite(theta):  # also catches nan / inf d
+        return np.zeros(2)
+    magnitude = repulsive_magnitude(max(float(d), config.d_min), config.eta, config.rho0)
+    magnitude = min(magnitude, config.max_offset)
+    return np.array([magnitude * math.cos(theta), magnitude * math.sin(theta)])
+
+
+def heading_offset(goal: np.ndarray, force: np.ndarray) -> float:
+    """``atan2(g + F) - atan2(g)`` wrapped to ``(-pi, pi]`` [rad]: the turn toward the total field."""
+    total = math.atan2(goal[1] + force[1], goal[0] + force[0])
+    delta = total - math.atan2(goal[1], goal[0])
+    return math.atan2(math.sin(delta), math.cos(delta))
+
+
+def khatib_offset(d: float, theta: float, person: np.ndarray | None, config: KhatibConfig,
+                  dofs: str, Ds: float) -> np.ndarray:
+    """The set-point offset ``p2`` of the Khatib field in the base DOFs (see the module table).
+
+    Args:
+        d: shortest outline distance to the nearest obstacle [m] (module 1002).
+        theta: angle of ``r`` to the robot X axis [rad].
+        person: (2,) person estimate (X, Y) in the robot frame [m], or ``None``.
+        config: the gains.
+        dofs: ``"xy"``, ``"xrz"``, ``"y"`` or ``"rz"`` (``ControllerConfig.dofs``).
+        Ds: the follow safety distance [m]; without a person the goal is ``(Ds, 0)``.
+
+    Returns:
+        (2,) ``p2``: m for X/Y, rad for Rz; zeros when no obstacle is inside ``rho0``.
+    """
+    if dofs not in APF_DOFS:
+        raise ValueError(f"dofs: unknown value {dofs!r}; choose from {list(APF_DOFS)}")
+    force = repulsive_force(d, theta, config)
+    if not force.any():
+        return np.zeros(2)
+    if dofs == "xy":
+        return force
+    if dofs == "y":
+        return np.array([0.0, force[1]])
+    goal = np.array([Ds, 0.0]) if person is None else np.asarray(person, dtype=float)
+    d_rz = heading_offset(goal, force)
+    if dofs == "xrz":
+        return np.array([force[0], d_rz])
+    return np.array([0.0, d_rz])
