@@ -86,7 +86,16 @@ def _to_unit(value: float, bounds: Bounds) -> float:
 
 def _from_unit(x: float, bounds: Bounds) -> float:
     lo, hi = bounds
-    return lo + (float(np.clip(x, -1.0, 1.0)) + 1.0) * 0.5 * (hi - lo)
+    return lo + (min(max(float(x), -1.0), 1.0) + 1.0) * 0.5 * (hi - lo)
+
+
+def _with(obj: Any, **changes: Any) -> Any:
+    """A shallow copy of frozen dataclass ``obj`` with ``changes`` (no re-validation: only for
+    changes that keep the validated structure, such as new parameter values)."""
+    new = object.__new__(type(obj))
+    new.__dict__.update(obj.__dict__)
+    new.__dict__.update(changes)
+    return new
 
 
 class Curve(ABC):
@@ -204,7 +213,7 @@ class Constant(Curve):
 
     def with_params(self, values):
         (value,) = values
-        return replace(self, value=float(value))
+        return _with(self, value=float(value))
 
     def to_dict(self) -> dict[str, Any]:
         return {"family": self.family, "value": self.value,
@@ -257,7 +266,7 @@ class PiecewiseLinear(Curve):
         values = tuple(float(v) for v in values)
         if len(values) != len(self.knots):
             raise ValueError(f"expected {len(self.knots)} values, got {len(values)}")
-        return replace(self, values=values)
+        return _with(self, values=values)
 
     def to_dict(self) -> dict[str, Any]:
         return {"family": self.family, "knots": list(self.knots), "values": list(self.values),
@@ -310,7 +319,7 @@ class Monotone(PiecewiseLinear):
         out = [values[0]]
         for ratio in values[1:]:
             out.append(out[-1] * min(max(ratio, 0.0), 1.0))
-        return replace(self, values=tuple(out))
+        return _with(self, values=tuple(out))
 
     @classmethod
     def from_dict(cls, data, path):
@@ -347,7 +356,7 @@ class Power(Curve):
 
     def with_params(self, values):
         a, b = values
-        return replace(self, a=float(a), b=float(b))
+        return _with(self, a=float(a), b=float(b))
 
     def to_dict(self) -> dict[str, Any]:
         return {"family": self.family, "a": self.a, "b": self.b,
@@ -531,11 +540,11 @@ class GainCurves:
             raise ValueError(f"curve vector must be finite, got {x.tolist()}")
         changes, i = {}, 0
         for name in names:
-            curve = self.curve(name)
+            curve = getattr(self, name)
             m = curve.n_params()
             changes[name] = curve.from_unit(x[i:i + m].tolist())
             i += m
-        return replace(self, **changes)
+        return _with(self, **changes)
 
     # ---------------------------------------------------------------- equality
     def isclose(self, other: GainCurves) -> bool:
