@@ -103,6 +103,8 @@ def test_redact_hides_only_the_password() -> None:
 def test_default_storage_is_sqlite_for_one_worker_journal_for_several(tmp_path: Path) -> None:
     assert default_storage_url(tmp_path, 1) == f"sqlite:///{tmp_path}/study.db"
     assert default_storage_url(tmp_path, 2) == f"journal:{tmp_path}/study.journal"
+    (tmp_path / "study.db").touch()  # an existing study is resumed with any worker count
+    assert default_storage_url(tmp_path, 2) == f"sqlite:///{tmp_path}/study.db"
 
 
 # -------------------------------------------------------------- factories

@@ -124,6 +124,17 @@ def test_batches_are_reproducible_disjoint_and_interleaved() -> None:
     assert not {s.seed for s in a} & {s.seed for s in b}
 
 
+@pytest.mark.parametrize("batches, expected", [(None, 7), (1, 0), (3, 1)])
+def test_batch_of_a_trial(batches, expected) -> None:
+    from tuning.objective import CurveObjective
+
+    objective = CurveObjective(None, None, "train", ["open"], 1, 1, None, 0, ScoreConfig(),
+                               False, batches)
+    trial = optuna.trial.FixedTrial({})
+    trial.set_user_attr("slot", 7)  # slot 7: 7 % 1 = 0, 7 % 3 = 1
+    assert objective.batch_of(trial) == expected
+
+
 def test_interleave_round_robin() -> None:
     specs = [EpisodeSpec(f, i, 0.5) for f in ("a", "b") for i in range(3)]
     specs.append(EpisodeSpec("c", 0, 0.5))
@@ -393,6 +404,19 @@ def test_single_process_sqlite_end_to_end(tmp_path: Path, capsys) -> None:
     assert len(finished(load(f"sqlite:///{out}/study.db"))) == 3
     assert main(tune(tmp_path, "--trials", "4")) == 0
     assert_exact_budget(load(f"sqlite:///{out}/study.db"), 4)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sampler, pruner", [("random", "halving"), ("cmaes", "median"),
+                                             ("nsga2", "none")])
+def test_every_sampler_and_pruner_runs(tmp_path: Path, sampler: str, pruner: str) -> None:
+    if sampler == "cmaes":
+        pytest.importorskip("cmaes")
+    argv = tune(tmp_path, "--trials", "3", "--sampler", sampler, "--pruner", pruner,
+                "--families", "pillars", "open", "--validation-episodes", "0",
+                "--set", "selection.candidates=1")
+    assert main(argv) == 0
+    assert_exact_budget(load(f"sqlite:///{tmp_path}/out/study.db"), 3)
 
 
 @pytest.mark.slow

@@ -28,7 +28,10 @@ class RewardConfig:
         clearance  = -clearance  * max(0, 1 - d_oracle / clearance_margin)
         smoothness = -smoothness * |a_body| / a_max               (body acceleration, normalised)
         collision  = -collision  * (new contact events this step)
-        alive      = +alive
+        alive      = +alive                                   (per step while the episode runs)
+
+    ``alive`` is positive by default: every other term is a penalty, and without a reward for
+    staying in the episode a learner is paid to end it early by crashing (measured with PPO).
     """
 
     tracking: float = 1.0
@@ -37,7 +40,7 @@ class RewardConfig:
     clearance_margin: float = 0.25
     smoothness: float = 0.05
     collision: float = 20.0
-    alive: float = 0.0
+    alive: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("tracking", "lost", "clearance", "smoothness", "collision", "alive"):

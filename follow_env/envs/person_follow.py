@@ -194,6 +194,7 @@ class PersonFollowEnv(gym.Env):
         self.controller.reset()
         self._previous_action = self.template.to_vector(self.active_curves).astype(np.float32)
         self._curves = self.template
+        self.sensors.reset()  # IMU reference and bias belong to one episode
         self._reading = self.sensors.read(self.world.snapshot(), self.np_random)
         self._steps = 0
         self._collisions_seen = 0

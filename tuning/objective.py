@@ -1,0 +1,247 @@
+"""What a trial measures: fixed curves run on a reproducible batch of training scenarios.
+
+A trial's curves (from :func:`tuning.search_space.sample_curve_params`) are held constant for
+whole episodes (:class:`~follow_env.evaluation.ConstantPolicy`: the fixed-curve controller) on
+``episodes`` scenarios of every family of the batch. The batch is a pure function of the trial's
+*batch index*: its slot (equal to its trial number in a fresh study; a re-queued trial keeps
+the slot of the trial it replaces) modulo ``batches``. The tuner's default ``batches = 1`` plays
+every trial on the same scenarios (common random numbers, so trial values compare fairly);
+``batches = None`` gives every trial a new batch. Either way a trial can be replayed exactly::
+
+    specs = episode_specs(split, families, episodes, start=batch * episodes)
+
+and the env seed (sensor noise) of each episode is ``seed + spec.seed``. The episodes are
+interleaved by family and played in chunks; after every chunk the running score is reported to
+Optuna (step = episodes played) so a pruner can stop a hopeless trial.
+
+Single-objective score (maximised), from the SPEC §2.2 means over the trial's episodes::
+
+    score = success_rate
+            - w_tracking   * min(tracking_error_m / tracking_ref, 1)     tracking_ref [m]
+            - w_smoothness * min(rms_jerk / jerk_ref, 1)                 jerk_ref [m/s^3]
+
+With the defaults (``w_tracking = 0.06``, ``tracking_ref = 2 m``, ``w_smoothness = 0.03``,
+``jerk_ref = 20 m/s^3``) the two tie-breakers together weigh less than 0.09, less than one more
+successful episode in a batch of up to 11 episodes, so success rate comes first, then tracking
+error, then smoothness.
+
+Multi-objective mode minimises ``(collision_rate, tracking_error_m, rms_jerk)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import optuna
+
+from follow_env.controller.curves import GainCurves
+from follow_env.controller.schema import require
+from follow_env.evaluation import ConstantPolicy, EpisodeSpec, episode_specs, run_episode, summarize
+from tuning.search_space import SearchSpace, sample_curve_params
+
+MULTI_OBJECTIVES = ("collision_rate", "tracking_error_m", "rms_jerk")
+"""Minimised in multi-objective mode, in this order."""
+SUMMARY_KEYS = ("episodes", "success_rate", "collision_rate", "tracking_error_m",
+                "min_clearance_m", "seen_fraction", "path_efficiency", "rms_accel", "rms_jerk",
+                "setpoint_jump", "oscillation_per_m", "return")
+"""Metrics kept with each trial (user attribute ``"train"``) and in the validation table."""
+SELECTION_START = 10**6
+"""First training-seed index of the selection batch; trial batches stay below it."""
+BATCH_ATTR = "slot"
+"""User attribute: the batch index of a trial (see the module docstring)."""
+
+
+@dataclass(frozen=True)
+class ScoreConfig:
+    """Weights of the single-objective score (formula in the module docstring).
+
+    Attributes:
+        w_tracking: weight of the tracking-error term.
+        tracking_ref: tracking error at which that term saturates [m].
+        w_smoothness: weight of the jerk term.
+        jerk_ref: RMS jerk at which that term saturates [m/s^3].
+    """
+
+    w_tracking: float = 0.06
+    tracking_ref: float = 2.0
+    w_smoothness: float = 0.03
+    jerk_ref: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("w_tracking", "w_smoothness"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0.0, name, f"must be >= 0, got {value}")
+        for name in ("tracking_ref", "jerk_ref"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value > 0.0, name, f"must be > 0, got {value}")
+
+
+def _saturated(value: float, ref: float) -> float:
+    """``min(value / ref, 1)``; a missing (NaN) value counts as saturated."""
+    return 1.0 if not math.isfinite(value) else min(max(value, 0.0) / ref, 1.0)
+
+
+def score(summary: Mapping[str, float], weights: ScoreConfig) -> float:
+    """The single-objective score of a batch summary (see the module docstring)."""
+    return (float(summary["success_rate"])
+            - weights.w_tracking * _saturated(summary["tracking_error_m"], weights.tracking_ref)
+            - weights.w_smoothness * _saturated(summary["rms_jerk"], weights.jerk_ref))
+
+
+def multi_objective_values(summary: Mapping[str, float]) -> tuple[float, float, float]:
+    """``(collision_rate, tracking_error_m, rms_jerk)``; a missing value becomes a large one."""
+    return tuple(float(summary[k]) if math.isfinite(summary[k]) else 1e3
+                 for k in MULTI_OBJECTIVES)  # type: ignore[return-value]
+
+
+def interleave(specs: Sequence[EpisodeSpec]) -> list[EpisodeSpec]:
+    """Round-robin the families, so every chunk of a trial mixes them."""
+    by_family: dict[str, list[EpisodeSpec]] = {}
+    for spec in specs:
+        by_family.setdefault(spec.family, []).append(spec)
+    out = []
+    for i in range(max((len(v) for v in by_family.values()), default=0)):
+        out += [v[i] for v in by_family.values() if i < len(v)]
+    return out
+
+
+def batch_specs(split: str, families: Sequence[str], episodes: int, batch: int,
+                difficulty: float | None) -> list[EpisodeSpec]:
+    """The scenarios of batch ``batch``: ``episodes`` per family, interleaved."""
+    return interleave(episode_specs(split, families, episodes, start=batch * episodes,
+                                    difficulty=difficulty))
+
+
+def env_seed(spec: EpisodeSpec, seed: int) -> int:
+    """Env seed (sensor noise) of an episode: identical for every controller scored on it."""
+    return int(seed) + int(spec.seed)
+
+
+def make_env(env_id: str, env_kwargs: Mapping[str, Any], curves: GainCurves,
+             active: Sequence[str] | None) -> Any:
+    """``gym.make(env_id)`` whose action template is ``curves`` with ``active`` curves
+    (``None``: the env's own choice, those of its DOFs)."""
+    import gymnasium as gym
+
+    import follow_env  # noqa: F401  (registers the ids)
+
+    kwargs = dict(env_kwargs, curves=curves.to_dict())
+    if active is not None:
+        kwargs["active_curves"] = list(active)
+    return gym.make(env_id, **kwargs)
+
+
+def play(env: Any, action: np.ndarray, specs: Sequence[EpisodeSpec], seed: int,
+         on_episode: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Run the constant ``action`` on every spec; one metrics row per episode."""
+    policy = ConstantPolicy(action)
+    rows = []
+    for spec in specs:
+        rows.append(run_episode(env, policy, spec, seed=env_seed(spec, seed)))
+        if on_episode is not None:
+            on_episode(rows[-1])
+    return rows
+
+
+def evaluate_curves(env_id: str, env_kwargs: Mapping[str, Any], curves: GainCurves,
+                    active: Sequence[str], specs: Sequence[EpisodeSpec], seed: int,
+                    on_episode: Callable[[dict[str, Any]], None] | None = None
+                    ) -> list[dict[str, Any]]:
+    """Metrics rows of ``curves`` held fixed on ``specs`` (an env built with them as template,
+    so the action reproduces them exactly)."""
+    env = make_env(env_id, env_kwargs, curves, active)
+    try:
+        return play(env, curves.to_vector(active), specs, seed, on_episode)
+    finally:
+        env.close()
+
+
+def evaluate_job(job: tuple) -> list[dict[str, Any]]:
+    """Picklable wrapper of :func:`evaluate_curves` for process pools.
+
+    ``job = (env_id, env_kwargs, curves_mapping, active, [spec mappings], seed)``.
+    """
+    env_id, env_kwargs, curves, active, specs, seed = job
+    return evaluate_curves(env_id, env_kwargs, GainCurves.from_dict(curves), active,
+                           [EpisodeSpec(**s) for s in specs], seed)
+
+
+def spec_dicts(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
+    """Specs as plain mappings (for process pools and result files)."""
+    return [asdict(s) for s in specs]
+
+
+def train_summary(rows: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """The :data:`SUMMARY_KEYS` of ``summarize(rows)`` plus the number of physics faults."""
+    full = summarize(rows)
+    out = {k: float(full[k]) for k in SUMMARY_KEYS if k in full}
+    out["sim_faults"] = float(sum(1 for r in rows if r.get("sim_fault")))
+    return out
+
+
+class CurveObjective:
+    """The Optuna objective: curves of the trial -> score (or the three objectives).
+
+    Args:
+        env: a PersonFollowEnv whose template is ``space.template``.
+        space: the search space.
+        split: scenario split of the batches (``train``).
+        families: scenario families of a batch.
+        episodes: episodes per family per trial.
+        chunk: episodes between two intermediate reports (pruning points).
+        difficulty: fixed family difficulty, or None (drawn per scenario from its seed).
+        seed: offset of the env seeds.
+        weights: score weights.
+        multi_objective: return :data:`MULTI_OBJECTIVES` instead of the score (no pruning:
+            Optuna cannot prune multi-objective trials).
+        batches: distinct batches the trials cycle through; None = one per trial.
+    """
+
+    def __init__(self, env: Any, space: SearchSpace, split: str, families: Sequence[str],
+                 episodes: int, chunk: int, difficulty: float | None, seed: int,
+                 weights: ScoreConfig, multi_objective: bool,
+                 batches: int | None = None) -> None:
+        self.env = env
+        self.space = space
+        self.split = split
+        self.families = tuple(families)
+        self.episodes = episodes
+        self.chunk = max(1, chunk)
+        self.difficulty = difficulty
+        self.seed = seed
+        self.weights = weights
+        self.multi_objective = multi_objective
+        self.batches = batches
+
+    def batch_of(self, trial: optuna.trial.Trial) -> int:
+        """The trial's batch index: its slot (else its number), modulo ``batches``."""
+        slot = int(trial.user_attrs.get(BATCH_ATTR, trial.number))
+        return slot % self.batches if self.batches else slot
+
+    def __call__(self, trial: optuna.trial.Trial) -> float | tuple[float, float, float]:
+        curves = sample_curve_params(trial, self.space)
+        action = self.space.action(curves)
+        specs = batch_specs(self.split, self.families, self.episodes, self.batch_of(trial),
+                            self.difficulty)
+        rows: list[dict[str, Any]] = []
+        for start in range(0, len(specs), self.chunk):
+            rows += play(self.env, action, specs[start:start + self.chunk], self.seed)
+            summary = train_summary(rows)
+            if self.multi_objective:
+                continue
+            value = score(summary, self.weights)
+            trial.report(value, step=len(rows))
+            if len(rows) < len(specs) and trial.should_prune():
+                trial.set_user_attr("train", summary)
+                raise optuna.TrialPruned(f"score {value:.4f} after {len(rows)} episodes")
+        summary = train_summary(rows)
+        value = score(summary, self.weights)
+        trial.set_user_attr("train", summary)
+        trial.set_user_attr("score", value)
+        if self.multi_objective:
+            return multi_objective_values(summary)
+        return value

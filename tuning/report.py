@@ -1,0 +1,532 @@
+"""What a tuning run leaves behind: best curves, summary, validation table, figures.
+
+Files in the output folder:
+
+=========================  ===========================================================
+file                        content
+=========================  ===========================================================
+``best_curves.yaml``        the best trial's curves (``GainCurves.from_yaml``; env kwarg
+                            ``curves=PATH``; the evaluator's curve file)
+``summary.json``            study, trial counts by state, timing (trials/min), best trial
+                            (parameters, action, training metrics), Pareto front
+                            (multi-objective), validation summaries, files
+``validation.csv``          the table: metric, default, tuned, change, standard errors
+``validation.json``         both summaries, the episode specs and env seeds, every episode
+``plots/*.png``             optimisation history, parameter importances, best vs default
+                            ``k(d)`` curves, Pareto front (multi-objective)
+=========================  ===========================================================
+
+The best curves are chosen by :func:`select`: the best trials are re-scored on one common
+batch of training scenarios (each trial was scored on its own batch). The validation then
+compares them with the template (default) curves on the validation split -- never searched
+on -- with identical scenarios and env seeds for both.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import warnings
+from collections.abc import Mapping, Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+from optuna.trial import FrozenTrial, TrialState
+
+from follow_env.controller.curves import CURVE_NAMES, GainCurves
+from follow_env.evaluation import EpisodeSpec, episode_specs, summarize
+from tuning.objective import (
+    MULTI_OBJECTIVES,
+    SUMMARY_KEYS,
+    env_seed,
+    evaluate_curves,
+    evaluate_job,
+    score,
+    spec_dicts,
+)
+from tuning.search_space import ACTION_ATTR
+from tuning.storage import redact, warn
+
+TABLE_METRICS: tuple[tuple[str, str], ...] = (
+    ("score", "higher"),
+    ("success_rate", "higher"),
+    ("collision_rate", "lower"),
+    ("tracking_error_m", "lower"),
+    ("min_clearance_m", "higher"),
+    ("seen_fraction", "higher"),
+    ("path_efficiency", "closer to 1"),
+    ("rms_accel", "lower"),
+    ("rms_jerk", "lower"),
+    ("setpoint_jump", "lower"),
+    ("oscillation_per_m", "lower"),
+)
+"""Rows of the validation table and which direction is better."""
+
+
+# ------------------------------------------------------------------ selection
+def pareto_front(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
+    """Complete trials not dominated by another (all objectives minimised)."""
+    done = [t for t in trials if t.state == TrialState.COMPLETE and t.values]
+
+    def dominates(a: FrozenTrial, b: FrozenTrial) -> bool:
+        return all(x <= y for x, y in zip(a.values, b.values)) and a.values != b.values
+
+    return sorted((t for t in done if not any(dominates(o, t) for o in done)),
+                  key=lambda t: tuple(t.values))
+
+
+def counts(trials: Sequence[FrozenTrial]) -> dict[str, int]:
+    """Number of trials per state name (lower case)."""
+    out = {s.name.lower(): 0 for s in TrialState}
+    for t in trials:
+        out[t.state.name.lower()] += 1
+    return out
+
+
+# ---------------------------------------------------------------- validation
+def validation_specs(cfg: Any) -> list[EpisodeSpec]:
+    """The validation scenarios (same for both controllers)."""
+    v = cfg.validation
+    return episode_specs(v.split, v.families or cfg.families, v.episodes, start=0,
+                         difficulty=v.difficulty)
+
+
+def validate(cfg: Any, base: GainCurves, best: GainCurves, active: Sequence[str],
+             specs: Sequence[EpisodeSpec], progress: bool) -> dict[str, list[dict[str, Any]]]:
+    """Episode rows of the default and the tuned curves on ``specs`` (same env seeds)."""
+    return play_many(cfg, {"default": base, "tuned": best}, active, specs, "validation",
+                     progress)
+
+
+def play_many(cfg: Any, labelled: Mapping[str, GainCurves], active: Sequence[str],
+              specs: Sequence[EpisodeSpec], desc: str, progress: bool
+              ) -> dict[str, list[dict[str, Any]]]:
+    """Episode rows of every labelled set of curves on the same ``specs`` and env seeds.
+
+    With ``cfg.workers > 1`` the episodes are spread over that many ``spawn`` processes.
+    """
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(labelled) * len(specs), desc=desc, unit="episode",
+               disable=not progress, dynamic_ncols=True)
+    try:
+        if cfg.workers <= 1:
+            return {label: evaluate_curves(cfg.env_id, cfg.env_kwargs, curves, active, specs,
+                                           cfg.seed, on_episode=lambda _row: bar.update())
+                    for label, curves in labelled.items()}
+        return _play_parallel(cfg, labelled, active, specs, bar)
+    finally:
+        bar.close()
+
+
+def _play_parallel(cfg: Any, labelled: Mapping[str, GainCurves], active: Sequence[str],
+                   specs: Sequence[EpisodeSpec], bar: Any) -> dict[str, list[dict]]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    parts = max(1, math.ceil(cfg.workers / len(labelled)))
+    chunks = [list(c) for c in np.array_split(np.arange(len(specs)), parts) if len(c)]
+    jobs, keys = [], []
+    for label, curves in labelled.items():
+        for chunk in chunks:
+            jobs.append((cfg.env_id, dict(cfg.env_kwargs), curves.to_dict(), list(active),
+                         spec_dicts([specs[i] for i in chunk]), cfg.seed))
+            keys.append(label)
+    out: dict[str, list[dict]] = {label: [] for label in labelled}
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=ctx) as pool:
+        for label, rows in zip(keys, pool.map(evaluate_job, jobs)):
+            out[label] += rows
+            bar.update(len(rows))
+    return out
+
+
+# ----------------------------------------------------------------- selection
+def candidates(study: optuna.Study, multi_objective: bool, k: int) -> list[FrozenTrial]:
+    """The ``k`` best complete trials (single objective: by score; multi-objective: the
+    Pareto front by collision rate, then tracking error, then jerk)."""
+    trials = study.get_trials(deepcopy=False)
+    if multi_objective:
+        return pareto_front(trials)[:k]
+    done = [t for t in trials if t.state == TrialState.COMPLETE and t.value is not None]
+    return sorted(done, key=lambda t: (-t.value, t.number))[:k]
+
+
+def selection_specs(cfg: Any) -> list[EpisodeSpec]:
+    """Training scenarios no trial batch uses (indices from ``SELECTION_START`` on)."""
+    from tuning.objective import SELECTION_START
+
+    return episode_specs(cfg.split, cfg.families, cfg.selection.episodes,
+                         start=SELECTION_START, difficulty=cfg.difficulty)
+
+
+def select(cfg: Any, space: Any, study: optuna.Study) -> tuple[FrozenTrial | None, list[dict]]:
+    """Re-score the best trials on common training scenarios; return the winner and the
+    re-scoring records.
+
+    Every trial was scored on its own batch, so the best trial value partly measures how easy
+    that batch was. The candidates are therefore played on one common, larger batch of
+    training scenarios (never the validation split) and the best score there wins. With
+    ``selection.candidates <= 1`` (or one candidate) the best trial is taken as it is.
+    """
+    found = candidates(study, cfg.multi_objective, max(cfg.selection.candidates, 1))
+    if len(found) <= 1 or cfg.selection.episodes == 0:
+        return (found[0] if found else None), []
+    specs = selection_specs(cfg)
+    labelled = {str(t.number): space.curves(t.params) for t in found}
+    rows = play_many(cfg, labelled, space.active, specs, "selection", cfg.progress)
+    records = []
+    for t in found:
+        summary = summarize(rows[str(t.number)])
+        records.append({"trial": t.number, "values": t.values,
+                        "selection_score": score(summary, cfg.objective),
+                        "selection": {k: summary[k] for k in SUMMARY_KEYS if k in summary}})
+    best = max(records, key=lambda r: (r["selection_score"], -r["trial"]))
+    chosen = next(t for t in found if t.number == best["trial"])
+    return chosen, records
+
+
+def table(summaries: Mapping[str, Mapping[str, float]]) -> list[dict[str, Any]]:
+    """Rows ``{metric, better, default, tuned, change, default_se, tuned_se}``."""
+    rows = []
+    for metric, better in TABLE_METRICS:
+        a = summaries["default"].get(metric, math.nan)
+        b = summaries["tuned"].get(metric, math.nan)
+        rows.append({"metric": metric, "better": better, "default": a, "tuned": b,
+                     "change": b - a,
+                     "default_se": summaries["default"].get(f"{metric}_se", math.nan),
+                     "tuned_se": summaries["tuned"].get(f"{metric}_se", math.nan)})
+    return rows
+
+
+def winner(row: Mapping[str, Any], tol: float = 1e-9) -> str:
+    """``"tuned"``, ``"default"`` or ``"="`` for one table row."""
+    a, b = row["default"], row["tuned"]
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return "-"
+    if row["better"] == "closer to 1":
+        a, b = -abs(a - 1.0), -abs(b - 1.0)
+    elif row["better"] == "lower":
+        a, b = -a, -b
+    if abs(a - b) <= tol * max(1.0, abs(a)):
+        return "="
+    return "tuned" if b > a else "default"
+
+
+def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The validation table as fixed-width text."""
+    lines = [f"{'metric':<20}{'default':>10}{'tuned':>10}{'change':>10}   "
+             f"{'better if':<13}winner"]
+    for r in rows:
+        change = r["change"] if abs(r["change"]) >= 5e-4 else 0.0  # no "-0.000"
+        lines.append(f"{r['metric']:<20}{r['default']:>10.3f}{r['tuned']:>10.3f}"
+                     f"{change:>+10.3f}   {r['better']:<13}{winner(r)}")
+    return "\n".join(lines)
+
+
+def _summaries(rows: Mapping[str, list[dict]], weights: Any) -> dict[str, dict[str, float]]:
+    out = {}
+    for label, episode_rows in rows.items():
+        s = summarize(episode_rows)
+        s["score"] = score(s, weights)
+        s["score_se"] = math.nan
+        out[label] = s
+    return out
+
+
+# --------------------------------------------------------------------- files
+def clean(value: Any) -> Any:
+    """JSON-safe copy: non-finite floats become None, numpy scalars plain numbers."""
+    if isinstance(value, Mapping):
+        return {str(k): clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, datetime):
+        return value.isoformat(timespec="seconds")
+    return value
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` as indented JSON (atomically)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(clean(data), indent=2, sort_keys=False) + "\n")
+    tmp.replace(path)
+
+
+def write_best_curves(path: Path, curves: GainCurves, header: str) -> None:
+    """The curve file, with a comment header naming the study and trial."""
+    text = "".join(f"# {line}\n" for line in header.splitlines()) + curves.to_yaml()
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def write_validation(out: Path, split: str, rows: Sequence[Mapping[str, Any]],
+                     episodes: Mapping[str, list[dict]], specs: Sequence[EpisodeSpec],
+                     seed: int, summaries: Mapping[str, Any]) -> None:
+    """``validation.csv`` (the table) and ``validation.json`` (everything)."""
+    with open(out / "validation.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    write_json(out / "validation.json", {
+        "split": split,
+        "specs": [dict(s, env_seed=env_seed(spec, seed))
+                  for s, spec in zip(spec_dicts(specs), specs)],
+        "summary": summaries,
+        "table": list(rows),
+        "episodes": episodes,
+    })
+
+
+# -------------------------------------------------------------------- figures
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_history(study: optuna.Study, path: Path, multi_objective: bool) -> None:
+    """Value of every trial and the best so far (single objective), or each objective."""
+    plt = _pyplot()
+    trials = study.get_trials(deepcopy=False)
+    done = [t for t in trials if t.state == TrialState.COMPLETE and t.values]
+    if multi_objective:
+        fig, axes = plt.subplots(len(MULTI_OBJECTIVES), 1, figsize=(7, 7), sharex=True)
+        for i, (ax, name) in enumerate(zip(axes, MULTI_OBJECTIVES)):
+            ax.plot([t.number for t in done], [t.values[i] for t in done], "o", ms=4)
+            ax.set_ylabel(name)
+            ax.grid(alpha=0.3)
+        axes[-1].set_xlabel("trial")
+        axes[0].set_title("objectives per trial (minimised)")
+    else:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        xs = [t.number for t in done]
+        ys = [t.value for t in done]
+        ax.plot(xs, ys, "o", ms=4, label="complete trial")
+        pruned = [t for t in trials if t.state == TrialState.PRUNED and t.intermediate_values]
+        ax.plot([t.number for t in pruned],
+                [t.intermediate_values[max(t.intermediate_values)] for t in pruned],
+                "x", color="0.6", label="pruned (last report)")
+        order = np.argsort(xs)
+        ax.plot(np.asarray(xs)[order], np.maximum.accumulate(np.asarray(ys)[order]), "-",
+                color="C3", label="best so far")
+        ax.set_xlabel("trial")
+        ax.set_ylabel("score (training batch)")
+        ax.set_title("optimisation history")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_importances(study: optuna.Study, path: Path, multi_objective: bool) -> bool:
+    """Parameter importances (Optuna's default evaluator, PED-ANOVA: which parameters matter
+    for reaching the best scores; per objective in multi-objective mode)."""
+    plt = _pyplot()
+    targets = ([(n, (lambda t, i=i: t.values[i])) for i, n in enumerate(MULTI_OBJECTIVES)]
+               if multi_objective else [("score", None)])
+    results = []
+    for name, target in targets:
+        try:
+            with warnings.catch_warnings():  # objectives are minimised: what PED-ANOVA assumes
+                warnings.simplefilter("ignore", UserWarning)
+                results.append((name, optuna.importance.get_param_importances(study,
+                                                                             target=target)))
+        except (RuntimeError, ValueError, ZeroDivisionError) as err:
+            warn(f"no parameter-importance plot: {err}")
+            return False
+    fig, axes = plt.subplots(1, len(results), figsize=(4 + 3 * len(results), 3.5), squeeze=False)
+    for ax, (name, imp) in zip(axes[0], results):
+        names = list(imp)[::-1]
+        ax.barh(names, [imp[n] for n in names], color="C0")
+        ax.set_xlabel(f"importance for {name}")
+        ax.grid(alpha=0.3, axis="x")
+    fig.suptitle("parameter importances (PED-ANOVA)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def plot_curves(base: GainCurves, best: GainCurves, active: Sequence[str], path: Path) -> None:
+    """``k(d)`` of the best curves against the default ones, one panel per curve."""
+    plt = _pyplot()
+    d0 = max(base.d0, best.d0)
+    d = np.linspace(0.0, 1.15 * d0, 300)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    for ax, name in zip(axes, CURVE_NAMES):
+        ax.plot(d, base.k(name, d), "--", color="0.4", label="default")
+        ax.plot(d, best.k(name, d), "-", color="C3", label="tuned")
+        ax.axvline(best.d0, color="0.8", lw=0.8)
+        ax.set_title(f"{name}(d)" + ("" if name in active else "  (not tuned)"))
+        ax.set_xlabel("d [m]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("gain")
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_pareto(study: optuna.Study, path: Path, chosen: FrozenTrial | None) -> None:
+    """Collision rate vs tracking error of every trial, coloured by jerk; front marked."""
+    plt = _pyplot()
+    done = [t for t in study.get_trials(deepcopy=False)
+            if t.state == TrialState.COMPLETE and t.values]
+    front = pareto_front(done)
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    sc = ax.scatter([t.values[1] for t in done], [t.values[0] for t in done],
+                    c=[t.values[2] for t in done], cmap="viridis", s=22)
+    fig.colorbar(sc, ax=ax, label="rms_jerk [m/s^3]")
+    ax.plot([t.values[1] for t in front], [t.values[0] for t in front], "o", mfc="none",
+            mec="C3", ms=10, label="Pareto front")
+    if chosen is not None:
+        ax.plot([chosen.values[1]], [chosen.values[0]], "*", color="C3", ms=16,
+                label=f"best_curves.yaml (trial {chosen.number})")
+    ax.set_xlabel("tracking_error_m [m]")
+    ax.set_ylabel("collision_rate")
+    ax.set_title("multi-objective trials (all minimised)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def make_plots(study: optuna.Study, out: Path, base: GainCurves, best: GainCurves,
+               active: Sequence[str], chosen: FrozenTrial, multi_objective: bool) -> list[str]:
+    """All figures; returns the files written (relative to ``out``)."""
+    plots = out / "plots"
+    plots.mkdir(exist_ok=True)
+    written = []
+    plot_history(study, plots / "optimization_history.png", multi_objective)
+    written.append("plots/optimization_history.png")
+    if plot_importances(study, plots / "param_importances.png", multi_objective):
+        written.append("plots/param_importances.png")
+    plot_curves(base, best, active, plots / "curves.png")
+    written.append("plots/curves.png")
+    if multi_objective:
+        plot_pareto(study, plots / "pareto_front.png", chosen)
+        written.append("plots/pareto_front.png")
+    return written
+
+
+# ------------------------------------------------------------------- the end
+def trial_record(t: FrozenTrial) -> dict[str, Any]:
+    """A trial as plain data for summary.json."""
+    return {"number": t.number, "state": t.state.name, "values": t.values,
+            "params": t.params, "action": t.user_attrs.get(ACTION_ATTR),
+            "train": t.user_attrs.get("train"), "slot": t.user_attrs.get("slot"),
+            "retry_of": t.system_attrs.get("failed_trial")}
+
+
+def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: float,
+           argv: Sequence[str]) -> int:
+    """Write every result file, print the summary and the validation table; exit code."""
+    cfg = setup.config
+    space = setup.space
+    trials = study.get_trials(deepcopy=False)
+    by_state = counts(trials)
+    start_dt = datetime.fromtimestamp(started)
+    this_run = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)
+                and t.datetime_complete is not None and t.datetime_complete >= start_dt]
+    rate = len(this_run) / (elapsed / 60.0) if elapsed > 0 else math.nan
+    waiting = by_state["waiting"]
+    summary: dict[str, Any] = {
+        "study_name": cfg.study_name,
+        "storage": redact(setup.storage_url),
+        "directions": [d.name.lower() for d in study.directions],
+        "objective": list(MULTI_OBJECTIVES) if cfg.multi_objective else "score",
+        "trials": by_state,
+        "budget": cfg.trials,
+        "this_run": {"finished_trials": len(this_run), "wall_time_s": elapsed,
+                     "workers": cfg.workers, "trials_per_minute": rate},
+        "search_space": space.describe(),
+        "command": ["follow-tune", *argv],
+        "files": ["best_curves.yaml", "summary.json", "config.yaml", "command.txt"],
+    }
+    print(f"follow-tune: study {cfg.study_name!r} ({redact(setup.storage_url)}): "
+          f"{by_state['complete']} complete, {by_state['pruned']} pruned, "
+          f"{by_state['fail']} failed" + (f", {waiting} still queued" if waiting else ""))
+    took = f"{elapsed:.0f} s" if elapsed < 120 else f"{elapsed / 60.0:.1f} min"
+    print(f"  this run: {len(this_run)} trials in {took} with "
+          f"{cfg.workers} worker{'s' if cfg.workers > 1 else ''} ({rate:.1f} trials/min)")
+    if waiting:
+        print("  queued trials remain (timeout): rerun the same command to finish them")
+    chosen, selection = select(cfg, space, study)
+    if chosen is None:
+        write_json(out / "summary.json", summary)
+        print("follow-tune: error: no trial completed; see the warnings above", file=sys.stderr)
+        return 1
+    best = space.curves(chosen.params)
+    header = (f"follow-tune best curves: study {cfg.study_name!r}, trial {chosen.number}, "
+              f"{_values_text(chosen, cfg.multi_objective)}\n"
+              "load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)")
+    write_best_curves(out / "best_curves.yaml", best, header)
+    summary["best_trial"] = trial_record(chosen)
+    summary["selection"] = selection
+    if cfg.multi_objective:
+        summary["pareto_front"] = [trial_record(t) for t in pareto_front(trials)]
+    if selection:
+        n = len(selection_specs(cfg))
+        ranked = sorted(selection, key=lambda r: -r["selection_score"])
+        print(f"selection: the {len(selection)} best trials re-scored on {n} common training "
+              "scenarios: " + ", ".join(f"#{r['trial']} {r['selection_score']:.3f}"
+                                        for r in ranked))
+    _print_best(chosen, space, cfg.multi_objective)
+
+    if cfg.validation.episodes > 0:
+        specs = validation_specs(cfg)
+        episodes = validate(cfg, setup.base, best, space.active, specs, cfg.progress)
+        summaries = _summaries(episodes, cfg.objective)
+        rows = table(summaries)
+        write_validation(out, cfg.validation.split, rows, episodes, specs, cfg.seed,
+                         {k: {m: v[m] for m in (*SUMMARY_KEYS, "score") if m in v}
+                          for k, v in summaries.items()})
+        summary["validation"] = {"split": cfg.validation.split, "episodes": len(specs),
+                                 "families": list(cfg.validation.families or cfg.families),
+                                 "table": rows}
+        summary["files"] += ["validation.csv", "validation.json"]
+        fams = ", ".join(cfg.validation.families or cfg.families)
+        print(f"validation split: {len(specs)} episodes ({cfg.validation.episodes} each of "
+              f"{fams}), identical scenarios and env seeds for default and tuned curves")
+        print(format_table(rows))
+    if cfg.plots:
+        summary["files"] += make_plots(study, out, setup.base, best, space.active, chosen,
+                                       cfg.multi_objective)
+    write_json(out / "summary.json", summary)
+    print(f"results in {out}/: " + ", ".join(summary["files"]))
+    return 0
+
+
+def _values_text(t: FrozenTrial, multi_objective: bool) -> str:
+    if multi_objective:
+        return ", ".join(f"{n} {v:.4f}" for n, v in zip(MULTI_OBJECTIVES, t.values))
+    return f"score {t.value:.4f}"
+
+
+def _print_best(t: FrozenTrial, space: Any, multi_objective: bool) -> None:
+    train = t.user_attrs.get("train") or {}
+    extra = ""
+    if train:
+        extra = (f" (training batch of {int(train.get('episodes', 0))} episodes: success "
+                 f"{train.get('success_rate', math.nan):.2f}, tracking "
+                 f"{train.get('tracking_error_m', math.nan):.2f} m, jerk "
+                 f"{train.get('rms_jerk', math.nan):.1f} m/s^3)")
+    print(f"best trial #{t.number}: {_values_text(t, multi_objective)}{extra}")
+    print("  " + "   ".join(f"{n} = {t.params[n]:.4g}" for n in space.names))

@@ -1,0 +1,818 @@
+"""``follow-tune``: search the gain curves k_x(d), k_y(d), k_rz(d) with Optuna.
+
+The patent ([0082]) says the curves "must be found by debugging on the real robot"; this
+command finds them by search over scenario distributions and writes a curve file that the
+controller, the env (``curves=PATH``) and the evaluator read.
+
+Run ``follow-tune --help`` for every option and its default. A run:
+
+1. reads the YAML config (``--config``, merged over the defaults of :class:`TuneConfig`, the
+   same values as ``configs/tune/default.yaml``), then the command-line options and
+   ``--set KEY=VALUE`` overrides;
+2. checks everything (config keys and values, env id, env kwargs, search space, storage)
+   and stops with one error line and exit code 2 before any trial runs if something is wrong;
+3. creates or resumes the study (same ``--storage`` and ``--study-name`` = same study; the
+   total budget is ``--trials``), fails and re-queues the trials of dead workers, queues the
+   missing trial slots (:mod:`tuning.workers`);
+4. runs the trials in this process (``--workers 1``) or in N worker processes;
+5. writes the results to ``--out`` and prints the validation table (:mod:`tuning.report`).
+
+Exit codes: 0 done, 1 no trial completed or an unexpected error, 2 bad config or option,
+130 interrupted (the running trials are re-queued; rerun the same command to resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import shlex
+import sys
+import textwrap
+import time
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from follow_env.controller.curves import CURVE_NAMES, GainCurves, default_curves
+from follow_env.controller.schema import ConfigError, choice, from_mapping, require, to_mapping
+from tuning.objective import MULTI_OBJECTIVES, SELECTION_START, ScoreConfig
+from tuning.search_space import SearchSpace
+
+PROG = "follow-tune"
+SAMPLERS = ("auto", "tpe", "cmaes", "random", "nsga2")
+PRUNERS = ("auto", "median", "halving", "none")
+SPLITS = ("train", "validation", "test")
+EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+# ---------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class CurvesConfig:
+    """What is searched.
+
+    Attributes:
+        template: curve file (families, knots, bounds, starting values); None = the hand-set
+            defaults (``configs/curves/default.yaml``). These are also the "default" curves
+            of the validation table.
+        active: the curves a trial changes; None = the env's (those of its DOFs).
+        parameterisation: per-curve replacement ``{family, knots, bounds}`` applied to the
+            template before the search (see :mod:`tuning.search_space`).
+    """
+
+    template: str | None = None
+    active: tuple[str, ...] | None = None
+    parameterisation: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.active is not None:
+            require(len(self.active) > 0, "curves.active", f"name at least one of {CURVE_NAMES}")
+            for i, name in enumerate(self.active):
+                choice(name, f"curves.active[{i}]", CURVE_NAMES)
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    """The final comparison of the best curves with the template (default) curves.
+
+    Attributes:
+        split: scenario split, never the one searched on.
+        episodes: episodes per family (0 = no validation).
+        families: None = the families of the search.
+        difficulty: fixed difficulty in [0, 1]; None = drawn per scenario from its seed.
+    """
+
+    split: Literal["train", "validation", "test"] = "validation"
+    episodes: int = 5
+    families: tuple[str, ...] | None = None
+    difficulty: float | None = None
+
+    def __post_init__(self) -> None:
+        require(self.episodes >= 0, "validation.episodes", f"must be >= 0, got {self.episodes}")
+        if self.difficulty is not None:
+            require(0.0 <= self.difficulty <= 1.0, "validation.difficulty",
+                    f"must be in [0, 1] or null, got {self.difficulty}")
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """How ``best_curves.yaml`` is chosen among the best trials.
+
+    Attributes:
+        candidates: how many of the best trials (the Pareto front in multi-objective mode)
+            are re-scored; 1 = take the best trial as it is.
+        episodes: episodes per family of the common re-scoring batch (training split,
+            scenarios no trial batch uses).
+    """
+
+    candidates: int = 4
+    episodes: int = 3
+
+    def __post_init__(self) -> None:
+        require(self.candidates >= 1, "selection.candidates",
+                f"must be >= 1, got {self.candidates}")
+        require(self.episodes >= 0, "selection.episodes", f"must be >= 0, got {self.episodes}")
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    """Every setting of a tuning run (YAML keys; ``--set KEY=VALUE`` changes any of them).
+
+    Attributes:
+        env_id: Gymnasium id of a follow-env environment.
+        env_kwargs: ``gym.make`` keyword arguments (deep-merged into the env defaults by the env).
+        curves: the search space (:class:`CurvesConfig`).
+        families: scenario families of every trial's batch.
+        split: scenario split of the batches.
+        difficulty: fixed difficulty in [0, 1]; None = drawn per scenario from its seed.
+        episodes: episodes per family per trial.
+        chunk: episodes between two pruning points; None = one per family.
+        batches: number of distinct scenario batches the trials cycle through (trial slot
+            ``k`` plays batch ``k % batches``); None = a new batch for every trial. The
+            default 1 scores every trial on the same scenarios (common random numbers): trial
+            values and the pruner's step-by-step comparisons are then fair, and the selection
+            batch and the validation split guard against fitting those scenarios.
+        trials: total number of finished (complete + pruned) trials of the study.
+        timeout: stop starting trials after this long [s]; None = no limit.
+        workers: worker processes (1 = run in this process).
+        storage: Optuna storage URL; None = ``OUT/study.db`` (1 worker) or
+            ``journal:OUT/study.journal`` (several), or whichever of the two exists.
+        study_name: the study to create or resume.
+        sampler: auto (tpe, or nsga2 with multi_objective), tpe, cmaes, random or nsga2.
+        sampler_options: keyword arguments of the sampler class.
+        pruner: auto (median, or none with multi_objective), median, halving or none.
+        pruner_options: keyword arguments of the pruner class.
+        seed: sampler seed (worker i uses seed + i) and env-seed offset.
+        out: output folder.
+        multi_objective: minimise (collision rate, tracking error, RMS jerk) instead.
+        objective: weights of the single-objective score.
+        selection: how the best trials are re-scored before one is chosen.
+        validation: the final best-vs-default comparison.
+        warm_start: run the template curves as the first trial.
+        heartbeat_interval: heartbeat period of running trials on database storages [s].
+        grace_period: a trial without heartbeat this long is failed [s]; None = 2 x interval.
+        max_retry: how often a failed (killed) trial is re-queued.
+        progress: show the progress bar.
+        plots: write the PNG figures.
+    """
+
+    env_id: str = "FollowEnv/PersonFollow-v0"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    curves: CurvesConfig = field(default_factory=CurvesConfig)
+    families: tuple[str, ...] = ("pillars", "corridor", "slalom", "clutter")
+    split: Literal["train", "validation", "test"] = "train"
+    difficulty: float | None = None
+    episodes: int = 2
+    chunk: int | None = None
+    batches: int | None = 1
+    trials: int = 60
+    timeout: float | None = None
+    workers: int = 1
+    storage: str | None = None
+    study_name: str = "follow-tune"
+    sampler: Literal["auto", "tpe", "cmaes", "random", "nsga2"] = "auto"
+    sampler_options: dict[str, Any] = field(default_factory=dict)
+    pruner: Literal["auto", "median", "halving", "none"] = "auto"
+    pruner_options: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    out: str = "runs/tune"
+    multi_objective: bool = False
+    objective: ScoreConfig = field(default_factory=ScoreConfig)
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+    validation: ValidationConfig = field(default_factory=ValidationConfig)
+    warm_start: bool = True
+    heartbeat_interval: int = 10
+    grace_period: int | None = None
+    max_retry: int = 3
+    progress: bool = True
+    plots: bool = True
+
+    def __post_init__(self) -> None:
+        require(len(self.families) > 0, "families", "name at least one scenario family")
+        require(self.episodes >= 1, "episodes", f"must be >= 1 per family, got {self.episodes}")
+        require(self.chunk is None or self.chunk >= 1, "chunk", f"must be >= 1, got {self.chunk}")
+        require(self.batches is None or self.batches >= 1, "batches",
+                f"must be >= 1 or null, got {self.batches}")
+        require(self.trials >= 1, "trials", f"must be >= 1, got {self.trials}")
+        require(self.trials * self.episodes < SELECTION_START, "trials",
+                f"trials * episodes must stay below {SELECTION_START} (the seeds of the "
+                "selection batch)")
+        require(self.timeout is None or (math.isfinite(self.timeout) and self.timeout > 0),
+                "timeout", f"must be > 0 [s] or null, got {self.timeout}")
+        require(1 <= self.workers <= 256, "workers", f"must be in [1, 256], got {self.workers}")
+        require(bool(self.study_name.strip()), "study_name", "must not be empty")
+        require(bool(self.out.strip()), "out", "must not be empty")
+        require(self.heartbeat_interval >= 1, "heartbeat_interval",
+                f"must be >= 1 [s], got {self.heartbeat_interval}")
+        require(self.grace_period is None or self.grace_period > self.heartbeat_interval,
+                "grace_period", f"must be > heartbeat_interval = {self.heartbeat_interval} [s], "
+                f"got {self.grace_period}")
+        require(self.max_retry >= 0, "max_retry", f"must be >= 0, got {self.max_retry}")
+        if self.difficulty is not None:
+            require(0.0 <= self.difficulty <= 1.0, "difficulty",
+                    f"must be in [0, 1] or null, got {self.difficulty}")
+        require(self.validation.episodes == 0 or self.validation.split != self.split,
+                "validation.split", f"must differ from the search split {self.split!r}")
+        for key in ("curves", "active_curves"):
+            instead = "curves.template" if key == "curves" else "curves.active"
+            require(key not in self.env_kwargs, f"env_kwargs.{key}",
+                    f"set the search space with {instead} instead")
+        if self.multi_objective:
+            require(self.sampler != "cmaes", "sampler",
+                    "cmaes is single-objective; use nsga2, tpe, random or auto")
+            require(self.pruner in ("auto", "none"), "pruner",
+                    f"Optuna cannot prune multi-objective trials; use none or auto, "
+                    f"got {self.pruner!r}")
+
+    # ----------------------------------------------------------- derived values
+    @property
+    def sampler_name(self) -> str:
+        """The sampler ``auto`` resolves to."""
+        if self.sampler == "auto":
+            return "nsga2" if self.multi_objective else "tpe"
+        return self.sampler
+
+    @property
+    def pruner_name(self) -> str:
+        """The pruner ``auto`` resolves to."""
+        if self.pruner == "auto":
+            return "none" if self.multi_objective else "median"
+        return self.pruner
+
+    @property
+    def chunk_size(self) -> int:
+        """Episodes between two pruning points."""
+        return self.chunk or len(self.families)
+
+    @property
+    def storage_url(self) -> str:
+        """The storage URL, defaulted inside the output folder."""
+        from tuning.storage import default_storage_url
+
+        return self.storage or default_storage_url(Path(self.out), self.workers)
+
+    def batch_description(self) -> dict[str, Any]:
+        """What defines a trial's scenarios and score (must not change when resuming)."""
+        return {"env_id": self.env_id, "env_kwargs": to_mapping(self.env_kwargs),
+                "families": list(self.families), "split": self.split,
+                "difficulty": self.difficulty, "episodes": self.episodes,
+                "batches": self.batches, "seed": self.seed,
+                "multi_objective": self.multi_objective,
+                "objective": list(MULTI_OBJECTIVES) if self.multi_objective
+                else to_mapping(self.objective)}
+
+
+def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> TuneConfig:
+    """Build and check a :class:`TuneConfig`; errors name the key (and the file)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: expected a mapping of settings, got {type(data).__name__}")
+    allowed = [f.name for f in dataclasses.fields(TuneConfig)]
+    unknown = sorted(set(data) - set(allowed))
+    if unknown:
+        raise ConfigError(f"{source}: unknown key {unknown[0]!r}; allowed keys are "
+                          f"{sorted(allowed)}")
+    return from_mapping(TuneConfig, data)
+
+
+def load_config_file(path: str | Path) -> dict[str, Any]:
+    """Read a tuning config YAML (a mapping; empty file = all defaults)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"--config: file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {str(err).splitlines()[0]}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of settings, got {type(data).__name__}")
+    return data
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    """``data[a][b][c] = value`` for ``key = "a.b.c"`` (creating mappings on the way)."""
+    parts = key.split(".")
+    node = data
+    for i, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise ConfigError(f"--set {key}: {'.'.join(parts[:i + 1])} is not a mapping")
+        node = child
+    node[parts[-1]] = value
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"KEY=VALUE"`` -> (key, YAML-parsed value)."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"--set: expected KEY=VALUE, got {text!r}")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        value = raw
+    return key.strip(), value
+
+
+# ------------------------------------------------------------------------- CLI
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line (``follow-tune: error: ...``) and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(EXIT_CONFIG)
+
+
+def _show(value: Any) -> str:
+    if value is None:
+        return "none"
+    if isinstance(value, (tuple, list)):
+        return ",".join(str(v) for v in value)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def _config_keys(obj: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    out = []
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            out += _config_keys(value, f"{prefix}{f.name}.")
+        else:
+            out.append((f"{prefix}{f.name}", value))
+    return out
+
+
+SCORE_HELP = """\
+score (single objective, maximised; means over the trial's episodes, SPEC 2.2 metrics):
+  score = success_rate
+          - w_tracking   * min(tracking_error_m / tracking_ref, 1)
+          - w_smoothness * min(rms_jerk / jerk_ref, 1)
+  defaults w_tracking=0.06, tracking_ref=2 m, w_smoothness=0.03, jerk_ref=20 m/s^3: the two
+  tie-breakers weigh < 0.09 together, less than one more successful episode in a batch of up
+  to 11, so success rate comes first, then tracking error, then smoothness.
+multi-objective (--multi-objective): minimise (collision_rate, tracking_error_m, rms_jerk)
+  with NSGA-II; the Pareto front is kept (summary.json, plots/pareto_front.png).
+best_curves.yaml: every trial is scored on its own batch of training scenarios, so the
+  selection.candidates best trials (Pareto members by collision rate, then tracking error,
+  in multi-objective mode) are re-scored on one common batch of other training scenarios
+  and the best score there wins."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``follow-tune`` argument parser (defaults shown are :class:`TuneConfig`'s)."""
+    d = TuneConfig()
+    keys = "\n".join(f"  {k} = {_show(v) if not isinstance(v, dict) else v}"
+                     for k, v in _config_keys(d))
+    results = textwrap.fill(
+        "results in --out: best_curves.yaml (GainCurves.from_yaml, env kwarg curves=PATH), "
+        "summary.json, validation.csv/.json, plots/*.png, config.yaml (resolved config), "
+        "command.txt (command line). Rerunning the same command resumes the study.", 92)
+    epilog = (f"{SCORE_HELP}\n\n{results}\n\n"
+              f"config keys and their defaults (YAML file or --set KEY=VALUE):\n{keys}")
+    description = textwrap.fill(
+        "Tune the patent controller's gain curves k_x(d), k_y(d), k_rz(d) with Optuna on "
+        "batches of training scenarios, then compare the best curves with the default ones "
+        "on the validation split.", 92)
+    p = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+                description=description, epilog=epilog)
+    a = p.add_argument
+    a("--config", metavar="YAML",
+      help="Tuning config file, merged over the built-in defaults (default: none, i.e. the "
+           "values of configs/tune/default.yaml).")
+    a("--trials", type=int, help=f"Total finished trials of the study (default: {d.trials}).")
+    a("--timeout", type=float, metavar="SECONDS",
+      help="Stop starting new trials after this many seconds; queued trials wait for a rerun "
+           f"(default: {_show(d.timeout)}).")
+    a("--episodes", type=int,
+      help=f"Episodes per scenario family in each trial (default: {d.episodes}).")
+    a("--workers", type=int,
+      help=f"Worker processes; 1 runs in this process (default: {d.workers}).")
+    a("--storage", metavar="URL",
+      help="Optuna storage: sqlite:///PATH.db, postgresql://USER@HOST:PORT/DB, journal:PATH "
+           "or a journal file path (default: OUT/study.db with 1 worker, "
+           "journal:OUT/study.journal with several; if one of them exists, it is resumed).")
+    a("--study-name", help=f"Study to create or resume (default: {d.study_name}).")
+    a("--sampler", choices=SAMPLERS,
+      help="Sampler; auto is tpe, or nsga2 with --multi-objective "
+           f"(default: {d.sampler}).")
+    a("--pruner", choices=PRUNERS,
+      help="Pruner; auto is median, or none with --multi-objective "
+           f"(default: {d.pruner}).")
+    a("--seed", type=int,
+      help="Seed of the samplers (mixed with the worker index and the study's trial count) "
+           f"and offset of the env seeds (default: {d.seed}).")
+    a("--out", metavar="DIR", help=f"Output folder (default: {d.out}).")
+    a("--env-id", help=f"Gymnasium id of the env to tune (default: {d.env_id}).")
+    a("--families", nargs="+", metavar="FAMILY",
+      help=f"Scenario families of each trial's batch (default: {_show(d.families)}).")
+    a("--multi-objective", action=argparse.BooleanOptionalAction, default=None,
+      help="Minimise (collision rate, tracking error, RMS jerk) and keep the Pareto front "
+           f"(default: {_show(d.multi_objective)}).")
+    a("--validation-episodes", type=int, metavar="N",
+      help="Validation episodes per family for the final best-vs-default table; 0 skips it "
+           f"(default: {d.validation.episodes}).")
+    a("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+      help="Set any config key (dotted, value in YAML), e.g. --set objective.w_tracking=0.1 "
+           "--set env_kwargs.lost_timeout=3; repeatable (default: none).")
+    a("--no-progress", action="store_true", help="Hide the progress bar (default: shown).")
+    a("--debug", action="store_true", help="Show tracebacks instead of one-line errors.")
+    return p
+
+
+FLAG_KEYS = {
+    "trials": "trials", "timeout": "timeout", "episodes": "episodes", "workers": "workers",
+    "storage": "storage", "study_name": "study_name", "sampler": "sampler", "pruner": "pruner",
+    "seed": "seed", "out": "out", "env_id": "env_id", "families": "families",
+    "multi_objective": "multi_objective", "validation_episodes": "validation.episodes",
+}
+"""argparse dest -> config key."""
+
+
+def resolve_config(args: argparse.Namespace) -> tuple[TuneConfig, dict[str, Any]]:
+    """Defaults <- config file <- flags <- ``--set``; returns the config and the raw mapping."""
+    raw: dict[str, Any] = load_config_file(args.config) if args.config else {}
+    source = args.config or "config"
+    for dest, key in FLAG_KEYS.items():
+        value = getattr(args, dest)
+        if value is None:
+            continue
+        if dest == "families":
+            value = [f for item in value for f in item.split(",") if f]
+        set_dotted(raw, key, value)
+    for text in args.overrides:
+        set_dotted(raw, *parse_assignment(text))
+    if args.no_progress:
+        raw["progress"] = False
+    return config_from_mapping(raw, source), raw
+
+
+# ----------------------------------------------------------------------- set-up
+@dataclass
+class Setup:
+    """Everything checked before any trial runs.
+
+    Attributes:
+        config: the resolved config.
+        base: the template (default) curves, before any re-parameterisation.
+        space: the search space (re-parameterised template, active curves).
+        storage_url: the storage URL (defaulted inside the output folder).
+    """
+
+    config: TuneConfig
+    base: GainCurves
+    space: SearchSpace
+    storage_url: str
+
+
+def load_base_curves(cfg: TuneConfig) -> GainCurves:
+    """The template (default) curves: the curve file, or the hand-set defaults."""
+    if cfg.curves.template is None:
+        return default_curves()
+    try:
+        return GainCurves.from_yaml(Path(cfg.curves.template))
+    except FileNotFoundError:
+        raise ConfigError(f"curves.template: file not found: {cfg.curves.template}") from None
+    except ConfigError as err:
+        raise ConfigError(f"curves.template ({cfg.curves.template}): {err}") from None
+
+
+def check_env(cfg: TuneConfig, template: GainCurves) -> tuple[str, ...]:
+    """Make the env once (id, kwargs, families); return its active curves."""
+    import gymnasium as gym
+
+    import follow_env
+    from follow_env.scenarios import FAMILIES
+    from tuning.objective import make_env
+
+    for i, family in enumerate(cfg.families):
+        choice(family, f"families[{i}]", FAMILIES)
+    for i, family in enumerate(cfg.validation.families or ()):
+        choice(family, f"validation.families[{i}]", FAMILIES)
+    if cfg.env_id not in gym.registry:
+        raise ConfigError(f"env_id: unknown environment {cfg.env_id!r}; choose from "
+                          f"{sorted(follow_env.ENV_IDS)}")
+    try:
+        env = make_env(cfg.env_id, cfg.env_kwargs, template, cfg.curves.active)
+    except ConfigError as err:
+        raise ConfigError(f"env_kwargs: {err}") from None
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"env_kwargs: {cfg.env_id} rejects them: {err}") from None
+    unwrapped = env.unwrapped
+    env.close()
+    if not hasattr(unwrapped, "template") or not hasattr(unwrapped, "active_curves"):
+        raise ConfigError(f"env_id: {cfg.env_id!r} is not a follow-env environment "
+                          f"(no gain-curve action); choose from {sorted(follow_env.ENV_IDS)}")
+    return tuple(unwrapped.active_curves)
+
+
+def check_sampler_and_pruner(cfg: TuneConfig) -> None:
+    """Build the sampler and pruner once, so a bad option fails now (exit 2)."""
+    make_sampler(cfg.sampler_name, cfg.seed, cfg.sampler_options)
+    make_pruner(cfg.pruner_name, cfg.pruner_options, cfg.chunk_size)
+
+
+def prepare(cfg: TuneConfig) -> Setup:
+    """All checks that need no trial (raises ConfigError)."""
+    from tuning.search_space import parameterised
+    from tuning.storage import storage_kind
+
+    base = load_base_curves(cfg)
+    template = parameterised(base, cfg.curves.parameterisation)
+    active = check_env(cfg, template)
+    space = SearchSpace(template, active)
+    check_sampler_and_pruner(cfg)
+    url = cfg.storage_url
+    storage_kind(url)
+    return Setup(cfg, base, space, url)
+
+
+# ------------------------------------------------------------ samplers, pruners
+def _sampler_classes() -> dict[str, Any]:
+    import optuna
+
+    return {"tpe": optuna.samplers.TPESampler, "cmaes": optuna.samplers.CmaEsSampler,
+            "random": optuna.samplers.RandomSampler, "nsga2": optuna.samplers.NSGAIISampler}
+
+
+def _pruner_classes() -> dict[str, Any]:
+    import optuna
+
+    return {"median": optuna.pruners.MedianPruner,
+            "halving": optuna.pruners.SuccessiveHalvingPruner,
+            "none": optuna.pruners.NopPruner}
+
+
+SAMPLER_DEFAULTS: dict[str, dict[str, Any]] = {
+    "tpe": {"multivariate": True, "n_startup_trials": 10},
+    "nsga2": {"population_size": 16},
+}
+"""Options used unless ``sampler_options`` says otherwise."""
+
+
+def _build(kind: str, cls: Any, options: Mapping[str, Any]) -> Any:
+    import inspect
+
+    allowed = sorted(p for p in inspect.signature(cls).parameters if p != "self")
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ConfigError(f"{kind}_options: unknown option {unknown[0]!r} for {cls.__name__}; "
+                          f"allowed {allowed}")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return cls(**options)
+    except ImportError as err:
+        raise ConfigError(f"{kind}: {cls.__name__} needs a package that is not installed "
+                          f"({err}); e.g. pip install cmaes") from None
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{kind}_options: {cls.__name__} rejects them: {err}") from None
+
+
+def make_sampler(name: str, seed: int, options: Mapping[str, Any]) -> Any:
+    """String -> Optuna sampler (``tpe``, ``cmaes``, ``random``, ``nsga2``), seeded."""
+    classes = _sampler_classes()
+    choice(name, "sampler", classes)
+    merged = {**SAMPLER_DEFAULTS.get(name, {}), **options, "seed": seed}
+    if name == "cmaes":
+        try:
+            import cmaes  # noqa: F401
+        except ImportError:
+            raise ConfigError("sampler: cmaes needs the 'cmaes' package (pip install cmaes)"
+                              ) from None
+    return _build("sampler", classes[name], merged)
+
+
+def make_pruner(name: str, options: Mapping[str, Any], chunk: int) -> Any:
+    """String -> Optuna pruner (``median``, ``halving``, ``none``); steps are episodes."""
+    classes = _pruner_classes()
+    choice(name, "pruner", classes)
+    defaults: dict[str, Any] = {
+        "median": {"n_startup_trials": 5, "n_warmup_steps": 0},
+        "halving": {"min_resource": chunk, "reduction_factor": 3},
+        "none": {},
+    }[name]
+    return _build("pruner", classes[name], {**defaults, **options})
+
+
+# ---------------------------------------------------------------------- studies
+def open_study(setup: Setup, worker: int, repair: bool) -> Any:
+    """Create (coordinator, ``worker == 0``) or load the study, with this worker's sampler."""
+    import optuna
+
+    from tuning.storage import make_storage
+
+    cfg = setup.config
+    storage = make_storage(setup.storage_url, heartbeat_interval=cfg.heartbeat_interval,
+                           grace_period=cfg.grace_period, max_retry=cfg.max_retry,
+                           repair=repair)
+    pruner = make_pruner(cfg.pruner_name, cfg.pruner_options, cfg.chunk_size)
+    if worker == 0 and repair:
+        directions = (["minimize"] * len(MULTI_OBJECTIVES) if cfg.multi_objective
+                      else ["maximize"])
+        study = optuna.create_study(storage=storage, study_name=cfg.study_name,
+                                    directions=directions, pruner=pruner, load_if_exists=True)
+    else:
+        try:
+            study = optuna.load_study(study_name=cfg.study_name, storage=storage, pruner=pruner)
+        except KeyError:
+            raise ConfigError(f"study_name: no study {cfg.study_name!r} in "
+                              f"{setup.storage_url}") from None
+    existing = len(study.get_trials(deepcopy=False))
+    study.sampler = make_sampler(cfg.sampler_name, sampler_seed(cfg.seed, worker, existing),
+                                 cfg.sampler_options)
+    return study
+
+
+def sampler_seed(seed: int, worker: int, existing: int) -> int:
+    """Sampler seed of worker ``worker`` opening a study that holds ``existing`` trials.
+
+    Mixing in the worker index and the trial count keeps parallel workers and resumed runs
+    from drawing the same random samples again, while a run stays reproducible.
+    """
+    return (int(seed) + 1009 * worker + 7919 * existing) % (2**31 - 1)
+
+
+def coordinate(setup: Setup, study: Any) -> tuple[int, list[int]]:
+    """Check a resumed study matches, recover dead workers' trials, queue missing slots.
+
+    Returns:
+        (slots queued, numbers of the trials failed and re-queued).
+    """
+    from tuning.storage import fail_stale_trials, heartbeat_interval, recover_dead_trials
+    from tuning.workers import top_up
+
+    cfg = setup.config
+    expected = {"search_space": setup.space.describe(), "batch": cfg.batch_description()}
+    n_dir = len(MULTI_OBJECTIVES) if cfg.multi_objective else 1
+    if len(study.directions) != n_dir:
+        mode = "multi" if len(study.directions) > 1 else "single"
+        raise ConfigError(f"study_name: study {cfg.study_name!r} is {mode}-objective; use "
+                          "another --study-name (or --storage) for this mode")
+    for key, value in expected.items():
+        stored = study.user_attrs.get(key)
+        if stored is None:
+            study.set_user_attr(key, value)
+        elif _plain(stored) != _plain(value):
+            raise ConfigError(f"study_name: study {cfg.study_name!r} was created with another "
+                              f"{key.replace('_', ' ')} ({_diff(stored, value)}); use another "
+                              "--study-name to start a new study")
+    recovered = recover_dead_trials(study, cfg.max_retry)
+    if heartbeat_interval(study._storage):
+        fail_stale_trials(study)
+    warm = setup.space.template_params() if cfg.warm_start else None
+    return top_up(study, cfg.trials, warm), recovered
+
+
+def _plain(value: Any) -> Any:
+    import json
+
+    return json.loads(json.dumps(value, sort_keys=True, default=str))
+
+
+def _diff(stored: Mapping[str, Any], value: Mapping[str, Any]) -> str:
+    a, b = _plain(stored), _plain(value)
+    keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+    if not keys:
+        return "different"
+    k = keys[0]
+    return f"{k}: stored {a.get(k)!r}, now {b.get(k)!r}"
+
+
+def build_objective(setup: Setup) -> Any:
+    """This process's env and the trial objective."""
+    from tuning.objective import CurveObjective, make_env
+
+    cfg = setup.config
+    env = make_env(cfg.env_id, cfg.env_kwargs, setup.space.template, setup.space.active)
+    return CurveObjective(env, setup.space, cfg.split, cfg.families, cfg.episodes,
+                          cfg.chunk_size, cfg.difficulty, cfg.seed, cfg.objective,
+                          cfg.multi_objective, cfg.batches)
+
+
+# ---------------------------------------------------------------------- the run
+def write_run_files(cfg: TuneConfig, argv: Sequence[str]) -> Path:
+    """The run folder gets the resolved config and the command line."""
+    out = Path(cfg.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"out: cannot create {out}: {err.strerror}") from None
+    (out / "config.yaml").write_text(
+        "# follow-tune: resolved config of the last run (defaults <- --config <- options)\n"
+        + yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    (out / "command.txt").write_text(shlex.join([PROG, *argv]) + "\n")
+    return out
+
+
+def worker_main(raw: dict[str, Any], index: int, deadline: float | None) -> None:
+    """Entry point of a worker process (``spawn``): rebuild, load the study, run slots."""
+    from tuning.workers import parent_watch, run_worker
+
+    _quiet()
+    cfg = config_from_mapping(raw)
+    setup = prepare_light(cfg)
+    study = open_study(setup, worker=index, repair=False)
+    objective = build_objective(setup)
+    try:
+        run_worker(study, objective, deadline, cfg.max_retry, should_stop=parent_watch())
+    except KeyboardInterrupt:
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    raise SystemExit(EXIT_OK)  # failed trials were reported one line each
+
+
+def prepare_light(cfg: TuneConfig) -> Setup:
+    """What a worker needs (the coordinator already checked the rest)."""
+    from tuning.search_space import parameterised
+
+    base = load_base_curves(cfg)
+    template = parameterised(base, cfg.curves.parameterisation)
+    active = cfg.curves.active or check_env(cfg, template)
+    return Setup(cfg, base, SearchSpace(template, tuple(active)), cfg.storage_url)
+
+
+def _quiet() -> None:
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    warnings.filterwarnings("ignore", category=UserWarning, module="gymnasium")
+
+
+def run(cfg: TuneConfig, argv: Sequence[str]) -> int:
+    """Checks, study, trials, report. Returns the exit code."""
+    from tuning import report
+    from tuning.workers import Progress, run_processes, run_worker
+
+    setup = prepare(cfg)
+    out = write_run_files(cfg, argv)
+    study = open_study(setup, worker=0, repair=True)
+    _queued, recovered = coordinate(setup, study)
+    if recovered:
+        from tuning.storage import warn
+
+        warn(f"trial(s) {recovered} of dead workers failed and re-queued")
+    started = time.time()
+    deadline = started + cfg.timeout if cfg.timeout else None
+    progress = Progress(study, cfg.trials, cfg.multi_objective, enabled=cfg.progress)
+    try:
+        run_here = cfg.workers == 1
+        if not run_here:
+            resolved = to_mapping(dataclasses.replace(cfg, storage=setup.storage_url))
+            args = [(resolved, i, deadline) for i in range(cfg.workers)]
+            codes = run_processes(worker_main, args, study, on_poll=progress.update,
+                                  max_retry=cfg.max_retry)
+            # a worker died after the others had finished: run its re-queued trial here
+            run_here = any(code != 0 for code in codes) and _queued_left(study)
+        if run_here:
+            run_worker(study, build_objective(setup), deadline, cfg.max_retry,
+                       on_trial=progress.update)
+    finally:
+        progress.close()
+    elapsed = time.time() - started
+    return report.finish(setup, study, out, started, elapsed, argv)
+
+
+def _queued_left(study: Any) -> bool:
+    from optuna.trial import TrialState
+
+    return bool(study.get_trials(deepcopy=False, states=(TrialState.WAITING,)))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``follow-tune`` entry point; returns the exit code (see the module docstring)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:
+        return int(stop.code or 0)
+    _quiet()
+    try:
+        cfg, _ = resolve_config(args)
+        return run(cfg, argv)
+    except ConfigError as err:
+        if args.debug:
+            raise
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; running trials were re-queued, rerun the same command "
+              "to resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as err:
+        if args.debug:
+            raise
+        print(f"{PROG}: error: {type(err).__name__}: {err}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,317 @@
+"""Running trials: the worker loop, its heartbeat, N worker processes and the progress bar.
+
+The budget is exact across any number of workers and machines. Before workers start, the
+coordinating process creates the study and queues one WAITING trial per missing *slot* (slot
+``k`` for ``k < trials``; user attribute ``"slot"``, see :func:`top_up`). A worker only ever runs
+queued slots (:func:`claim`), never creates a trial of its own, and stops when the queue is
+empty, so ``trials`` slots give exactly ``trials`` finished trials. A trial of a killed worker
+fails and is re-queued with its slot and parameters by Optuna's retry callback
+(:mod:`tuning.storage`), so it is re-run, not lost and not counted twice. (Optuna's
+``MaxTrialsCallback`` only stops a worker after its own trial ends, so N workers can overshoot
+by up to N - 1 trials; hence the slots.)
+
+``--workers N`` starts N processes (``spawn``: a fresh interpreter each, no database connection
+or simulator state shared by ``fork``); each opens the storage and loads the study by name.
+``Study.optimize``'s ``n_jobs`` threads would not help: the simulator is CPU-bound Python.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import optuna
+from optuna.storages import BaseStorage
+from optuna.trial import FrozenTrial, TrialState
+
+from tuning.objective import BATCH_ATTR
+from tuning.storage import (
+    fail_stale_trials,
+    heartbeat_interval,
+    record_worker,
+    recover_dead_trials,
+    retry_callback,
+    warn,
+)
+
+LIVE_STATES = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING, TrialState.WAITING)
+"""States of a trial that holds its slot (a FAIL gives the slot back)."""
+DONE_STATES = (TrialState.COMPLETE, TrialState.PRUNED)
+
+
+# ------------------------------------------------------------------------ slots
+def top_up(study: optuna.Study, trials: int,
+           warm_start: dict[str, float] | None = None) -> int:
+    """Queue one WAITING trial for every slot ``k < trials`` that no live trial holds.
+
+    Args:
+        study: the study (created already).
+        trials: the study's total budget of finished trials.
+        warm_start: parameters of slot 0 when it is queued (the hand-set curves), or None.
+
+    Returns:
+        How many slots were queued.
+    """
+    held = {t.user_attrs.get(BATCH_ATTR) for t in study.get_trials(deepcopy=False)
+            if t.state in LIVE_STATES}
+    queued = 0
+    for k in range(trials):
+        if k in held:
+            continue
+        params = dict(warm_start) if (k == 0 and warm_start) else {}
+        study.enqueue_trial(params, user_attrs={BATCH_ATTR: k})
+        queued += 1
+    return queued
+
+
+def claim(study: optuna.Study) -> optuna.trial.Trial | None:
+    """Take the first WAITING trial (atomically: WAITING -> RUNNING), or None if none is left.
+
+    ``Study.ask`` would create a fresh trial when the queue is empty (overshooting the budget),
+    so this pops the queue the way ``Study.ask`` does internally and nothing more.
+    """
+    storage: BaseStorage = study._storage
+    for frozen in study.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
+        try:
+            if storage.set_trial_state_values(frozen._trial_id, state=TrialState.RUNNING):
+                return optuna.trial.Trial(study, frozen._trial_id)
+        except optuna.exceptions.UpdateFinishedTrialError:
+            continue
+    return None
+
+
+def duplicate_of(study: optuna.Study, trial: optuna.trial.Trial) -> int | None:
+    """Number of another live trial holding ``trial``'s slot and taking precedence, if any.
+
+    Two coordinators that top up the same study at the same instant can queue one slot
+    twice; the copy with the larger number then yields.
+    """
+    slot = trial.user_attrs.get(BATCH_ATTR)
+    if slot is None:
+        return None
+    for other in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED,
+                                                           TrialState.RUNNING)):
+        if other.number != trial.number and other.user_attrs.get(BATCH_ATTR) == slot and (
+                other.state != TrialState.RUNNING or other.number < trial.number):
+            return other.number
+    return None
+
+
+# -------------------------------------------------------------------- heartbeat
+class Heartbeat:
+    """Record a trial's heartbeat every ``interval`` seconds in a thread (RDB storages)."""
+
+    def __init__(self, storage: BaseStorage, trial_id: int) -> None:
+        self.storage = storage
+        self.trial_id = trial_id
+        self.interval = heartbeat_interval(storage)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _beat(self) -> None:
+        while True:
+            self.storage.record_heartbeat(self.trial_id)  # type: ignore[attr-defined]
+            if self._stop.wait(self.interval):
+                return
+
+    def __enter__(self) -> Heartbeat:
+        if self.interval:
+            self._thread = threading.Thread(target=self._beat, daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+
+
+# ------------------------------------------------------------------- the loop
+@dataclass
+class WorkerStats:
+    """What one worker did (counts of trials by final state)."""
+
+    complete: int = 0
+    pruned: int = 0
+    failed: int = 0
+    duplicates: int = 0
+    errors: list[str] = field(default_factory=list)
+
+    @property
+    def finished(self) -> int:
+        return self.complete + self.pruned
+
+
+def run_worker(study: optuna.Study, objective: Callable[[optuna.trial.Trial], Any],
+               deadline: float | None = None, max_retry: int | None = 3,
+               on_trial: Callable[[FrozenTrial], None] | None = None,
+               should_stop: Callable[[], bool] | None = None) -> WorkerStats:
+    """Run queued trials of ``study`` until the queue is empty or ``deadline`` (epoch [s]).
+
+    A trial whose objective raises ends FAIL with a one-line warning; an interrupt
+    (Ctrl-C) fails the running trial, re-queues it and re-raises.
+    """
+    stats = WorkerStats()
+    heartbeat = heartbeat_interval(study._storage) is not None
+    while True:
+        if deadline is not None and time.time() >= deadline:
+            break
+        if should_stop is not None and should_stop():
+            break
+        if heartbeat:
+            fail_stale_trials(study)
+        trial = claim(study)
+        if trial is None:
+            break
+        other = duplicate_of(study, trial)
+        if other is not None:
+            trial.set_user_attr("duplicate_of", other)
+            study.tell(trial, state=TrialState.FAIL)
+            stats.duplicates += 1
+            continue
+        record_worker(trial)
+        frozen = _run_one(study, trial, objective, max_retry, stats)
+        if on_trial is not None:
+            on_trial(frozen)
+    return stats
+
+
+def _run_one(study: optuna.Study, trial: optuna.trial.Trial,
+             objective: Callable[[optuna.trial.Trial], Any], max_retry: int | None,
+             stats: WorkerStats) -> FrozenTrial:
+    values: Any = None
+    state: TrialState | None = None
+    with Heartbeat(study._storage, trial._trial_id):
+        try:
+            values = objective(trial)
+        except optuna.TrialPruned:
+            state = TrialState.PRUNED
+        except KeyboardInterrupt:
+            frozen = study.tell(trial, state=TrialState.FAIL)
+            retry_callback(max_retry)(study, frozen)
+            raise
+        except Exception as err:
+            state = TrialState.FAIL
+            message = f"trial {trial.number} failed: {type(err).__name__}: {err}"
+            stats.errors.append(message)
+            warn(message)
+    frozen = study.tell(trial, values=values, state=state)
+    if frozen.state == TrialState.COMPLETE:
+        stats.complete += 1
+    elif frozen.state == TrialState.PRUNED:
+        stats.pruned += 1
+    else:
+        stats.failed += 1
+    return frozen
+
+
+# ------------------------------------------------------------------ processes
+def parent_watch() -> Callable[[], bool]:
+    """A ``should_stop`` that turns true when the process that started us is gone."""
+    parent = os.getppid()
+    return lambda: os.getppid() != parent
+
+
+def run_processes(target: Callable[..., Any], args: Sequence[tuple], study: optuna.Study,
+                  on_poll: Callable[[], None] | None = None, max_retry: int | None = 3,
+                  poll: float = 1.0) -> list[int]:
+    """Start one ``spawn`` process per entry of ``args`` and wait for all of them.
+
+    While they run, ``on_poll`` is called every ``poll`` seconds (the progress bar). A process
+    that dies abnormally is reported; its running trial is failed and re-queued at once, so
+    the surviving workers run it.
+
+    Returns:
+        The exit codes (negative: killed by that signal).
+    """
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=target, args=a, name=f"follow-tune-worker-{i}")
+             for i, a in enumerate(args)]
+    for p in procs:
+        p.start()
+    reported: set[int] = set()
+    try:
+        while True:
+            alive = [p for p in procs if p.is_alive()]
+            _report_dead(procs, reported, study, max_retry)
+            if on_poll is not None:
+                on_poll()
+            if not alive:
+                break
+            alive[0].join(poll)
+    except KeyboardInterrupt:
+        for p in procs:
+            p.join(30)
+        raise
+    for p in procs:
+        p.join()
+    _report_dead(procs, reported, study, max_retry)
+    return [int(p.exitcode if p.exitcode is not None else 1) for p in procs]
+
+
+def _report_dead(procs: Iterable[Any], reported: set[int], study: optuna.Study,
+                 max_retry: int | None) -> None:
+    for i, p in enumerate(procs):
+        if p.exitcode in (None, 0) or i in reported:
+            continue
+        reported.add(i)
+        how = f"signal {-p.exitcode}" if p.exitcode < 0 else f"exit code {p.exitcode}"
+        recovered = recover_dead_trials(study, max_retry)
+        again = f"; re-queued trial(s) {recovered}" if recovered else ""
+        warn(f"worker {i} (pid {p.pid}) ended with {how}{again}")
+
+
+# -------------------------------------------------------------------- progress
+def best_so_far(trials: Sequence[FrozenTrial], multi_objective: bool) -> str:
+    """Short text of the best score so far (or the Pareto-front size)."""
+    complete = [t for t in trials if t.state == TrialState.COMPLETE]
+    if not complete:
+        return "-"
+    if multi_objective:
+        return f"{len(_pareto(complete))} on Pareto front"
+    return f"{max(t.value for t in complete):.4f}"
+
+
+def _pareto(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
+    def dominates(a: FrozenTrial, b: FrozenTrial) -> bool:
+        return all(x <= y for x, y in zip(a.values, b.values)) and a.values != b.values
+
+    return [t for t in trials if not any(dominates(o, t) for o in trials)]
+
+
+class Progress:
+    """A tqdm bar over the study's slots: finished trials, states, best score so far."""
+
+    def __init__(self, study: optuna.Study, trials: int, multi_objective: bool,
+                 enabled: bool = True) -> None:
+        from tqdm import tqdm
+
+        self.study = study
+        self.trials = trials
+        self.multi_objective = multi_objective
+        self.bar = tqdm(total=trials, desc="trials", unit="trial", disable=not enabled,
+                        dynamic_ncols=True, leave=True)
+        self.update()
+
+    def update(self, *_: Any) -> None:
+        trials = self.study.get_trials(deepcopy=False)
+        mine = [t for t in trials if isinstance(t.user_attrs.get(BATCH_ATTR), int)
+                and t.user_attrs[BATCH_ATTR] < self.trials]
+        done = sum(t.state in DONE_STATES for t in mine)
+        pruned = sum(t.state == TrialState.PRUNED for t in mine)
+        failed = sum(t.state == TrialState.FAIL for t in mine)
+        running = sum(t.state == TrialState.RUNNING for t in mine)
+        self.bar.n = min(done, self.trials)
+        self.bar.set_postfix_str(f"best {best_so_far(mine, self.multi_objective)} | "
+                                 f"pruned {pruned} failed {failed} running {running}",
+                                 refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.update()
+        self.bar.close()
