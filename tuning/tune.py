@@ -87,7 +87,7 @@ class ValidationConfig:
     """
 
     split: Literal["train", "validation", "test"] = "validation"
-    episodes: int = 5
+    episodes: int = 8
     families: tuple[str, ...] | None = None
     difficulty: float | None = None
 
@@ -169,9 +169,9 @@ class TuneConfig:
     episodes: int = 2
     chunk: int | None = None
     batches: int | None = 1
-    trials: int = 60
+    trials: int = 100
     timeout: float | None = None
-    workers: int = 1
+    workers: int = 2
     storage: str | None = None
     study_name: str = "follow-tune"
     sampler: Literal["auto", "tpe", "cmaes", "random", "nsga2"] = "auto"

@@ -24,10 +24,10 @@ batches: 1                # distinct batches the trials cycle through: 1 = every
                           # same scenarios (common random numbers, fair comparisons and
                           # pruning); null = a new batch for every trial
 
-trials: 60                # total finished (complete + pruned) trials of the study
+trials: 100               # total finished (complete + pruned) trials of the study
 timeout: null             # [s] stop starting new trials after this long; null = no limit
-workers: 1                # worker processes (1 = run in this process)
-storage: null             # null = OUT/study.db (1 worker) or journal:OUT/study.journal
+workers: 2                # worker processes (1 = run in this process)
+storage: null             # null = OUT/study.db (1 worker) or journal:OUT/study.journal (more)
 study_name: follow-tune
 
 sampler: auto             # auto (tpe; nsga2 with multi_objective), tpe, cmaes, random, nsga2
@@ -54,7 +54,7 @@ selection:                # choosing best_curves.yaml: re-score the best trials 
 
 validation:               # best vs template curves, same scenarios and env seeds for both
   split: validation       # never searched on
-  episodes: 5             # per family; 0 = skip
+  episodes: 8             # per family; 0 = skip
   families: null          # null = the search families
   difficulty: null
 
