@@ -4,11 +4,11 @@ A controller is named by a short text, the same on the command line and in Pytho
 
     follow-only              all k(d) = 0: the patent's follow path only (p2 = 0)
     default                  the hand-set curves (configs/curves/default.yaml)
-    apf                      Khatib's potential field (follow_env.controller.apf), its gains
-    apf:eta=0.05,rho0=1.0      given as KEY=VALUE pairs after the colon
+    apf                      Khatib's potential field (follow_env.controller.apf) ...
+    apf:eta=0.05,rho0=1.0    ... with its gains (KhatibConfig fields) after the colon
     curves:PATH              any curve file, e.g. the tuner's best_curves.yaml
-    ppo:PATH                 a trained model folder (registered by ``tuning.evaluate``: nothing
-                             in follow_env imports stable-baselines3)
+    ppo:PATH                 a follow-train run folder or model (registered by
+                             ``tuning.evaluate``: nothing in follow_env imports SB3)
     LABEL=SPEC               any of the above under another name, e.g. tuned=curves:best.yaml
 
 :func:`make_controller` parses it (an unknown kind or a missing file raises ``ConfigError``
@@ -84,7 +84,7 @@ class Controller(ABC):
         """The env id to run on (a trained model may pin its own)."""
         return default
 
-    def prepare(self, env: Any) -> None:
+    def prepare(self, env: Any) -> None:  # noqa: B027  (a hook; most kinds need nothing)
         """Adjust a freshly made env (default: nothing)."""
 
     @abstractmethod
@@ -282,7 +282,12 @@ def _default_label(kind: str, argument: str | None, params: dict[str, str]) -> s
     if kind == "curves" and argument:
         return Path(argument).stem
     if kind == "ppo" and argument:
-        return f"ppo:{Path(argument.rstrip('/')).name}"
+        path = Path(argument.rstrip("/"))
+        if path.name == "best":  # RUN/best
+            return f"ppo:{path.parent.name}/best"
+        if path.parent.name == "checkpoints":  # RUN/checkpoints/step_N
+            return f"ppo:{path.parent.parent.name}/{path.name}"
+        return f"ppo:{path.stem}"
     if params:
         return f"{kind}:" + ",".join(f"{k}={v}" for k, v in params.items())
     return kind
@@ -352,8 +357,7 @@ def split_list(text: str) -> list[str]:
 
 def make_controllers(texts: str | list[str]) -> list[Controller]:
     """Build several controllers; labels must be unique (``LABEL=SPEC`` renames one)."""
-    items = split_list(texts) if isinstance(texts, str) else [
-        item for text in texts for item in split_list(text)]
+    items = split_list(texts if isinstance(texts, str) else ",".join(texts))
     if not items:
         raise ConfigError(f"controllers: name at least one of {sorted(CONTROLLERS)}")
     controllers = [make_controller(item) for item in items]

@@ -3,8 +3,9 @@
 O. Khatib, "Real-time obstacle avoidance for manipulators and mobile robots", IJRR 5(1), 1986.
 The goal attracts, every obstacle closer than the influence distance ``rho0`` repels::
 
-    U_att(x) = 1/2 k_att |x - x_goal|^2                      F_att = k_att (x_goal - x)
-    U_rep(x) = 1/2 eta (1/rho - 1/rho0)^2   (rho <= rho0)    F_rep = eta (1/rho - 1/rho0) / rho^2 * grad(rho)
+    U_att(x) = 1/2 k_att |x - x_goal|^2                 F_att = k_att (x_goal - x)
+    U_rep(x) = 1/2 eta (1/rho - 1/rho0)^2  (rho <= rho0)
+    F_rep    = -grad U_rep = eta (1/rho - 1/rho0) / rho^2 * grad(rho)
 
 Here the inputs are those of the patent controller (SPEC §1.1): ``rho = d`` is the shortest
 outline-to-outline distance [m] from module 1002 and ``grad(rho)`` is the unit vector of ``r``
@@ -49,6 +50,11 @@ APF_DOFS = ("xy", "xrz", "y", "rz")
 class KhatibConfig:
     """Gains of the Khatib repulsive field.
 
+    The defaults are the best of a sweep on the train split (``follow-eval --split train
+    --episodes 4..6``, all eight families; ``eta`` in {0.005, 0.02, 0.03, 0.05, 0.08, 0.1, 0.2},
+    ``rho0`` in {0.8, 1.0}, ``max_offset`` in {1.5, 3}), so the baseline is tuned as fairly as
+    a hand-set baseline can be; ``rho0`` equals the default curves' ``d0``.
+
     Attributes:
         eta: repulsive gain ``eta`` [m^4] (``F`` [m] = ``eta (1/d - 1/rho0) / d^2``).
         rho0: influence distance ``rho0`` [m]; no repulsion for ``d >= rho0``.
@@ -56,7 +62,7 @@ class KhatibConfig:
         max_offset: the force vector is scaled down to at most this length [m].
     """
 
-    eta: float = 0.02
+    eta: float = 0.05
     rho0: float = 0.8
     d_min: float = 0.05
     max_offset: float = 1.5
@@ -102,7 +108,7 @@ def repulsive_force(d: float, theta: float, config: KhatibConfig) -> np.ndarray:
 
 
 def heading_offset(goal: np.ndarray, force: np.ndarray) -> float:
-    """``atan2(g + F) - atan2(g)`` wrapped to ``(-pi, pi]`` [rad]: the turn toward the total field."""
+    """``atan2(g + F) - atan2(g)`` wrapped to ``(-pi, pi]`` [rad]: turn toward the total field."""
     total = math.atan2(goal[1] + force[1], goal[0] + force[0])
     delta = total - math.atan2(goal[1], goal[0])
     return math.atan2(math.sin(delta), math.cos(delta))

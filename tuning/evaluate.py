@@ -1,0 +1,805 @@
+"""``follow-eval``: run controllers on identical scenarios and print every SPEC §2.2 metric.
+
+Every controller (see :mod:`follow_env.baselines`: ``follow-only``, ``default``, ``apf``,
+``curves:PATH``, ``ppo:PATH``) plays the same episodes: the same scenario (family, seed,
+difficulty, or scenario file) and the same env seed ``seed + spec.seed`` (sensor noise), so the
+differences in the table are the controllers'. Example::
+
+    follow-eval --controllers follow-only,default,apf,tuned=curves:configs/curves/tuned.yaml \\
+        --split test --episodes 20 --workers 2 --out runs/eval --video
+
+prints, for every scenario family and overall, each metric's mean with its 95 % confidence
+interval (Student's t for means, ``(low-high)`` Wilson intervals for the rates), a success
+matrix (family x controller) and plain notes when every controller fails a family, and writes
+to ``--out``:
+
+==================  ==========================================================================
+file                 content
+==================  ==========================================================================
+results.json         ``{"controllers": {NAME: {"overall": {metric: ..., metric_se: ...,
+                     metric_ci_low: ..., metric_ci_high: ...}, "per_scenario": {family: {...}},
+                     "episodes": [row, ...]}}, "specs": [...], ...}`` (also ``--json PATH``)
+results.csv          one row per (controller, family or ``overall``): mean, se, CI per metric
+episodes.csv         one row per (controller, episode): every metric, scenario, env seed
+table.md             the printed tables (markdown)
+plots/               trajectory plots (first ``--plots`` episodes of each family), ``k(d)``
+                     curves, success rate per family
+videos/              with ``--video``: a GIF (or MP4) of each plotted episode per controller
+command.txt          the command line
+==================  ==========================================================================
+
+Exit codes: 0 done, 1 unexpected error, 2 bad option, controller spec or file (one line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import re
+import shlex
+import sys
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from follow_env.baselines import (
+    CONTROLLERS,
+    DEFAULT_ENV_ID,
+    Controller,
+    make_controller,
+    make_controllers,
+    register_controller,
+)
+from follow_env.controller.schema import ConfigError, merge
+from follow_env.evaluation import (
+    EpisodeSpec,
+    Policy,
+    env_seed,
+    episode_specs,
+    run_episode,
+    scenario_file_specs,
+    summarize,
+)
+
+PROG = "follow-eval"
+EXIT_OK, EXIT_FAILED, EXIT_CONFIG = 0, 1, 2
+OVERALL = "overall"
+DEFAULT_CONTROLLERS = "follow-only,default,apf"
+
+
+# ------------------------------------------------------------------ PPO kind
+class PPOController(Controller):
+    """A trained policy from ``follow-train`` (``ppo:RUN``, ``ppo:RUN/best``, a checkpoint
+    folder or an SB3 ``.zip``), loaded by :func:`tuning.policies.load_policy` (observations
+    normalised as in training). The env is built with the run's own ``env_id`` and
+    ``env_kwargs`` (from the run folder's ``config.yaml``), so the observation and action
+    spaces are those it was trained on; ``--set`` overrides apply on top.
+
+    Args:
+        path: what ``load_policy`` accepts.
+        label, text: see :class:`~follow_env.baselines.Controller`.
+    """
+
+    kind = "ppo"
+
+    def __init__(self, path: Path, label: str, text: str) -> None:
+        super().__init__(label, text)
+        self.path = path
+        self.run_config = self._run_config(path)
+        self._loaded: Any = None
+
+    @staticmethod
+    def _run_config(path: Path) -> dict[str, Any]:
+        """The ``config.yaml`` of the run the model belongs to ({} for a bare model)."""
+        folder = path if path.is_dir() else path.parent
+        for candidate in (folder, folder.parent, folder.parent.parent):
+            config = candidate / "config.yaml"
+            if config.is_file():
+                try:
+                    data = yaml.safe_load(config.read_text())
+                except yaml.YAMLError:
+                    raise ConfigError(f"ppo: {config} is not valid YAML") from None
+                return data if isinstance(data, dict) else {}
+        return {}
+
+    def loaded(self) -> Any:
+        """The :class:`tuning.policies.TrainedPolicy` (loaded once)."""
+        if self._loaded is None:
+            try:
+                from tuning.policies import load_policy
+            except ImportError as err:
+                raise ConfigError(f"ppo: cannot load trained policies ({err}); install the rl "
+                                  "extra: pip install 'follow-env[rl]'") from None
+            self._loaded = load_policy(self.path)
+        return self._loaded
+
+    def env_id(self, default: str = DEFAULT_ENV_ID) -> str:
+        return str(self.run_config.get("env_id") or default)
+
+    def env_kwargs(self, base: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        return merge(dict(self.run_config.get("env_kwargs") or {}), dict(base or {}))
+
+    def policy(self, env: Any) -> Policy:
+        policy = self.loaded()
+        model = getattr(policy, "model", None)
+        for name in ("observation_space", "action_space"):
+            theirs = getattr(model, name, None)
+            ours = getattr(env, name)
+            if theirs is not None and theirs.shape != ours.shape:
+                raise ConfigError(f"ppo: {self.path} was trained with {name} shape "
+                                  f"{theirs.shape}, the env has {ours.shape}; evaluate it on "
+                                  "the env it was trained on")
+        return policy
+
+    def describe(self) -> dict[str, Any]:
+        return super().describe() | {"path": str(self.path)}
+
+
+def _ppo(argument: str | None, params: dict[str, str], label: str, text: str) -> Controller:
+    if not argument:
+        raise ConfigError("controller 'ppo': give the model folder, e.g. ppo:runs/train/ppo")
+    path = Path(argument)
+    if not path.exists():
+        raise ConfigError(f"ppo: model not found: {path}")
+    return PPOController(path, label, text)
+
+
+register_controller("ppo", _ppo)
+
+
+# ------------------------------------------------------------------ the table
+@dataclass(frozen=True)
+class Column:
+    """One metric column: summary key, header, interval kind, decimals."""
+
+    key: str
+    header: str
+    rate: bool
+    digits: int
+
+
+COLUMNS: tuple[Column, ...] = (
+    Column("success_rate", "success", True, 2),
+    Column("collision_rate", "collided", True, 2),
+    Column("tracking_error_m", "track err [m]", False, 2),
+    Column("min_clearance_m", "min clear [m]", False, 3),
+    Column("seen_fraction", "seen", False, 3),
+    Column("longest_lost_s", "max lost [s]", False, 2),
+    Column("path_efficiency", "path eff", False, 2),
+    Column("rms_accel", "RMS acc [m/s2]", False, 2),
+    Column("rms_jerk", "RMS jerk [m/s3]", False, 1),
+    Column("setpoint_jump", "p12 jump", False, 2),
+    Column("oscillation_per_m", "osc [1/m]", False, 2),
+)
+"""The SPEC §2.2 metrics in the printed table (``p12 jump``: m for X, rad for Rz)."""
+
+
+def cell(summary: Mapping[str, float], column: Column) -> str:
+    """``"0.85 (0.64-0.95)"`` for a rate, ``"0.42 ±0.05"`` (95 % half-width) for a mean."""
+    mean = summary.get(column.key, math.nan)
+    if not math.isfinite(mean):
+        return "n/a"
+    d = column.digits
+    low = summary.get(f"{column.key}_ci_low", math.nan)
+    high = summary.get(f"{column.key}_ci_high", math.nan)
+    if column.rate:
+        return f"{mean:.{d}f} ({low:.{d}f}-{high:.{d}f})"
+    half = 0.5 * (high - low) if math.isfinite(low) and math.isfinite(high) else math.nan
+    return f"{mean:.{d}f} ±{half:.{d}f}"
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A pipe table with padded columns (reads in a terminal, renders on GitHub)."""
+    widths = [max(len(str(h)), *(len(str(r[i])) for r in rows)) for i, h in enumerate(header)]
+    lines = ["| " + " | ".join(str(h).ljust(w) for h, w in zip(header, widths)) + " |",
+             "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
+    lines += ["| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths)) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------- the result
+@dataclass
+class EvalResult:
+    """Episode rows of every controller on the same specs, plus what was recorded.
+
+    Attributes:
+        controllers: label -> :meth:`Controller.describe` data.
+        specs: the episodes, in order.
+        rows: label -> metrics rows (``run_episode`` output plus ``env_seed``), spec order.
+        trajectories: spec index -> label -> :class:`tuning.plots.Trajectory`.
+        videos: paths of the written videos.
+        env_id, env_kwargs, seed: how the envs were built and seeded.
+    """
+
+    controllers: dict[str, dict[str, Any]]
+    specs: list[EpisodeSpec]
+    rows: dict[str, list[dict[str, Any]]]
+    trajectories: dict[int, dict[str, Any]] = field(default_factory=dict)
+    videos: list[str] = field(default_factory=list)
+    env_id: str = DEFAULT_ENV_ID
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+
+    @property
+    def labels(self) -> list[str]:
+        """Controller labels, in the order given."""
+        return list(self.rows)
+
+    @property
+    def groups(self) -> list[str]:
+        """Scenario groups (families or scenario names), in spec order."""
+        return list(dict.fromkeys(s.family for s in self.specs))
+
+    def summaries(self) -> dict[str, dict[str, dict[str, float]]]:
+        """label -> group (each family and ``"overall"``) -> :func:`summarize` dict."""
+        out: dict[str, dict[str, dict[str, float]]] = {}
+        for label, rows in self.rows.items():
+            per = {g: summarize([r for r, s in zip(rows, self.specs) if s.family == g])
+                   for g in self.groups}
+            per[OVERALL] = summarize(rows)
+            out[label] = per
+        return out
+
+    def to_json(self, split: str | None = None, command: str | None = None) -> dict[str, Any]:
+        """The results file content (format of the module docstring)."""
+        summaries = self.summaries()
+        return {
+            "split": split,
+            "env_id": self.env_id,
+            "env_kwargs": self.env_kwargs,
+            "seed": self.seed,
+            "command": command,
+            "specs": [asdict(s) | {"env_seed": env_seed(s, self.seed)} for s in self.specs],
+            "controllers": {
+                label: {**self.controllers[label],
+                        "overall": summaries[label][OVERALL],
+                        "per_scenario": {g: summaries[label][g] for g in self.groups},
+                        "episodes": self.rows[label]}
+                for label in self.labels},
+        }
+
+    def format(self, title: str = "") -> str:
+        """Every table: one per group and overall, the success matrix and the notes."""
+        summaries = self.summaries()
+        n_eps = {g: sum(1 for s in self.specs if s.family == g) for g in self.groups}
+        blocks = []
+        for group in [*self.groups, OVERALL]:
+            n = len(self.specs) if group == OVERALL else n_eps[group]
+            heading = f"### {title}{group} ({n} episodes per controller)"
+            rows = [[label, *(cell(summaries[label][group], c) for c in COLUMNS)]
+                    for label in self.labels]
+            blocks.append(heading + "\n\n" + markdown_table(
+                ["controller", *(c.header for c in COLUMNS)], rows))
+        matrix = [[g, *(f"{summaries[label][g]['success_rate']:.2f}" for label in self.labels)]
+                  for g in [*self.groups, OVERALL]]
+        blocks.append(f"### {title}success rate by scenario\n\n"
+                      + markdown_table(["scenario", *self.labels], matrix))
+        notes = self.notes(summaries)
+        if notes:
+            blocks.append("\n".join(f"- {n}" for n in notes))
+        return "\n\n".join(blocks) + "\n"
+
+    def notes(self, summaries: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None
+              ) -> list[str]:
+        """Plain statements about groups that no controller masters."""
+        summaries = summaries or self.summaries()
+        notes = []
+        for group in self.groups:
+            rates = [summaries[label][group]["success_rate"] for label in self.labels]
+            if all(r == 0.0 for r in rates):
+                notes.append(f"{group}: every controller failed every episode.")
+            elif all(r < 1.0 for r in rates):
+                notes.append(f"{group}: every controller failed at least one episode "
+                             f"(best success rate {max(rates):.2f}).")
+        return notes
+
+
+# ----------------------------------------------------------------- the runs
+@dataclass(frozen=True)
+class Job:
+    """Episodes of one controller, run in one env (picklable for worker processes)."""
+
+    controller: str
+    env_id: str
+    env_kwargs: dict[str, Any]
+    items: tuple[tuple[int, EpisodeSpec], ...]
+    seed: int
+    record: frozenset[int] = frozenset()
+    video: frozenset[int] = frozenset()
+    video_dir: str | None = None
+    video_format: str = "gif"
+
+
+def _safe(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "controller"
+
+
+def run_job(job: Job, controller: Controller | None = None,
+            on_episode: Callable[[], None] | None = None) -> list[tuple[int, dict, Any, Any]]:
+    """Play the job's episodes; ``(spec index, row, trajectory or None, video path or None)``.
+
+    Every episode runs in a freshly made env (about a millisecond), so a row depends only on
+    its spec and env seed, never on the episodes played before it (order, chunking and
+    ``--workers`` cannot change a number).
+    """
+    ctrl = controller or make_controller(job.controller)
+    out = []
+    for index, spec in job.items:
+        out.append((index, *_play_one(ctrl, job, index, spec)))
+        if on_episode is not None:
+            on_episode()
+    return out
+
+
+def _play_one(ctrl: Controller, job: Job, index: int, spec: EpisodeSpec
+              ) -> tuple[dict, Any, str | None]:
+    """One episode in a fresh env: (row, trajectory or None, video path or None)."""
+    from tuning.plots import FrameRecorder, TrajectoryRecorder, write_video
+
+    filmed = index in job.video and job.video_dir is not None
+    env = ctrl.make_env(job.env_id, job.env_kwargs, render_mode="rgb_array" if filmed else None)
+    recorder = TrajectoryRecorder() if index in job.record else None
+    frames = FrameRecorder() if filmed else None
+    hooks = [h for h in (recorder, frames) if h is not None]
+
+    def on_step(e: Any, info: dict) -> None:
+        for hook in hooks:
+            hook(e, info)
+
+    seed = env_seed(spec, job.seed)
+    try:
+        row = run_episode(env, ctrl.policy(env), spec, seed=seed,
+                          on_step=on_step if hooks else None)
+        fps = env.metadata.get("render_fps", 20)
+    finally:
+        env.close()
+    row["env_seed"] = seed
+    trajectory = recorder.finish(ctrl.label, row) if recorder is not None else None
+    video = None
+    if frames is not None:
+        name = f"{_safe(ctrl.label)}_{_safe(spec.family)}_{spec.seed}.{job.video_format}"
+        video = str(write_video(frames.frames, Path(str(job.video_dir)) / name,
+                                fps / frames.every))
+    return row, trajectory, video
+
+
+def _quiet() -> None:
+    warnings.filterwarnings("ignore", category=UserWarning, module="gymnasium")
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+
+
+def _run_job_quiet(job: Job) -> list[tuple[int, dict, Any, Any]]:
+    _quiet()
+    return run_job(job)
+
+
+def _chunks(n: int, parts: int) -> list[list[int]]:
+    return [list(c) for c in np.array_split(np.arange(n), max(1, min(parts, n))) if len(c)]
+
+
+def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpec],
+             env_id: str = DEFAULT_ENV_ID, env_kwargs: Mapping[str, Any] | None = None,
+             seed: int = 0, workers: int = 1, progress: bool = False,
+             record: Sequence[int] = (), video: Sequence[int] = (),
+             video_dir: str | Path | None = None, video_format: str = "gif") -> EvalResult:
+    """Run every controller on every spec (identical scenarios and env seeds).
+
+    Args:
+        controllers: :class:`Controller` objects or spec texts (``"apf"``, ``"curves:PATH"``).
+        specs: the episodes (e.g. :func:`follow_env.evaluation.episode_specs`).
+        env_id: Gymnasium id (a PPO model may pin its own).
+        env_kwargs: ``gym.make`` kwargs for every controller (deep-merged under theirs).
+        seed: env-seed offset; episode ``spec`` runs with ``seed + spec.seed``.
+        workers: processes; 1 runs here. Results do not depend on it.
+        progress: show a progress bar (stderr).
+        record: spec indices whose trajectories are kept (for plots).
+        video: spec indices to film (needs ``video_dir``).
+        video_dir: folder of the videos.
+        video_format: ``"gif"`` or ``"mp4"``.
+
+    Returns:
+        The :class:`EvalResult`; ``rows[label][i]`` is episode ``specs[i]``.
+    """
+    from tqdm import tqdm
+
+    ctrls = [make_controller(c) if isinstance(c, str) else c for c in controllers]
+    labels = [c.label for c in ctrls]
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f"controllers: labels must be unique, got {labels}")
+    kwargs = dict(env_kwargs or {})
+    video_set = frozenset(video) if video_dir is not None else frozenset()
+    items = tuple(enumerate(specs))
+    # several chunks per controller: the workers stay busy and the progress bar moves
+    parts = 1 if workers <= 1 else max(math.ceil(4 * workers / len(ctrls)),
+                                       math.ceil(len(items) / 20))
+    jobs: list[tuple[Controller, Job]] = []
+    for ctrl in ctrls:
+        for chunk in _chunks(len(items), parts):
+            jobs.append((ctrl, Job(ctrl.text, env_id, kwargs, tuple(items[i] for i in chunk),
+                                   int(seed), frozenset(record), video_set,
+                                   str(video_dir) if video_dir is not None else None,
+                                   video_format)))
+    rows: dict[str, list[Any]] = {label: [None] * len(items) for label in labels}
+    trajectories: dict[int, dict[str, Any]] = {}
+    videos: list[str] = []
+    bar = tqdm(total=len(items) * len(ctrls), desc="episodes", unit="ep", disable=not progress,
+               dynamic_ncols=True, file=sys.stderr)
+
+    def collect(ctrl: Controller, results: list[tuple[int, dict, Any, Any]]) -> None:
+        for index, row, trajectory, path in results:
+            rows[ctrl.label][index] = row
+            if trajectory is not None:
+                trajectories.setdefault(index, {})[ctrl.label] = trajectory
+            if path is not None:
+                videos.append(path)
+
+    try:
+        if workers <= 1:
+            for ctrl, job in jobs:
+                collect(ctrl, run_job(job, ctrl, on_episode=bar.update))
+        else:
+            _run_parallel(jobs, workers, bar, collect)
+    finally:
+        bar.close()
+    ordered = {i: {lab: trajectories[i][lab] for lab in labels if lab in trajectories[i]}
+               for i in sorted(trajectories)}
+    return EvalResult(controllers={c.label: c.describe() for c in ctrls}, specs=list(specs),
+                      rows=rows, trajectories=ordered, videos=sorted(videos), env_id=env_id,
+                      env_kwargs=kwargs, seed=int(seed))
+
+
+def _run_parallel(jobs: Sequence[tuple[Controller, Job]], workers: int, bar: Any,
+                  collect: Callable[[Controller, list], None]) -> None:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = {pool.submit(_run_job_quiet, job): (ctrl, job) for ctrl, job in jobs}
+        for future in as_completed(futures):
+            ctrl, job = futures[future]
+            collect(ctrl, future.result())
+            bar.update(len(job.items))
+
+
+# ----------------------------------------------------------------- the specs
+def build_specs(split: str, families: Sequence[str], scenarios: Sequence[str], episodes: int,
+                difficulty: float | None = None, start: int = 0) -> list[EpisodeSpec]:
+    """``episodes`` per family (seeds ``start..`` of ``split``) and per scenario file.
+
+    Raises:
+        ConfigError: unknown family, missing or bad scenario file, ``episodes < 1``.
+    """
+    from follow_env.scenarios import FAMILIES
+
+    if episodes < 1:
+        raise ConfigError(f"--episodes: must be >= 1, got {episodes}")
+    for family in families:
+        if family not in FAMILIES:
+            raise ConfigError(f"--families: unknown family {family!r}; choose from "
+                              f"{list(FAMILIES)}")
+    specs = episode_specs(split, families, episodes, start=start, difficulty=difficulty)
+    return specs + scenario_file_specs(scenarios, episodes)
+
+
+def record_indices(specs: Sequence[EpisodeSpec], per_group: int) -> list[int]:
+    """Indices of the first ``per_group`` specs of each family / scenario file."""
+    seen: dict[str, int] = {}
+    out = []
+    for i, spec in enumerate(specs):
+        if seen.get(spec.family, 0) < per_group:
+            out.append(i)
+            seen[spec.family] = seen.get(spec.family, 0) + 1
+    return out
+
+
+def scenario_of(spec: EpisodeSpec) -> Any:
+    """The :class:`~follow_env.scenarios.Scenario` a spec plays."""
+    options = spec.options()
+    if "scenario" in options:
+        return options["scenario"]
+    from follow_env.scenarios import generate
+
+    return generate(spec.family, spec.seed, spec.difficulty)
+
+
+# ----------------------------------------------------------------- the files
+def clean(value: Any) -> Any:
+    """JSON-safe copy: non-finite floats -> None, numpy scalars -> Python numbers."""
+    if isinstance(value, Mapping):
+        return {str(k): clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def write_json(path: Path, data: Any) -> Path:
+    """Indented JSON, written atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(clean(data), indent=2) + "\n")
+    tmp.replace(path)
+    return path
+
+
+def write_csvs(result: EvalResult, out: Path) -> tuple[Path, Path]:
+    """``results.csv`` (controller x group summaries) and ``episodes.csv`` (every episode)."""
+    summaries = result.summaries()
+    metrics = [k for k in summaries[result.labels[0]][OVERALL] if k != "episodes"
+               and not k.endswith(("_se", "_ci_low", "_ci_high"))]
+    header = ["controller", "scenario", "episodes"]
+    for m in metrics:
+        header += [m, f"{m}_se", f"{m}_ci_low", f"{m}_ci_high"]
+    results_path = out / "results.csv"
+    with open(results_path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        for label in result.labels:
+            for group in [*result.groups, OVERALL]:
+                s = summaries[label][group]
+                line: list[Any] = [label, group, int(s["episodes"])]
+                for m in metrics:
+                    line += [_num(s.get(k, math.nan)) for k in
+                             (m, f"{m}_se", f"{m}_ci_low", f"{m}_ci_high")]
+                writer.writerow(line)
+    episodes_path = out / "episodes.csv"
+    keys = list(dict.fromkeys(k for rows in result.rows.values() for r in rows for k in r))
+    with open(episodes_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["controller", *keys])
+        writer.writeheader()
+        for label, rows in result.rows.items():
+            for r in rows:
+                writer.writerow({"controller": label,
+                                 **{k: _num(v) if isinstance(v, float) else v
+                                    for k, v in r.items()}})
+    return results_path, episodes_path
+
+
+def _num(value: float) -> str:
+    return f"{value:.6g}" if math.isfinite(value) else ""
+
+
+def active_curves(ctrls: Sequence[Controller], result: EvalResult) -> tuple[str, ...]:
+    """The curves the env's base uses (``k_x, k_rz`` differential, ``k_x, k_y`` omni)."""
+    for ctrl in ctrls:
+        if ctrl.curves() is not None:
+            env = ctrl.make_env(result.env_id, result.env_kwargs)
+            try:
+                return tuple(env.unwrapped.active_curves)
+            finally:
+                env.close()
+    return ("k_x", "k_y", "k_rz")
+
+
+def write_plots(result: EvalResult, ctrls: Sequence[Controller], out: Path) -> list[Path]:
+    """Trajectory plots of the recorded specs, the ``k(d)`` curves, the success bars."""
+    from tuning import plots
+
+    written = []
+    folder = out / "plots"
+    for index, trajectories in result.trajectories.items():
+        spec = result.specs[index]
+        scenario = scenario_of(spec)
+        difficulty = "" if spec.scenario_file else f", difficulty {spec.difficulty:.2f}"
+        title = f"{spec.family} (seed {spec.seed}{difficulty})"
+        name = f"trajectories_{_safe(spec.family)}_{spec.seed}.png"
+        written.append(plots.plot_trajectories(scenario, list(trajectories.values()),
+                                               folder / name, title))
+    curves = {c.label: c.curves() for c in ctrls if c.curves() is not None}
+    if curves:
+        colours = {c.label: plots.COLOURS[i % len(plots.COLOURS)] for i, c in enumerate(ctrls)}
+        written.append(plots.plot_curves(curves, folder / "curves.png",
+                                         active_curves(ctrls, result), colours))
+    written.append(plots.plot_success(result.summaries(), [*result.groups, OVERALL],
+                                      folder / "success.png"))
+    return written
+
+
+# -------------------------------------------------------------------- the CLI
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_CONFIG, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``follow-eval`` argument parser."""
+    from follow_env.scenarios import FAMILIES
+
+    p = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+                description="Run controllers on identical scenarios (same scenario seeds and "
+                            "env seeds) and print every SPEC 2.2 metric with a 95% confidence "
+                            "interval, per scenario family and overall.",
+                epilog="controllers: follow-only, default, apf[:eta=V,rho0=V,d_min=V,"
+                       "max_offset=V], curves:PATH, ppo:PATH; LABEL=SPEC renames one.\n"
+                       "files in --out: results.json, results.csv, episodes.csv, table.md, "
+                       "plots/, videos/, command.txt.")
+    a = p.add_argument
+    a("--controllers", nargs="+", default=[DEFAULT_CONTROLLERS], metavar="SPEC",
+      help="Controllers to compare, comma- or space-separated (default: "
+           f"{DEFAULT_CONTROLLERS}).")
+    a("--split", choices=("train", "validation", "test"), default="test",
+      help="Scenario split the family seeds come from (default: test).")
+    a("--families", nargs="+", metavar="FAMILY",
+      help=f"Scenario families, comma- or space-separated (default: all of {list(FAMILIES)}, "
+           "or none when --scenarios is given).")
+    a("--scenarios", nargs="+", default=[], metavar="FILE",
+      help="Scenario YAML files to run as well (each --episodes times with different env "
+           "seeds).")
+    a("--episodes", type=int, default=10,
+      help="Episodes per family and per scenario file (default: 10).")
+    a("--difficulty", type=float,
+      help="Fixed family difficulty in [0, 1] (default: drawn per scenario from its seed).")
+    a("--start", type=int, default=0,
+      help="Index of the first seed of the split to use (default: 0).")
+    a("--seed", type=int, default=0,
+      help="Env-seed offset: episode of scenario seed s runs with env seed SEED + s "
+           "(default: 0).")
+    a("--env-id", default=DEFAULT_ENV_ID, help=f"Gymnasium id (default: {DEFAULT_ENV_ID}).")
+    a("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+      help="Env keyword argument (dotted key, YAML value) for every controller, e.g. "
+           "--set lost_timeout=3 --set sensors.lidar.noise_std=0.02; repeatable.")
+    a("--workers", type=int, default=1,
+      help="Worker processes; the results do not depend on it (default: 1).")
+    a("--out", default="runs/eval", metavar="DIR", help="Output folder (default: runs/eval).")
+    a("--json", metavar="PATH", help="Also write the results JSON here (default: "
+                                     "OUT/results.json only).")
+    a("--plots", type=int, default=1, metavar="N",
+      help="Trajectory plots of the first N episodes of each family or file; 0 for none "
+           "(default: 1).")
+    a("--video", action="store_true",
+      help="Also film each plotted episode for every controller (default: off).")
+    a("--video-format", choices=("gif", "mp4"), default="gif",
+      help="Video format; mp4 needs imageio[ffmpeg] (default: gif).")
+    a("--no-progress", action="store_true", help="Hide the progress bar (default: shown).")
+    a("--debug", action="store_true", help="Show tracebacks instead of one-line errors.")
+    return p
+
+
+def _split_words(values: Sequence[str] | None) -> list[str]:
+    return [w for v in values or [] for w in v.split(",") if w.strip()]
+
+
+def parse_overrides(texts: Sequence[str]) -> dict[str, Any]:
+    """``["a.b=1", "c=[1, 2]"]`` -> ``{"a": {"b": 1}, "c": [1, 2]}`` (values read as YAML)."""
+    out: dict[str, Any] = {}
+    for text in texts:
+        key, sep, value = text.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set: expected KEY=VALUE, got {text!r}")
+        try:
+            parsed = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {key}: value is not valid YAML: {value!r}") from None
+        node = out
+        parts = key.strip().split(".")
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {key}: {part} is already set to a value")
+            node = child
+        node[parts[-1]] = parsed
+    return out
+
+
+def check_envs(ctrls: Sequence[Controller], env_id: str, env_kwargs: Mapping[str, Any]) -> None:
+    """Build each controller's env and policy once: bad kwargs or models fail before any
+    episode runs."""
+    import gymnasium as gym
+
+    for ctrl in ctrls:
+        try:
+            env = ctrl.make_env(env_id, env_kwargs)
+        except gym.error.Error as err:
+            raise ConfigError(f"--env-id: {err}") from None
+        try:
+            ctrl.policy(env)
+        finally:
+            env.close()
+
+
+def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    """Everything after parsing; returns the exit code."""
+    from follow_env.scenarios import FAMILIES
+
+    ctrls = make_controllers(",".join(args.controllers))
+    if args.families is None:
+        families = [] if args.scenarios else list(FAMILIES)
+    else:
+        families = _split_words(args.families)
+    if args.difficulty is not None and not 0.0 <= args.difficulty <= 1.0:
+        raise ConfigError(f"--difficulty: must be in [0, 1], got {args.difficulty}")
+    if args.workers < 1:
+        raise ConfigError(f"--workers: must be >= 1, got {args.workers}")
+    if args.plots < 0:
+        raise ConfigError(f"--plots: must be >= 0, got {args.plots}")
+    specs = build_specs(args.split, families, args.scenarios, args.episodes, args.difficulty,
+                        args.start)
+    if not specs:
+        raise ConfigError("--families/--scenarios: nothing to evaluate")
+    env_kwargs = parse_overrides(args.overrides)
+    check_envs(ctrls, args.env_id, env_kwargs)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    command = " ".join([PROG, *map(shlex.quote, argv)])
+    (out / "command.txt").write_text(command + "\n")
+    record = record_indices(specs, args.plots)
+    result = evaluate(ctrls, specs, args.env_id, env_kwargs, args.seed, args.workers,
+                      progress=not args.no_progress, record=record,
+                      video=record if args.video else (),
+                      video_dir=out / "videos" if args.video else None,
+                      video_format=args.video_format)
+    where = ", ".join(families + [Path(s).name for s in args.scenarios])
+    text = (f"follow-eval: split {args.split}, {args.episodes} episode(s) per scenario group "
+            f"({where}), env seed = {args.seed} + scenario seed\n\n"
+            + result.format(title=f"{args.split} · "))
+    print(text, end="")
+    (out / "table.md").write_text(text)
+    data = result.to_json(args.split, command)
+    write_json(out / "results.json", data)
+    if args.json:
+        write_json(Path(args.json), data)
+    write_csvs(result, out)
+    figures = write_plots(result, ctrls, out)
+    print(f"\nresults: {out}/results.json, results.csv, episodes.csv, table.md; "
+          f"{len(figures)} figure(s) in {out}/plots; {len(result.videos)} video(s)"
+          + (f" in {out}/videos" if result.videos else ""))
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``follow-eval`` entry point; returns the exit code (see the module docstring)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:
+        return int(stop.code or 0)
+    _quiet()
+    try:
+        return run(args, argv)
+    except (ConfigError, FileNotFoundError) as err:
+        if args.debug:
+            raise
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception as err:
+        if args.debug:
+            raise
+        print(f"{PROG}: error: {type(err).__name__}: {err}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+__all__ = [
+    "COLUMNS",
+    "CONTROLLERS",
+    "EvalResult",
+    "PPOController",
+    "build_specs",
+    "evaluate",
+    "main",
+    "make_controller",
+    "make_controllers",
+    "record_indices",
+]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
