@@ -262,10 +262,10 @@ def test_auto_sampler_and_pruner() -> None:
 def test_help_shows_every_default(capsys) -> None:
     assert main(["--help"]) == 0
     text = capsys.readouterr().out
-    for flag, default in [("--trials", "60"), ("--episodes", "2"), ("--workers", "1"),
+    for flag, default in [("--trials", "100"), ("--episodes", "2"), ("--workers", "2"),
                           ("--study-name", "follow-tune"), ("--sampler", "auto"),
                           ("--pruner", "auto"), ("--seed", "0"), ("--out", "runs/tune"),
-                          ("--timeout", "none"), ("--validation-episodes", "5"),
+                          ("--timeout", "none"), ("--validation-episodes", "8"),
                           ("--env-id", "FollowEnv/PersonFollow-v0")]:
         assert flag in text
         assert f"(default: {default})" in " ".join(text.split()), flag

@@ -65,6 +65,15 @@ from follow_env.controller.schema import ConfigError, from_mapping, merge, requi
 from follow_env.evaluation import ConstantPolicy, EpisodeSpec, episode_specs, run_episode, summarize
 from follow_env.registration import ENTRY_POINT
 from follow_env.scenarios import FAMILIES
+from tuning.cli import (
+    OneLineErrorParser,
+    config_keys,
+    load_config_file,
+    parse_assignment,
+    parse_value,
+    set_dotted,
+    show,
+)
 from tuning.policies import (
     CHECKPOINT_DIR,
     MODEL_FILE,
@@ -359,90 +368,6 @@ def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> Trai
     return from_mapping(TrainConfig, data)
 
 
-def load_config_file(path: str | Path) -> dict[str, Any]:
-    """Read a training config YAML (a mapping; empty file = all defaults)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"--config: file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML: {str(err).splitlines()[0]}") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping of settings, got {type(data).__name__}")
-    return data
-
-
-def parse_value(raw: str) -> Any:
-    """A command-line value as YAML, with ``3e-4``-style numbers read as floats."""
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError:
-        return raw
-    if isinstance(value, str):
-        try:
-            return float(value)
-        except ValueError:
-            return value
-    return value
-
-
-def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
-    """``data[a][b][c] = value`` for ``key = "a.b.c"`` (creating mappings on the way)."""
-    parts = key.split(".")
-    node = data
-    for i, part in enumerate(parts[:-1]):
-        child = node.get(part)
-        if child is None:
-            child = node[part] = {}
-        if not isinstance(child, dict):
-            raise ConfigError(f"--set {key}: {'.'.join(parts[:i + 1])} is not a mapping")
-        node = child
-    node[parts[-1]] = value
-
-
-def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"KEY=VALUE"`` -> (key, value parsed by :func:`parse_value`)."""
-    key, sep, raw = text.partition("=")
-    if not sep or not key.strip():
-        raise ConfigError(f"--set: expected KEY=VALUE, got {text!r}")
-    return key.strip(), parse_value(raw)
-
-
-# ------------------------------------------------------------------------- CLI
-class _Parser(argparse.ArgumentParser):
-    """argparse whose errors are one line (``follow-train: error: ...``) and exit code 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
-        raise SystemExit(EXIT_CONFIG)
-
-
-def _config_keys(obj: Any, prefix: str = "") -> list[tuple[str, Any]]:
-    out = []
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if dataclasses.is_dataclass(value):
-            out += _config_keys(value, f"{prefix}{f.name}.")
-        elif isinstance(value, dict) and value and f.name in ("ppo", "sac"):
-            out += [(f"{prefix}{f.name}.{k}", v) for k, v in value.items()]
-        else:
-            out.append((f"{prefix}{f.name}", value))
-    return out
-
-
-def _show(value: Any) -> str:
-    if value is None:
-        return "none"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (tuple, list)) and all(isinstance(v, str) for v in value):
-        return ",".join(value) if value else "[]"
-    return str(value)
-
-
 RUN_FOLDER_HELP = """\
 run folder (--out): model.zip, vecnormalize.pkl, meta.json (final model, SHA-256 manifest),
   best/ (best validation model), checkpoints/step_NNNNNNNNN/ (what --resume reads),
@@ -461,7 +386,7 @@ exit codes: 0 done, 1 unexpected error, 2 bad config, option or damaged checkpoi
 def build_parser() -> argparse.ArgumentParser:
     """The ``follow-train`` argument parser (defaults shown are :class:`TrainConfig`'s)."""
     d = TrainConfig()
-    keys = "\n".join(f"  {k} = {_show(v)}" for k, v in _config_keys(d))
+    keys = "\n".join(f"  {k} = {show(v)}" for k, v in config_keys(d, expand=("ppo", "sac")))
     description = textwrap.fill(
         "Train a stable-baselines3 policy (PPO, or SAC) that schedules the patent "
         "controller's gain curves at every control step, on the training scenarios, with "
@@ -470,7 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     epilog = (f"{RUN_FOLDER_HELP}\n\n{EXIT_HELP}\n\nconfig keys and their defaults (YAML "
               "file or --set KEY=VALUE;\nentries of env_kwargs, ppo and sac merge into the "
               f"defaults; sac.* are used with --algo sac):\n{keys}")
-    p = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = OneLineErrorParser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
                 description=description, epilog=epilog)
     a = p.add_argument
     a("--config", metavar="YAML",
@@ -488,7 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     a("--out", metavar="DIR", help=f"Run folder (default: {d.out}).")
     a("--normalize", action=argparse.BooleanOptionalAction, default=None,
       help="Normalise observations and rewards with VecNormalize, saved with the model "
-           f"(default: {_show(d.normalize.enabled)}).")
+           f"(default: {show(d.normalize.enabled)}).")
     a("--eval-freq", type=int, metavar="STEPS",
       help=f"Validate every this many steps; 0 never (default: {d.eval.freq}).")
     a("--eval-episodes", type=int, metavar="N",

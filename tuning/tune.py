@@ -40,6 +40,14 @@ import yaml
 
 from follow_env.controller.curves import CURVE_NAMES, GainCurves, default_curves
 from follow_env.controller.schema import ConfigError, choice, from_mapping, require, to_mapping
+from tuning.cli import (
+    OneLineErrorParser,
+    config_keys,
+    load_config_file,
+    parse_assignment,
+    set_dotted,
+    show,
+)
 from tuning.objective import MULTI_OBJECTIVES, SELECTION_START, ScoreConfig
 from tuning.search_space import SearchSpace
 
@@ -278,78 +286,6 @@ def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> Tune
     return from_mapping(TuneConfig, data)
 
 
-def load_config_file(path: str | Path) -> dict[str, Any]:
-    """Read a tuning config YAML (a mapping; empty file = all defaults)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"--config: file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML: {str(err).splitlines()[0]}") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping of settings, got {type(data).__name__}")
-    return data
-
-
-def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
-    """``data[a][b][c] = value`` for ``key = "a.b.c"`` (creating mappings on the way)."""
-    parts = key.split(".")
-    node = data
-    for i, part in enumerate(parts[:-1]):
-        child = node.get(part)
-        if child is None:
-            child = node[part] = {}
-        if not isinstance(child, dict):
-            raise ConfigError(f"--set {key}: {'.'.join(parts[:i + 1])} is not a mapping")
-        node = child
-    node[parts[-1]] = value
-
-
-def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"KEY=VALUE"`` -> (key, YAML-parsed value)."""
-    key, sep, raw = text.partition("=")
-    if not sep or not key.strip():
-        raise ConfigError(f"--set: expected KEY=VALUE, got {text!r}")
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError:
-        value = raw
-    return key.strip(), value
-
-
-# ------------------------------------------------------------------------- CLI
-class _Parser(argparse.ArgumentParser):
-    """argparse whose errors are one line (``follow-tune: error: ...``) and exit code 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
-        raise SystemExit(EXIT_CONFIG)
-
-
-def _show(value: Any) -> str:
-    if value is None:
-        return "none"
-    if isinstance(value, (tuple, list)):
-        return ",".join(str(v) for v in value)
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return str(value)
-
-
-def _config_keys(obj: Any, prefix: str = "") -> list[tuple[str, Any]]:
-    out = []
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if dataclasses.is_dataclass(value):
-            out += _config_keys(value, f"{prefix}{f.name}.")
-        else:
-            out.append((f"{prefix}{f.name}", value))
-    return out
-
-
 SCORE_HELP = """\
 score (single objective, maximised; means over the trial's episodes, SPEC 2.2 metrics):
   score = success_rate
@@ -369,8 +305,8 @@ best_curves.yaml: every trial is scored on its own batch of training scenarios, 
 def build_parser() -> argparse.ArgumentParser:
     """The ``follow-tune`` argument parser (defaults shown are :class:`TuneConfig`'s)."""
     d = TuneConfig()
-    keys = "\n".join(f"  {k} = {_show(v) if not isinstance(v, dict) else v}"
-                     for k, v in _config_keys(d))
+    keys = "\n".join(f"  {k} = {show(v) if not isinstance(v, dict) else v}"
+                     for k, v in config_keys(d))
     results = textwrap.fill(
         "results in --out: best_curves.yaml (GainCurves.from_yaml, env kwarg curves=PATH), "
         "summary.json, validation.csv/.json, plots/*.png, config.yaml (resolved config), "
@@ -381,7 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
         "Tune the patent controller's gain curves k_x(d), k_y(d), k_rz(d) with Optuna on "
         "batches of training scenarios, then compare the best curves with the default ones "
         "on the validation split.", 92)
-    p = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = OneLineErrorParser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
                 description=description, epilog=epilog)
     a = p.add_argument
     a("--config", metavar="YAML",
@@ -390,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     a("--trials", type=int, help=f"Total finished trials of the study (default: {d.trials}).")
     a("--timeout", type=float, metavar="SECONDS",
       help="Stop starting new trials after this many seconds; queued trials wait for a rerun "
-           f"(default: {_show(d.timeout)}).")
+           f"(default: {show(d.timeout)}).")
     a("--episodes", type=int,
       help=f"Episodes per scenario family in each trial (default: {d.episodes}).")
     a("--workers", type=int,
@@ -412,10 +348,10 @@ def build_parser() -> argparse.ArgumentParser:
     a("--out", metavar="DIR", help=f"Output folder (default: {d.out}).")
     a("--env-id", help=f"Gymnasium id of the env to tune (default: {d.env_id}).")
     a("--families", nargs="+", metavar="FAMILY",
-      help=f"Scenario families of each trial's batch (default: {_show(d.families)}).")
+      help=f"Scenario families of each trial's batch (default: {show(d.families)}).")
     a("--multi-objective", action=argparse.BooleanOptionalAction, default=None,
       help="Minimise (collision rate, tracking error, RMS jerk) and keep the Pareto front "
-           f"(default: {_show(d.multi_objective)}).")
+           f"(default: {show(d.multi_objective)}).")
     a("--validation-episodes", type=int, metavar="N",
       help="Validation episodes per family for the final best-vs-default table; 0 skips it "
            f"(default: {d.validation.episodes}).")

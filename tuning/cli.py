@@ -1,0 +1,119 @@
+"""Plumbing shared by the command-line tools: YAML config files, ``--set KEY=VALUE``, one-line
+argparse errors, ``--help`` listings of every config key.
+
+Every CLI here follows optuna/cli.py: ``main(argv=None) -> int`` returns the exit code, bad
+input is one ``PROG: error: ...`` line on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Container
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from follow_env.controller.schema import ConfigError
+
+EXIT_CONFIG = 2
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    """argparse whose errors are one line (``PROG: error: ...``) and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(EXIT_CONFIG)
+
+
+def load_config_file(path: str | Path) -> dict[str, Any]:
+    """Read a YAML config file: a mapping of settings (an empty file = all defaults).
+
+    Raises:
+        ConfigError: missing file, invalid YAML, or not a mapping.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"--config: file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {str(err).splitlines()[0]}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of settings, got {type(data).__name__}")
+    return data
+
+
+def parse_value(raw: str) -> Any:
+    """A command-line value as YAML, with ``3e-4``-style numbers read as floats."""
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        return raw
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    """``data[a][b][c] = value`` for ``key = "a.b.c"`` (creating mappings on the way)."""
+    parts = key.split(".")
+    node = data
+    for i, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise ConfigError(f"--set {key}: {'.'.join(parts[:i + 1])} is not a mapping")
+        node = child
+    node[parts[-1]] = value
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"KEY=VALUE"`` -> (key, value parsed by :func:`parse_value`)."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"--set: expected KEY=VALUE, got {text!r}")
+    return key.strip(), parse_value(raw)
+
+
+def config_keys(obj: Any, prefix: str = "",
+                expand: Container[str] = ()) -> list[tuple[str, Any]]:
+    """``(dotted key, value)`` of every leaf of a config dataclass (for ``--help``).
+
+    Args:
+        obj: a (nested) config dataclass instance.
+        prefix: dotted prefix of ``obj``'s keys.
+        expand: names of dict fields whose entries are listed one by one.
+    """
+    out = []
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            out += config_keys(value, f"{prefix}{f.name}.", expand)
+        elif isinstance(value, dict) and value and f.name in expand:
+            out += [(f"{prefix}{f.name}.{k}", v) for k, v in value.items()]
+        else:
+            out.append((f"{prefix}{f.name}", value))
+    return out
+
+
+def show(value: Any) -> str:
+    """A config value as ``--help`` shows it (``none``, ``true``, ``a,b``)."""
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (tuple, list)) and all(isinstance(v, str) for v in value):
+        return ",".join(value) if value else "[]"
+    if isinstance(value, (tuple, list)):
+        return ",".join(str(v) for v in value)
+    return str(value)
