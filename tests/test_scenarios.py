@@ -493,8 +493,19 @@ def test_every_family_feasible_over_many_seeds(family):
 def test_doorway_gap_follows_difficulty(difficulty):
     gaps = [obstacle_gap(*generate("doorway", s, difficulty).obstacles) for s in range(10)]
     assert min(gaps) > 2.0 * ROBOT_CLEAR
-    lo = 0.8 + 1.1 * (1.0 - difficulty)  # the family's formula, before its random 0-0.3 m
-    assert all(lo <= g <= lo + 0.3 for g in gaps)
+    lo = 0.8 + 0.7 * (1.0 - difficulty)  # the family's formula, before its random 0-0.2 m
+    assert all(lo <= g <= lo + 0.2 for g in gaps)
+
+
+def test_doorway_person_turns_right_behind_the_door():
+    """A follower about Ds = 1 m behind is still before the wall when the person turns."""
+    for seed in range(10):
+        sc = generate("doorway", seed, 0.8)
+        x_wall = sc.obstacles[0].start[0]
+        _, before, after, bend, _ = sc.person.waypoints
+        assert before[0] < x_wall < after[0] < x_wall + 1.0  # turns within 1 m of the wall
+        turn = math.atan2(bend[1] - after[1], bend[0] - after[0])
+        assert math.radians(55.0 + 30.0 * 0.8) <= abs(turn) <= math.radians(70.0 + 30.0 * 0.8)
 
 
 def test_u_trap_opens_toward_the_robot_and_the_person_walks_round():
@@ -512,6 +523,13 @@ def test_u_trap_opens_toward_the_robot_and_the_person_walks_round():
         y_back = end[1] * back.start[0] / end[0]
         y_mouth = end[1] * mouth_x / end[0]
         assert y_lo < y_back < y_hi and y_lo < y_mouth < y_hi
+        # the person stands on the cup's axis right behind the back wall for 1 + 3 d to
+        # 2 + 3 d seconds (d = 0.7: 3.1-4.1 s)
+        (index, pause), = sc.person.pauses
+        stand = sc.person.waypoints[index]
+        assert stand[1] == pytest.approx(0.5 * (y_lo + y_hi))
+        assert back.start[0] < stand[0] < back.start[0] + 1.0
+        assert 3.1 <= pause <= 4.1
 
 
 def test_same_seed_same_scenario_different_seeds_differ():

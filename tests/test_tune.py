@@ -59,9 +59,10 @@ REPO = Path(__file__).resolve().parents[1]
 PG_ENV = "FOLLOW_TUNE_POSTGRES_URL"
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
-# A tiny but real study: 1 episode of the short "pillars" family per trial.
+# A tiny but real study: 1 episode of the short "pillars" family per trial, in this process
+# unless a test asks for more workers (argparse keeps the last --workers given).
 TINY = ["--families", "pillars", "--episodes", "1", "--validation-episodes", "1",
-        "--no-progress", "--set", "plots=false"]
+        "--no-progress", "--set", "plots=false", "--workers", "1"]
 
 
 def finished(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
@@ -487,7 +488,8 @@ def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str) ->
                else f"sqlite:///{tmp_path}/study.db")
     argv = ["--out", str(tmp_path / "out"), "--families", "open", "--episodes", "2",
             "--trials", "4", "--storage", storage, "--study-name", "fault", "--pruner", "none",
-            "--validation-episodes", "0", "--no-progress", "--set", "plots=false"]
+            "--validation-episodes", "0", "--no-progress", "--set", "plots=false",
+            "--workers", "1"]
     proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
@@ -551,7 +553,7 @@ def test_a_killed_worker_process_is_replaced_within_the_run(tmp_path: Path) -> N
 def test_timeout_leaves_queued_trials_for_a_rerun(tmp_path: Path, capsys) -> None:
     argv = ["--out", str(tmp_path / "out"), "--families", "open", "--episodes", "1",
             "--trials", "6", "--validation-episodes", "0", "--no-progress",
-            "--set", "plots=false"]
+            "--set", "plots=false", "--workers", "1"]
     assert main([*argv, "--timeout", "0.5"]) == 0
     assert "still queued" in capsys.readouterr().out
     study = load(f"sqlite:///{tmp_path}/out/study.db")

@@ -15,11 +15,11 @@ pillars       round pillars beside a gently bending path, mostly on the inside o
               (more, bigger, closer to the path, sharper bends)
 corridor      two parallel walls around the path with one or two bends (narrower, sharper,
               more often two bends)
-doorway       a wall across the path with a door gap; the person turns right behind it
-              (narrower gap, door further off-axis, sharper turn after the door)
-u_trap        a U-shaped cup of walls opening toward the robot; the person walks round it and
-              on along its axis, the potential-field local minimum (wider and deeper cup,
-              person closer to it, more often pausing behind it)
+doorway       a wall across the path with a door gap the person crosses at an angle and turns
+              sharply right behind (narrower gap, door further off-axis, sharper turn)
+u_trap        a U-shaped cup of walls opening toward the robot; the person walks close round it
+              and stands on its axis behind it, the potential-field local minimum (wider and
+              deeper cup, person closer to it, longer stand behind it)
 clutter       boxes and pillars in a walled room, many beside the path (more, closer, sharper
               turns)
 crossing      pedestrians crossing the person's path, some stepping between the person and
@@ -318,19 +318,32 @@ def _corridor(rng: np.random.Generator, d: float) -> Layout:
 
 
 def _doorway(rng: np.random.Generator, d: float) -> Layout:
-    """A wall across the walk with a door gap; the person turns right behind it."""
+    """A wall across the walk with a narrow door; the person crosses it at an angle and
+    turns sharply right behind it.
+
+    The person walks diagonally to the door, steps through it and turns along the far side
+    of the wall within ``run`` of it. A follower about ``Ds`` behind is still before the wall
+    when the person turns, so the straight line to the person runs over the door frame on
+    the inside of the turn: plain following clips the jamb, a working avoidance steers
+    through the middle of the door first.
+    """
     lead = rng.uniform(*PERSON_LEAD)
-    gap = 0.8 + 1.1 * (1.0 - d) + rng.uniform(0.0, 0.3)  # door width [m], > 2 * CLEAR
-    x_wall = lead + rng.uniform(2.5, 4.5)
-    y_door = rng.uniform(-1.0, 1.0) * (0.2 + 1.3 * d)
-    run = 1.0 + 0.5 * (1.0 - d)  # straight walk before and after the door [m]
-    before, after = (x_wall - run, y_door), (x_wall + run, y_door)
-    turn = float(rng.choice([-1.0, 1.0])) * math.radians(rng.uniform(30.0, 45.0 + 45.0 * d))
-    so_far = math.dist((lead, 0.0), before) + 2.0 * run
-    rest = max(2.5, rng.uniform(9.0, 15.0) - so_far)
-    final = (after[0] + rest * math.cos(turn), after[1] + rest * math.sin(turn))
-    person = _person(rng, d, [(lead, 0.0), before, after, final], pause_rate=0.1 + 0.2 * d,
-                     speed_change=0.15)
+    gap = 0.8 + 0.7 * (1.0 - d) + rng.uniform(0.0, 0.2)  # door width [m], > 2 * CLEAR
+    x_wall = lead + rng.uniform(2.0, 3.5)
+    turn_side = float(rng.choice([-1.0, 1.0]))  # the person turns toward this side
+    y_door = -turn_side * rng.uniform(0.3, 0.6 + 1.0 * d)  # door off the straight line
+    slant = math.radians(rng.uniform(0.0, 10.0 + 15.0 * d))  # approach angle to the normal
+    run = 0.5 * WALL_THICKNESS + CLEAR + _SLACK + rng.uniform(0.1, 0.25) + 0.4 * (1.0 - d)
+    before = (x_wall - 1.2, y_door - turn_side * 1.2 * math.tan(slant))
+    after = (x_wall + run, y_door + turn_side * run * math.tan(slant))
+    turn = turn_side * math.radians(rng.uniform(55.0, 70.0) + 30.0 * d)
+    side_leg = rng.uniform(2.5, 4.0)
+    bend = (after[0] + side_leg * math.cos(turn), after[1] + side_leg * math.sin(turn))
+    so_far = math.dist((lead, 0.0), before) + math.dist(before, after) + side_leg
+    rest = max(2.5, rng.uniform(9.0, 14.0) - so_far)
+    final = (bend[0] + rest, bend[1] + turn_side * rng.uniform(0.0, 0.5) * rest)
+    person = _person(rng, d, [(lead, 0.0), before, after, bend, final],
+                     pause_rate=0.1 + 0.2 * d, speed_change=0.15, turn_radius=0.3)
     top, bottom = y_door + 0.5 * gap, y_door - 0.5 * gap
     walls = (WallObstacle(start=(x_wall, top), end=(x_wall, top + rng.uniform(3.0, 5.0)),
                           thickness=WALL_THICKNESS),
@@ -340,13 +353,21 @@ def _doorway(rng: np.random.Generator, d: float) -> Layout:
 
 
 def _u_trap(rng: np.random.Generator, d: float) -> Layout:
-    """A U-shaped cup opening toward the robot; the person walks round it and on along
-    its axis."""
+    """A U-shaped cup opening toward the robot; the person walks close round it and stops
+    behind it on its axis, the potential-field local minimum.
+
+    The person starts just in front of the mouth, crosses it to one arm, walks along the
+    arm's outside within a few decimetres, turns sharply round the back corner and stands on
+    the cup's axis behind the back wall before walking on. A follower that heads straight
+    for the person cuts across the arm's tip and the back corner, and while the person stands
+    behind the cup the straight line to them runs through the cup: plain following meets the
+    walls, a working avoidance has to go round.
+    """
     lead = rng.uniform(*PERSON_LEAD)
     t = WALL_THICKNESS
-    inner = rng.uniform(1.2, 1.6) + 0.8 * d  # inner width of the cup [m]
-    depth = rng.uniform(0.8, 1.1) + 1.2 * d  # inner depth [m]
-    x_mouth = lead + rng.uniform(1.3, 2.2)
+    inner = rng.uniform(1.2, 1.5) + 0.6 * d  # inner width of the cup [m]
+    depth = rng.uniform(0.8, 1.1) + 0.8 * d  # inner depth [m]
+    x_mouth = lead + rng.uniform(0.9, 1.3) - 0.3 * d
     y_c = rng.uniform(-0.3, 0.3)
     h = 0.5 * (inner + t)  # arm centre lines at y_c +- h
     x_back = x_mouth + depth + 0.5 * t  # back wall centre line
@@ -355,18 +376,17 @@ def _u_trap(rng: np.random.Generator, d: float) -> Layout:
            WallObstacle(start=(x_back, y_c - h - 0.5 * t), end=(x_back, y_c + h + 0.5 * t),
                         thickness=t))
     outer, x_out = h + 0.5 * t, x_back + 0.5 * t
-    c = 0.5 + 0.6 * (1.0 - d) + rng.uniform(0.0, 0.3)  # person's distance from the cup [m]
+    c = CLEAR + _SLACK + rng.uniform(0.05, 0.15) + 0.25 * (1.0 - d)  # person to cup [m]
     side = float(rng.choice([-1.0, 1.0]))
     lane = y_c + side * (outer + c)
-    behind = (x_out + c + rng.uniform(0.8, 1.5), y_c)
-    waypoints = [(lead, 0.0), (x_mouth - rng.uniform(0.2, 0.6), lane), (x_out + c, lane), behind]
+    behind = (x_out + c, y_c)  # on the cup's axis, right behind the back wall
+    waypoints = [(lead, 0.0), (x_mouth - c, lane), (x_out + c, lane), behind]
     so_far = sum(math.dist(a, b) for a, b in zip(waypoints[:-1], waypoints[1:]))
     rest = max(2.5, rng.uniform(9.0, 15.0) - so_far)
     waypoints.append((behind[0] + rest, y_c + rng.uniform(-0.5, 0.5)))
-    person = _person(rng, d, waypoints, pause_rate=0.0, speed_change=0.1)
-    if rng.random() < 0.3 + 0.5 * d:  # stand behind the cup: the robot faces its mouth
-        person = replace(person, pauses=((3, float(rng.uniform(2.0, 4.0))),))
-    return Layout(person, cup)
+    person = _person(rng, d, waypoints, pause_rate=0.0, speed_change=0.1, turn_radius=0.3)
+    pause = rng.uniform(1.0, 2.0) + 3.0 * d  # standing behind the cup [s]
+    return Layout(replace(person, pauses=((3, float(pause)),)), cup)
 
 
 def _room(waypoints: list[Point]) -> list[WallObstacle]:
