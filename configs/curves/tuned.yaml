@@ -1,9 +1,11 @@
-# Tuned curves for the README results table (issue 6), made by a small follow-tune run on the
-# train split (all eight families, 2 episodes each per trial, 60 trials, TPE + median pruner):
-#   follow-tune --trials 60 --episodes 2 --families open pillars corridor doorway u_trap clutter \
-#     crossing slalom --workers 2 --validation-episodes 5 --out runs/tune_for_eval
-# best trial #43 (score 0.9106 on its training batch); validation (5 per family): success 0.750
-# vs 0.750 for default.yaml, tracking error 0.455 vs 0.510 m. Replace it with a longer study.
+# Tuned curves: the best_curves.yaml of the README's main command, `follow-tune` on its
+# built-in default (configs/tune/default.yaml: 100 trials, 2 workers, train split, families
+# pillars, corridor, slalom, clutter). Validation (8 per family): success 0.812 -> 0.844,
+# tracking error 0.531 -> 0.386 m against configs/curves/default.yaml. A second 100-trial
+# study on all eight families found nothing better than the hand-set curves (its best trial
+# was the warm-start default itself).
+# follow-tune best curves: study 'follow-tune', trial 50, score 0.9748
+# load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)
 version: 1
 d0: 0.8
 d_min: 0.05
@@ -12,7 +14,7 @@ vanish_width: 0.2
 curves:
   k_x:
     family: constant
-    value: -0.06872366988752332
+    value: 0.03668565029611104
     bounds:
       value: [-2.0, 2.0]
   k_y:
@@ -23,8 +25,8 @@ curves:
       values: [0.0, 6.0]
   k_rz:
     family: power
-    a: 0.11997726830232092
-    b: 1.2614524606167432
+    a: 0.06616160394692117
+    b: 3.2249619965950673
     bounds:
       a: [0.0, 2.0]
       b: [0.5, 4.0]
