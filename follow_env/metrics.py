@@ -17,8 +17,11 @@ longest_lost_s               longest run of steps without a detection [s]
 path_efficiency              robot path length / person path length
 rms_accel                    RMS of the robot's body acceleration [m/s^2] (smoothness)
 rms_jerk                     RMS of its jerk [m/s^3]
-setpoint_jump                largest change of ``p12`` between two control steps, max over DOFs
-                             (m for X/Y, rad for Rz) — the patent's "continuous" claim
+setpoint_jump                largest change of the translational set-point DOFs of ``p12`` between
+                             two control steps [m] (X and Y on an omni base, X on a differential
+                             one) — the patent's "continuous" claim
+setpoint_jump_rz             the same for the Rz set-point of a differential base, saturated at
+                             +-pi as the position loop uses it [rad] (0 on an omni base)
 oscillation_per_m            sign changes of the lateral avoidance command ``p2[1]`` per metre
                              travelled
 ==========================  ====================================================================
@@ -42,6 +45,7 @@ METRIC_NAMES = (
     "rms_accel",
     "rms_jerk",
     "setpoint_jump",
+    "setpoint_jump_rz",
     "oscillation_per_m",
     "episode_length_s",
 )
@@ -55,11 +59,13 @@ class EpisodeLog:
         dt: control period [s].
         Ds: safety distance [m].
         allowed_gap: longest tolerated detection gap [s].
+        rz_dof: the second set-point DOF is Rz [rad] (differential base), not Y [m].
     """
 
     dt: float
     Ds: float
     allowed_gap: float
+    rz_dof: bool = False
     robot_xy: list[tuple[float, float]] = field(default_factory=list)
     person_xy: list[tuple[float, float]] = field(default_factory=list)
     velocity_xy: list[tuple[float, float]] = field(default_factory=list)
@@ -101,6 +107,11 @@ def _longest_run(flags: np.ndarray) -> int:
     return best
 
 
+def _largest_jump(values: np.ndarray) -> float:
+    """Largest absolute change of any column between consecutive rows (0 for < 2 rows)."""
+    return float(np.max(np.abs(np.diff(values, axis=0)))) if len(values) > 1 else 0.0
+
+
 def sign_changes(values: np.ndarray, eps: float = 1e-6) -> int:
     """Number of sign changes among the entries with ``|v| > eps`` (zeros are skipped)."""
     s = np.sign(values[np.abs(values) > eps])
@@ -136,7 +147,9 @@ def episode_metrics(log: EpisodeLog) -> dict[str, float]:
         "path_efficiency": robot_len / person_len if person_len > 1e-6 else math.nan,
         "rms_accel": float(np.sqrt(np.mean(np.sum(acc**2, axis=1)))) if len(acc) else 0.0,
         "rms_jerk": float(np.sqrt(np.mean(np.sum(jerk**2, axis=1)))) if len(jerk) else 0.0,
-        "setpoint_jump": float(np.max(np.abs(np.diff(p12, axis=0)))) if n > 1 else 0.0,
+        "setpoint_jump": _largest_jump(p12[:, :1] if log.rz_dof else p12),
+        "setpoint_jump_rz": (_largest_jump(np.clip(p12[:, 1:], -math.pi, math.pi))
+                             if log.rz_dof else 0.0),
         "oscillation_per_m": sign_changes(np.asarray(log.p2_lateral)) / max(robot_len, 1.0),
         "episode_length_s": n * log.dt,
     }

@@ -262,3 +262,13 @@ def test_soak_1e5_steps_flat_memory():
             marks.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
     # ru_maxrss is in KiB on Linux; allow 20 MiB of drift after the first 20k steps
     assert marks[-1] - marks[0] < 20 * 1024, marks
+
+
+def test_scenario_seed_with_mix_needs_a_family_and_leaves_the_env_usable():
+    env = make()  # scenario="mix"
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"options\['family'\].*'pillars'"):
+        env.reset(seed=0, options={"scenario_seed": 3})
+    env.reset(seed=0, options={"scenario_seed": 3, "family": "pillars"})
+    assert env.unwrapped.scenario.family == "pillars"
+    env.step(np.zeros(3, dtype=np.float32))

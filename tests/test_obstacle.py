@@ -423,3 +423,14 @@ def test_reading_is_the_minimum_over_points(points, outline):
     assert minima.min() == pytest.approx(min(d.min(), 10.0), abs=1e-12)
     groups = clusters(points, outline, gap=0.3)
     assert groups[0].d == pytest.approx(d.min(), abs=1e-12)
+
+
+def test_lidar_scan_is_a_value():
+    """A scan's arrays are read-only copies: a driver cannot refill one scan in place, so
+    consumers that cache per scan object (lidar_points) never see stale data."""
+    ranges = np.array([0.6])
+    scan = LidarScan(angles=np.array([0.0]), ranges=ranges)
+    ranges[0] = 2.0  # the caller's array, not the scan's
+    np.testing.assert_allclose(lidar_points(scan), [[0.6, 0.0]])
+    with pytest.raises(ValueError):
+        scan.ranges[0] = 2.0

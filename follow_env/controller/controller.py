@@ -41,7 +41,7 @@ from follow_env.controller.obstacle import (
     clusters,
     detect,
     exclude_person,
-    lidar_points,
+    sensor_points,
 )
 from follow_env.controller.potential import potential_field, potential_field_sum
 from follow_env.controller.readings import Command, Observation
@@ -185,8 +185,9 @@ class PatentController:
         if not cfg.avoidance.enabled or not reading.d <= self.curves.d0:
             return reading, p2
         dofs = cfg.dofs
-        if cfg.avoidance.multi_obstacle and obs.lidar is not None:
-            points = exclude_person(lidar_points(obs.lidar), person, cfg.avoidance.person_gate)
+        if cfg.avoidance.multi_obstacle:
+            points = exclude_person(sensor_points(obs, outline, cfg.avoidance.sensors), person,
+                                    cfg.avoidance.person_gate)
             groups = clusters(points, outline, cfg.avoidance.cluster_gap)
             offset = potential_field_sum(((g.d, g.theta) for g in groups), self.curves,
                                          dofs=dofs, form=cfg.avoidance.form,
@@ -236,7 +237,8 @@ class PatentController:
         person = self.follow.person_relative(pose)
         yaw_target, pitch_target = yaw, pitch
         if person is not None:
-            yaw_target = math.atan2(person[1], person[0])
+            # bearing from the head pivot, not the base centre (they differ on some robots)
+            yaw_target = math.atan2(person[1] - head.pivot[1], person[0] - head.pivot[0])
             if head.dof == 2 and math.isfinite(self._person_z):
                 horizontal = max(math.hypot(person[0] - head.pivot[0], person[1] - head.pivot[1]),
                                  1e-3)

@@ -35,6 +35,17 @@ class LidarScan:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(2))
     range_max: float = 8.0
 
+    def __post_init__(self) -> None:
+        # A scan is a value: its arrays are made read-only (copied first if the caller may still
+        # write to them), so a driver cannot refill one scan in place and consumers may cache
+        # per scan object (``obstacle.lidar_points`` does).
+        for name in ("angles", "ranges"):
+            a = getattr(self, name)
+            if not isinstance(a, np.ndarray) or a.flags.writeable:
+                a = np.array(a, dtype=float)
+                a.setflags(write=False)
+                object.__setattr__(self, name, a)
+
 
 @dataclass(frozen=True)
 class RangeRing:

@@ -16,7 +16,8 @@ index  meaning                      normalisation                               
 6-8    body twist vx, vy, wz        / v_max per axis, clipped                   -1      1
 9      head yaw                     / pi                                        -1      1
 10     head pitch                   / (pi / 2)                                  -1      1
-11..   sector minima                min range per sector / obstacle_range       0       1
+11..   sector minima (every lidar   min range per sector / obstacle_range       0       1
+       return, the person included)
        (sector k covers bearings [-pi + k 2pi/n, -pi + (k+1) 2pi/n))
 last   previous action              as given (already in [-1, 1])               -1      1
 =====  ==========================  ==========================================  ======  ======

@@ -175,6 +175,10 @@ class PersonFollowEnv(gym.Env):
             return scenario
         if "scenario_seed" in options:
             family = options.get("family", self.config.scenario)
+            if family not in FAMILIES:
+                raise ValueError(
+                    f"options['family']: {family!r} is not a scenario family; with "
+                    f"'scenario_seed' name one of {sorted(FAMILIES)}")
             difficulty = options.get("difficulty", self.config.difficulty)
             if difficulty is None:
                 difficulty = 0.5
@@ -186,8 +190,14 @@ class PersonFollowEnv(gym.Env):
 
     # ----------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        self.scenario = self._pick_scenario(options or {})
+        options = options or {}
+        if "scenario_seed" in options or "scenario" in options:
+            scenario = self._pick_scenario(options)  # bad options fail before any state changes
+            super().reset(seed=seed)
+        else:
+            super().reset(seed=seed)
+            scenario = self._pick_scenario(options)
+        self.scenario = scenario
         robot = self.controller_config.robot
         self.world = World(self.scenario, robot, self.world_config)
         self.controller.set_curves(self.template)
@@ -201,7 +211,8 @@ class PersonFollowEnv(gym.Env):
         self._lost_time = 0.0
         self._velocity = np.zeros(2)
         self._log = EpisodeLog(dt=self._dt, Ds=self.controller_config.follow.Ds,
-                               allowed_gap=self.config.lost_timeout)
+                               allowed_gap=self.config.lost_timeout,
+                               rz_dof=not self.controller_config.robot.base.omnidirectional)
         self._last_command = None
         self._last_terms: dict[str, float] = {}
         obs = self._observe()
