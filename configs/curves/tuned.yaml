@@ -1,10 +1,10 @@
 # Tuned curves: the best_curves.yaml of the README's main command, `follow-tune` on its
 # built-in default (configs/tune/default.yaml: 100 trials, 2 workers, train split, families
-# pillars, corridor, slalom, clutter). Validation (8 per family): success 0.812 -> 0.844,
-# tracking error 0.531 -> 0.386 m against configs/curves/default.yaml. A second 100-trial
-# study on all eight families found nothing better than the hand-set curves (its best trial
-# was the warm-start default itself).
-# follow-tune best curves: study 'follow-tune', trial 50, score 0.9748
+# pillars, corridor, slalom, clutter). Validation (8 per family) against
+# configs/curves/default.yaml: collisions 0.188 -> 0.125, tracking error 0.531 -> 0.482 m,
+# success 0.812 both. A 100-trial study on all eight families found nothing better than the
+# hand-set curves (its best trial was the warm-start default itself).
+# follow-tune best curves: study 'follow-tune', trial 78, score 0.9744
 # load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)
 version: 1
 d0: 0.8
@@ -14,7 +14,7 @@ vanish_width: 0.2
 curves:
   k_x:
     family: constant
-    value: 0.03668565029611104
+    value: 0.06893864705701436
     bounds:
       value: [-2.0, 2.0]
   k_y:
@@ -25,8 +25,8 @@ curves:
       values: [0.0, 6.0]
   k_rz:
     family: power
-    a: 0.06616160394692117
-    b: 3.2249619965950673
+    a: 0.23024253048700882
+    b: 2.148501538378037
     bounds:
       a: [0.0, 2.0]
       b: [0.5, 4.0]
