@@ -165,14 +165,12 @@ class KhatibController(PatentController):
         self.apf = apf
         super().__init__(config, curves)
 
-    def _avoidance(self, obs: Observation,
-                   person: np.ndarray | None) -> tuple[ObstacleReading, np.ndarray]:
+    def avoidance_offset(self, obs: Observation, reading: ObstacleReading,
+                         person: np.ndarray | None) -> np.ndarray:
         cfg = self.config
-        reading = self.detect_obstacle(obs, person)
         if not cfg.avoidance.enabled:
-            return reading, np.zeros(2)
-        p2 = khatib_offset(reading.d, reading.theta, person, self.apf, cfg.dofs, cfg.follow.Ds)
-        return reading, p2
+            return np.zeros(2)
+        return khatib_offset(reading.d, reading.theta, person, self.apf, cfg.dofs, cfg.follow.Ds)
 
 
 class APFController(Controller):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from collections.abc import Container
+from collections.abc import Callable, Container
 from pathlib import Path
 from typing import Any
 
@@ -117,3 +117,40 @@ def show(value: Any) -> str:
     if isinstance(value, (tuple, list)):
         return ",".join(str(v) for v in value)
     return str(value)
+
+
+EXIT_FAILED = 1
+
+
+def run_guarded(prog: str, debug: bool, body: Callable[[], int], *,
+                bad_input: tuple[type[BaseException], ...] = (ConfigError,),
+                interrupted: tuple[int, str | None] = (EXIT_FAILED, "interrupted")) -> int:
+    """Run a CLI's ``body`` and turn failures into one stderr line and an exit code.
+
+    Args:
+        prog: the command name that starts every message.
+        debug: re-raise instead (``--debug``), for a traceback.
+        body: the command's work; returns its exit code.
+        bad_input: exceptions that mean bad input -> ``PROG: error: ...``, exit code 2.
+        interrupted: (exit code, message or None) on Ctrl-C.
+
+    Returns:
+        ``body()``'s code, 2 for bad input, the interrupt code, or 1 for anything else.
+    """
+    try:
+        return body()
+    except bad_input as err:
+        if debug:
+            raise
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        code, message = interrupted
+        if message:
+            print(f"{prog}: {message}", file=sys.stderr)
+        return code
+    except Exception as err:
+        if debug:
+            raise
+        print(f"{prog}: error: {type(err).__name__}: {err}", file=sys.stderr)
+        return EXIT_FAILED

@@ -67,6 +67,7 @@ from follow_env.evaluation import (
     scenario_file_specs,
     summarize,
 )
+from tuning.cli import run_guarded
 
 PROG = "follow-eval"
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG = 0, 1, 2
@@ -770,21 +771,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as stop:
         return int(stop.code or 0)
     _quiet()
-    try:
-        return run(args, argv)
-    except (ConfigError, FileNotFoundError) as err:
-        if args.debug:
-            raise
-        print(f"{PROG}: error: {err}", file=sys.stderr)
-        return EXIT_CONFIG
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return EXIT_FAILED
-    except Exception as err:
-        if args.debug:
-            raise
-        print(f"{PROG}: error: {type(err).__name__}: {err}", file=sys.stderr)
-        return EXIT_FAILED
+    return run_guarded(PROG, args.debug, lambda: run(args, argv),
+                       bad_input=(ConfigError, FileNotFoundError))
 
 
 __all__ = [

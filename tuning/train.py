@@ -71,6 +71,7 @@ from tuning.cli import (
     load_config_file,
     parse_assignment,
     parse_value,
+    run_guarded,
     set_dotted,
     show,
 )
@@ -1282,7 +1283,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as stop:
         return int(stop.code or 0)
     _quiet()
-    try:
+
+    def body() -> int:
         checkpoint = run_folder = None
         base = None
         if args.resume:
@@ -1297,18 +1299,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 cfg = dataclasses.replace(cfg, out=str(run_folder))
             check_resume_config(config_from_mapping(base), cfg, run_folder)
         return run(cfg, argv, checkpoint, run_folder)
-    except ConfigError as err:
-        if args.debug:
-            raise
-        print(f"{PROG}: error: {err}", file=sys.stderr)
-        return EXIT_CONFIG
-    except KeyboardInterrupt:
-        return EXIT_INTERRUPTED
-    except Exception as err:
-        if args.debug:
-            raise
-        print(f"{PROG}: error: {type(err).__name__}: {err}", file=sys.stderr)
-        return EXIT_FAILED
+
+    return run_guarded(PROG, args.debug, body, interrupted=(EXIT_INTERRUPTED, None))
 
 
 if __name__ == "__main__":

@@ -45,6 +45,7 @@ from tuning.cli import (
     config_keys,
     load_config_file,
     parse_assignment,
+    run_guarded,
     set_dotted,
     show,
 )
@@ -731,23 +732,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as stop:
         return int(stop.code or 0)
     _quiet()
-    try:
+
+    def body() -> int:
         cfg, _ = resolve_config(args)
         return run(cfg, argv)
-    except ConfigError as err:
-        if args.debug:
-            raise
-        print(f"{PROG}: error: {err}", file=sys.stderr)
-        return EXIT_CONFIG
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; running trials were re-queued, rerun the same command "
-              "to resume", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except Exception as err:
-        if args.debug:
-            raise
-        print(f"{PROG}: error: {type(err).__name__}: {err}", file=sys.stderr)
-        return EXIT_FAILED
+
+    return run_guarded(PROG, args.debug, body, interrupted=(
+        EXIT_INTERRUPTED,
+        "interrupted; running trials were re-queued, rerun the same command to resume"))
 
 
 if __name__ == "__main__":

@@ -178,14 +178,23 @@ class PatentController:
     def _avoidance(self, obs: Observation,
                    person: np.ndarray | None) -> tuple[ObstacleReading, np.ndarray]:
         """Modules 1002 and 1003: nearest obstacle and the offset ``p2`` in the base DOFs."""
-        cfg = self.config
-        outline = cfg.robot.outline
         reading = self.detect_obstacle(obs, person)
+        return reading, self.avoidance_offset(obs, reading, person)
+
+    def avoidance_offset(self, obs: Observation, reading: ObstacleReading,
+                         person: np.ndarray | None) -> np.ndarray:
+        """Module 1003: the offset ``p2`` (2,) in the base DOFs from this tick's reading.
+
+        The patent's field of the gain curves; a subclass may put another avoidance law here
+        (``follow_env.baselines`` puts Khatib's) and keep everything else of the controller.
+        """
+        cfg = self.config
         p2 = np.zeros(2)
         if not cfg.avoidance.enabled or not reading.d <= self.curves.d0:
-            return reading, p2
+            return p2
         dofs = cfg.dofs
         if cfg.avoidance.multi_obstacle:
+            outline = cfg.robot.outline
             points = exclude_person(sensor_points(obs, outline, cfg.avoidance.sensors), person,
                                     cfg.avoidance.person_gate)
             groups = clusters(points, outline, cfg.avoidance.cluster_gap)
@@ -200,7 +209,7 @@ class PatentController:
             p2[:] = offset
         else:  # 1-D: X untouched, the offset acts on the second DOF (Y or Rz)
             p2[1] = offset[0]
-        return reading, p2
+        return p2
 
     def _position_loops(self, p12: np.ndarray, following: bool, dt: float) -> np.ndarray:
         """One PID per DOF on the set-point error (= ``p12`` in the robot frame) -> twist."""

@@ -206,7 +206,6 @@ class PersonFollowEnv(gym.Env):
         self._curves = self.template
         self.sensors.reset()  # IMU reference and bias belong to one episode
         self._reading = self.sensors.read(self.world.snapshot(), self.np_random)
-        self._steps = 0
         self._collisions_seen = 0
         self._lost_time = 0.0
         self._velocity = np.zeros(2)
@@ -247,7 +246,6 @@ class PersonFollowEnv(gym.Env):
         world.step(command.wheel_speeds, command.head_targets, self._dt)
         snapshot = world.snapshot()
         self._reading = self.sensors.read(snapshot, self.np_random)
-        self._steps += 1
 
         fault = world.fault
         seen = self._reading.camera is not None
@@ -275,7 +273,8 @@ class PersonFollowEnv(gym.Env):
         terminated = bool((self.config.terminate_on_collision and new_collisions > 0)
                           or self._lost_time > self.config.lost_timeout)
         truncated = bool(world.t >= self.scenario.duration - 1e-9 or fault is not None)
-        obs = self._observe() if fault is None else self._safe_observation()
+        # after a physics fault the last good observation is repeated (never a NaN)
+        obs = self._observe() if fault is None else self._last_obs.copy()
         if not np.isfinite(reward):
             reward, truncated, fault = 0.0, True, fault or "non-finite reward"
 
@@ -330,9 +329,6 @@ class PersonFollowEnv(gym.Env):
                                 self._previous_action)
         self._last_obs = obs
         return obs
-
-    def _safe_observation(self) -> np.ndarray:
-        return np.nan_to_num(getattr(self, "_last_obs", self.observation_space.sample() * 0.0))
 
     # ------------------------------------------------------------------ extras
     @property
