@@ -5,9 +5,15 @@ in the same process as ``CartPole-v1`` and ``BipedalWalker-v3`` and printed as a
 Targets (issue 2): the default id at >= 2x BipedalWalker-v3's steps/s, and
 ``gymnasium.make_vec(..., vectorization_mode="async")`` with 2 workers >= 1.6x one env.
 
+The async figure is printed against one env stepped in this process and against the same
+async vector env with 1 worker, and next to the *ceiling*: the ratio that a stand-in env
+whose step is plain Python work of the same cost (calibrated here, empty ``info``) reaches
+through the same ``make_vec`` call. The ceiling is what inter-process round trips and the
+worker wake-ups cost on this machine, whatever the env does.
+
 Usage::
 
-    python benchmarks/env_speed.py            # ~1 minute
+    python benchmarks/env_speed.py            # ~1.5 minutes
     python benchmarks/env_speed.py --seconds 5 --ids FollowEnv/PersonFollow-v0
 """
 
@@ -18,8 +24,33 @@ import os
 import time
 
 import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
 
 import follow_env
+
+BUSY_ID = "FollowEnvBench/Busy-v0"
+
+
+class BusyEnv(gym.Env):
+    """A stand-in env whose step is ``work`` iterations of plain Python arithmetic."""
+
+    def __init__(self, work: int = 1000, n_obs: int = 30) -> None:
+        self.work = int(work)
+        self.observation_space = spaces.Box(-1.0, 1.0, (n_obs,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
+        self._obs = np.zeros(n_obs, dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return self._obs.copy(), {}
+
+    def step(self, action):
+        acc = 0.0
+        for i in range(self.work):
+            acc += i * 1e-9
+        self._obs[0] = acc % 1.0
+        return self._obs.copy(), 0.0, False, False, {}
 
 
 def steps_per_second(env_id: str, seconds: float, **kwargs) -> float:
@@ -39,18 +70,29 @@ def steps_per_second(env_id: str, seconds: float, **kwargs) -> float:
     return n / elapsed
 
 
-def vector_steps_per_second(env_id: str, seconds: float, n_envs: int, mode: str) -> float:
-    """Env steps/s (summed over sub-envs) of ``gymnasium.make_vec``."""
-    envs = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode=mode)
+def vector_steps_per_second(env_id: str, seconds: float, n_envs: int, mode: str,
+                            **kwargs) -> float:
+    """Env steps/s (summed over sub-envs) of ``gymnasium.make_vec`` (autoreset included)."""
+    envs = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode=mode, **kwargs)
     envs.reset(seed=0)
     envs.action_space.seed(0)
+    actions = [envs.action_space.sample() for _ in range(64)]
     n, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        envs.step(envs.action_space.sample())
+        envs.step(actions[(n // n_envs) % 64])
         n += n_envs
     elapsed = time.perf_counter() - start
     envs.close()
     return n / elapsed
+
+
+def calibrate_busy(target_sps: float, seconds: float) -> int:
+    """Work count giving the stand-in env about ``target_sps`` steps/s in this process."""
+    work = 1000
+    for _ in range(3):
+        sps = steps_per_second(BUSY_ID, seconds / 4, work=work)
+        work = max(1, round(work * sps / target_sps))
+    return work
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-vector", action="store_true",
                         help="Skip the make_vec async measurement.")
     args = parser.parse_args(argv)
+    if BUSY_ID not in gym.registry:
+        gym.register(BUSY_ID, entry_point=BusyEnv)
 
     cartpole = steps_per_second("CartPole-v1", args.seconds)
     walker = steps_per_second("BipedalWalker-v3", args.seconds)
@@ -75,10 +119,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{env_id:34s} {sps:10.0f} {sps / cartpole:10.3f} {sps / walker:15.2f}")
     if not args.no_vector:
         env_id = args.ids[0]
-        single = vector_steps_per_second(env_id, args.seconds, 1, "sync")
-        double = vector_steps_per_second(env_id, args.seconds, 2, "async")
-        print(f"\nmake_vec {env_id}: 1 env (sync) {single:.0f} steps/s, "
-              f"2 envs (async) {double:.0f} steps/s, ratio {double / single:.2f}x")
+        single = steps_per_second(env_id, args.seconds)
+        one = vector_steps_per_second(env_id, args.seconds, 1, "async")
+        two = vector_steps_per_second(env_id, args.seconds, 2, "async")
+        work = calibrate_busy(single, args.seconds)
+        busy_single = steps_per_second(BUSY_ID, args.seconds, work=work)
+        busy_two = vector_steps_per_second(BUSY_ID, args.seconds, 2, "async", work=work)
+        print(f"\nmake_vec(vectorization_mode='async') of {env_id}:")
+        print(f"  one env in this process {single:8.0f} steps/s")
+        print(f"  async, 1 worker         {one:8.0f} steps/s")
+        print(f"  async, 2 workers        {two:8.0f} steps/s   {two / single:.2f}x one env, "
+              f"{two / one:.2f}x 1 worker")
+        print(f"  ceiling: a plain-Python env of the same step cost ({busy_single:.0f} "
+              f"steps/s) reaches {busy_two / busy_single:.2f}x one env with 2 async workers")
     print(f"\ncores: {os.cpu_count()}")
     return 0
 

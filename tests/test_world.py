@@ -85,6 +85,19 @@ def test_physics_rate_below_100_is_rejected():
         WorldConfig(max_robot_speed=0.0)
     with pytest.raises(ConfigError, match="physics_rate"):
         world(config=WorldConfig(physics_rate=50.0))
+    with pytest.raises(ConfigError, match="agent_key_dt"):
+        WorldConfig(agent_key_dt=0.0)
+
+
+def test_schedule_cuts_the_period_into_steps_and_walker_keys():
+    w = world()
+    # 100 Hz, one part per step: a 50 ms period is 5 steps of 10 ms, one walker key at its end
+    assert w._schedule(0.05) == (5, pytest.approx(0.01), (5,))
+    # a key every 20 ms: chords over steps 0-2, 2-4 and the last, shorter one 4-5
+    fine = world(config=WorldConfig(agent_key_dt=0.02))
+    assert fine._schedule(0.05)[2] == (2, 4, 5)
+    # a 0.2 s period (5 Hz control) still puts the walkers on their path every 50 ms
+    assert w._schedule(0.2)[2] == (5, 10, 15, 20)
 
 
 def test_traction_and_torque_limits_by_hand():
@@ -435,6 +448,28 @@ def test_impossible_robot_spawn_raises():
     with pytest.raises(ConfigError, match=r"robot\.pose"):
         world([wall], robot_pose=(0.0, 0.0, math.pi / 2),
               config=WorldConfig(spawn_max_shift=0.1))
+
+
+def test_walkers_reach_their_trajectory_point_exactly_at_each_key():
+    pedestrian = Pedestrian(waypoints=((3.0, -2.0), (3.0, 2.0), (5.0, 2.0)), speed=0.9)
+    w = world(pedestrians=[pedestrian], person_waypoints=((0.0, 3.0), (4.0, 3.0), (4.0, 7.0)))
+    for _ in range(60):
+        w.step(np.zeros(2), np.zeros(2), DT)
+        for agent in w._agents:
+            expected = agent.position_at(w.t)
+            # pymunk integrated the chord velocity over the 5 steps of the period
+            assert np.allclose(tuple(agent.body.position), expected, atol=1e-9)
+            assert (agent.x, agent.y) == expected
+
+
+def test_fast_body_accessors_match_the_pymunk_properties():
+    w = world([WALL])
+    run(w, [12.0, 9.0], 1.0)
+    body = w.robot_body
+    x, y = body.body.position
+    assert body.position() == (x, y, body.body.angle)
+    assert body.velocity() == (*body.body.velocity, body.body.angular_velocity)
+    assert np.array_equal(w.pose, body.position())
 
 
 def test_shape_collision_types_and_kinematic_agents():

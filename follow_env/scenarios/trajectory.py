@@ -297,6 +297,11 @@ class PersonTrajectory:
         x, y, vx, vy = self._walk.state(self._tau(float(t)))
         return np.array([x, y]), np.array([vx, vy])
 
+    def point(self, t: float) -> tuple[float, float]:
+        """Position ``(x, y)`` [m] at time ``t`` [s] as two floats (the world's per-step query)."""
+        x, y, _, _ = self._walk.state(self._tau(float(t)))
+        return x, y
+
     def position(self, t: float) -> np.ndarray:
         """Position (2,) [m] at time ``t`` [s]."""
         return self.state(t)[0]

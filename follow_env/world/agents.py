@@ -1,18 +1,19 @@
 """The person and the pedestrians: kinematic circles that walk their trajectories.
 
 A kinematic body is moved by the world, not by forces: it pushes the robot out of its way
-but is never pushed back (people do not yield to a robot bumping into them). Each physics
-step the body is put exactly on its trajectory at the step's start and given the velocity
-that carries it to the trajectory point at the step's end, so contacts see the true motion
-and the body never drifts from its path. The velocity is clamped to ``max_speed``; a
-trajectory faster than that is still followed exactly, the excess showing up as a jump at
-the next step rather than as contact speed.
+but is never pushed back (people do not yield to a robot bumping into them). At each key
+time (every ``WorldConfig.agent_key_dt``, by default once per 20 Hz control period) the body
+is put exactly on its trajectory point and given the velocity that carries it to the point
+of the next key time; pymunk then moves it along that chord, physics step by physics step,
+so contacts see the true motion and the body never drifts from its path (at a corner of
+the walk the chord cuts it by at most ``speed * agent_key_dt / 2``). The velocity is clamped
+to ``max_speed``; a trajectory faster than that is still followed exactly at the key times,
+the excess showing up as a jump at the next key rather than as contact speed.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
@@ -26,8 +27,8 @@ __all__ = ["KinematicAgent", "Trajectory"]
 class Trajectory(Protocol):
     """Anything with ``state(t) -> (position (2,) [m], velocity (2,) [m/s])``, world frame.
 
-    An optional ``positions(times) -> (n, 2)`` (as ``PersonTrajectory`` has) is used to get
-    all the points of a control period in one call.
+    An optional ``point(t) -> (x, y)`` of floats (as ``PersonTrajectory`` has) is used
+    instead of ``state`` when present: it is the world's per-key query and avoids arrays.
     """
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]: ...
@@ -68,6 +69,9 @@ class KinematicAgent:
 
     def position_at(self, t: float) -> tuple[float, float]:
         """Trajectory position at world time ``t`` [s] -> (x [m], y [m])."""
+        point = getattr(self.trajectory, "point", None)
+        if point is not None:
+            return point(t + self.time_offset)
         position, _ = self.trajectory.state(t + self.time_offset)
         return float(position[0]), float(position[1])
 
@@ -79,35 +83,8 @@ class KinematicAgent:
         if self.body.space is not None:
             self.body.space.reindex_shapes_for_body(self.body)
 
-    def begin_step(self, t_end: float, dt: float) -> bool:
-        """Set up the physics step that ends at world time ``t_end`` [s] and lasts ``dt``.
-
-        The body is put on the current trajectory point and given the (clamped) velocity to
-        the point of ``t_end``, which becomes the current point.
-
-        Returns:
-            False if the trajectory point is not finite (the body is left untouched).
-        """
-        x1, y1 = self.position_at(t_end)
-        if not (math.isfinite(x1) and math.isfinite(y1)):
-            return False
-        self.move_to(x1, y1, dt)
-        return True
-
-    def positions_at(self, times: Sequence[float]) -> list[list[float]]:
-        """Trajectory points at the world times ``times`` (n floats) [s] -> n ``[x, y]`` [m].
-
-        One call for all the physics steps of a control period (the same points as
-        :meth:`position_at`, which may be non-finite: the caller checks).
-        """
-        shifted = [t + self.time_offset for t in times]
-        positions = getattr(self.trajectory, "positions", None)
-        if positions is None:  # a bare ``Trajectory``: one ``state`` call per time
-            return [[float(v) for v in self.trajectory.state(t)[0]] for t in shifted]
-        return positions(shifted).tolist()
-
     def move_to(self, x1: float, y1: float, dt: float) -> None:
-        """Set up a physics step of ``dt`` [s] that carries the body to ``(x1, y1)`` [m].
+        """Set up the next ``dt`` [s] of physics steps to carry the body to ``(x1, y1)`` [m].
 
         The body is put on the current point and given the (clamped) velocity to the new
         point, which becomes the current point. ``(x1, y1)`` must be finite.

@@ -39,6 +39,9 @@ class WorldConfig:
         max_robot_speed: clamp on the robot's linear speed [m/s], > 0.
         max_robot_spin: clamp on the robot's angular speed [rad/s], > 0.
         max_agent_speed: clamp on the speed of the person and the pedestrians [m/s], > 0.
+        agent_key_dt: the person and the pedestrians are put on their trajectory points this
+            often and move on straight chords in between [s], > 0 (see
+            :mod:`follow_env.world.agents`); the default is one 20 Hz control period.
         contact_friction: Coulomb friction between the robot and anything it touches, >= 0.
         contact_elasticity: restitution of robot contacts, in [0, 1].
         collision_slop: allowed overlap of touching shapes before the solver pushes them
@@ -58,6 +61,7 @@ class WorldConfig:
     max_robot_speed: float = 2.5
     max_robot_spin: float = 10.0
     max_agent_speed: float = 3.0
+    agent_key_dt: float = 0.05
     contact_friction: float = 0.3
     contact_elasticity: float = 0.0
     collision_slop: float = 0.002
@@ -71,7 +75,8 @@ class WorldConfig:
     def __post_init__(self) -> None:
         require(math.isfinite(self.physics_rate) and self.physics_rate >= 100.0, "physics_rate",
                 f"must be >= 100 [Hz], got {self.physics_rate}")
-        for name in ("max_robot_speed", "max_robot_spin", "max_agent_speed", "spawn_step",
+        for name in ("max_robot_speed", "max_robot_spin", "max_agent_speed", "agent_key_dt",
+                     "spawn_step",
                      "spawn_max_shift", "person_spawn_step"):
             value = getattr(self, name)
             require(math.isfinite(value) and value > 0.0, name, f"must be > 0, got {value}")

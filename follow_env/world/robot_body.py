@@ -17,6 +17,12 @@ The velocity of the control body is the body twist that forward kinematics (help
 loop + first-order motor per wheel), rotated into the world frame. An obstacle therefore
 really pushes back: the joints can only pull the base as hard as traction allows, and the
 wheels keep spinning (slip) while the base is held.
+
+The per-physics-step accessors (:meth:`steer`, :meth:`clamp_speed`, :meth:`position`) call
+Chipmunk through pymunk's own cffi ``lib`` (``pymunk._chipmunk_cffi``) instead of the
+``Body`` properties: the same C functions the properties call, without the Python wrappers
+(a third of the cost of a physics step). ``tests/test_world.py`` checks them against the
+properties.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ import math
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk_cffi import lib as _cp
 
 from follow_env.controller.motion import WheelDrive, WheelLoopConfig, make_kinematics
 from follow_env.controller.robot import BaseConfig, OutlineConfig, RobotConfig
@@ -117,9 +124,19 @@ class RobotBody:
         self.gear.max_bias = 0.0
         self.gear.max_force = torque_limit(base)
         space.add(self.body, self.shape, self.control, self.pivot, self.gear)
+        self._body, self._control = self.body._body, self.control._body  # Chipmunk handles
         self.kinematics = make_kinematics(base)
         self.drive = WheelDrive(self.kinematics.n_wheels, base, wheel_loop)
         self.set_pose(pose)
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["_body"], state["_control"]  # cffi pointers: rebuilt from the bodies
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._body, self._control = self.body._body, self.control._body
 
     @property
     def pose(self) -> np.ndarray:
@@ -188,11 +205,20 @@ class RobotBody:
         The linear part is rotated by the heading at mid-step (``angle + wz dt / 2``), so a
         turning base moves along the chord of its arc (midpoint rule).
         """
-        heading = self.body.angle + 0.5 * wz * dt
+        heading = _cp.cpBodyGetAngle(self._body) + 0.5 * wz * dt
         c, s = math.cos(heading), math.sin(heading)
-        control = self.control
-        control.velocity = (c * vx - s * vy, s * vx + c * vy)
-        control.angular_velocity = wz
+        _cp.cpBodySetVelocity(self._control, (c * vx - s * vy, s * vx + c * vy))
+        _cp.cpBodySetAngularVelocity(self._control, wz)
+
+    def position(self) -> tuple[float, float, float]:
+        """``(x [m], y [m], yaw [rad])`` of the base as floats (fast :attr:`pose`)."""
+        p = _cp.cpBodyGetPosition(self._body)
+        return p.x, p.y, _cp.cpBodyGetAngle(self._body)
+
+    def velocity(self) -> tuple[float, float, float]:
+        """``(vx [m/s], vy [m/s], wz [rad/s])``, world frame (fast :attr:`twist_world`)."""
+        v = _cp.cpBodyGetVelocity(self._body)
+        return v.x, v.y, _cp.cpBodyGetAngularVelocity(self._body)
 
     def sync_control(self) -> None:
         """Move the control body onto the base, so the two never drift apart.
@@ -210,15 +236,16 @@ class RobotBody:
             The base's world-frame velocity after the clamp, ``(vx [m/s], vy [m/s],
             wz [rad/s])``.
         """
-        body = self.body
-        vx, vy = body.velocity
+        body = self._body
+        v = _cp.cpBodyGetVelocity(body)
+        vx, vy = v.x, v.y
         speed = math.hypot(vx, vy)
         if speed > max_speed:
             scale = max_speed / speed
             vx, vy = vx * scale, vy * scale
-            body.velocity = (vx, vy)
-        w = body.angular_velocity
+            _cp.cpBodySetVelocity(body, (vx, vy))
+        w = _cp.cpBodyGetAngularVelocity(body)
         if abs(w) > max_spin:
             w = math.copysign(max_spin, w)
-            body.angular_velocity = w
+            _cp.cpBodySetAngularVelocity(body, w)
         return vx, vy, w

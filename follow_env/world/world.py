@@ -5,11 +5,12 @@ Top-down, no gravity (SPEC §2.1). One :meth:`World.step` advances one control p
 1. the period is cut into physics steps of at most ``1 / physics_rate`` and each of those into
    ``n_substeps`` equal parts (:func:`substep_count`), so no body moves more than half its
    radius, nor half the half-size of the thinnest obstacle, in one step;
-2. every step: the wheel loops run (helper A's ``WheelDrive``), forward kinematics turns the
-   wheel speeds into the control body's velocity (:mod:`follow_env.world.robot_body`), the
-   person and the pedestrians move on along their trajectories
-   (:mod:`follow_env.world.agents`), pymunk steps, the robot's speed is clamped and every
-   body is checked to be finite;
+2. the wheel loops of the period run in one vectorised call (helper A's ``WheelDrive``) and
+   forward kinematics turns each step's wheel speeds into the control body's velocity
+   (:mod:`follow_env.world.robot_body`); at each key step (every ``agent_key_dt``) the person
+   and the pedestrians are aimed at their next trajectory point
+   (:mod:`follow_env.world.agents`); every step pymunk steps, the robot's speed is clamped
+   and its state is checked to be finite;
 3. the head joints move toward their targets at the head's rate limit.
 
 Contacts are counted by pymunk collision callbacks: ``collisions`` counts the begin events
@@ -50,6 +51,8 @@ from follow_env.world.robot_body import RobotBody
 __all__ = ["World", "substep_count"]
 
 _CONTACT_TYPES = (CollisionType.OBSTACLE, CollisionType.PEDESTRIAN, CollisionType.PERSON)
+_NO_CIRCLES = np.zeros((0, 3))
+_NO_CIRCLES.setflags(write=False)
 
 
 def substep_count(dt: float, robot_speed: float, robot_radius: float, agent_speed: float,
@@ -279,18 +282,23 @@ class World:
     def snapshot(self) -> WorldSnapshot:
         """The true state for the sensors and the metrics (helper C's ``WorldSnapshot``)."""
         person = self.person
-        circles = [agent.circle() for agent in self.pedestrians]
+        body = self.robot_body
+        pedestrians = self.pedestrians
+        if pedestrians:
+            dynamic = np.array([agent.circle() for agent in pedestrians], dtype=float)
+        else:
+            dynamic = _NO_CIRCLES
         return WorldSnapshot(
             t=self.t,
-            pose=self.robot_body.pose,
-            twist_world=self.robot_body.twist_world,
-            wheel_speeds=self.robot_body.drive.wheel_speeds.copy(),
+            pose=np.array(body.position()),
+            twist_world=np.array(body.velocity()),
+            wheel_speeds=body.drive.wheel_speeds.copy(),
             head_angles=self.head_angles.copy(),
-            person_position=np.array([person.x, person.y]),
+            person_position=np.array((person.x, person.y)),
             person_height=self.person_height,
             person_radius=person.radius,
             static=self.static,
-            dynamic_circles=np.array(circles, dtype=float).reshape(-1, 3),
+            dynamic_circles=dynamic,
             robot=self.robot,
         )
 
@@ -318,28 +326,26 @@ class World:
             return
         setpoints = np.asarray(wheel_setpoints, dtype=float)
         n_wheels = self.robot_body.drive.n_wheels
-        require(setpoints.shape == (n_wheels,), "wheel_setpoints",
-                f"must have shape ({n_wheels},), got {setpoints.shape}")
+        if setpoints.shape != (n_wheels,):
+            require(False, "wheel_setpoints",
+                    f"must have shape ({n_wheels},), got {setpoints.shape}")
         targets = np.asarray(head_targets, dtype=float).reshape(2)
         message = self._check_inputs(setpoints, targets, duration)
         if message is not None:
             self.fault = message
             return
         require(duration > 0.0, "duration", f"must be > 0 [s], got {duration}")
-        n_steps, h = self._schedule(float(duration))
+        n_steps, h, keys = self._schedule(float(duration))
         saved = self._save()
         t0 = self.t
-        # The wheel loops of the whole period in one vectorised call and the walkers' points
-        # of every step in one trajectory call each; the steps then only apply them.
+        # The wheel loops of the whole period in one vectorised call; the walkers are aimed
+        # at their next trajectory point at each key step and coast on that chord between.
         twists = self.robot_body.drive_period(setpoints, h, n_steps)
-        times = [t0 + k * h for k in range(1, n_steps + 1)]
-        paths = zip(*(agent.positions_at(times) for agent in self._agents))
-        for k, (twist, points) in enumerate(zip(twists, paths), start=1):
-            message = self._physics_step(twist, points, t0 + k * h, h)
-            if message is not None:
-                self._restore(saved)
-                self.fault = f"t={t0 + k * h:.4f} s: {message}"
-                return
+        message = self._advance(twists, keys, t0, h)
+        if message is not None:
+            self._restore(saved)
+            self.fault = message
+            return
         self.t = t0 + duration
         self.robot_body.sync_control()
         self._move_head(targets, float(duration))
@@ -348,54 +354,69 @@ class World:
                       duration: float) -> str | None:
         if not math.isfinite(duration):
             return f"t={self.t:.4f} s: duration is not finite ({duration})"
-        if not np.isfinite(setpoints).all():
+        if not math.isfinite(float(setpoints.sum())):
             return f"t={self.t:.4f} s: wheel_setpoints not finite {setpoints.tolist()}"
         used = targets[: self.robot.head.dof]
-        if not np.isfinite(used).all():
+        if not math.isfinite(float(used.sum())):
             return f"t={self.t:.4f} s: head_targets not finite {targets.tolist()}"
         return None
 
-    def _schedule(self, duration: float) -> tuple[int, float]:
-        """(number of steps, step length [s]) for a control period of ``duration``."""
+    def _schedule(self, duration: float) -> tuple[int, float, tuple[int, ...]]:
+        """Physics steps of a control period of ``duration`` [s].
+
+        Returns:
+            ``(n, h, keys)``: the number of steps, their length [s], and the (ascending)
+            step counts at which the walkers reach a key point (the last one is ``n``).
+        """
         cached = self._schedule_cache.get(duration)
         if cached is None:
-            n_physics = max(1, math.ceil(duration * self.config.physics_rate - 1e-9))
+            config = self.config
+            n_physics = max(1, math.ceil(duration * config.physics_rate - 1e-9))
             n_steps = n_physics * self.n_substeps
-            cached = (n_steps, duration / n_steps)
+            h = duration / n_steps
+            stride = max(1, math.floor(config.agent_key_dt / h + 1e-9))
+            keys = (*range(stride, n_steps, stride), n_steps)
+            cached = (n_steps, h, keys)
             self._schedule_cache[duration] = cached
         return cached
 
-    def _physics_step(self, twist: Sequence[float], points: Sequence[Sequence[float]],
-                      t_end: float, h: float) -> str | None:
-        """One physics step ending at ``t_end`` [s]; returns a fault message or None.
+    def _advance(self, twists: list, keys: tuple[int, ...], t0: float,
+                 h: float) -> str | None:
+        """Run the physics steps of one period; returns a fault message or None.
 
         Args:
-            twist: the robot-frame body twist ``(vx, vy, wz)`` of the wheels for this step.
-            points: the trajectory point ``(x, y)`` [m] at ``t_end`` of each walker (the
-                person, then the pedestrians).
-            t_end: end time of the step [s].
+            twists: the robot-frame body twists ``(vx, vy, wz)`` of the wheels, one per step.
+            keys: step counts at which the walkers reach their next key point.
+            t0: world time at the start of the period [s].
             h: step length [s].
         """
-        self._t_physics = t_end
-        robot = self.robot_body
-        vx, vy, wz = twist
-        if not math.isfinite(vx + vy + wz):
-            return f"wheel speeds not finite {robot.drive.wheel_speeds.tolist()}"
-        robot.steer(vx, vy, wz, h)
-        for agent, (x1, y1) in zip(self._agents, points):
-            if not (math.isfinite(x1) and math.isfinite(y1)):
-                kind = CollisionType(agent.shape.collision_type).name.lower()
-                return f"trajectory of the {kind} not finite"
-            agent.move_to(x1, y1, h)
-        self.space.step(h)
-        config = self.config
-        bvx, bvy, bw = robot.clamp_speed(config.max_robot_speed, config.max_robot_spin)
-        body = robot.body
-        x, y = body.position
-        if not math.isfinite(x + y + body.angle + bvx + bvy + bw):
-            return "robot body state not finite"
-        self.robot_path_length += math.hypot(x - self._x, y - self._y)
-        self._x, self._y = x, y
+        robot, space, agents = self.robot_body, self.space, self._agents
+        max_speed, max_spin = self.config.max_robot_speed, self.config.max_robot_spin
+        start = 0
+        for key in keys:
+            t_key = t0 + key * h
+            for agent in agents:
+                x1, y1 = agent.position_at(t_key)
+                if not (math.isfinite(x1) and math.isfinite(y1)):
+                    kind = CollisionType(agent.shape.collision_type).name.lower()
+                    return f"t={t_key:.4f} s: trajectory of the {kind} not finite"
+                agent.move_to(x1, y1, (key - start) * h)
+            for k in range(start, key):
+                t_end = t0 + (k + 1) * h
+                self._t_physics = t_end  # the clock the contact callbacks read
+                vx, vy, wz = twists[k]
+                if not math.isfinite(vx + vy + wz):
+                    return (f"t={t_end:.4f} s: wheel speeds not finite "
+                            f"{robot.drive.wheel_speeds.tolist()}")
+                robot.steer(vx, vy, wz, h)
+                space.step(h)
+                bvx, bvy, bw = robot.clamp_speed(max_speed, max_spin)
+                x, y, angle = robot.position()
+                if not math.isfinite(x + y + angle + bvx + bvy + bw):
+                    return f"t={t_end:.4f} s: robot body state not finite"
+                self.robot_path_length += math.hypot(x - self._x, y - self._y)
+                self._x, self._y = x, y
+            start = key
         return None
 
     def _move_head(self, targets: np.ndarray, duration: float) -> None:
@@ -411,9 +432,9 @@ class World:
     def _save(self) -> _Saved:
         body = self.robot_body.body
         drive = self.robot_body.drive
+        x, y, angle = self.robot_body.position()
         return _Saved(
-            robot=(tuple(body.position), body.angle, tuple(body.velocity),
-                   body.angular_velocity),
+            robot=((x, y), angle, tuple(body.velocity), body.angular_velocity),
             wheel_speeds=drive.wheel_speeds,
             wheel_integral=drive.integral,
             agents=[(agent.x, agent.y, agent.path_length) for agent in self._agents],
