@@ -141,3 +141,118 @@ def test_from_yaml_with_curve_file():
                                       REPO / "configs/curves/default.yaml")
     assert ctrl.dofs == "xy"
     assert ctrl.curves == default_curves()
+
+
+# --------------------------------------------------------------- perceive + act
+def _commands_equal(a, b) -> None:
+    for name in ("wheel_speeds", "body_velocity", "head_targets", "p1", "p2", "p12", "pose"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for name in ("d", "theta", "avoiding", "person_visible", "following"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x == y or (x != x and y != y), name
+
+
+def _ticks(cfg, n: int = 12):
+    """A short run: the person ahead at 3 m, an obstacle inside d0, one camera miss."""
+    out = []
+    for k in range(n):
+        person = None if k == 5 else (3.0, 0.2 * math.sin(k))
+        out.append(observe(cfg, person, t=0.05 * k, lidar_point=(0.55, -0.2 + 0.02 * k)))
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_perceive_then_act_is_step(name):
+    cfg = preset(name)
+    stepped, split = PatentController(cfg), PatentController(cfg)
+    for obs in _ticks(cfg):
+        expected = stepped.step(obs)
+        perception = split.perceive(obs)
+        got = split.act(perception)
+        _commands_equal(got, expected)
+        assert split.last_command is got
+        assert split.last_obstacle is perception.obstacle
+
+
+def test_perception_fields():
+    from follow_env.controller import Perception
+    cfg = preset("diff_yaw_head")
+    ctrl = PatentController(cfg)
+    obs = observe(cfg, (3.0, 0.5), t=0.0, lidar_point=(0.6, 0.0))
+    p = ctrl.perceive(obs)
+    assert isinstance(p, Perception) and ctrl.last_perception is p
+    assert p.t == 0.0 and p.dt == cfg.dt and p.observation is obs
+    assert p.pose.shape == (3,) and p.twist.shape == (3,)
+    np.testing.assert_allclose(p.person_fix, [3.0, 0.5], atol=1e-9)  # camera -> robot frame
+    np.testing.assert_allclose(p.person, [3.0, 0.5], atol=1e-9)  # first fix: no smoothing
+    assert p.person_visible and p.person_z == pytest.approx(1.0)
+    assert p.obstacle.d == pytest.approx(0.35) and p.obstacle == ctrl.last_obstacle
+    assert (p.head_yaw, p.head_pitch) == (0.0, 0.0)
+    # a camera miss: no fix this tick, the estimate is held
+    q = ctrl.perceive(observe(cfg, None, t=0.05))
+    assert q.person_fix is None and q.person is not None and q.dt == pytest.approx(0.05)
+    with pytest.raises(AttributeError):
+        q.t = 1.0  # frozen
+
+
+def test_act_uses_the_curves_set_after_perceive():
+    """The env's order: perceive, set_curves(new action), act -> the new curves' field."""
+    cfg = preset("diff_yaw_head")
+    template = default_curves()
+    new = template.from_vector([0.9, 0.8, -0.5], ("k_x", "k_rz"))
+    obs = observe(cfg, (3.0, 0.0), lidar_point=(0.5, -0.3))
+    ctrl = PatentController(cfg, template)
+    perception = ctrl.perceive(obs)
+    ctrl.set_curves(new)
+    got = ctrl.act(perception)
+    _commands_equal(got, PatentController(cfg, new).step(obs))
+    old = PatentController(cfg, template).step(obs)
+    assert got.avoiding and not np.array_equal(got.p2, old.p2)
+
+
+def test_act_without_perception_is_a_clear_error():
+    cfg = preset("omni_fixed_head")
+    ctrl = PatentController(cfg)
+    with pytest.raises(RuntimeError, match=r"perceive\(obs\) first"):
+        ctrl.act()
+    ctrl.step(observe(cfg, (2.0, 0.0)))
+    ctrl.act()  # on the last perception
+    ctrl.reset()
+    with pytest.raises(RuntimeError, match="no perception"):
+        ctrl.act()
+
+
+def test_act_defaults_to_the_last_perception():
+    cfg = preset("omni_fixed_head")
+    a, b = PatentController(cfg), PatentController(cfg)
+    for obs in _ticks(cfg, 6):
+        a.perceive(obs)
+        _commands_equal(a.act(), b.step(obs))
+
+
+def test_avoidance_offset_stays_overridable():
+    """A subclass's avoidance law (follow_env.baselines puts Khatib's) gets the perception's
+    readings, the detection and the person estimate, and its p2 is synthesised; any
+    array-like is accepted as before."""
+    seen = []
+
+    class Fixed(PatentController):
+        def avoidance_offset(self, obs, reading, person):
+            seen.append((obs, reading, person))
+            return [0.25, -0.5]
+
+    cfg = preset("omni_fixed_head")
+    ctrl = Fixed(cfg)
+    obs = observe(cfg, (3.0, 0.0), lidar_point=(0.6, 0.1))
+    cmd = ctrl.step(obs)
+    (got_obs, reading, person), = seen
+    assert got_obs is obs and reading is ctrl.last_obstacle
+    np.testing.assert_allclose(person, ctrl.last_perception.person)
+    np.testing.assert_allclose(cmd.p12, cmd.p1 + np.array([0.25, -0.5]))
+
+    class Wrong(PatentController):
+        def avoidance_offset(self, obs, reading, person):
+            return np.zeros(3)
+
+    with pytest.raises(ValueError, match="same DOFs"):
+        Wrong(cfg).step(obs)

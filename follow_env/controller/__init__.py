@@ -7,7 +7,7 @@ stable-baselines3, so the same code and curve files run on a real robot.
 """
 
 from follow_env.controller.config import AvoidanceConfig, ControllerConfig, MotionConfig
-from follow_env.controller.controller import PatentController
+from follow_env.controller.controller import PatentController, Perception
 from follow_env.controller.curves import (
     CURVE_NAMES,
     FAMILIES,
@@ -55,6 +55,7 @@ __all__ = [
     "Observation",
     "OutlineConfig",
     "PatentController",
+    "Perception",
     "PiecewiseLinear",
     "Power",
     "RangeRing",

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from bisect import bisect_right
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -43,6 +44,7 @@ from follow_env.controller.schema import ConfigError, choice, require
 
 SCHEMA_VERSION = 1
 CURVE_NAMES = ("k_x", "k_y", "k_rz")
+_CURVE_SET = frozenset(CURVE_NAMES)
 _REL_TOL = 1e-9
 _ABS_TOL = 1e-9
 
@@ -89,6 +91,37 @@ def _from_unit(x: float, bounds: Bounds) -> float:
     return lo + (min(max(float(x), -1.0), 1.0) + 1.0) * 0.5 * (hi - lo)
 
 
+def _is_scalar(d: Any) -> bool:
+    """``np.ndim(d) == 0``, with a fast path for Python and numpy floats."""
+    return isinstance(d, float) or np.ndim(d) == 0
+
+
+def _interp1(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
+    """``float(np.interp(x, xp, fp))`` for one float ``x`` and ``len(xp) >= 1``.
+
+    The same arithmetic as numpy's C loop (flat outside ``xp``, ``fp[j]`` on a knot, else
+    ``slope * (x - xp[j]) + fp[j]`` with numpy's nan fallbacks), so the result is bit-identical,
+    without the cost of building arrays for one value.
+    """
+    if x != x:  # nan
+        return x
+    n = len(xp)
+    if x > xp[n - 1]:
+        return fp[n - 1]
+    if x < xp[0]:
+        return fp[0]
+    j = bisect_right(xp, x) - 1  # xp[j] <= x < xp[j + 1]
+    if j == n - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j]
+    if out != out:
+        out = slope * (x - xp[j + 1]) + fp[j + 1]
+        if out != out and fp[j] == fp[j + 1]:
+            out = fp[j]
+    return out
+
+
 def _with(obj: Any, **changes: Any) -> Any:
     """A shallow copy of frozen dataclass ``obj`` with ``changes`` (no re-validation: only for
     changes that keep the validated structure, such as new parameter values)."""
@@ -129,6 +162,10 @@ class Curve(ABC):
     @abstractmethod
     def from_dict(cls, data: Mapping[str, Any], path: str) -> Curve:
         """Parse and validate the YAML mapping ``data``; errors name ``path.field``."""
+
+    def _scalar(self, d: float, d0: float) -> float:
+        """``k(d)`` for one float ``d`` (the families override this with a numpy-free path)."""
+        return float(self(d, d0))
 
     def n_params(self) -> int:
         return len(self.params())
@@ -201,9 +238,12 @@ class Constant(Curve):
     default_bounds: ClassVar[dict[str, Bounds]] = {"value": (-5.0, 5.0)}
 
     def __call__(self, d, d0):
-        if np.ndim(d) == 0:
+        if _is_scalar(d):
             return self.value
         return np.full(np.shape(d), self.value, dtype=float)
+
+    def _scalar(self, d: float, d0: float) -> float:
+        return self.value
 
     def params(self) -> list[float]:
         return [self.value]
@@ -251,10 +291,16 @@ class PiecewiseLinear(Curve):
     default_bounds: ClassVar[dict[str, Bounds]] = {"values": (-5.0, 5.0)}
 
     def __call__(self, d, d0):
+        if _is_scalar(d):
+            return self._scalar(float(d), d0)
         if len(self.knots) == 1:
-            return self.values[0] if np.ndim(d) == 0 else np.full(np.shape(d), self.values[0])
-        out = np.interp(d, self.knots, self.values)
-        return float(out) if np.ndim(d) == 0 else out
+            return np.full(np.shape(d), self.values[0])
+        return np.interp(d, self.knots, self.values)
+
+    def _scalar(self, d: float, d0: float) -> float:
+        if len(self.knots) == 1:
+            return self.values[0]
+        return float(_interp1(d, self.knots, self.values))
 
     def params(self) -> list[float]:
         return list(self.values)
@@ -344,9 +390,12 @@ class Power(Curve):
     default_bounds: ClassVar[dict[str, Bounds]] = {"a": (-5.0, 5.0), "b": (0.25, 4.0)}
 
     def __call__(self, d, d0):
-        if np.ndim(d) == 0:
+        if _is_scalar(d):
             return self.a * (max(d0 - d, 0.0) / d0) ** self.b
         return self.a * (np.maximum(d0 - np.asarray(d, dtype=float), 0.0) / d0) ** self.b
+
+    def _scalar(self, d: float, d0: float) -> float:
+        return self.a * (max(d0 - d, 0.0) / d0) ** self.b
 
     def params(self) -> list[float]:
         return [self.a, self.b]
@@ -391,11 +440,16 @@ def curve_from_dict(data: Mapping[str, Any], path: str = "curve") -> Curve:
     return FAMILIES[family].from_dict(data, path)
 
 
+def _taper1(d: float, d0: float, width: float) -> float:
+    """:func:`smoothstep_taper` for one float."""
+    s = min(max((d0 - d) / width, 0.0), 1.0)
+    return s * s * (3.0 - 2.0 * s)
+
+
 def smoothstep_taper(d: np.ndarray | float, d0: float, width: float) -> np.ndarray | float:
     """1 for ``d <= d0 - width``, 0 for ``d >= d0``, C1-smooth (smoothstep) in between."""
-    if np.ndim(d) == 0:
-        s = min(max((d0 - d) / width, 0.0), 1.0)
-        return s * s * (3.0 - 2.0 * s)
+    if _is_scalar(d):
+        return _taper1(d, d0, width)
     s = np.clip((d0 - np.asarray(d, dtype=float)) / width, 0.0, 1.0)
     return s * s * (3.0 - 2.0 * s)
 
@@ -436,7 +490,8 @@ class GainCurves:
     # ----------------------------------------------------------------- evaluation
     def curve(self, name: str) -> Curve:
         """The curve called ``name`` (one of ``k_x``, ``k_y``, ``k_rz``)."""
-        choice(name, "curve", CURVE_NAMES)
+        if name not in _CURVE_SET:
+            choice(name, "curve", CURVE_NAMES)
         return getattr(self, name)
 
     def k(self, name: str, d: np.ndarray | float, d0: float | None = None):
@@ -451,15 +506,16 @@ class GainCurves:
             Same shape as ``d`` (a float for a scalar).
         """
         d0 = self.d0 if d0 is None else d0
-        curve = self.curve(name)
-        if np.ndim(d) == 0:
+        curve = getattr(self, name) if name in _CURVE_SET else self.curve(name)
+        if isinstance(d, float) or np.ndim(d) == 0:
             d = float(d)
             if d > d0:
                 return 0.0
-            dc = max(d, self.d_min)
-            value = curve(dc, d0)
+            d_min = self.d_min
+            dc = d_min if d_min > d else d  # max(d, d_min)
+            value = curve._scalar(dc, d0)
             if self.vanish_at_d0:
-                value *= smoothstep_taper(dc, d0, self.vanish_width)
+                value *= _taper1(dc, d0, self.vanish_width)
             return float(value)
         d = np.asarray(d, dtype=float)
         dc = np.maximum(d, self.d_min)
@@ -475,11 +531,42 @@ class GainCurves:
     # ------------------------------------------------------------------- vectors
     @staticmethod
     def _active(active: Iterable[str] | None) -> tuple[str, ...]:
-        names = CURVE_NAMES if active is None else tuple(active)
+        if active is None:
+            return CURVE_NAMES
+        names = tuple(active)
+        try:
+            if len(set(names)) == len(names) and _CURVE_SET.issuperset(names):
+                return names
+        except TypeError:  # an unhashable entry: the checks below name it
+            pass
         for name in names:
             choice(name, "active curve", CURVE_NAMES)
         require(len(set(names)) == len(names), "active", f"repeated curve in {list(names)}")
         return names
+
+    def _vector_plan(self, active: Iterable[str] | None) -> tuple:
+        """``(names, n, ((name, m, ((low, span), ...)), ...))`` of :meth:`from_vector`.
+
+        Memoised per ``active`` tuple in a dict that :meth:`from_vector` copies share with
+        their template (they have its families, knots and bounds: only parameter values
+        differ), so an agent that changes its action every step pays for it once.
+        """
+        plans = self.__dict__.get("_plans")
+        if plans is None:
+            plans = {}
+            object.__setattr__(self, "_plans", plans)
+        key = active if active is None or type(active) is tuple else tuple(active)
+        plan = plans.get(key)
+        if plan is None:
+            names = self._active(key)
+            parts = []
+            for name in names:
+                curve = getattr(self, name)
+                bounds = tuple((lo, hi - lo) for lo, hi in curve.param_bounds())
+                parts.append((name, len(bounds), bounds))
+            plan = (names, sum(p[1] for p in parts), tuple(parts))
+            plans[key] = plan
+        return plan
 
     def n_params(self, active: Iterable[str] | None = None) -> int:
         """Length of the normalised vector for the ``active`` curves (default: all three)."""
@@ -528,21 +615,28 @@ class GainCurves:
         ``self`` is the template: it fixes families, knots and bounds; inactive curves are
         kept as they are. Entries of ``x`` outside ``[-1, 1]`` are clipped.
 
+        Cheap enough to call every control step (an agent's action): the layout of the vector
+        (lengths and bounds per curve) is worked out once per ``active`` and shared with the
+        copies made from this template, which have the same structure (curves are values:
+        their ``bounds`` are never changed in place).
+
         Raises:
             ValueError: ``x`` has the wrong length or is not finite.
         """
-        names = self._active(active)
+        names, n, parts = self._vector_plan(active)
         x = np.asarray(x, dtype=float).reshape(-1)
-        n = self.n_params(names)
-        if x.shape != (n,):
+        if x.shape[0] != n:
             raise ValueError(f"expected a vector of {n} entries for {list(names)}, got {x.size}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"curve vector must be finite, got {x.tolist()}")
+        values = x.tolist()
+        for v in values:
+            if not math.isfinite(v):
+                raise ValueError(f"curve vector must be finite, got {values}")
+        # The arithmetic of Curve.from_unit / _from_unit, without re-deriving bounds each call.
         changes, i = {}, 0
-        for name in names:
-            curve = getattr(self, name)
-            m = curve.n_params()
-            changes[name] = curve.from_unit(x[i:i + m].tolist())
+        for name, m, bounds in parts:
+            params = [lo + (min(max(v, -1.0), 1.0) + 1.0) * 0.5 * span
+                      for v, (lo, span) in zip(values[i:i + m], bounds)]
+            changes[name] = getattr(self, name).with_params(params)
             i += m
         return _with(self, **changes)
 

@@ -23,6 +23,8 @@ import numpy as np
 from follow_env.controller.robot import HeadConfig
 from follow_env.controller.schema import require
 
+_FLOAT = np.dtype(float)
+
 
 def camera_to_robot(
     point_cam: np.ndarray, head: HeadConfig, yaw: float, pitch: float
@@ -43,16 +45,27 @@ def camera_to_robot(
     Returns:
         (3,) the point (X, Y, Z) in the robot frame [m].
     """
+    return np.array(_camera_to_robot(point_cam, head, yaw, pitch))
+
+
+def _camera_to_robot(point_cam, head: HeadConfig, yaw: float,
+                     pitch: float) -> tuple[float, float, float]:
+    """:func:`camera_to_robot` as a tuple of floats (the controller's per-tick path)."""
     ox, oy, oz = head.camera_offset
-    hx = float(point_cam[2]) + ox
-    hy = -float(point_cam[0]) + oy
-    hz = -float(point_cam[1]) + oz
+    if (type(point_cam) is np.ndarray and point_cam.shape == (3,)
+            and point_cam.dtype is _FLOAT):
+        cx, cy_, cz = point_cam.tolist()
+    else:
+        cx, cy_, cz = float(point_cam[0]), float(point_cam[1]), float(point_cam[2])
+    hx = cz + ox
+    hy = -cx + oy
+    hz = -cy_ + oz
     cp, sp = math.cos(pitch), math.sin(pitch)
     px = cp * hx - sp * hz
     pz = sp * hx + cp * hz
     cy, sy = math.cos(yaw), math.sin(yaw)
     bx, by, bz = head.pivot
-    return np.array([cy * px - sy * hy + bx, sy * px + cy * hy + by, pz + bz])
+    return cy * px - sy * hy + bx, sy * px + cy * hy + by, pz + bz
 
 
 def robot_to_camera(
@@ -182,6 +195,35 @@ class FollowPath:
         self._seen = True
         self._t_seen = self._t_now
 
+    def _track(self, t: float, x: float, y: float, yaw: float,
+               p: tuple[float, float] | None) -> tuple[float, float] | None:
+        """:meth:`update` then :meth:`person_relative` for a pose given as floats (the
+        controller's per-tick path: the same arithmetic, no arrays).
+
+        Returns:
+            The person (X, Y) in the robot frame [m], or ``None`` when not visible.
+        """
+        self._t_now = t = float(t)
+        c, s = math.cos(yaw), math.sin(yaw)
+        hold = self.config.hold_timeout
+        if p is not None:
+            px, py = p
+            xd = x + c * px - s * py
+            yd = y + s * px + c * py
+            if self._seen and t - self._t_seen <= hold:  # _fresh(t)
+                w = self.config.smoothing
+                self._xd += w * (xd - self._xd)
+                self._yd += w * (yd - self._yd)
+            else:
+                self._xd, self._yd = xd, yd
+            self._seen = True
+            self._t_seen = t
+        if not (self._seen and t - self._t_seen <= hold):
+            return None
+        dx = self._xd - x
+        dy = self._yd - y
+        return c * dx + s * dy, -s * dx + c * dy
+
     def _relative(self, pose: np.ndarray) -> tuple[float, float]:
         """``pd`` in the robot frame of ``pose``: ``R(yaw)^T (pd - pr)`` [m]."""
         dx = self._xd - float(pose[0])
@@ -224,14 +266,18 @@ class FollowPath:
         """
         if not self._fresh(float(t)):
             return np.zeros(2), False
-        X, Y = self._relative(pose)
+        p1, following = self._setpoint(*self._relative(pose))
+        return np.array(p1), following
+
+    def _setpoint(self, X: float, Y: float) -> tuple[tuple[float, float], bool]:
+        """:meth:`setpoint` for a known person at (X, Y) in the robot frame [m], as floats."""
         dist = math.hypot(X, Y)
         Ds = self.config.Ds
         if dist < Ds and self.config.stop_inside_Ds:
             if self.omnidirectional:
-                return np.zeros(2), False
-            return np.array([0.0, math.atan2(Y, X)]), False
+                return (0.0, 0.0), False
+            return (0.0, math.atan2(Y, X)), False
         if self.omnidirectional:
             scale = 1.0 - Ds / dist if dist > 0.0 else 0.0
-            return np.array([X * scale, Y * scale]), True
-        return np.array([dist - Ds, math.atan2(Y, X)]), True
+            return (X * scale, Y * scale), True
+        return (dist - Ds, math.atan2(Y, X)), True

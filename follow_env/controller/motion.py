@@ -146,11 +146,14 @@ class PID:
         Returns:
             The saturated output ``u``, ``|u| <= out_limit``.
         """
-        _check_dt(dt)
-        if self._kd > 0.0 and self._prev_error is not None:
-            raw = self._kd * (error - self._prev_error) / dt
-            if self._tau > 0.0:
-                alpha = dt / (self._tau + dt)
+        if not dt > 0.0:
+            _check_dt(dt)
+        kd = self._kd
+        if kd > 0.0 and self._prev_error is not None:
+            raw = kd * (error - self._prev_error) / dt
+            tau = self._tau
+            if tau > 0.0:
+                alpha = dt / (tau + dt)
                 self.derivative += alpha * (raw - self.derivative)
             else:
                 self.derivative = raw
@@ -158,14 +161,25 @@ class PID:
         proportional = self._kp * error
         out_limit = self._out_limit
         integral = self.integral
+        derivative = self.derivative
         # Clamping anti-windup: integrate at most up to the output limit; an integral already
         # beyond it (P or D grew) is held, never pushed further out.
-        headroom_hi = max(integral, out_limit - proportional - self.derivative)
-        headroom_lo = min(integral, -out_limit - proportional - self.derivative)
-        integral = min(max(integral + self._ki * error * dt, headroom_lo), headroom_hi)
-        self.integral = min(max(integral, -self._i_limit), self._i_limit)
-        u = proportional + self.integral + self.derivative
-        return min(max(u, -self._out_limit), self._out_limit)
+        # (``b if b > a else a`` is ``max(a, b)`` and ``b if b < a else a`` is ``min(a, b)``,
+        # nan included, without the builtin-call overhead.)
+        hi = out_limit - proportional - derivative
+        headroom_hi = hi if hi > integral else integral
+        lo = -out_limit - proportional - derivative
+        headroom_lo = lo if lo < integral else integral
+        v = integral + self._ki * error * dt
+        v = headroom_lo if headroom_lo > v else v
+        v = headroom_hi if headroom_hi < v else v
+        i_limit = self._i_limit
+        v = -i_limit if -i_limit > v else v
+        v = i_limit if i_limit < v else v
+        self.integral = v
+        u = proportional + v + derivative
+        u = -out_limit if -out_limit > u else u
+        return out_limit if out_limit < u else u
 
 
 def limit_twist(v_cmd: np.ndarray, v_prev: np.ndarray, v_max: np.ndarray,
@@ -183,15 +197,44 @@ def limit_twist(v_cmd: np.ndarray, v_prev: np.ndarray, v_max: np.ndarray,
         (3,) twist with ``|v - v_prev| <= a_max * dt`` and then ``|v| <= v_max``.
     """
     _check_dt(dt)
+    return np.array(_limit_twist(np.asarray(v_cmd, dtype=float).tolist(),
+                                 np.asarray(v_prev, dtype=float).tolist(),
+                                 np.asarray(v_max, dtype=float).tolist(),
+                                 np.asarray(a_max, dtype=float).tolist(), dt))
+
+
+def _limit_twist(v_cmd: Sequence[float], v_prev: Sequence[float], v_max: Sequence[float],
+                 a_max: Sequence[float], dt: float) -> list[float]:
+    """:func:`limit_twist` on sequences of floats, ``dt`` already checked."""
+    if len(v_cmd) == 3 and len(v_prev) == 3 and len(v_max) == 3 and len(a_max) == 3:
+        (c0, c1, c2), (p0, p1, p2) = v_cmd, v_prev
+        (t0, t1, t2), (s0, s1, s2) = v_max, a_max
+        s0 *= dt
+        s1 *= dt
+        s2 *= dt
+        # the loop below, unrolled for the 3 axes
+        c0 -= p0
+        c0 = -s0 if -s0 > c0 else c0
+        c0 = p0 + (s0 if s0 < c0 else c0)
+        c0 = -t0 if -t0 > c0 else c0
+        c1 -= p1
+        c1 = -s1 if -s1 > c1 else c1
+        c1 = p1 + (s1 if s1 < c1 else c1)
+        c1 = -t1 if -t1 > c1 else c1
+        c2 -= p2
+        c2 = -s2 if -s2 > c2 else c2
+        c2 = p2 + (s2 if s2 < c2 else c2)
+        c2 = -t2 if -t2 > c2 else c2
+        return [t0 if t0 < c0 else c0, t1 if t1 < c1 else c1, t2 if t2 < c2 else c2]
     out = []
-    for cmd, prev, top, acc in zip(np.asarray(v_cmd, dtype=float).tolist(),
-                                   np.asarray(v_prev, dtype=float).tolist(),
-                                   np.asarray(v_max, dtype=float).tolist(),
-                                   np.asarray(a_max, dtype=float).tolist()):
+    for cmd, prev, top, acc in zip(v_cmd, v_prev, v_max, a_max):
         step = acc * dt
-        v = prev + min(max(cmd - prev, -step), step)
-        out.append(min(max(v, -top), top))
-    return np.array(out)
+        dv = cmd - prev  # min(max(dv, -step), step), then min(max(v, -top), top)
+        dv = -step if -step > dv else dv
+        v = prev + (step if step < dv else dv)
+        v = -top if -top > v else v
+        out.append(top if top < v else v)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -371,10 +414,25 @@ def saturate_wheels(wheel_speeds: np.ndarray, max_wheel_speed: float) -> np.ndar
         (n,) new array with ``max |omega| <= max_wheel_speed``.
     """
     wheel_speeds = np.array(wheel_speeds, dtype=float)
-    peak = float(np.max(np.abs(wheel_speeds))) if wheel_speeds.size else 0.0
+    _saturate_in_place(wheel_speeds, max_wheel_speed)
+    return wheel_speeds
+
+
+def _saturate_in_place(wheel_speeds: np.ndarray, max_wheel_speed: float) -> None:
+    """:func:`saturate_wheels` on a float array of our own, in place."""
+    if wheel_speeds.ndim == 1 and wheel_speeds.shape[0] <= 8:
+        # a handful of wheels: a Python loop beats np.max(np.abs(...)) (nan propagates alike)
+        peak = 0.0
+        for v in wheel_speeds.tolist():
+            a = abs(v)
+            if a > peak or a != a:
+                peak = a
+                if a != a:
+                    break
+    else:
+        peak = float(np.max(np.abs(wheel_speeds))) if wheel_speeds.size else 0.0
     if peak > max_wheel_speed:
         wheel_speeds *= max_wheel_speed / peak
-    return wheel_speeds
 
 
 # --------------------------------------------------------------------------------------------
@@ -659,24 +717,27 @@ class Odometry:
         Returns:
             (3,) the new pose (x [m], y [m], yaw [rad]); also stored in ``pose``.
         """
-        _check_dt(dt)
+        if not dt > 0.0:
+            _check_dt(dt)
         twist = self.kinematics.forward(wheel_speeds)
-        vx, vy, wz = float(twist[0]), float(twist[1]), float(twist[2])
+        vx, vy, wz = (twist.tolist() if isinstance(twist, np.ndarray)
+                      else [float(v) for v in twist])
         yaw0 = self._yaw
         yaw1 = yaw0 + wz * dt
         if imu_yaw is not None and math.isfinite(imu_yaw):
             if self._imu_offset is None:
                 self._imu_offset = imu_yaw - yaw1
             yaw_imu = imu_yaw - self._imu_offset
-            yaw1 += self._w * _wrap(yaw_imu - yaw1)
+            yaw1 += self._w * ((yaw_imu - yaw1 + math.pi) % _TWO_PI - math.pi)  # _wrap
         mid = yaw0 + 0.5 * (yaw1 - yaw0)
         c, s = math.cos(mid), math.sin(mid)
-        self._x += (c * vx - s * vy) * dt
-        self._y += (s * vx + c * vy) * dt
-        self._yaw = _wrap(yaw1)
+        x = self._x + (c * vx - s * vy) * dt
+        y = self._y + (s * vx + c * vy) * dt
+        yaw = (yaw1 + math.pi) % _TWO_PI - math.pi  # _wrap
+        self._x, self._y, self._yaw = x, y, yaw
         self.twist = twist
-        self.pose = np.array([self._x, self._y, self._yaw])
-        return self.pose
+        self.pose = pose = np.array([x, y, yaw])
+        return pose
 
 
 # --------------------------------------------------------------------------------------------
@@ -704,14 +765,22 @@ class HeadController:
 
     def _joint(self, target: float, angle: float, limits: tuple[float, float],
                dt: float) -> float:
+        # min(max(x, lo), hi) written as conditionals (same results, nan included)
         lo, hi = limits
-        angle = min(max(angle, lo), hi)
+        angle = lo if lo > angle else angle
+        angle = hi if hi < angle else angle
         if not math.isfinite(target):
             return angle
-        error = min(max(target, lo), hi) - angle
+        target = lo if lo > target else target
+        error = (hi if hi < target else target) - angle
         max_step = self.head.max_rate * dt
-        move = min(max(error * min(self.kp * dt, 1.0), -max_step), max_step)
-        return min(max(angle + move, lo), hi)
+        gain = self.kp * dt
+        move = error * (1.0 if gain > 1.0 else gain)
+        move = -max_step if -max_step > move else move
+        move = max_step if max_step < move else move
+        angle += move
+        angle = lo if lo > angle else angle
+        return hi if hi < angle else angle
 
     def step(self, yaw_target: float, pitch_target: float, yaw: float, pitch: float,
              dt: float) -> np.ndarray:
@@ -727,7 +796,8 @@ class HeadController:
         Returns:
             (2,) (yaw, pitch) joint angle set-points [rad].
         """
-        _check_dt(dt)
+        if not dt > 0.0:
+            _check_dt(dt)
         head = self.head
         yaw_next = self._joint(yaw_target, yaw, head.yaw_limits, dt) if head.dof >= 1 else 0.0
         if head.dof >= 2:

@@ -40,8 +40,11 @@ from follow_env.controller.robot import OutlineConfig
 from follow_env.controller.schema import choice
 
 OBSTACLE_SENSORS = ("lidar", "ir", "ultrasonic")
+_CHECKED_SENSORS: list = [OBSTACLE_SENSORS]
+"""The sensor-name tuple :func:`detect` validated last (a config's, the same every tick)."""
 
 _NO_POINTS = np.empty((0, 2))
+_ZERO = np.zeros(())  # comparing with a 0-d array skips numpy's Python-scalar conversion
 _TWO_PI = 2.0 * math.pi
 _FACE_DIRECTIONS = np.array([0.0, 0.5 * math.pi, math.pi, -0.5 * math.pi])
 """Directions of the rectangle's face normals (+-X, +-Y) [rad]."""
@@ -78,10 +81,41 @@ def _half_extents(outline: OutlineConfig) -> tuple[float, float]:
     return 0.5 * outline.length, 0.5 * outline.width
 
 
+def _radius(outline: OutlineConfig) -> np.ndarray:
+    """``outline.radius`` as a 0-d array (a cheaper numpy operand than a float), memoised."""
+    memo = _LAST_RADIUS
+    if memo[0] is not outline:
+        memo[:] = [outline, np.array(float(outline.radius))]
+    return memo[1]
+
+
+_LAST_RADIUS: list = [None, None]
+
+
+def _distance_xy(x: np.ndarray, y: np.ndarray, outline: OutlineConfig) -> np.ndarray:
+    """:func:`_distance` of the points ``(x, y)``, both (m,) [m] -> (m,) [m]."""
+    if outline.shape == "circle":
+        d = np.hypot(x, y)
+        d -= _radius(outline)
+        return np.maximum(d, _ZERO, out=d)
+    hx, hy = _half_extents(outline)
+    ex = np.abs(x)
+    ex -= hx
+    np.maximum(ex, _ZERO, out=ex)
+    ey = np.abs(y)
+    ey -= hy
+    np.maximum(ey, _ZERO, out=ey)
+    return np.hypot(ex, ey, out=ex)
+
+
 def _distance(q: np.ndarray, outline: OutlineConfig) -> np.ndarray:
     """Outline distance only (the cheap per-tick path): ``q`` (..., 2) [m] -> (...,) [m]."""
     if outline.shape == "circle":
-        return np.maximum(np.hypot(q[..., 0], q[..., 1]) - outline.radius, 0.0)
+        d = np.hypot(q[..., 0], q[..., 1])
+        if type(d) is not np.ndarray:  # one point: a numpy scalar
+            return np.maximum(d - outline.radius, 0.0)
+        d -= outline.radius
+        return np.maximum(d, _ZERO, out=d)
     hx, hy = _half_extents(outline)
     ex = np.maximum(np.abs(q[..., 0]) - hx, 0.0)
     ey = np.maximum(np.abs(q[..., 1]) - hy, 0.0)
@@ -158,12 +192,18 @@ def _contact(x: float, y: float, outline: OutlineConfig) -> tuple[float, float, 
 def _reading(x: float, y: float, d: float, outline: OutlineConfig) -> ObstacleReading:
     """The reading of obstacle point ``(x, y)`` at outline distance ``d`` [m]: ``r`` is
     ``d`` times the inward normal of the outline at the nearest boundary point."""
-    _, nx, ny = _contact(x, y, outline)
+    if outline.shape == "circle":  # _contact, inlined
+        norm = math.hypot(x, y)
+        nx, ny = (1.0, 0.0) if norm == 0.0 else (x / norm, y / norm)
+    else:
+        _, nx, ny = _contact(x, y, outline)
     theta = math.atan2(-ny, -nx) + 0.0  # + 0.0 turns -0.0 into 0.0
     if theta == -math.pi:  # keep theta in (-pi, pi]: dead ahead is +pi
         theta = math.pi
-    r = np.array([0.0 - d * nx, 0.0 - d * ny])
-    return ObstacleReading(d=float(d), theta=theta, r=r, point=np.array([x, y]))
+    reading = object.__new__(ObstacleReading)  # frozen, no __post_init__: skip __init__
+    reading.__dict__.update(d=float(d), theta=theta, r=np.array([0.0 - d * nx, 0.0 - d * ny]),
+                            point=np.array([x, y]))
+    return reading
 
 
 # --------------------------------------------------------------------- sensors
@@ -192,23 +232,73 @@ def lidar_points(scan: LidarScan) -> np.ndarray:
         (m, 2) points ``origin + range * (cos angle, sin angle)`` [m], robot frame, read-only
         (the last scan's points are memoised).
     """
-    if _LAST_SCAN[0] is scan:
-        return _LAST_SCAN[1]
-    rho = np.asarray(scan.ranges, dtype=float)
-    angles = np.asarray(scan.angles, dtype=float)
-    valid = np.isfinite(rho) & (rho > 0.0)
-    if not valid.all():
-        rho, angles = rho[valid], angles[valid]
-    points = _polar(np.asarray(scan.origin, dtype=float), rho, angles)
+    memo = _LAST_SCAN
+    if memo[0] is scan and memo[1] is not None:
+        return memo[1]
+    x, y = _lidar_xy(scan)
+    points = np.empty((x.shape[0], 2))
+    points[:, 0] = x
+    points[:, 1] = y
     points.setflags(write=False)
-    _LAST_SCAN[:] = [scan, points]
+    memo[1] = points
     return points
 
 
-_LAST_SCAN: list = [None, None]
-"""One-entry memo of :func:`lidar_points`: ``[scan, points]``. A control tick asks for the
-points of the same (frozen) scan several times (the controller's detection, the env's
-observation and sector minima); the read-only result is shared."""
+def _lidar_xy(scan: LidarScan) -> tuple[np.ndarray, np.ndarray]:
+    """The coordinates ``x``, ``y`` (m,) [m] of :func:`lidar_points`, memoised per scan (the
+    controller's detection needs only these; the (m, 2) points are made when asked for).
+    Internal: the arrays are shared, callers must not write to them."""
+    memo = _LAST_SCAN
+    if memo[0] is scan:
+        return memo[2], memo[3]
+    rho = np.asarray(scan.ranges, dtype=float)
+    angles = scan.angles
+    trig = _LAST_TRIG
+    if trig[0] is angles:  # the same read-only beam directions as the last scan
+        cos, sin = trig[1], trig[2]
+    else:
+        angles = np.asarray(angles, dtype=float)
+        unit = np.empty((angles.shape[0], 2))
+        np.cos(angles, out=unit[:, 0])  # as _polar does, so the points are bit-identical
+        np.sin(angles, out=unit[:, 1])
+        cos, sin = unit[:, 0].copy(), unit[:, 1].copy()
+        if _constant(angles):
+            trig[:3] = [angles, cos, sin]
+    valid = np.isfinite(rho)
+    valid &= rho > _ZERO
+    rho, cos, sin = rho[valid], cos[valid], sin[valid]  # (no-return beams are the rule)
+    origin = scan.origin
+    if trig[3] is origin:  # the same read-only mount as the last scan
+        ox, oy = trig[4], trig[5]
+    else:
+        origin = np.asarray(origin, dtype=float)
+        ox, oy = np.array(origin[0]), np.array(origin[1])  # 0-d: the cheapest operands
+        if _constant(origin):
+            trig[3:] = [origin, ox, oy]
+    x = cos * rho  # origin + rho * (cos, sin), as _polar computes it
+    x += ox
+    y = sin * rho
+    y += oy
+    memo[:] = [scan, None, x, y]
+    return x, y
+
+
+_LAST_SCAN: list = [None, None, None, None]
+"""One-entry memo of :func:`lidar_points`: ``[scan, points or None, x, y]``. A control tick asks
+for the points of the same (frozen) scan several times (the controller's detection, the env's
+observation and sector minima); the read-only results are shared."""
+
+_LAST_TRIG: list = [None, None, None, None, None, None]
+"""One-entry memo of the fixed scan geometry ``[angles, cos, sin, origin, ox, oy]``: a lidar
+driver hands out the same read-only ``angles`` and ``origin`` arrays with every scan, so the
+trigonometry is done once (see :func:`_constant`)."""
+
+
+def _constant(a: np.ndarray) -> bool:
+    """A read-only array that owns its data: nothing can write to it without first making it
+    writeable again, so it may be memoised by identity (as a frozen scan may)."""
+    flags = a.flags
+    return not flags.writeable and flags.owndata
 
 
 def _clip_to_cone(direction: np.ndarray, axis: np.ndarray, half_angle: float) -> np.ndarray:
@@ -276,8 +366,9 @@ def ring_points(ring: RangeRing, outline: OutlineConfig | None = None) -> np.nda
     rho = np.asarray(ring.ranges, dtype=float)
     pos = np.asarray(ring.positions, dtype=float).reshape(-1, 2)
     axis = np.asarray(ring.directions, dtype=float)
-    valid = np.isfinite(rho) & (rho > 0.0)
-    if not valid.all():
+    valid = np.isfinite(rho)
+    valid &= rho > _ZERO
+    if np.count_nonzero(valid) != valid.shape[0]:
         rho, pos, axis = rho[valid], pos[valid], axis[valid]
     if ring.half_angle > 0.0 and rho.shape[0] > 0:
         axis = _cone_directions(pos, axis, rho, float(ring.half_angle), outline)
@@ -386,8 +477,84 @@ def detect(
     Raises:
         ConfigError: an unknown sensor name.
     """
-    points = exclude_person(sensor_points(observation, outline, sensors), person, person_gate)
-    return nearest_obstacle(points, outline)
+    if sensors is not _CHECKED_SENSORS[0]:
+        for i, name in enumerate(sensors):
+            if name not in OBSTACLE_SENSORS:
+                choice(name, f"sensors[{i}]", OBSTACLE_SENSORS)
+        if type(sensors) is tuple:
+            _CHECKED_SENSORS[0] = sensors
+    lidar = None
+    present = 0
+    for name in sensors:
+        reading = getattr(observation, name)
+        if reading is not None:
+            present += 1
+            if name == "lidar":
+                lidar = reading
+    if present == 1 and lidar is not None:  # the lidar alone: no (m, 2) array needed
+        x, y = _lidar_xy(lidar)
+        if x.shape[0] == 0:
+            return NO_OBSTACLE
+        return _nearest_xy(x, y, _distance_xy(x, y, outline), outline, person, person_gate)
+    return _nearest_excluding(sensor_points(observation, outline, sensors), outline, person,
+                              person_gate)
+
+
+def _nearest_excluding(points: np.ndarray, outline: OutlineConfig, person: np.ndarray | None,
+                       gate: float) -> ObstacleReading:
+    """``nearest_obstacle(exclude_person(points, person, gate), outline)``, cheaper, with the
+    same result bit for bit.
+
+    The nearest point overall is often not the person's: it is then also the nearest of the
+    kept points (the first on a tie, as ``argmin`` picks), so the gate is tested on that one
+    point only; when it is the person's, it is dropped and the next nearest tested, and only a
+    gate holding many points gets the whole mask.
+    """
+    if len(points) == 0:
+        return NO_OBSTACLE
+    return _nearest_xy(points[:, 0], points[:, 1], _distance(points, outline), outline, person,
+                       gate)
+
+
+def _nearest_xy(xs: np.ndarray, ys: np.ndarray, d: np.ndarray, outline: OutlineConfig,
+                person: np.ndarray | None, gate: float) -> ObstacleReading:
+    """:func:`_nearest_excluding` of the (m >= 1) points ``(xs, ys)`` at outline distances
+    ``d`` (a scratch array: entries are overwritten)."""
+    i = d.argmin()
+    di = float(d[i])
+    if di != di:  # a nan row: the general path (nan rows count as no point)
+        points = np.column_stack((xs, ys))
+        return nearest_obstacle(exclude_person(points, person, gate), outline)
+    x, y = float(xs[i]), float(ys[i])
+    if person is not None and not gate <= 0.0:  # exclude_person's test, nan included
+        px, py = float(person[0]), float(person[1])
+        g2 = gate * gate
+        tries = 0
+        while True:
+            dx, dy = x - px, y - py
+            if dx * dx + dy * dy > g2 or not di < math.inf:
+                break
+            # The nearest remaining point is the person's: drop it and take the next one.
+            # Each argmin is the first minimum of the points not yet dropped, so the first
+            # kept one found is the first minimum of all kept points, as with the full mask.
+            tries += 1
+            if tries > 4:  # a large gate full of points: the mask at once
+                dx = xs - px
+                dx *= dx
+                dy = ys - py
+                dy *= dy
+                dx += dy
+                d = np.where(dx > g2, d, math.inf)
+            else:
+                d[i] = math.inf
+            i = d.argmin()
+            di = float(d[i])
+            x, y = float(xs[i]), float(ys[i])
+            if tries > 4:
+                break
+    if not di < math.inf:
+        return NO_OBSTACLE
+    return _reading(x, y, di, outline)
 
 
 # ------------------------------------------------------------------- extensions

@@ -64,12 +64,13 @@ def check_form(form: str) -> str:
 
 def f_x(d: float, theta: float, k_x: float, d0: float, form: str = "patent") -> float:
     """X offset [m] (patent [0077]); 0 unless ``|d cos theta| < d0``."""
-    rx = d * math.cos(theta)
+    cos = math.cos(theta)
+    rx = d * cos
     if abs(rx) >= d0:
         return 0.0
-    magnitude = _sgn(-math.cos(theta)) * rx + d0  # == d0 - |rx|
+    magnitude = _sgn(-cos) * rx + d0  # == d0 - |rx|
     if form == "directional":
-        return k_x * _sgn(math.cos(theta)) * magnitude
+        return k_x * _sgn(cos) * magnitude
     return k_x * magnitude
 
 
@@ -121,24 +122,29 @@ def potential_field(
     """
     check_dofs(dofs)
     check_form(form)
+    return np.array(_offset(d, theta, curves, d0, dofs, form, preferred_side, dead_ahead))
+
+
+def _offset(d: float, theta: float, curves: GainCurves, d0: float | None, dofs: str,
+            form: str, preferred_side: float, dead_ahead: float = 0.05) -> tuple[float, ...]:
+    """:func:`potential_field` as a tuple of floats, ``dofs`` and ``form`` already checked
+    (the controller's per-tick path: no array for a 1- or 2-vector)."""
     d0 = curves.d0 if d0 is None else float(d0)
-    n = len(DOF_CURVES[dofs])
     if not (d < d0) or not math.isfinite(theta):  # also catches nan / inf d
-        return np.zeros(n)
+        return _ZEROS[dofs]
     dc = max(float(d), curves.d_min)
     if dofs == "xy":
-        return np.array([
-            f_x(dc, theta, curves.k("k_x", dc, d0), d0, form),
-            f_y(dc, theta, curves.k("k_y", dc, d0)),
-        ])
+        return (f_x(dc, theta, curves.k("k_x", dc, d0), d0, form),
+                f_y(dc, theta, curves.k("k_y", dc, d0)))
     if dofs == "xrz":
-        return np.array([
-            f_x(dc, theta, curves.k("k_x", dc, d0), d0, form),
-            f_rz(dc, theta, curves.k("k_rz", dc, d0)),
-        ])
+        return (f_x(dc, theta, curves.k("k_x", dc, d0), d0, form),
+                f_rz(dc, theta, curves.k("k_rz", dc, d0)))
     side = side_sign(theta, preferred_side, dead_ahead)
     name = "k_y" if dofs == "y" else "k_rz"
-    return np.array([side * curves.k(name, dc, d0) / dc])
+    return (side * curves.k(name, dc, d0) / dc,)
+
+
+_ZEROS = {dofs: (0.0,) * len(names) for dofs, names in DOF_CURVES.items()}
 
 
 def potential_field_sum(
@@ -153,4 +159,14 @@ def potential_field_sum(
     total = np.zeros(len(DOF_CURVES[check_dofs(dofs)]))
     for d, theta in obstacles:
         total += potential_field(d, theta, curves, d0, dofs, form, preferred_side)
+    return total
+
+
+def _offset_sum(obstacles: Iterable[tuple[float, float]], curves: GainCurves, d0: float | None,
+                dofs: str, form: str, preferred_side: float) -> tuple[float, ...]:
+    """:func:`potential_field_sum` as a tuple of floats (same additions, same order)."""
+    total = _ZEROS[dofs]
+    for d, theta in obstacles:
+        total = tuple(a + b for a, b in
+                      zip(total, _offset(d, theta, curves, d0, dofs, form, preferred_side)))
     return total
