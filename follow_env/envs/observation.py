@@ -2,7 +2,10 @@
 
 Nothing here uses ground truth: the policy sees what the controller sees (camera detection or
 its held estimate, obstacle readings, odometry twist, head angles), so a policy trained in
-simulation can run on the robot. Layout (``n = 11 + n_sectors + n_action``):
+simulation can run on the robot. It is built from the controller's ``Perception`` of the
+readings (``PatentController.perceive``): ``d`` and ``theta`` are the very reading module 1002
+hands the potential field on the coming tick (the followed person excluded around the
+controller's person estimate), computed once for both. Layout (``n = 11 + n_sectors + n_action``):
 
 =====  ==========================  ==========================================  ======  ======
 index  meaning                      normalisation                               min     max
@@ -72,21 +75,35 @@ def build_observation(
     """
     px = py = known = 0.0
     if person is not None:
-        px = float(person[0]) / PERSON_RANGE
-        py = float(person[1]) / PERSON_RANGE
+        px = _unit(float(person[0]) / PERSON_RANGE)
+        py = _unit(float(person[1]) / PERSON_RANGE)
         known = 1.0 if fresh else 0.5
     if math.isfinite(d) and math.isfinite(theta):
-        obstacle = (min(d, OBSTACLE_RANGE) / OBSTACLE_RANGE, math.cos(theta), math.sin(theta))
+        distance, cos_t, sin_t = max(min(d, OBSTACLE_RANGE), 0.0) / OBSTACLE_RANGE, \
+            math.cos(theta), math.sin(theta)
     else:
-        obstacle = (1.0, 0.0, 0.0)
-    vx, vy, wz = (np.asarray(twist, dtype=float) / v_max).tolist()
-    fixed = [px, py, known, *obstacle, vx, vy, wz, float(head_angles[0]) / math.pi,
-             float(head_angles[1]) / (0.5 * math.pi)]
-    out = np.concatenate((fixed, np.minimum(sectors, OBSTACLE_RANGE) / OBSTACLE_RANGE,
-                          np.asarray(previous_action, dtype=np.float64)))
-    # clip maps +-inf to +-1; nan -> 0 (same result as nan_to_num then clip)
-    np.clip(out, -1.0, 1.0, out=out)
-    np.copyto(out, 0.0, where=np.isnan(out))
-    out[2] = max(out[2], 0.0)
-    out[3] = max(out[3], 0.0)
-    return out.astype(np.float32)
+        distance, cos_t, sin_t = 1.0, 0.0, 0.0
+    n_sectors = sectors.shape[0]
+    out = np.empty(N_FIXED + n_sectors + previous_action.shape[0], dtype=np.float32)
+    out[:N_FIXED] = (px, py, known, distance, cos_t, sin_t,
+                     _unit(float(twist[0]) / float(v_max[0])),
+                     _unit(float(twist[1]) / float(v_max[1])),
+                     _unit(float(twist[2]) / float(v_max[2])),
+                     _unit(float(head_angles[0]) / math.pi),
+                     _unit(float(head_angles[1]) / (0.5 * math.pi)))
+    end = N_FIXED + n_sectors
+    # sector minima are >= 0 and finite; cap at the normalisation range
+    np.divide(np.minimum(sectors, OBSTACLE_RANGE), OBSTACLE_RANGE, out=out[N_FIXED:end],
+              casting="same_kind")
+    out[end:] = previous_action
+    if not np.isfinite(out).all():  # never a NaN or inf out (defensive: inputs are finite)
+        np.nan_to_num(out, copy=False, nan=0.0, posinf=1.0, neginf=-1.0)
+        np.clip(out, -1.0, 1.0, out=out)
+    return out
+
+
+def _unit(value: float) -> float:
+    """``value`` clipped into [-1, 1]; NaN -> 0."""
+    if value != value:
+        return 0.0
+    return -1.0 if value < -1.0 else (1.0 if value > 1.0 else value)

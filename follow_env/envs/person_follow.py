@@ -13,7 +13,6 @@ from gymnasium import spaces
 
 from follow_env.controller import GainCurves, default_curves
 from follow_env.controller.controller import PatentController
-from follow_env.controller.follow_path import camera_to_robot
 from follow_env.controller.obstacle import lidar_points, sector_minima
 from follow_env.controller.potential import DOF_CURVES
 from follow_env.controller.presets import preset
@@ -206,9 +205,10 @@ class PersonFollowEnv(gym.Env):
         self._curves = self.template
         self.sensors.reset()  # IMU reference and bias belong to one episode
         self._reading = self.sensors.read(self.world.snapshot(), self.np_random)
+        self._perception = self.controller.perceive(self._reading)
         self._collisions_seen = 0
         self._lost_time = 0.0
-        self._velocity = np.zeros(2)
+        self._velocity = (0.0, 0.0)
         self._log = EpisodeLog(dt=self._dt, Ds=self.controller_config.follow.Ds,
                                allowed_gap=self.config.lost_timeout,
                                rz_dof=not self.controller_config.robot.base.omnidirectional)
@@ -227,7 +227,7 @@ class PersonFollowEnv(gym.Env):
             if a.shape != self.action_space.shape:
                 raise ValueError(f"action has shape {np.shape(action)}; "
                                  f"expected {self.action_space.shape}")
-        if not np.all(np.isfinite(a)):
+        if not math.isfinite(float(a.sum())) and not np.isfinite(a).all():
             raise ValueError(f"action must be finite (no NaN or inf), got {a.tolist()}")
         return np.clip(a, -1.0, 1.0)
 
@@ -235,17 +235,20 @@ class PersonFollowEnv(gym.Env):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
         a = self._check_action(action)
-        if not np.array_equal(a, self._previous_action):
+        if not (a == self._previous_action).all():
             self._curves = self.template.from_vector(a, self.active_curves)
             self.controller.set_curves(self._curves)
         self._previous_action = a.astype(np.float32)
 
-        command = self.controller.step(self._reading)
+        # The controller perceived this tick's readings when the last observation was made;
+        # it acts on them with the curves of this action.
+        command = self.controller.act(self._perception)
         self._last_command = command
         world = self.world
         world.step(command.wheel_speeds, command.head_targets, self._dt)
         snapshot = world.snapshot()
         self._reading = self.sensors.read(snapshot, self.np_random)
+        self._perception = self.controller.perceive(self._reading)
 
         fault = world.fault
         seen = self._reading.camera is not None
@@ -254,8 +257,9 @@ class PersonFollowEnv(gym.Env):
         person_xy = snapshot.person_position
         robot_xy = snapshot.pose[:2]
         distance = float(math.hypot(person_xy[0] - robot_xy[0], person_xy[1] - robot_xy[1]))
-        velocity = np.asarray(snapshot.twist_world[:2], dtype=float)
-        accel = float(np.hypot(*(velocity - self._velocity))) / self._dt
+        velocity = (float(snapshot.twist_world[0]), float(snapshot.twist_world[1]))
+        accel = math.hypot(velocity[0] - self._velocity[0],
+                           velocity[1] - self._velocity[1]) / self._dt
         self._velocity = velocity
         collisions = world.collisions + world.person_collisions
         new_collisions = collisions - self._collisions_seen
@@ -306,25 +310,21 @@ class PersonFollowEnv(gym.Env):
 
     # ------------------------------------------------------------ observation
     def _observe(self) -> np.ndarray:
+        """The observation of the controller's latest perception (see ``observation.py``)."""
+        perception = self._perception
         reading = self._reading
-        ctrl = self.controller
-        robot = self.controller_config.robot
-        fresh = reading.camera is not None
-        if fresh:
-            person = camera_to_robot(reading.camera.point, robot.head,
-                                     float(reading.head_angles[0]),
-                                     float(reading.head_angles[1]))[:2]
-        else:
-            person = ctrl.follow.person_relative(ctrl.odometry.pose)
-        obstacle = ctrl.detect_obstacle(reading, person)
+        fresh = perception.person_fix is not None
+        person = perception.person_fix if fresh else perception.person
+        obstacle = perception.obstacle
         if reading.lidar is not None:
             points = lidar_points(reading.lidar)
             range_max = reading.lidar.range_max
         else:
             points = np.zeros((0, 2))
             range_max = 3.0
-        sectors = sector_minima(points, robot.outline, self.config.n_sectors, range_max)
-        obs = build_observation(person, fresh, obstacle.d, obstacle.theta, ctrl.odometry.twist,
+        sectors = sector_minima(points, self.controller_config.robot.outline,
+                                self.config.n_sectors, range_max)
+        obs = build_observation(person, fresh, obstacle.d, obstacle.theta, perception.twist,
                                 self._v_max, reading.head_angles, sectors,
                                 self._previous_action)
         self._last_obs = obs

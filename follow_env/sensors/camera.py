@@ -118,5 +118,6 @@ class Camera:
         if segment_blocked(lens_world, snapshot.person_position, snapshot.static,
                            snapshot.dynamic_circles):
             return None
-        sigma = cfg.noise_std_per_m * float(np.linalg.norm(point))
+        px, py, pz = float(point[0]), float(point[1]), float(point[2])
+        sigma = cfg.noise_std_per_m * math.sqrt(px * px + py * py + pz * pz)
         return CameraDetection(point=point + sigma * noise, stamp=float(snapshot.t))
