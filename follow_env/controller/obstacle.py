@@ -592,12 +592,13 @@ def sector_minima(
     if n_sectors < 1:
         raise ValueError(f"n_sectors: must be >= 1, got {n_sectors}")
     q, d = _finite(points, outline)
+    minima = np.full(n_sectors, float(range_max))
     if q.shape[0] == 0:
-        return np.full(n_sectors, float(range_max))
+        return minima
     bearing = np.arctan2(q[:, 1], q[:, 0])
     k = np.floor((bearing + math.pi) * (n_sectors / _TWO_PI)).astype(np.intp) % n_sectors
-    in_sector = k[None, :] == np.arange(n_sectors)[:, None]  # (n_sectors, m)
-    return np.where(in_sector, d[None, :], float(range_max)).min(axis=1, initial=range_max)
+    np.minimum.at(minima, k, d)
+    return minima
 
 
 def clusters(points: np.ndarray, outline: OutlineConfig, gap: float = 0.3) -> list[ObstacleReading]:
