@@ -14,12 +14,27 @@ points and primitives: there is no Python loop over rays, beams or obstacles.
 
 Moving obstacles (pedestrians, and the person for the range sensors) are passed separately as
 ``dynamic_circles``: an ``(m, 3)`` array of ``(cx, cy, radius)``.
+
+Two implementations: the numpy functions here (``_ray_cast_numpy`` and friends) are the
+reference; the compiled extension ``follow_env._geometry`` (``follow_env/_geometry.c``, built by
+``pip install``) runs the same formulas as plain C loops, which is much cheaper for the small
+scenes of one env step. The public functions use the extension when it is built
+(:data:`NATIVE`), else numpy. ``FOLLOW_ENV_NATIVE=0`` in the environment forces numpy at
+import, ``FOLLOW_ENV_NATIVE=1`` makes a missing extension an ImportError; :func:`use_native`
+switches inside a ``with`` block (tests, benchmarks). The two agree to rounding (numpy's
+matrix products use BLAS): distances to ~1e-15 m, except that a ray or sight line grazing an
+obstacle within rounding (a tangent, a vertex) may come out either way; the compiled ray test
+is watertight at polygon vertices, where numpy's rounded quotients can let a ray through.
+``distance_to_geometry`` and the circle clearance agree bit for bit.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import os
+import warnings
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +49,58 @@ CIRCLE_OUTLINE_VERTICES = 32
 """Vertices of the polygon that draws a circular robot outline."""
 
 _EPS = 1e-12
+
+_PACK_LAYOUT = 2
+"""Version of the :attr:`StaticGeometry.packed` layout; the extension must report the same."""
+
+
+def _load_extension():
+    """The compiled kernels, or None (not built, stale, or ``FOLLOW_ENV_NATIVE=0``)."""
+    setting = os.environ.get("FOLLOW_ENV_NATIVE", "").strip().lower()
+    if setting in ("0", "false", "no", "off"):
+        return None
+    required = setting in ("1", "true", "yes", "on")
+    try:
+        from follow_env import _geometry
+    except ImportError:
+        if required:
+            raise
+        return None
+    layout = getattr(_geometry, "PACK_LAYOUT", None)
+    if layout != _PACK_LAYOUT:
+        message = (f"follow_env._geometry is stale (layout {layout}, need {_PACK_LAYOUT}); "
+                   "rebuild it with pip install -e .")
+        if required:
+            raise ImportError(message)
+        warnings.warn(message + "; using numpy", RuntimeWarning, stacklevel=2)
+        return None
+    return _geometry
+
+
+_EXTENSION = _load_extension()
+NATIVE: bool = _EXTENSION is not None
+"""True when the compiled kernels ``follow_env._geometry`` loaded (and are used by default)."""
+
+_kernels = _EXTENSION  # what the public functions call; None: the numpy reference
+
+
+@contextmanager
+def use_native(enabled: bool = True) -> Iterator[None]:
+    """Use the compiled kernels (``True``) or the numpy reference (``False``) inside the block.
+
+    Raises:
+        RuntimeError: ``enabled`` is True but the extension is not loaded (:data:`NATIVE`).
+    """
+    global _kernels
+    if enabled and _EXTENSION is None:
+        raise RuntimeError("follow_env._geometry is not loaded (not built, or "
+                           "FOLLOW_ENV_NATIVE=0)")
+    previous = _kernels
+    _kernels = _EXTENSION if enabled else None
+    try:
+        yield
+    finally:
+        _kernels = previous
 
 
 def box_corners(cx: float, cy: float, w: float, h: float, angle: float) -> np.ndarray:
@@ -127,6 +194,8 @@ class StaticGeometry:
         edge_cross: (ns, 2) rows ``(ey, -ex)``: ``edge_cross @ v = v x e`` (derived).
         p0_perp: (ns, 2) rows ``(-p0y, p0x)``: ``p0_perp @ v = p0 x v`` [m] (derived).
         p0_cross_e: (ns,) ``p0 x e`` [m^2] (derived, for ray_cast).
+        packed: circles, edges and polygon bounding circles as one float64 byte string for
+            the compiled kernels (derived; layout in :func:`_pack_static`).
     """
 
     circles: np.ndarray = field(default_factory=lambda: NO_CIRCLES.copy())
@@ -140,6 +209,7 @@ class StaticGeometry:
     edge_cross: np.ndarray = field(init=False, repr=False)
     p0_perp: np.ndarray = field(init=False, repr=False)
     p0_cross_e: np.ndarray = field(init=False, repr=False)
+    packed: bytes = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         circles = _check_circles(self.circles, "circles")
@@ -162,7 +232,9 @@ class StaticGeometry:
                             ("poly_index", poly_index), ("polygons", tuple(self.polygons)),
                             ("p0", p0), ("e", e), ("e_len2", e_len2), ("poly_starts", starts),
                             ("edge_cross", edge_cross), ("p0_perp", p0_perp),
-                            ("p0_cross_e", p0_cross_e)):
+                            ("p0_cross_e", p0_cross_e),
+                            ("packed", _pack_static(circles, segments, e, e_len2, p0_cross_e,
+                                                    starts))):
             object.__setattr__(self, name, value)
 
     @classmethod
@@ -220,6 +292,38 @@ class StaticGeometry:
     def n_primitives(self) -> int:
         """Number of circles plus number of polygon edges."""
         return int(self.circles.shape[0] + self.segments.shape[0])
+
+
+def _pack_static(circles: np.ndarray, segments: np.ndarray, e: np.ndarray, e_len2: np.ndarray,
+                 p0_cross_e: np.ndarray, poly_starts: np.ndarray) -> bytes:
+    """:attr:`StaticGeometry.packed`, float64 bytes ``[nc, ns, npoly, circles (nc, 3),
+    edges (ns, 8) as (x0, y0, x1, y1, ex, ey, e_len2, p0_cross_e), polygons (npoly, 4) as
+    (end, cx, cy, radius)]``: each polygon's edges end before edge ``end`` and its vertices lie
+    in the circle ``(cx, cy, radius)`` (layout ``_PACK_LAYOUT``, see _geometry.c)."""
+    ns = segments.shape[0]
+    polygons = np.zeros((poly_starts.size, 4))
+    if poly_starts.size:
+        polygons[:, 0] = np.append(poly_starts[1:], ns)
+        for k, (start, end) in enumerate(zip(poly_starts, polygons[:, 0].astype(int))):
+            vertices = segments[start:end, :2]
+            centre = vertices.mean(axis=0)
+            radius = np.hypot(*(vertices - centre).T).max()
+            polygons[k, 1:] = centre[0], centre[1], radius
+    edges = np.column_stack((segments, e, e_len2, p0_cross_e))
+    return np.concatenate(([circles.shape[0], ns, poly_starts.size], circles.ravel(),
+                           edges.ravel(), polygons.ravel())).astype(np.float64).tobytes()
+
+
+def _float_array(values) -> np.ndarray:
+    """``values`` as an aligned C-contiguous float64 array (copied only when needed)."""
+    return np.require(np.asarray(values, dtype=np.float64), np.float64, ("C", "A"))
+
+
+def _circle_array(dynamic_circles) -> np.ndarray | None:
+    """Dynamic circles for the compiled kernels: None or an aligned contiguous (m, 3) array."""
+    if dynamic_circles is None:
+        return None
+    return _float_array(np.asarray(dynamic_circles, dtype=np.float64).reshape(-1, 3))
 
 
 def _all_circles(static: StaticGeometry, dynamic_circles: np.ndarray | None) -> np.ndarray:
@@ -326,7 +430,7 @@ def ray_cast(origins: np.ndarray, directions: np.ndarray, max_range: float,
 
     Obstacles are solid: a ray starting inside one returns 0. Vectorised over rays x circles
     and rays x polygon edges (primitives along axis 0, rays along axis 1); a single shared
-    origin (a lidar) takes a faster path.
+    origin (a lidar) takes a faster path. Compiled kernels when :data:`NATIVE`.
 
     Args:
         origins: (n, 2) ray origins in the world frame [m], or (2,) shared by every ray.
@@ -338,6 +442,26 @@ def ray_cast(origins: np.ndarray, directions: np.ndarray, max_range: float,
     Returns:
         (n,) distance to the first hit [m]; ``inf`` when nothing is hit within ``max_range``.
     """
+    kernels = _kernels
+    if kernels is None:
+        return _ray_cast_numpy(origins, directions, max_range, static, dynamic_circles)
+    try:
+        out = np.empty(len(directions))
+        kernels.ray_cast(out, origins, directions, max_range, static.packed, dynamic_circles)
+    except TypeError:  # an input that is not a contiguous float64 array: convert it
+        origins, directions = _float_array(origins), _float_array(directions)
+        if directions.ndim != 1:
+            return _ray_cast_numpy(origins, directions, max_range, static, dynamic_circles)
+        out = np.empty(directions.shape[0])
+        kernels.ray_cast(out, origins, directions, max_range, static.packed,
+                         _circle_array(dynamic_circles))
+    return out
+
+
+def _ray_cast_numpy(origins: np.ndarray, directions: np.ndarray, max_range: float,
+                    static: StaticGeometry, dynamic_circles: np.ndarray | None = None
+                    ) -> np.ndarray:
+    """:func:`ray_cast` in numpy (the reference implementation)."""
     origins = np.asarray(origins, dtype=float).reshape(-1, 2)
     directions = np.asarray(directions, dtype=float)
     n = directions.shape[0]
@@ -374,10 +498,26 @@ def segment_blocked(a: np.ndarray, b: np.ndarray, static: StaticGeometry,
     Returns:
         True if an obstacle lies on the segment (``a`` inside an obstacle counts).
     """
+    kernels = _kernels
+    if kernels is None:
+        return _segment_blocked_numpy(a, b, static, dynamic_circles)
+    try:
+        return kernels.segment_blocked(a, b, static.packed, dynamic_circles)
+    except TypeError:
+        return kernels.segment_blocked(a, b, static.packed, _circle_array(dynamic_circles))
+
+
+def _segment_blocked_numpy(a: np.ndarray, b: np.ndarray, static: StaticGeometry,
+                           dynamic_circles: np.ndarray | None = None) -> bool:
+    """:func:`segment_blocked` in numpy (the reference): a ray cast of length ``|b - a|``.
+
+    The compiled kernel tests the segment directly (no atan2/cos round trip); the two differ
+    only where the segment grazes an obstacle within rounding.
+    """
     dx, dy = float(b[0]) - float(a[0]), float(b[1]) - float(a[1])
     length = math.hypot(dx, dy)
-    t = ray_cast(np.asarray(a, dtype=float), np.array([math.atan2(dy, dx)]), length, static,
-                 dynamic_circles)
+    t = _ray_cast_numpy(np.asarray(a, dtype=float), np.array([math.atan2(dy, dx)]), length,
+                        static, dynamic_circles)
     return bool(t[0] <= length)
 
 
@@ -396,6 +536,24 @@ def distance_to_geometry(points: np.ndarray, static: StaticGeometry,
         when there are no obstacles; (n, 2) nearest obstacle points [m] (the query point
         itself when inside, ``nan`` when there are no obstacles).
     """
+    kernels = _kernels
+    if kernels is None:
+        return _distance_to_geometry_numpy(points, static, dynamic_circles)
+    points = np.asarray(points, dtype=float)
+    n = points.size // 2
+    distance, nearest = np.empty(n), np.empty((n, 2))
+    try:
+        kernels.distance(distance, nearest, points, static.packed, dynamic_circles)
+    except TypeError:
+        kernels.distance(distance, nearest, _float_array(points), static.packed,
+                         _circle_array(dynamic_circles))
+    return distance, nearest
+
+
+def _distance_to_geometry_numpy(points: np.ndarray, static: StaticGeometry,
+                                dynamic_circles: np.ndarray | None = None
+                                ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`distance_to_geometry` in numpy (the reference implementation)."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     qx, qy = points[:, 0:1], points[:, 1:2]
     dists, near_x, near_y = [], [], []
@@ -458,7 +616,7 @@ def _circle_outline_clearance(radius: float, centre: np.ndarray, static: StaticG
                               circles: np.ndarray | None
                               ) -> tuple[float, np.ndarray, np.ndarray]:
     """Clearance of a circular robot: centre distance minus radius (see outline_clearance)."""
-    dist, nearest = distance_to_geometry(centre[None, :], static, circles)
+    dist, nearest = _distance_to_geometry_numpy(centre[None, :], static, circles)
     dc, obstacle_point = float(dist[0]), nearest[0]
     if not math.isfinite(dc):
         return math.inf, np.full(2, np.nan), np.full(2, np.nan)
@@ -601,6 +759,32 @@ def outline_clearance(outline: OutlineConfig, pose: np.ndarray, static: StaticGe
         robot outline, world frame [m] (one common point when ``d == 0``, ``nan`` when there is
         no obstacle). ``r = robot_point - obstacle_point`` points from the obstacle to the robot.
     """
+    kernels = _kernels
+    if kernels is None:
+        return _outline_clearance_numpy(outline, pose, static, dynamic_circles)
+    try:
+        d, ox, oy, rx, ry = _outline_clearance_native(kernels, outline, pose, static,
+                                                      dynamic_circles)
+    except TypeError:
+        d, ox, oy, rx, ry = _outline_clearance_native(kernels, outline, pose, static,
+                                                      _circle_array(dynamic_circles))
+    return d, np.array((ox, oy)), np.array((rx, ry))
+
+
+def _outline_clearance_native(kernels, outline: OutlineConfig, pose: np.ndarray,
+                              static: StaticGeometry, dynamic_circles: np.ndarray | None
+                              ) -> tuple[float, float, float, float, float]:
+    """``(d, obstacle x, obstacle y, robot x, robot y)`` from the compiled kernels."""
+    if outline.shape == "circle":
+        return kernels.circle_clearance(outline.radius, pose, static.packed, dynamic_circles)
+    return kernels.rectangle_clearance(outline.length, outline.width, pose, static.packed,
+                                       dynamic_circles)
+
+
+def _outline_clearance_numpy(outline: OutlineConfig, pose: np.ndarray, static: StaticGeometry,
+                             dynamic_circles: np.ndarray | None = None
+                             ) -> tuple[float, np.ndarray, np.ndarray]:
+    """:func:`outline_clearance` in numpy (the reference implementation)."""
     pose = np.asarray(pose, dtype=float)
     if outline.shape == "circle":
         return _circle_outline_clearance(outline.radius, pose[:2], static, dynamic_circles)

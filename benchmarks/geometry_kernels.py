@@ -1,0 +1,109 @@
+"""Per-call time of the geometry queries: numpy reference vs the compiled kernels.
+
+Both are measured in the same process on one pillars-like scene (8 pillars, 4 boxes, 2 walls,
+2 pedestrians) and printed with their ratio; the machines are shared and noisy, so only the
+ratios mean much. Targets: lidar ray cast (36 rays) >= 10x, ``segment_blocked`` and the
+circle outline clearance >= 20x.
+
+Usage::
+
+    python benchmarks/geometry_kernels.py              # ~10 s
+    python benchmarks/geometry_kernels.py --seconds 0.2
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from follow_env import geometry
+from follow_env.controller.robot import OutlineConfig
+from follow_env.geometry import StaticGeometry
+
+
+def pillars_scene() -> tuple[StaticGeometry, np.ndarray]:
+    """A pillars-like room: static obstacles and two pedestrians (dynamic circles)."""
+    circles = [(2.0, 1.0, 0.3), (4.0, -1.5, 0.25), (5.5, 2.0, 0.35), (7.0, 0.0, 0.3),
+               (-2.0, 2.5, 0.3), (-3.5, -1.0, 0.4), (1.0, -3.0, 0.25), (-1.0, 4.0, 0.3)]
+    boxes = [(3.0, 3.5, 1.0, 0.6, 0.3), (-4.0, 3.0, 0.8, 0.8, 0.0),
+             (6.0, -3.0, 1.2, 0.5, -0.7), (-2.5, -3.5, 0.6, 1.4, 1.1)]
+    walls = [(-6.0, -5.0, 9.0, -5.0, 0.2), (-6.0, 5.5, 9.0, 5.5, 0.2)]
+    dynamic = np.array([[1.5, -0.8, 0.25], [3.2, 1.6, 0.25]])
+    return StaticGeometry.from_obstacles(circles, boxes, walls), dynamic
+
+
+def per_call(fn: Callable[[], object], seconds: float) -> float:
+    """Best-of-5 mean time of one call [s], each repeat running ~``seconds / 5``."""
+    fn()
+    start, n = time.perf_counter(), 0
+    while time.perf_counter() - start < 0.02:
+        fn()
+        n += 1
+    batch = max(1, int(n * seconds / 5 / 0.02))
+    best = math.inf
+    for _ in range(5):
+        start = time.perf_counter()
+        for _ in range(batch):
+            fn()
+        best = min(best, (time.perf_counter() - start) / batch)
+    return best
+
+
+def cases(static: StaticGeometry, dynamic: np.ndarray) -> dict[str, Callable[[], object]]:
+    """The queries of one env step, as the sensors and the oracle make them."""
+    rng = np.random.default_rng(0)
+    angles = np.linspace(-math.pi, math.pi, 36, endpoint=False)
+    origin = np.array([0.3, 0.2])
+    yaw = 0.4
+    beam_origins = origin + 0.25 * np.column_stack((np.cos(angles[::4]), np.sin(angles[::4])))
+    beam_dirs = yaw + angles[::4]
+    camera, person = np.array([0.35, 0.2]), np.array([3.2, 1.6])
+    circle = OutlineConfig(shape="circle", radius=0.25)
+    rect = OutlineConfig(shape="rectangle", length=0.6, width=0.4)
+    pose = np.array([0.3, 0.2, yaw])
+    points = rng.uniform(-5.0, 8.0, (16, 2))
+    return {
+        "lidar ray_cast (36 rays, shared origin)":
+            lambda: geometry.ray_cast(origin, yaw + angles, 8.0, static, dynamic),
+        "beam ray_cast (9 rays, own origins)":
+            lambda: geometry.ray_cast(beam_origins, beam_dirs, 2.0, static, dynamic),
+        "segment_blocked (camera line of sight)":
+            lambda: geometry.segment_blocked(camera, person, static, dynamic[:1]),
+        "outline_clearance (circle robot)":
+            lambda: geometry.outline_clearance(circle, pose, static, dynamic),
+        "outline_clearance (rectangle robot)":
+            lambda: geometry.outline_clearance(rect, pose, static, dynamic),
+        "distance_to_geometry (16 points)":
+            lambda: geometry.distance_to_geometry(points, static, dynamic),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=0.8,
+                        help="Wall time per measurement [s] (default: 0.8).")
+    args = parser.parse_args(argv)
+    static, dynamic = pillars_scene()
+    print(f"scene: {static.circles.shape[0]} circles, {len(static.polygons)} polygons "
+          f"({static.segments.shape[0]} edges), {dynamic.shape[0]} dynamic circles; "
+          f"NATIVE={geometry.NATIVE}")
+    print(f"{'query':42s} {'numpy [us]':>11s} {'native [us]':>12s} {'ratio':>7s}")
+    for name, fn in cases(static, dynamic).items():
+        with geometry.use_native(False):
+            t_numpy = per_call(fn, args.seconds)
+        if geometry.NATIVE:
+            with geometry.use_native(True):
+                t_native = per_call(fn, args.seconds)
+            print(f"{name:42s} {t_numpy * 1e6:11.2f} {t_native * 1e6:12.2f} "
+                  f"{t_numpy / t_native:6.1f}x")
+        else:
+            print(f"{name:42s} {t_numpy * 1e6:11.2f} {'-':>12s} {'-':>7s}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
