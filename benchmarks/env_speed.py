@@ -86,6 +86,55 @@ def vector_steps_per_second(env_id: str, seconds: float, n_envs: int, mode: str,
     return n / elapsed
 
 
+def step_breakdown(env_id: str, n_steps: int) -> tuple[float, dict[str, float]]:
+    """Mean wall time of one env step [us] and of its parts [us], random actions.
+
+    The parts are timed by wrapping the env's world, sensors, controller and oracle calls in
+    this process (each wrapper adds well under a microsecond).
+    """
+    import follow_env.envs.person_follow as person_follow
+
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(256)]
+    totals: dict[str, float] = {}
+
+    def timed(name, function):
+        def wrapper(*args, **kwargs):
+            start = time.perf_counter()
+            result = function(*args, **kwargs)
+            totals[name] = totals.get(name, 0.0) + time.perf_counter() - start
+            return result
+        return wrapper
+
+    controller, template = env.controller, env.template
+    controller.perceive = timed("controller: perceive (1001, 1002)", controller.perceive)
+    controller.act = timed("controller: act (1003-1005)", controller.act)
+    env.sensors.read = timed("sensors: lidar, camera, odometry", env.sensors.read)
+    object.__setattr__(template, "from_vector",  # GainCurves is frozen
+                       timed("action -> curves (from_vector)", template.from_vector))
+    env._observe = timed("observation vector", env._observe)
+    oracle = person_follow.oracle
+    person_follow.oracle = timed("oracle clearance (reward, metrics)", oracle)
+    try:
+        world = None
+        start = time.perf_counter()
+        for n in range(n_steps):
+            if env.world is not world:  # a new world every episode
+                world = env.world
+                world.step = timed("world: pymunk steps, wheel loops", world.step)
+                world.snapshot = timed("world: snapshot", world.snapshot)
+            _, _, terminated, truncated, _ = env.step(actions[n % 256])
+            if terminated or truncated:
+                env.reset()
+        total = time.perf_counter() - start
+    finally:
+        person_follow.oracle = oracle
+    parts = {name: seconds / n_steps * 1e6 for name, seconds in totals.items()}
+    return total / n_steps * 1e6, parts
+
+
 def calibrate_busy(target_sps: float, seconds: float) -> int:
     """Work count giving the stand-in env about ``target_sps`` steps/s in this process."""
     work = 1000
@@ -103,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="Env ids to measure (default: every registered follow-env id).")
     parser.add_argument("--no-vector", action="store_true",
                         help="Skip the make_vec async measurement.")
+    parser.add_argument("--breakdown", action="store_true",
+                        help="Also print where the time of one step of the first id goes.")
     args = parser.parse_args(argv)
     if BUSY_ID not in gym.registry:
         gym.register(BUSY_ID, entry_point=BusyEnv)
@@ -132,6 +183,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{two / one:.2f}x 1 worker")
         print(f"  ceiling: a plain-Python env of the same step cost ({busy_single:.0f} "
               f"steps/s) reaches {busy_two / busy_single:.2f}x one env with 2 async workers")
+    if args.breakdown:
+        total, parts = step_breakdown(args.ids[0], max(2000, int(2000 * args.seconds)))
+        print(f"\none step of {args.ids[0]}: {total:.0f} us")
+        for name, micros in sorted(parts.items(), key=lambda item: -item[1]):
+            print(f"  {name:40s} {micros:6.1f} us  {micros / total:5.1%}")
+        rest = total - sum(parts.values())
+        print(f"  {'env bookkeeping (reward, info, log)':40s} {rest:6.1f} us  {rest / total:5.1%}")
     print(f"\ncores: {os.cpu_count()}")
     return 0
 
