@@ -165,6 +165,8 @@ def test_bad_kwargs_name_the_field():
         make(speed=3)
     with pytest.raises(ConfigError, match=r"world"):
         make(world={"physics_rate": 10.0})
+    with pytest.raises(ConfigError, match=r"info.*'minimal'"):
+        make(info="short")
 
 
 def test_custom_scenario_file_and_family_kwargs():
@@ -204,6 +206,24 @@ def test_info_contents_and_metrics_at_end():
                  "oscillation_per_m"):
         assert name in metrics
     assert "is_success" in info
+
+
+def test_minimal_info_keeps_the_spec_keys_and_the_same_episode():
+    full, minimal = make(scenario="pillars"), make(scenario="pillars", info="minimal")
+    full.reset(seed=4)
+    minimal.reset(seed=4)
+    action = full.unwrapped.template.to_vector(("k_x", "k_rz"))
+    for _ in range(2000):
+        a, b = full.step(action), minimal.step(action)
+        assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4]  # obs, reward, flags
+        assert set(b[4]) - {"episode_metrics", "is_success", "sim_fault"} == {
+            "d", "theta", "p1", "p2", "p12", "cost"}
+        assert all(np.array_equal(a[4][key], b[4][key]) for key in b[4]
+                   if key != "episode_metrics")
+        if a[2] or a[3]:
+            assert a[4]["episode_metrics"] == b[4]["episode_metrics"]
+            break
+    assert "episode_metrics" in b[4]
 
 
 @pytest.mark.parametrize("family", sorted(FAMILIES))

@@ -65,6 +65,10 @@ class RenderConfig:
         require(self.pixels_per_metre > 0, "pixels_per_metre", "must be > 0")
 
 
+INFO_LEVELS = ("full", "minimal")
+"""Values of ``EnvConfig.info``."""
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """Everything the env needs: the controller, curves, scenarios, world, sensors, reward.
@@ -85,6 +89,10 @@ class EnvConfig:
         lost_timeout: the episode terminates when the person is not detected this long [s].
         terminate_on_collision: end the episode at the first contact.
         n_sectors: per-sector minimum ranges in the observation.
+        info: what ``info`` holds every step: ``"full"`` (every key listed in the env's
+            docstring) or ``"minimal"`` (``d``, ``theta``, ``p1``, ``p2``, ``p12``, ``cost``
+            only; the episode-end keys and ``sim_fault`` as always). Vectorised training
+            sends every info between processes: minimal is cheaper there.
         render: image settings.
     """
 
@@ -101,11 +109,13 @@ class EnvConfig:
     lost_timeout: float = 5.0
     terminate_on_collision: bool = True
     n_sectors: int = 8
+    info: Literal["full", "minimal"] = "full"
     render: RenderConfig = field(default_factory=RenderConfig)
 
     def __post_init__(self) -> None:
         choice(self.preset, "preset", PRESETS)
         choice(self.split, "split", SPLITS)
+        choice(self.info, "info", INFO_LEVELS)
         if self.active_curves is not None:
             require(len(self.active_curves) > 0, "active_curves",
                     f"name at least one of {list(CURVE_NAMES)}")

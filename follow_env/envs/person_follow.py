@@ -88,7 +88,8 @@ class PersonFollowEnv(gym.Env):
     Every step ``info`` holds ``d`` [m] (``inf`` when no obstacle is seen; ``theta`` is then 0),
     ``theta`` [rad], ``p1``, ``p2``, ``p12``, ``avoiding``, ``person_seen``, ``clearance`` (exact
     oracle distance [m]), ``distance_to_person``, ``cost`` (1 on a collision step, as in
-    safety-gymnasium), ``reward_terms`` and ``collisions``.
+    safety-gymnasium), ``reward_terms`` and ``collisions``; with ``info="minimal"`` only
+    ``d``, ``theta``, ``p1``, ``p2``, ``p12`` and ``cost`` (cheaper to send between processes).
     At the end ``info["episode_metrics"]`` holds every SPEC §2.2 metric and
     ``info["is_success"]`` the success flag.
 
@@ -102,8 +103,8 @@ class PersonFollowEnv(gym.Env):
     ```
     Every key of ``EnvConfig`` is a keyword: ``preset``, ``controller``, ``curves``,
     ``active_curves``, ``scenario``, ``split``, ``difficulty``, ``world``, ``sensors``,
-    ``reward``, ``lost_timeout``, ``terminate_on_collision``, ``n_sectors``, ``render``; nested
-    mappings are deep-merged into the defaults. ``reset(options=...)`` accepts
+    ``reward``, ``lost_timeout``, ``terminate_on_collision``, ``n_sectors``, ``info``,
+    ``render``; nested mappings are deep-merged into the defaults. ``reset(options=...)`` accepts
     ``{"scenario": Scenario}`` or ``{"family": str, "scenario_seed": int, "difficulty": float}``
     to replay an exact scenario (the evaluator does this).
 
@@ -139,6 +140,7 @@ class PersonFollowEnv(gym.Env):
         self.sensors = SensorSuite(self.sensor_config)
         self._v_max = np.asarray(self.controller_config.motion.v_max, dtype=float)
         self._dt = self.controller_config.dt
+        self._full_info = cfg.info == "full"
         self.world: World | None = None
         self.scenario: Scenario | None = None
         self._renderer = None
@@ -288,14 +290,11 @@ class PersonFollowEnv(gym.Env):
             "p1": command.p1.copy(),
             "p2": command.p2.copy(),
             "p12": command.p12.copy(),
-            "avoiding": command.avoiding,
-            "person_seen": seen,
-            "clearance": clearance,
-            "distance_to_person": distance,
             "cost": float(new_collisions > 0 or clearance <= 0.0),
-            "reward_terms": terms,
-            "collisions": collisions,
         }
+        if self._full_info:
+            info.update(avoiding=command.avoiding, person_seen=seen, clearance=clearance,
+                        distance_to_person=distance, reward_terms=terms, collisions=collisions)
         if fault is not None:
             info["sim_fault"] = fault
         if terminated or truncated:
