@@ -15,6 +15,7 @@ Usage::
 
     python benchmarks/env_speed.py            # ~1.5 minutes
     python benchmarks/env_speed.py --seconds 5 --ids FollowEnv/PersonFollow-v0
+    python benchmarks/env_speed.py --breakdown --ceiling-curve   # + where a step's time goes
 """
 
 from __future__ import annotations
@@ -154,6 +155,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="Skip the make_vec async measurement.")
     parser.add_argument("--breakdown", action="store_true",
                         help="Also print where the time of one step of the first id goes.")
+    parser.add_argument("--ceiling-curve", action="store_true",
+                        help="Also print the 2-worker async ratio of stand-in envs whose step "
+                             "costs 60 us to 4 ms (what this machine allows any env).")
     args = parser.parse_args(argv)
     if BUSY_ID not in gym.registry:
         gym.register(BUSY_ID, entry_point=BusyEnv)
@@ -183,6 +187,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{two / one:.2f}x 1 worker")
         print(f"  ceiling: a plain-Python env of the same step cost ({busy_single:.0f} "
               f"steps/s) reaches {busy_two / busy_single:.2f}x one env with 2 async workers")
+    if args.ceiling_curve:
+        print("\nstand-in env, plain-Python step of a given cost, make_vec async 2 workers:")
+        for micros in (60, 225, 500, 1000, 2000, 4000):
+            work = calibrate_busy(1e6 / micros, args.seconds)
+            single = steps_per_second(BUSY_ID, args.seconds, work=work)
+            two = vector_steps_per_second(BUSY_ID, args.seconds, 2, "async", work=work)
+            print(f"  step {1e6 / single:6.0f} us: {two / single:.2f}x one env")
     if args.breakdown:
         total, parts = step_breakdown(args.ids[0], max(2000, int(2000 * args.seconds)))
         print(f"\none step of {args.ids[0]}: {total:.0f} us")
