@@ -232,7 +232,8 @@ def lidar_points(scan: LidarScan) -> np.ndarray:
         (m, 2) points ``origin + range * (cos angle, sin angle)`` [m], robot frame, read-only
         (the last scan's points are memoised).
     """
-    memo = _LAST_SCAN
+    global _LAST_SCAN
+    memo = _LAST_SCAN  # one read: the memo is replaced whole, never changed in place
     if memo[0] is scan and memo[1] is not None:
         return memo[1]
     x, y = _lidar_xy(scan)
@@ -240,7 +241,7 @@ def lidar_points(scan: LidarScan) -> np.ndarray:
     points[:, 0] = x
     points[:, 1] = y
     points.setflags(write=False)
-    memo[1] = points
+    _LAST_SCAN = (scan, points, x, y)
     return points
 
 
@@ -248,14 +249,15 @@ def _lidar_xy(scan: LidarScan) -> tuple[np.ndarray, np.ndarray]:
     """The coordinates ``x``, ``y`` (m,) [m] of :func:`lidar_points`, memoised per scan (the
     controller's detection needs only these; the (m, 2) points are made when asked for).
     Internal: the arrays are shared, callers must not write to them."""
-    memo = _LAST_SCAN
+    global _LAST_SCAN, _LAST_BEAMS, _LAST_MOUNT
+    memo = _LAST_SCAN  # one read each: the memos are replaced whole (safe across threads)
     if memo[0] is scan:
         return memo[2], memo[3]
     rho = np.asarray(scan.ranges, dtype=float)
     angles = scan.angles
-    trig = _LAST_TRIG
-    if trig[0] is angles:  # the same read-only beam directions as the last scan
-        cos, sin = trig[1], trig[2]
+    beams = _LAST_BEAMS
+    if beams[0] is angles:  # the same read-only beam directions as the last scan
+        cos, sin = beams[1], beams[2]
     else:
         angles = np.asarray(angles, dtype=float)
         unit = np.empty((angles.shape[0], 2))
@@ -263,35 +265,38 @@ def _lidar_xy(scan: LidarScan) -> tuple[np.ndarray, np.ndarray]:
         np.sin(angles, out=unit[:, 1])
         cos, sin = unit[:, 0].copy(), unit[:, 1].copy()
         if _constant(angles):
-            trig[:3] = [angles, cos, sin]
+            _LAST_BEAMS = (angles, cos, sin)
     valid = np.isfinite(rho)
     valid &= rho > _ZERO
     rho, cos, sin = rho[valid], cos[valid], sin[valid]  # (no-return beams are the rule)
     origin = scan.origin
-    if trig[3] is origin:  # the same read-only mount as the last scan
-        ox, oy = trig[4], trig[5]
+    mount = _LAST_MOUNT
+    if mount[0] is origin:  # the same read-only mount as the last scan
+        ox, oy = mount[1], mount[2]
     else:
         origin = np.asarray(origin, dtype=float)
         ox, oy = np.array(origin[0]), np.array(origin[1])  # 0-d: the cheapest operands
         if _constant(origin):
-            trig[3:] = [origin, ox, oy]
+            _LAST_MOUNT = (origin, ox, oy)
     x = cos * rho  # origin + rho * (cos, sin), as _polar computes it
     x += ox
     y = sin * rho
     y += oy
-    memo[:] = [scan, None, x, y]
+    _LAST_SCAN = (scan, None, x, y)
     return x, y
 
 
-_LAST_SCAN: list = [None, None, None, None]
-"""One-entry memo of :func:`lidar_points`: ``[scan, points or None, x, y]``. A control tick asks
+_LAST_SCAN: tuple = (None, None, None, None)
+"""One-entry memo of :func:`lidar_points`: ``(scan, points or None, x, y)``. A control tick asks
 for the points of the same (frozen) scan several times (the controller's detection, the env's
 observation and sector minima); the read-only results are shared."""
 
-_LAST_TRIG: list = [None, None, None, None, None, None]
-"""One-entry memo of the fixed scan geometry ``[angles, cos, sin, origin, ox, oy]``: a lidar
-driver hands out the same read-only ``angles`` and ``origin`` arrays with every scan, so the
-trigonometry is done once (see :func:`_constant`)."""
+_LAST_BEAMS: tuple = (None, None, None)
+_LAST_MOUNT: tuple = (None, None, None)
+"""One-entry memos of the fixed scan geometry, ``(angles, cos, sin)`` and ``(origin, ox, oy)``:
+a lidar driver hands out the same read-only ``angles`` and ``origin`` arrays with every scan,
+so the trigonometry is done once (see :func:`_constant`). Each memo is a tuple replaced whole
+and read once, so threads running controllers side by side never see a torn entry."""
 
 
 def _constant(a: np.ndarray) -> bool:
