@@ -83,13 +83,14 @@ def _half_extents(outline: OutlineConfig) -> tuple[float, float]:
 
 def _radius(outline: OutlineConfig) -> np.ndarray:
     """``outline.radius`` as a 0-d array (a cheaper numpy operand than a float), memoised."""
-    memo = _LAST_RADIUS
+    global _LAST_RADIUS
+    memo = _LAST_RADIUS  # read once, replaced whole (as the scan memos below)
     if memo[0] is not outline:
-        memo[:] = [outline, np.array(float(outline.radius))]
+        memo = _LAST_RADIUS = (outline, np.array(float(outline.radius)))
     return memo[1]
 
 
-_LAST_RADIUS: list = [None, None]
+_LAST_RADIUS: tuple = (None, None)
 
 
 def _distance_xy(x: np.ndarray, y: np.ndarray, outline: OutlineConfig) -> np.ndarray:
