@@ -91,11 +91,22 @@ static int is_f64_format(const char *fmt)
 }
 
 /* A C-contiguous, aligned float64 buffer; TypeError otherwise (the caller converts). */
+/* The pending error says only that the object is not the buffer asked for (not a buffer,
+ * not C-contiguous, read-only): the caller may replace it with its own TypeError. */
+static int conversion_error(void)
+{
+    return PyErr_ExceptionMatches(PyExc_TypeError) || PyErr_ExceptionMatches(PyExc_BufferError) ||
+           PyErr_ExceptionMatches(PyExc_ValueError);
+}
+
 static int f64_get(PyObject *obj, F64 *b, int writable, const char *name)
 {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
     b->held = 0;
     if (PyObject_GetBuffer(obj, &b->view, flags) < 0) {
+        if (!conversion_error()) {
+            return -1; /* MemoryError, KeyboardInterrupt, ...: keep it */
+        }
         PyErr_Clear();
         PyErr_Format(PyExc_TypeError, "%s: expected a C-contiguous%s float64 buffer, got %.100s",
                      name, writable ? " writable" : "", Py_TYPE(obj)->tp_name);
@@ -128,7 +139,10 @@ static int get_coords(PyObject *obj, int k, double *xyz, const char *name)
             return 0;
         }
     }
-    else {
+    else if (PyErr_Occurred()) {
+        if (!conversion_error()) {
+            return -1;
+        }
         PyErr_Clear();
     }
     for (int i = 0; i < k; i++) {
@@ -479,6 +493,9 @@ static int blocked(const Scene *sc, double ax, double ay, double bx, double by)
     for (Py_ssize_t i = 0; i < m; i++) {
         const double *C = scene_circle(sc, i);
         double fx = C[0] - ax, fy = C[1] - ay;
+        if (fx * fx + fy * fy <= C[2] * C[2]) {
+            return 1; /* a inside the circle, whatever b is (also a non-finite b) */
+        }
         double tau = dd > 0.0 ? clip((fx * dx + fy * dy) / dd, 0.0, 1.0) : 0.0;
         double gx = fx - tau * dx, gy = fy - tau * dy;
         if (gx * gx + gy * gy <= C[2] * C[2]) {

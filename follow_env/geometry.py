@@ -237,6 +237,16 @@ class StaticGeometry:
                                                     starts))):
             object.__setattr__(self, name, value)
 
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["packed"]  # rebuilt on loading: always this version's layout
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        object.__setattr__(self, "packed", _pack_static(
+            self.circles, self.segments, self.e, self.e_len2, self.p0_cross_e, self.poly_starts))
+
     @classmethod
     def empty(cls) -> StaticGeometry:
         """A world without static obstacles."""
@@ -305,7 +315,8 @@ def _pack_static(circles: np.ndarray, segments: np.ndarray, e: np.ndarray, e_len
     if poly_starts.size:
         polygons[:, 0] = np.append(poly_starts[1:], ns)
         for k, (start, end) in enumerate(zip(poly_starts, polygons[:, 0].astype(int))):
-            vertices = segments[start:end, :2]
+            # both ends of every edge: the constructor does not insist on closed loops
+            vertices = np.vstack((segments[start:end, :2], segments[start:end, 2:]))
             centre = vertices.mean(axis=0)
             radius = np.hypot(*(vertices - centre).T).max()
             polygons[k, 1:] = centre[0], centre[1], radius
@@ -383,7 +394,7 @@ def _hits_shared_origin(origin: np.ndarray, u: np.ndarray, static: StaticGeometr
     np.divide(w_cross_e[:, None], u_cross_e, out=out[m:])
     s = w_cross_u / u_cross_e
     np.putmask(out[m:], (s < 0.0) | (s > 1.0), np.nan)
-    inside = (m > 0 and cc.min() <= 0.0) or (
+    inside = (m > 0 and bool((cc <= 0.0).any())) or (
         ns > 0 and (np.minimum.reduceat(w_cross_e, static.poly_starts) >= 0.0).any())
     return np.array([inside])
 
@@ -518,7 +529,7 @@ def _segment_blocked_numpy(a: np.ndarray, b: np.ndarray, static: StaticGeometry,
     length = math.hypot(dx, dy)
     t = _ray_cast_numpy(np.asarray(a, dtype=float), np.array([math.atan2(dy, dx)]), length,
                         static, dynamic_circles)
-    return bool(t[0] <= length)
+    return bool(t[0] <= length and math.isfinite(t[0]))
 
 
 def distance_to_geometry(points: np.ndarray, static: StaticGeometry,

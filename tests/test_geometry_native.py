@@ -499,3 +499,45 @@ def test_clearance_hand_cases_and_inputs():
                                                                static, dynamic)
             assert d == 0.0 and obstacle_point is not robot_point
             np.testing.assert_array_equal(obstacle_point, robot_point)
+
+
+# ------------------------------------------------------------- review regressions
+
+
+@requires_native
+def test_open_polygon_edges_are_not_culled():
+    # one edge that is no closed loop: its bounding circle must hold both of its ends
+    static = StaticGeometry(segments=np.array([[5.0, 1.0, 5.0, -1.0]]), poly_index=np.array([0]))
+    directions = np.array([0.0, 0.1])
+    expected = _ray_cast_numpy(np.zeros(2), directions, 10.0, static)
+    assert np.allclose(expected, [5.0, 5.0 / math.cos(0.1)])
+    with geometry.use_native(True):
+        assert np.allclose(ray_cast(np.zeros(2), directions, 10.0, static), expected)
+
+
+@requires_native
+@pytest.mark.parametrize("b", [(1e200, 0.0), (math.nan, 0.0), (math.inf, 3.0)])
+def test_line_of_sight_from_inside_a_circle_is_blocked_whatever_the_end(b):
+    static = StaticGeometry.from_obstacles(circles=[(0.0, 0.0, 0.5)])
+    with geometry.use_native(True):
+        assert segment_blocked(np.zeros(2), np.array(b), static)
+
+
+def test_numpy_reference_edge_cases():
+    # an endless sight line in an empty world sees nothing
+    assert not _segment_blocked_numpy(np.zeros(2), np.array([math.inf, 0.0]),
+                                      StaticGeometry.empty())
+    # a NaN pedestrian does not hide that the origin is inside a static circle
+    static = StaticGeometry.from_obstacles(circles=[(0.0, 0.0, 1.0)])
+    ranges = _ray_cast_numpy(np.zeros(2), np.array([0.0, 1.0]), 8.0, static,
+                             np.array([[math.nan, 5.0, 0.5]]))
+    assert np.array_equal(ranges, [0.0, 0.0])
+
+
+def test_pickle_rebuilds_the_packed_layout():
+    static = StaticGeometry.from_obstacles(circles=[(1.0, 2.0, 0.3)],
+                                           boxes=[(3.0, 0.0, 1.0, 0.5, 0.2)])
+    state = static.__getstate__()
+    assert "packed" not in state
+    copy = pickle.loads(pickle.dumps(static))
+    assert copy.packed == static.packed
