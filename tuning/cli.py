@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from collections.abc import Callable, Container
+from collections.abc import Callable, Container, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -120,6 +120,17 @@ def show(value: Any) -> str:
 
 
 EXIT_FAILED = 1
+
+
+def parse_command_line(parser: argparse.ArgumentParser, argv: Sequence[str] | None
+                       ) -> tuple[argparse.Namespace | int, list[str]]:
+    """A CLI's arguments: ``(args, argv)``, or ``(exit code, argv)`` when argparse stopped
+    (``--help``: 0, bad options: 2). ``argv`` defaults to ``sys.argv[1:]``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return parser.parse_args(argv), argv
+    except SystemExit as stop:
+        return int(stop.code or 0), argv
 
 
 def run_guarded(prog: str, debug: bool, body: Callable[[], int], *,

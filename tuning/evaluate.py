@@ -67,7 +67,7 @@ from follow_env.evaluation import (
     scenario_file_specs,
     summarize,
 )
-from tuning.cli import run_guarded
+from tuning.cli import parse_command_line, run_guarded
 
 PROG = "follow-eval"
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG = 0, 1, 2
@@ -764,12 +764,9 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``follow-eval`` entry point; returns the exit code (see the module docstring)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as stop:
-        return int(stop.code or 0)
+    args, argv = parse_command_line(build_parser(), argv)
+    if isinstance(args, int):
+        return args
     _quiet()
     return run_guarded(PROG, args.debug, lambda: run(args, argv),
                        bad_input=(ConfigError, FileNotFoundError))

@@ -61,7 +61,14 @@ from stable_baselines3.common.callbacks import (
 )
 
 import follow_env
-from follow_env.controller.schema import ConfigError, from_mapping, merge, require, to_mapping
+from follow_env.controller.schema import (
+    ConfigError,
+    from_mapping,
+    merge,
+    require,
+    require_fraction_or_none,
+    to_mapping,
+)
 from follow_env.evaluation import ConstantPolicy, EpisodeSpec, episode_specs, run_episode, summarize
 from follow_env.registration import ENTRY_POINT
 from follow_env.scenarios import FAMILIES
@@ -70,6 +77,7 @@ from tuning.cli import (
     config_keys,
     load_config_file,
     parse_assignment,
+    parse_command_line,
     parse_value,
     run_guarded,
     set_dotted,
@@ -193,9 +201,7 @@ class EvalConfig:
         require(self.episodes >= 1, "eval.episodes", f"must be >= 1, got {self.episodes}")
         require(self.start >= 0, "eval.start", f"must be >= 0, got {self.start}")
         require(self.freq >= 0, "eval.freq", f"must be >= 0 [steps], got {self.freq}")
-        if self.difficulty is not None:
-            require(0.0 <= self.difficulty <= 1.0, "eval.difficulty",
-                    f"must be in [0, 1] or null, got {self.difficulty}")
+        require_fraction_or_none(self.difficulty, "eval.difficulty")
 
 
 @dataclass(frozen=True)
@@ -249,9 +255,7 @@ class FinalEvalConfig:
         _check_families(self.families, "final_eval.families")
         require(self.episodes >= 0, "final_eval.episodes", f"must be >= 0, got {self.episodes}")
         require(self.start >= 0, "final_eval.start", f"must be >= 0, got {self.start}")
-        if self.difficulty is not None:
-            require(0.0 <= self.difficulty <= 1.0, "final_eval.difficulty",
-                    f"must be in [0, 1] or null, got {self.difficulty}")
+        require_fraction_or_none(self.difficulty, "final_eval.difficulty")
         for i, path in enumerate(self.compare_curves):
             require(Path(path).is_file(), f"final_eval.compare_curves[{i}]",
                     f"curve file not found: {path}")
@@ -1276,12 +1280,9 @@ def _quiet() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``follow-train`` entry point; returns the exit code (see the module docstring)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as stop:
-        return int(stop.code or 0)
+    args, argv = parse_command_line(build_parser(), argv)
+    if isinstance(args, int):
+        return args
     _quiet()
 
     def body() -> int:

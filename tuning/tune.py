@@ -27,7 +27,6 @@ import argparse
 import dataclasses
 import math
 import shlex
-import sys
 import textwrap
 import time
 import warnings
@@ -39,12 +38,20 @@ from typing import Any, Literal
 import yaml
 
 from follow_env.controller.curves import CURVE_NAMES, GainCurves, default_curves
-from follow_env.controller.schema import ConfigError, choice, from_mapping, require, to_mapping
+from follow_env.controller.schema import (
+    ConfigError,
+    choice,
+    from_mapping,
+    require,
+    require_fraction_or_none,
+    to_mapping,
+)
 from tuning.cli import (
     OneLineErrorParser,
     config_keys,
     load_config_file,
     parse_assignment,
+    parse_command_line,
     run_guarded,
     set_dotted,
     show,
@@ -102,9 +109,7 @@ class ValidationConfig:
 
     def __post_init__(self) -> None:
         require(self.episodes >= 0, "validation.episodes", f"must be >= 0, got {self.episodes}")
-        if self.difficulty is not None:
-            require(0.0 <= self.difficulty <= 1.0, "validation.difficulty",
-                    f"must be in [0, 1] or null, got {self.difficulty}")
+        require_fraction_or_none(self.difficulty, "validation.difficulty")
 
 
 @dataclass(frozen=True)
@@ -221,9 +226,7 @@ class TuneConfig:
                 "grace_period", f"must be > heartbeat_interval = {self.heartbeat_interval} [s], "
                 f"got {self.grace_period}")
         require(self.max_retry >= 0, "max_retry", f"must be >= 0, got {self.max_retry}")
-        if self.difficulty is not None:
-            require(0.0 <= self.difficulty <= 1.0, "difficulty",
-                    f"must be in [0, 1] or null, got {self.difficulty}")
+        require_fraction_or_none(self.difficulty, "difficulty")
         require(self.validation.episodes == 0 or self.validation.split != self.split,
                 "validation.split", f"must differ from the search split {self.split!r}")
         for key in ("curves", "active_curves"):
@@ -725,12 +728,9 @@ def _queued_left(study: Any) -> bool:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``follow-tune`` entry point; returns the exit code (see the module docstring)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as stop:
-        return int(stop.code or 0)
+    args, argv = parse_command_line(build_parser(), argv)
+    if isinstance(args, int):
+        return args
     _quiet()
 
     def body() -> int:

@@ -362,12 +362,6 @@ class PatentController:
         return detect(obs, self.config.robot.outline, avoidance.sensors, person,
                       avoidance.person_gate)
 
-    def _avoidance(self, obs: Observation,
-                   person: np.ndarray | None) -> tuple[ObstacleReading, np.ndarray]:
-        """Modules 1002 and 1003: nearest obstacle and the offset ``p2`` in the base DOFs."""
-        reading = self.detect_obstacle(obs, person)
-        return reading, self.avoidance_offset(obs, reading, person)
-
     def avoidance_offset(self, obs: Observation, reading: ObstacleReading,
                          person: np.ndarray | None) -> np.ndarray:
         """Module 1003: the offset ``p2`` (2,) in the base DOFs from this tick's reading.

@@ -178,27 +178,14 @@ class FollowPath:
             p: (2,) person (X, Y) in the robot frame [m] (further entries, e.g. Z, are
                 ignored), or ``None`` when the camera missed the person.
         """
-        self._t_now = float(t)
-        if p is None:
-            return
-        x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
-        c, s = math.cos(yaw), math.sin(yaw)
-        px, py = float(p[0]), float(p[1])
-        xd = x + c * px - s * py
-        yd = y + s * px + c * py
-        if self._fresh(self._t_now):
-            w = self.config.smoothing
-            self._xd += w * (xd - self._xd)
-            self._yd += w * (yd - self._yd)
-        else:  # first sighting or after a timeout: nothing to smooth against
-            self._xd, self._yd = xd, yd
-        self._seen = True
-        self._t_seen = self._t_now
+        point = None if p is None else (float(p[0]), float(p[1]))
+        self._track(t, float(pose[0]), float(pose[1]), float(pose[2]), point)
 
     def _track(self, t: float, x: float, y: float, yaw: float,
                p: tuple[float, float] | None) -> tuple[float, float] | None:
-        """:meth:`update` then :meth:`person_relative` for a pose given as floats (the
-        controller's per-tick path: the same arithmetic, no arrays).
+        """Take in this tick's detection ``p`` (robot frame (X, Y) [m] or ``None``) at the
+        odometry pose ``(x, y, yaw)``, then return :meth:`person_relative` (floats, no arrays:
+        the controller's per-tick path; :meth:`update` calls it too).
 
         Returns:
             The person (X, Y) in the robot frame [m], or ``None`` when not visible.
@@ -210,7 +197,7 @@ class FollowPath:
             px, py = p
             xd = x + c * px - s * py
             yd = y + s * px + c * py
-            if self._seen and t - self._t_seen <= hold:  # _fresh(t)
+            if self._seen and t - self._t_seen <= hold:  # fresh: smooth, else start anew
                 w = self.config.smoothing
                 self._xd += w * (xd - self._xd)
                 self._yd += w * (yd - self._yd)

@@ -29,6 +29,12 @@ def require(condition: bool, field: str, message: str) -> None:
         raise ConfigError(f"{field}: {message}")
 
 
+def require_fraction_or_none(value: float | None, field: str) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is ``None`` or in [0, 1] (a difficulty)."""
+    if value is not None:
+        require(0.0 <= value <= 1.0, field, f"must be in [0, 1] or null, got {value}")
+
+
 def choice(value: str, field: str, allowed: typing.Iterable[str]) -> str:
     """Return ``value`` if it is one of ``allowed``, else raise naming field and choices."""
     allowed = sorted(allowed)

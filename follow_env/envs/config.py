@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from follow_env.controller.curves import CURVE_NAMES
 from follow_env.controller.presets import PRESETS
-from follow_env.controller.schema import choice, require
+from follow_env.controller.schema import choice, require, require_fraction_or_none
 
 SPLITS = ("train", "validation", "test")
 
@@ -121,9 +121,7 @@ class EnvConfig:
                     f"name at least one of {list(CURVE_NAMES)}")
             for i, name in enumerate(self.active_curves):
                 choice(name, f"active_curves[{i}]", CURVE_NAMES)
-        if self.difficulty is not None:
-            require(0.0 <= self.difficulty <= 1.0, "difficulty",
-                    f"must be in [0, 1] or null, got {self.difficulty}")
+        require_fraction_or_none(self.difficulty, "difficulty")
         require(self.lost_timeout > 0.0, "lost_timeout",
                 f"must be > 0 [s], got {self.lost_timeout}")
         require(1 <= self.n_sectors <= 72, "n_sectors", f"must be in [1, 72], got {self.n_sectors}")

@@ -161,24 +161,6 @@ class RobotBody:
         if self.body.space is not None:
             self.body.space.reindex_shapes_for_body(self.body)
 
-    def drive_wheels(self, setpoints: np.ndarray, dt: float) -> tuple[float, float, float]:
-        """Run the wheel loops for ``dt`` and steer the control body with the result.
-
-        Args:
-            setpoints: (n_wheels,) wheel speed set-points [rad/s].
-            dt: the coming physics step [s], > 0.
-
-        Returns:
-            The body twist (vx [m/s], vy [m/s], wz [rad/s]) of the actual wheel speeds, robot
-            frame (forward kinematics), now the control body's velocity. The linear part is
-            rotated by the heading at mid-step, so a turning base moves along the chord of
-            its arc (midpoint rule) rather than along its start heading.
-        """
-        twist = self.kinematics.forward(self.drive.step(setpoints, dt))
-        vx, vy, wz = float(twist[0]), float(twist[1]), float(twist[2])
-        self.steer(vx, vy, wz, dt)
-        return vx, vy, wz
-
     def drive_period(self, setpoints: np.ndarray, dt: float,
                      n: int) -> list[tuple[float, float, float]]:
         """Run the wheel loops for ``n`` physics steps of ``dt`` at once (set-points held).
