@@ -1,12 +1,15 @@
 """The true world state one control tick sees: what every simulated sensor reads from.
 
-The world (``follow_env.world``) fills a :class:`WorldSnapshot` once per control tick; the
-sensors turn it into the controller's :class:`~follow_env.controller.readings.Observation`
-and the oracle turns it into the exact clearance for metrics. Nothing here imports pymunk.
+The world (``follow_env.world``) fills a :class:`SnapshotBatch` (N worlds in lockstep, see
+docs/batching.md) once per control tick; the sensors turn it into the controller's batched
+:class:`~follow_env.controller.readings.Observation` and the oracle turns it into the exact
+clearances for metrics. :class:`WorldSnapshot` is one world of it (``SnapshotBatch.world(i)``,
+``SnapshotBatch.stack``). Nothing here imports pymunk.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -62,3 +65,126 @@ class WorldSnapshot:
         """
         dynamic = np.asarray(self.dynamic_circles, dtype=float).reshape(-1, 3)
         return np.concatenate((dynamic, self.person_circle))
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class SnapshotBatch:
+    """True state of N worlds stepped in lockstep (leading axis = world / robot index ``i``).
+
+    The batched counterpart of :class:`WorldSnapshot` (docs/batching.md, "World"): the fields
+    are the same, each with a leading axis ``N``; the static obstacles and the pedestrians are
+    per world (tuples of length ``N``) because their counts differ between worlds. World frame,
+    SI units. The arrays are copied into read-only float64 arrays on construction.
+
+    Attributes:
+        t: (N,) simulation time of each world [s].
+        pose: (N, 3) true robot poses ``(x [m], y [m], yaw [rad])``.
+        twist_world: (N, 3) true robot velocities ``(vx [m/s], vy [m/s], wz [rad/s])``.
+        wheel_speeds: (N, n_wheels) true wheel angular speeds [rad/s].
+        head_angles: (N, 2) true head joint angles ``(yaw, pitch)`` [rad].
+        person_position: (N, 2) the person's centre [m].
+        person_height: (N,) height of the torso point the camera looks at [m].
+        person_radius: (N,) radius of the person's footprint circle [m].
+        statics: the static obstacles of each world (length N).
+        dynamic_circles: per world an (m_i, 3) array of pedestrians ``(cx, cy, radius)`` [m],
+            NOT the person (length N).
+        robot: the robot's outline, base and head (shared by all worlds).
+    """
+
+    t: np.ndarray
+    pose: np.ndarray
+    twist_world: np.ndarray
+    wheel_speeds: np.ndarray
+    head_angles: np.ndarray
+    person_position: np.ndarray
+    person_height: np.ndarray
+    person_radius: np.ndarray
+    statics: tuple[StaticGeometry, ...]
+    dynamic_circles: tuple[np.ndarray, ...]
+    robot: RobotConfig
+
+    def __post_init__(self) -> None:
+        n = len(self.statics)
+        shapes = {"t": (n,), "pose": (n, 3), "twist_world": (n, 3), "wheel_speeds": (n, -1),
+                  "head_angles": (n, 2), "person_position": (n, 2), "person_height": (n,),
+                  "person_radius": (n,)}
+        for name, shape in shapes.items():
+            a = _frozen(getattr(self, name))
+            if a.ndim != len(shape) or any(s not in (-1, d) for s, d in zip(shape, a.shape)):
+                raise ValueError(f"SnapshotBatch.{name}: expected shape "
+                                 f"{tuple('n_w' if s == -1 else s for s in shape)}, "
+                                 f"got {a.shape}")
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "statics", tuple(self.statics))
+        dynamic = tuple(_frozen(np.asarray(c, dtype=float).reshape(-1, 3))
+                        for c in self.dynamic_circles)
+        if len(dynamic) != n:
+            raise ValueError(f"SnapshotBatch.dynamic_circles: expected {n} arrays, "
+                             f"got {len(dynamic)}")
+        object.__setattr__(self, "dynamic_circles", dynamic)
+
+    @property
+    def n(self) -> int:
+        """Number of worlds N."""
+        return len(self.statics)
+
+    @cached_property
+    def person_circles(self) -> np.ndarray:
+        """(N, 3) each world's person footprint ``(cx, cy, radius)`` [m]."""
+        return np.column_stack((self.person_position, self.person_radius))
+
+    @cached_property
+    def range_circles(self) -> tuple[np.ndarray, ...]:
+        """Per world the (m_i + 1, 3) circles a range sensor sees: pedestrians, then the person.
+
+        See :attr:`WorldSnapshot.range_circles` (the person is an obstacle to the lidar, IR and
+        ultrasonic sensors, not to the oracle). Computed once per batch (do not modify).
+        """
+        people = self.person_circles
+        return tuple(np.concatenate((dynamic, people[i:i + 1]))
+                     for i, dynamic in enumerate(self.dynamic_circles))
+
+    def world(self, i: int) -> WorldSnapshot:
+        """World ``i`` as a single :class:`WorldSnapshot` (copies of its rows)."""
+        return WorldSnapshot(
+            t=float(self.t[i]), pose=self.pose[i].copy(), twist_world=self.twist_world[i].copy(),
+            wheel_speeds=self.wheel_speeds[i].copy(), head_angles=self.head_angles[i].copy(),
+            person_position=self.person_position[i].copy(),
+            person_height=float(self.person_height[i]),
+            person_radius=float(self.person_radius[i]), static=self.statics[i],
+            dynamic_circles=np.array(self.dynamic_circles[i]), robot=self.robot)
+
+    @classmethod
+    def stack(cls, snapshots: Sequence[WorldSnapshot]) -> SnapshotBatch:
+        """A batch of the given single-world snapshots (row ``i`` = ``snapshots[i]``).
+
+        Raises:
+            ValueError: no snapshots, or they do not share one robot description.
+        """
+        snapshots = list(snapshots)
+        if not snapshots:
+            raise ValueError("SnapshotBatch.stack: needs at least one snapshot")
+        robot = snapshots[0].robot
+        if any(s.robot != robot for s in snapshots):
+            raise ValueError("SnapshotBatch.stack: every snapshot must have the same robot")
+        return cls(
+            t=np.array([float(s.t) for s in snapshots]),
+            pose=np.array([np.asarray(s.pose, dtype=float) for s in snapshots]),
+            twist_world=np.array([np.asarray(s.twist_world, dtype=float) for s in snapshots]),
+            wheel_speeds=np.array([np.asarray(s.wheel_speeds, dtype=float)
+                                   for s in snapshots]),
+            head_angles=np.array([np.asarray(s.head_angles, dtype=float) for s in snapshots]),
+            person_position=np.array([np.asarray(s.person_position, dtype=float)
+                                      for s in snapshots]),
+            person_height=np.array([float(s.person_height) for s in snapshots]),
+            person_radius=np.array([float(s.person_radius) for s in snapshots]),
+            statics=tuple(s.static for s in snapshots),
+            dynamic_circles=tuple(np.asarray(s.dynamic_circles, dtype=float).reshape(-1, 3)
+                                  for s in snapshots),
+            robot=robot)
