@@ -167,21 +167,14 @@ static int get_double(PyObject *obj, double *x)
     return (*x == -1.0 && PyErr_Occurred()) ? -1 : 0;
 }
 
-/* Fill scene from StaticGeometry.packed and the dynamic circles (None or an (m, 3) buffer). */
-static int scene_get(PyObject *packed, PyObject *dynamic, Scene *sc, F64 *dyn_buf)
+/* Fill sc (no dynamic circles) from one world's packed geometry: total doubles at h, the
+ * layout above; ValueError when malformed. */
+static int scene_parse(const double *h, Py_ssize_t total, Scene *sc)
 {
-    dyn_buf->held = 0;
-    if (!PyBytes_Check(packed)) {
-        PyErr_SetString(PyExc_TypeError, "static: expected StaticGeometry.packed (bytes)");
-        return -1;
-    }
-    Py_ssize_t len = PyBytes_GET_SIZE(packed);
-    const double *h = (const double *)PyBytes_AS_STRING(packed);
-    if (len % 8 != 0 || len < 24 || ((uintptr_t)h & 7u) != 0) {
+    if (total < 3) {
         PyErr_SetString(PyExc_ValueError, "static: malformed packed geometry");
         return -1;
     }
-    Py_ssize_t total = len / 8;
     double nc = h[0], ns = h[1], npoly = h[2];
     if (!(nc >= 0 && ns >= 0 && npoly >= 0 && nc == floor(nc) && ns == floor(ns) &&
           npoly == floor(npoly) &&
@@ -210,6 +203,26 @@ static int scene_get(PyObject *packed, PyObject *dynamic, Scene *sc, F64 *dyn_bu
     }
     sc->dyn = NULL;
     sc->nd = 0;
+    return 0;
+}
+
+/* Fill scene from StaticGeometry.packed and the dynamic circles (None or an (m, 3) buffer). */
+static int scene_get(PyObject *packed, PyObject *dynamic, Scene *sc, F64 *dyn_buf)
+{
+    dyn_buf->held = 0;
+    if (!PyBytes_Check(packed)) {
+        PyErr_SetString(PyExc_TypeError, "static: expected StaticGeometry.packed (bytes)");
+        return -1;
+    }
+    Py_ssize_t len = PyBytes_GET_SIZE(packed);
+    const double *h = (const double *)PyBytes_AS_STRING(packed);
+    if (len % 8 != 0 || ((uintptr_t)h & 7u) != 0) {
+        PyErr_SetString(PyExc_ValueError, "static: malformed packed geometry");
+        return -1;
+    }
+    if (scene_parse(h, len / 8, sc) < 0) {
+        return -1;
+    }
     if (dynamic != Py_None) {
         if (f64_get(dynamic, dyn_buf, 0, "dynamic_circles") < 0) {
             return -1;
@@ -662,6 +675,31 @@ PyDoc_STRVAR(circle_clearance_doc,
 "circle_clearance(radius, centre, packed, dynamic_circles) -> (d, ox, oy, rx, ry)\n\n"
 "Clearance of a circular robot and the obstacle / robot points (_circle_outline_clearance).");
 
+/* Clearance of a circular robot of the given radius centred at (cx, cy):
+ * out = (d, obstacle x, obstacle y, robot x, robot y) as _circle_outline_clearance. */
+static void circle_clear(const Scene *sc, double radius, double cx, double cy, double *out)
+{
+    double dc, ox, oy;
+    nearest_point(sc, cx, cy, &dc, &ox, &oy);
+    if (!isfinite(dc)) {
+        out[0] = INFINITY;
+        out[1] = out[2] = out[3] = out[4] = NAN;
+    }
+    else if (dc <= radius) {
+        out[0] = 0.0;
+        out[1] = out[3] = ox;
+        out[2] = out[4] = oy;
+    }
+    else {
+        double scale = radius / dc;
+        out[0] = dc - radius;
+        out[1] = ox;
+        out[2] = oy;
+        out[3] = cx + (ox - cx) * scale;
+        out[4] = cy + (oy - cy) * scale;
+    }
+}
+
 static PyObject *py_circle_clearance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -669,24 +707,16 @@ static PyObject *py_circle_clearance(PyObject *self, PyObject *const *args, Py_s
         PyErr_SetString(PyExc_TypeError, "circle_clearance expects 4 arguments");
         return NULL;
     }
-    double radius, c[2], dc, ox, oy;
+    double radius, c[2], r[5];
     Scene sc;
     F64 dyn = {0};
     if (get_double(args[0], &radius) < 0 || get_coords(args[1], 2, c, "centre") < 0 ||
         scene_get(args[2], args[3], &sc, &dyn) < 0) {
         return NULL;
     }
-    nearest_point(&sc, c[0], c[1], &dc, &ox, &oy);
+    circle_clear(&sc, radius, c[0], c[1], r);
     f64_release(&dyn);
-    if (!isfinite(dc)) {
-        return clearance_tuple(INFINITY, NAN, NAN, NAN, NAN);
-    }
-    if (dc <= radius) {
-        return clearance_tuple(0.0, ox, oy, ox, oy);
-    }
-    double scale = radius / dc;
-    return clearance_tuple(dc - radius, ox, oy, c[0] + (ox - c[0]) * scale,
-                           c[1] + (oy - c[1]) * scale);
+    return clearance_tuple(r[0], r[1], r[2], r[3], r[4]);
 }
 
 /* Nearest point of the box |X| <= hx, |Y| <= hy and the distance (_point_box_distance). */
@@ -734,31 +764,22 @@ PyDoc_STRVAR(rectangle_clearance_doc,
 "rectangle_clearance(length, width, pose, packed, dynamic_circles) -> (d, ox, oy, rx, ry)\n\n"
 "Exact clearance of a rectangular robot (_rectangle_outline_clearance).");
 
-static PyObject *py_rectangle_clearance(PyObject *self, PyObject *const *args,
-                                        Py_ssize_t nargs)
+/* Exact clearance of a rectangular robot (length along X, width along Y) at pose:
+ * out = (d, obstacle x, obstacle y, robot x, robot y) as _rectangle_outline_clearance;
+ * -1 with MemoryError set when scratch space cannot be had. */
+static int rect_clear(const Scene *sc, double length, double width, const double *pose,
+                      double *out)
 {
-    (void)self;
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "rectangle_clearance expects 5 arguments");
-        return NULL;
-    }
-    double length, width, pose[3];
-    Scene sc;
-    F64 dyn = {0};
-    if (get_double(args[0], &length) < 0 || get_double(args[1], &width) < 0 ||
-        get_coords(args[2], 3, pose, "pose") < 0 || scene_get(args[3], args[4], &sc, &dyn) < 0) {
-        return NULL;
-    }
     const double hx = 0.5 * length, hy = 0.5 * width;
     const double x = pose[0], y = pose[1], c = cos(pose[2]), s = sin(pose[2]);
     double best_d = INFINITY, rbx = 0.0, rby = 0.0, obx = 0.0, oby = 0.0;
     int have = 0;
-    Py_ssize_t m = sc.nc + sc.nd;
+    Py_ssize_t m = sc->nc + sc->nd;
     if (m) {
         Py_ssize_t k = -1;
         double key_best = INFINITY, qkx = 0.0, qky = 0.0, bkx = 0.0, bky = 0.0, dk = 0.0, rk = 0.0;
         for (Py_ssize_t i = 0; i < m; i++) {
-            const double *C = scene_circle(&sc, i);
+            const double *C = scene_circle(sc, i);
             double qx = c * (C[0] - x) + s * (C[1] - y);
             double qy = -s * (C[0] - x) + c * (C[1] - y);
             double bx, by;
@@ -790,17 +811,17 @@ static PyObject *py_rectangle_clearance(PyObject *self, PyObject *const *args,
         rby = bky;
         have = 1;
     }
-    if (sc.ns) {
-        Py_ssize_t ns = sc.ns;
+    if (sc->ns) {
+        Py_ssize_t ns = sc->ns;
         double stack[4 * 64];
         double *pr = ns <= 64 ? stack : PyMem_Malloc(sizeof(double) * 4 * (size_t)ns);
         if (pr == NULL) {
-            f64_release(&dyn);
-            return PyErr_NoMemory();
+            PyErr_NoMemory();
+            return -1;
         }
         /* robot-frame edges: p0', p1' (e' = p1' - p0') */
         for (Py_ssize_t i = 0; i < ns; i++) {
-            const double *E = sc.edge + EDGE_STRIDE * i;
+            const double *E = sc->edge + EDGE_STRIDE * i;
             double ax = E[0] - x, ay = E[1] - y, bx = E[2] - x, by = E[3] - y;
             pr[4 * i] = ax * c + ay * s;
             pr[4 * i + 1] = ax * -s + ay * c;
@@ -838,7 +859,7 @@ static PyObject *py_rectangle_clearance(PyObject *self, PyObject *const *args,
                 double p0x = pr[4 * i], p0y = pr[4 * i + 1];
                 double ex = pr[4 * i + 2] - p0x, ey = pr[4 * i + 3] - p0y;
                 double wx = cx - p0x, wy = cy - p0y;
-                double u = clip((wx * ex + wy * ey) / sc.edge[EDGE_STRIDE * i + 6], 0.0, 1.0);
+                double u = clip((wx * ex + wy * ey) / sc->edge[EDGE_STRIDE * i + 6], 0.0, 1.0);
                 double nx = p0x + u * ex, ny = p0y + u * ey;
                 double dc = hypot(cx - nx, cy - ny);
                 if (argmin_takes(kc, dc_best, dc)) {
@@ -878,8 +899,8 @@ static PyObject *py_rectangle_clearance(PyObject *self, PyObject *const *args,
                 /* the robot centre (the robot-frame origin) inside a polygon */
                 int centre_inside = 0;
                 Py_ssize_t i = 0;
-                for (Py_ssize_t p = 0; p < sc.npoly && !centre_inside; p++) {
-                    Py_ssize_t end = POLY_END(&sc, p);
+                for (Py_ssize_t p = 0; p < sc->npoly && !centre_inside; p++) {
+                    Py_ssize_t end = POLY_END(sc, p);
                     int in_poly = 1;
                     for (; i < end; i++) {
                         double p0x = pr[4 * i], p0y = pr[4 * i + 1];
@@ -901,12 +922,416 @@ static PyObject *py_rectangle_clearance(PyObject *self, PyObject *const *args,
             PyMem_Free(pr);
         }
     }
-    f64_release(&dyn);
     if (!have) {
-        return clearance_tuple(INFINITY, NAN, NAN, NAN, NAN);
+        out[0] = INFINITY;
+        out[1] = out[2] = out[3] = out[4] = NAN;
+        return 0;
     }
-    return clearance_tuple(best_d, c * obx + -s * oby + x, s * obx + c * oby + y,
-                           c * rbx + -s * rby + x, s * rbx + c * rby + y);
+    out[0] = best_d;
+    out[1] = c * obx + -s * oby + x;
+    out[2] = s * obx + c * oby + y;
+    out[3] = c * rbx + -s * rby + x;
+    out[4] = s * rbx + c * rby + y;
+    return 0;
+}
+
+static PyObject *py_rectangle_clearance(PyObject *self, PyObject *const *args,
+                                        Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "rectangle_clearance expects 5 arguments");
+        return NULL;
+    }
+    double length, width, pose[3], r[5];
+    Scene sc;
+    F64 dyn = {0};
+    if (get_double(args[0], &length) < 0 || get_double(args[1], &width) < 0 ||
+        get_coords(args[2], 3, pose, "pose") < 0 || scene_get(args[3], args[4], &sc, &dyn) < 0) {
+        return NULL;
+    }
+    int status = rect_clear(&sc, length, width, pose, r);
+    f64_release(&dyn);
+    if (status < 0) {
+        return NULL;
+    }
+    return clearance_tuple(r[0], r[1], r[2], r[3], r[4]);
+}
+
+/* ------------------------------------------------------------------- batches */
+
+/* The batched kernels take the worlds of a follow_env.geometry.GeometryBatch: the packed
+ * geometries of N worlds concatenated into one float64 buffer with (N + 1,) int64 offsets
+ * (world i is doubles offsets[i] .. offsets[i + 1], each the layout above), and the dynamic
+ * circles of the N worlds concatenated into one (M, 3) float64 buffer with (N + 1,) int64
+ * circle offsets (world i owns rows coffsets[i] .. coffsets[i + 1]), or None and None for no
+ * dynamic circles at all. Each world is then queried with the single-world routines above,
+ * so row i of a batched answer is the single-world answer bit for bit. */
+
+typedef struct {
+    Py_buffer view;
+    int held;
+    const int64_t *data;
+    Py_ssize_t n;
+} I64;
+
+typedef struct {
+    Py_buffer view;
+    int held;
+    unsigned char *data;
+    Py_ssize_t n;
+} U8;
+
+static void i64_release(I64 *b)
+{
+    if (b->held) {
+        PyBuffer_Release(&b->view);
+        b->held = 0;
+    }
+}
+
+static void u8_release(U8 *b)
+{
+    if (b->held) {
+        PyBuffer_Release(&b->view);
+        b->held = 0;
+    }
+}
+
+/* The format character of a native-size, native-order buffer format ("l", "=q", ...). */
+static char format_char(const char *fmt)
+{
+    if (fmt == NULL) {
+        return 'B';
+    }
+    if (*fmt == '@' || *fmt == '=') {
+        fmt++;
+    }
+    else if (*fmt == '<' || *fmt == '>') {
+        const uint16_t one = 1;
+        const int little = *(const unsigned char *)&one == 1;
+        if ((*fmt == '<') != little) {
+            return '\0';
+        }
+        fmt++;
+    }
+    return fmt[0] != '\0' && fmt[1] == '\0' ? fmt[0] : '\0';
+}
+
+/* A C-contiguous, aligned int64 buffer (numpy int64: format 'l' or 'q'); TypeError otherwise. */
+static int i64_get(PyObject *obj, I64 *b, const char *name)
+{
+    b->held = 0;
+    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        if (!conversion_error()) {
+            return -1;
+        }
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "%s: expected a C-contiguous int64 buffer, got %.100s",
+                     name, Py_TYPE(obj)->tp_name);
+        return -1;
+    }
+    b->held = 1;
+    char f = format_char(b->view.format);
+    if (b->view.itemsize != 8 || !(f == 'l' || f == 'q') || ((uintptr_t)b->view.buf & 7u) != 0) {
+        i64_release(b);
+        PyErr_Format(PyExc_TypeError, "%s: expected an aligned int64 buffer", name);
+        return -1;
+    }
+    b->data = (const int64_t *)b->view.buf;
+    b->n = b->view.len / 8;
+    return 0;
+}
+
+/* A writable C-contiguous bool / uint8 buffer; TypeError otherwise. */
+static int u8_get(PyObject *obj, U8 *b, const char *name)
+{
+    b->held = 0;
+    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) <
+        0) {
+        if (!conversion_error()) {
+            return -1;
+        }
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError,
+                     "%s: expected a C-contiguous writable bool buffer, got %.100s", name,
+                     Py_TYPE(obj)->tp_name);
+        return -1;
+    }
+    b->held = 1;
+    char f = format_char(b->view.format);
+    if (b->view.itemsize != 1 || !(f == '?' || f == 'B')) {
+        u8_release(b);
+        PyErr_Format(PyExc_TypeError, "%s: expected a bool buffer", name);
+        return -1;
+    }
+    b->data = (unsigned char *)b->view.buf;
+    b->n = b->view.len;
+    return 0;
+}
+
+/* Offsets (n + 1,) that start at 0, never decrease and end at total; ValueError otherwise. */
+static int check_offsets(const int64_t *off, Py_ssize_t n, Py_ssize_t total, const char *name)
+{
+    if (off[0] != 0 || off[n] != (int64_t)total) {
+        PyErr_Format(PyExc_ValueError, "%s: must start at 0 and end at %zd", name, total);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (off[i + 1] < off[i]) {
+            PyErr_Format(PyExc_ValueError, "%s: must not decrease", name);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* The buffers of one batched call and the N scenes they make. */
+typedef struct {
+    F64 packed, circles;
+    I64 offsets, coffsets;
+    Scene *scenes;
+    Py_ssize_t n;
+} Worlds;
+
+static void worlds_release(Worlds *w)
+{
+    f64_release(&w->packed);
+    f64_release(&w->circles);
+    i64_release(&w->offsets);
+    i64_release(&w->coffsets);
+    PyMem_Free(w->scenes);
+    w->scenes = NULL;
+}
+
+/* Parse (packed, offsets, circles, coffsets) into w->n scenes; every buffer is checked. */
+static int worlds_get(PyObject *const *args, Worlds *w)
+{
+    memset(w, 0, sizeof(*w));
+    if (f64_get(args[0], &w->packed, 0, "packed") < 0 ||
+        i64_get(args[1], &w->offsets, "offsets") < 0) {
+        return -1;
+    }
+    if (w->offsets.n < 1) {
+        PyErr_SetString(PyExc_ValueError, "offsets: expected (N + 1,) offsets");
+        return -1;
+    }
+    w->n = w->offsets.n - 1;
+    if (check_offsets(w->offsets.data, w->n, w->packed.n, "offsets") < 0) {
+        return -1;
+    }
+    if ((args[2] == Py_None) != (args[3] == Py_None)) {
+        PyErr_SetString(PyExc_ValueError, "circles and circle offsets: both or neither");
+        return -1;
+    }
+    if (args[2] != Py_None) {
+        if (f64_get(args[2], &w->circles, 0, "circles") < 0 ||
+            i64_get(args[3], &w->coffsets, "circle_offsets") < 0) {
+            return -1;
+        }
+        if (w->circles.n % 3 != 0 || w->coffsets.n != w->n + 1) {
+            PyErr_SetString(PyExc_ValueError,
+                            "circles: expected (M, 3) circles and (N + 1,) circle offsets");
+            return -1;
+        }
+        if (check_offsets(w->coffsets.data, w->n, w->circles.n / 3, "circle_offsets") < 0) {
+            return -1;
+        }
+    }
+    w->scenes = PyMem_Malloc(sizeof(Scene) * (size_t)(w->n > 0 ? w->n : 1));
+    if (w->scenes == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < w->n; i++) {
+        Scene *sc = w->scenes + i;
+        const int64_t *off = w->offsets.data;
+        if (scene_parse(w->packed.data + off[i], (Py_ssize_t)(off[i + 1] - off[i]), sc) < 0) {
+            return -1;
+        }
+        if (w->circles.held) {
+            const int64_t *coff = w->coffsets.data;
+            sc->dyn = w->circles.data + 3 * coff[i];
+            sc->nd = (Py_ssize_t)(coff[i + 1] - coff[i]);
+        }
+    }
+    return 0;
+}
+
+PyDoc_STRVAR(ray_cast_batch_doc,
+"ray_cast_batch(out, origins, directions, max_range, packed, offsets, circles,\n"
+"               circle_offsets) -> None\n\n"
+"ray_cast in each of N worlds: out (N, k) gets row i of ray_cast(origins[i], directions[i],\n"
+"max_range, world i). origins: (N, 2) (one per world) or (N, k, 2); directions (N, k) [rad].");
+
+static PyObject *py_ray_cast_batch(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "ray_cast_batch expects 8 arguments");
+        return NULL;
+    }
+    F64 out = {0}, org = {0}, dir = {0};
+    Worlds w = {0};
+    double max_range, stack[1024], *prep = stack;
+    PyObject *result = NULL;
+    if (f64_get(args[0], &out, 1, "out") < 0 || f64_get(args[1], &org, 0, "origins") < 0 ||
+        f64_get(args[2], &dir, 0, "directions") < 0 || get_double(args[3], &max_range) < 0 ||
+        worlds_get(args + 4, &w) < 0) {
+        goto done;
+    }
+    Py_ssize_t n = w.n;
+    if (n == 0) {
+        if (out.n != 0 || dir.n != 0 || org.n != 0) {
+            PyErr_SetString(PyExc_ValueError, "out, origins, directions: expected empty arrays");
+            goto done;
+        }
+        result = Py_NewRef(Py_None);
+        goto done;
+    }
+    if (dir.n % n != 0 || out.n != dir.n) {
+        PyErr_SetString(PyExc_ValueError, "directions, out: expected (N, k) each");
+        goto done;
+    }
+    Py_ssize_t k = dir.n / n;
+    int shared = org.n == 2 * n;
+    if (!shared && org.n != 2 * n * k) {
+        PyErr_SetString(PyExc_ValueError, "origins: expected (N, 2) or (N, k, 2)");
+        goto done;
+    }
+    Py_ssize_t need = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        Py_ssize_t size = prep_size(w.scenes + i);
+        need = size > need ? size : need;
+    }
+    if (need > (Py_ssize_t)(sizeof(stack) / sizeof(stack[0]))) {
+        prep = PyMem_Malloc(sizeof(double) * (size_t)need);
+        if (prep == NULL) {
+            PyErr_NoMemory();
+            goto done;
+        }
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const Scene *sc = w.scenes + i;
+        const double *d = dir.data + i * k;
+        double *o = out.data + i * k;
+        if (sc->nc + sc->nd + sc->ns == 0) {
+            for (Py_ssize_t j = 0; j < k; j++) {
+                o[j] = INFINITY;
+            }
+            continue;
+        }
+        if (shared) {
+            int inside = prep_origin(sc, org.data[2 * i], org.data[2 * i + 1], prep);
+            for (Py_ssize_t j = 0; j < k; j++) {
+                o[j] = inside ? 0.0 : cast_ray(sc, prep, cos(d[j]), sin(d[j]), max_range);
+            }
+        }
+        else {
+            const double *p = org.data + 2 * i * k;
+            for (Py_ssize_t j = 0; j < k; j++) {
+                int inside = prep_origin(sc, p[2 * j], p[2 * j + 1], prep);
+                o[j] = inside ? 0.0 : cast_ray(sc, prep, cos(d[j]), sin(d[j]), max_range);
+            }
+        }
+    }
+    result = Py_NewRef(Py_None);
+done:
+    if (prep != stack) {
+        PyMem_Free(prep);
+    }
+    f64_release(&out);
+    f64_release(&org);
+    f64_release(&dir);
+    worlds_release(&w);
+    return result;
+}
+
+PyDoc_STRVAR(segment_blocked_batch_doc,
+"segment_blocked_batch(out, a, b, packed, offsets, circles, circle_offsets) -> None\n\n"
+"segment_blocked in each of N worlds: out (N,) bool, a and b (N, 2).");
+
+static PyObject *py_segment_blocked_batch(PyObject *self, PyObject *const *args,
+                                          Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "segment_blocked_batch expects 7 arguments");
+        return NULL;
+    }
+    U8 out = {0};
+    F64 a = {0}, b = {0};
+    Worlds w = {0};
+    PyObject *result = NULL;
+    if (u8_get(args[0], &out, "out") < 0 || f64_get(args[1], &a, 0, "a") < 0 ||
+        f64_get(args[2], &b, 0, "b") < 0 || worlds_get(args + 3, &w) < 0) {
+        goto done;
+    }
+    if (out.n != w.n || a.n != 2 * w.n || b.n != 2 * w.n) {
+        PyErr_SetString(PyExc_ValueError, "out, a, b: expected (N,), (N, 2) and (N, 2)");
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < w.n; i++) {
+        out.data[i] = (unsigned char)blocked(w.scenes + i, a.data[2 * i], a.data[2 * i + 1],
+                                             b.data[2 * i], b.data[2 * i + 1]);
+    }
+    result = Py_NewRef(Py_None);
+done:
+    u8_release(&out);
+    f64_release(&a);
+    f64_release(&b);
+    worlds_release(&w);
+    return result;
+}
+
+PyDoc_STRVAR(clearance_batch_doc,
+"clearance_batch(out, shape, a, b, poses, packed, offsets, circles, circle_offsets) -> None\n\n"
+"Outline clearance in each of N worlds: out (N, 5) rows (d, ox, oy, rx, ry), poses (N, 3).\n"
+"shape 0: a circle of radius a (b unused); 1: a rectangle of length a and width b.");
+
+static PyObject *py_clearance_batch(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "clearance_batch expects 9 arguments");
+        return NULL;
+    }
+    F64 out = {0}, poses = {0};
+    Worlds w = {0};
+    double a, b;
+    PyObject *result = NULL;
+    long shape = PyLong_AsLong(args[1]);
+    if (shape == -1 && PyErr_Occurred()) {
+        return NULL;
+    }
+    if (shape != 0 && shape != 1) {
+        PyErr_SetString(PyExc_ValueError, "shape: expected 0 (circle) or 1 (rectangle)");
+        return NULL;
+    }
+    if (f64_get(args[0], &out, 1, "out") < 0 || get_double(args[2], &a) < 0 ||
+        get_double(args[3], &b) < 0 || f64_get(args[4], &poses, 0, "poses") < 0 ||
+        worlds_get(args + 5, &w) < 0) {
+        goto done;
+    }
+    if (out.n != 5 * w.n || poses.n != 3 * w.n) {
+        PyErr_SetString(PyExc_ValueError, "out, poses: expected (N, 5) and (N, 3)");
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < w.n; i++) {
+        const double *pose = poses.data + 3 * i;
+        if (shape == 0) {
+            circle_clear(w.scenes + i, a, pose[0], pose[1], out.data + 5 * i);
+        }
+        else if (rect_clear(w.scenes + i, a, b, pose, out.data + 5 * i) < 0) {
+            goto done;
+        }
+    }
+    result = Py_NewRef(Py_None);
+done:
+    f64_release(&out);
+    f64_release(&poses);
+    worlds_release(&w);
+    return result;
 }
 
 /* ----------------------------------------------------------------------- module */
@@ -920,6 +1345,12 @@ static PyMethodDef methods[] = {
      circle_clearance_doc},
     {"rectangle_clearance", (PyCFunction)(void (*)(void))py_rectangle_clearance, METH_FASTCALL,
      rectangle_clearance_doc},
+    {"ray_cast_batch", (PyCFunction)(void (*)(void))py_ray_cast_batch, METH_FASTCALL,
+     ray_cast_batch_doc},
+    {"segment_blocked_batch", (PyCFunction)(void (*)(void))py_segment_blocked_batch,
+     METH_FASTCALL, segment_blocked_batch_doc},
+    {"clearance_batch", (PyCFunction)(void (*)(void))py_clearance_batch, METH_FASTCALL,
+     clearance_batch_doc},
     {NULL, NULL, 0, NULL},
 };
 

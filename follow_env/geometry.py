@@ -7,9 +7,9 @@ solid: a circle ``(cx, cy, radius)`` or a convex polygon. Boxes and walls become
 ends are flat, not rounded). Polygons are stored counter-clockwise and flattened into edge
 segments, so a query over every edge is one numpy expression.
 
-The sensors (``follow_env.sensors``) cast their rays here and the oracle distance of SPEC
-§2.1 (the exact shortest distance between the robot outline and the nearest obstacle, patent
-[0064]-[0071]) is :func:`outline_clearance`. Every per-step function is vectorised over rays,
+The sensors (``follow_env.sensors``) cast their rays here and the oracle distance (the exact
+shortest distance between the robot outline and the nearest obstacle, patent [0064]-[0071])
+is :func:`outline_clearance`. Every per-step function is vectorised over rays,
 points and primitives: there is no Python loop over rays, beams or obstacles.
 
 Moving obstacles (pedestrians, and the person for the range sensors) are passed separately as
@@ -26,6 +26,11 @@ matrix products use BLAS): distances to ~1e-15 m, except that a ray or sight lin
 obstacle within rounding (a tangent, a vertex) may come out either way; the compiled ray test
 is watertight at polygon vertices, where numpy's rounded quotients can let a ray through.
 ``distance_to_geometry`` and the circle clearance agree bit for bit.
+
+N worlds in lockstep (docs/batching.md): :class:`GeometryBatch` packs the N worlds' static
+obstacles once per reset and :class:`CircleBatch` their moving circles per step;
+:func:`ray_cast_batch`, :func:`segment_blocked_batch` and :func:`outline_clearance_batch` answer
+for all N worlds in one compiled call, row ``i`` exactly the single-world answer for world ``i``.
 """
 
 from __future__ import annotations
@@ -801,3 +806,294 @@ def _outline_clearance_numpy(outline: OutlineConfig, pose: np.ndarray, static: S
         return _circle_outline_clearance(outline.radius, pose[:2], static, dynamic_circles)
     circles = _all_circles(static, dynamic_circles)
     return _rectangle_outline_clearance(outline.length, outline.width, pose, static, circles)
+
+
+# ------------------------------------------------------------------------------- batches
+#
+# N worlds in lockstep (docs/batching.md): every batched query takes arrays with a leading
+# world axis and answers row i from world i alone, with the same single-world routine (numpy:
+# the reference functions above in a loop over worlds; compiled: one call for all N worlds
+# that runs the single-world C routines world by world), so row i of a batched answer is
+# bit for bit the single-world answer of the same implementation.
+
+
+@dataclass(frozen=True, eq=False)
+class GeometryBatch:
+    """The static obstacles of N worlds, packed once (per reset) for the batched queries.
+
+    Build it with :meth:`of` (which reuses a batch of the very same geometries); the compiled
+    kernels read all N worlds from one buffer.
+
+    Attributes:
+        statics: the N worlds' static obstacles, world ``i`` at index ``i``.
+        packed: the N :attr:`StaticGeometry.packed` layouts concatenated, as one float64 array
+            (derived).
+        offsets: (N + 1,) int64: world ``i`` is ``packed[offsets[i]:offsets[i + 1]]``
+            (derived).
+    """
+
+    statics: tuple[StaticGeometry, ...]
+    packed: np.ndarray = field(init=False, repr=False)
+    offsets: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        statics = tuple(self.statics)
+        for i, static in enumerate(statics):
+            if not isinstance(static, StaticGeometry):
+                raise TypeError(f"statics[{i}]: expected a StaticGeometry, got "
+                                f"{type(static).__name__}")
+        sizes = np.array([len(s.packed) // 8 for s in statics], dtype=np.int64)
+        offsets = np.zeros(len(statics) + 1, dtype=np.int64)
+        np.cumsum(sizes, out=offsets[1:])
+        packed = np.frombuffer(b"".join(s.packed for s in statics), dtype=np.float64)
+        for name, value in (("statics", statics), ("packed", packed), ("offsets", offsets)):
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    def __getstate__(self) -> dict:
+        return {"statics": self.statics}  # packed is rebuilt: always this version's layout
+
+    def __setstate__(self, state: dict) -> None:
+        object.__setattr__(self, "statics", state["statics"])
+        self.__post_init__()
+
+    @property
+    def n(self) -> int:
+        """Number of worlds N."""
+        return len(self.statics)
+
+    @classmethod
+    def of(cls, statics: Sequence[StaticGeometry]) -> GeometryBatch:
+        """The batch of these N geometries, reusing a recent batch of the same objects.
+
+        The last few batches are remembered (with their geometries, so an ``id`` cannot be
+        reused): a world that keeps its geometries between resets pays the packing once.
+        """
+        statics = tuple(statics)
+        recent = _RECENT_BATCHES
+        for batch in recent:
+            if batch.statics is statics or (
+                    len(batch.statics) == len(statics)
+                    and all(a is b for a, b in zip(batch.statics, statics))):
+                return batch
+        batch = cls(statics)
+        globals()["_RECENT_BATCHES"] = (batch, *recent[:_RECENT_BATCH_COUNT - 1])
+        return batch
+
+    @classmethod
+    def empty(cls, n: int) -> GeometryBatch:
+        """N worlds without static obstacles."""
+        return cls.of((_EMPTY_STATIC,) * n)
+
+
+_EMPTY_STATIC = StaticGeometry.empty()
+_RECENT_BATCH_COUNT = 8
+_RECENT_BATCHES: tuple[GeometryBatch, ...] = ()  # replaced whole (no torn state in threads)
+
+
+@dataclass(frozen=True, eq=False)
+class CircleBatch:
+    """The moving circles of N worlds concatenated, with per-world offsets.
+
+    Attributes:
+        circles: (M, 3) ``(cx, cy, radius)`` [m], world frame; world ``i`` owns rows
+            ``offsets[i]:offsets[i + 1]``.
+        offsets: (N + 1,) int64 row offsets.
+    """
+
+    circles: np.ndarray
+    offsets: np.ndarray
+
+    def __post_init__(self) -> None:
+        circles = _float_array(np.asarray(self.circles, dtype=np.float64).reshape(-1, 3))
+        offsets = np.require(np.asarray(self.offsets, dtype=np.int64), np.int64, ("C", "A"))
+        if (offsets.ndim != 1 or offsets.size < 1 or offsets[0] != 0
+                or offsets[-1] != circles.shape[0] or bool((np.diff(offsets) < 0).any())):
+            raise ValueError("CircleBatch.offsets: expected (N + 1,) non-decreasing offsets "
+                             f"from 0 to {circles.shape[0]}, got {offsets}")
+        object.__setattr__(self, "circles", circles)
+        object.__setattr__(self, "offsets", offsets)
+
+    @property
+    def n(self) -> int:
+        """Number of worlds N."""
+        return self.offsets.shape[0] - 1
+
+    @classmethod
+    def of(cls, circles: Sequence[np.ndarray | None]) -> CircleBatch:
+        """Concatenate one (m_i, 3) array (or ``None``: none) per world."""
+        arrays = [NO_CIRCLES if c is None else np.asarray(c, dtype=np.float64).reshape(-1, 3)
+                  for c in circles]
+        offsets = np.zeros(len(arrays) + 1, dtype=np.int64)
+        np.cumsum([a.shape[0] for a in arrays], out=offsets[1:])
+        data = np.concatenate(arrays) if arrays else NO_CIRCLES
+        return cls(data, offsets)
+
+    @classmethod
+    def one_each(cls, circles: np.ndarray) -> CircleBatch:
+        """Exactly one circle per world: row ``i`` of the (N, 3) ``circles`` is world ``i``'s."""
+        circles = np.asarray(circles, dtype=np.float64).reshape(-1, 3)
+        return cls(circles, np.arange(circles.shape[0] + 1, dtype=np.int64))
+
+    def world(self, i: int) -> np.ndarray:
+        """(m_i, 3) world ``i``'s circles (a view)."""
+        return self.circles[self.offsets[i]:self.offsets[i + 1]]
+
+    def append_each(self, extra: np.ndarray) -> CircleBatch:
+        """This batch with one more circle at the end of every world's block.
+
+        Args:
+            extra: (N, 3) one circle per world [m] (e.g. the person, for the range sensors).
+        """
+        extra = np.asarray(extra, dtype=np.float64).reshape(-1, 3)
+        offsets = self.offsets + np.arange(self.n + 1)
+        last = offsets[1:] - 1
+        data = np.empty((self.circles.shape[0] + self.n, 3))
+        own = np.ones(data.shape[0], dtype=bool)
+        own[last] = False
+        data[own] = self.circles
+        data[last] = extra
+        return CircleBatch(data, offsets)
+
+
+def _circle_batch(circles: CircleBatch | Sequence[np.ndarray | None] | None, n: int
+                  ) -> CircleBatch | None:
+    """The dynamic circles of a batched query as a CircleBatch of N worlds, or None."""
+    if circles is None:
+        return None
+    if not isinstance(circles, CircleBatch):
+        circles = CircleBatch.of(circles)
+    if circles.n != n:
+        raise ValueError(f"circles: expected {n} worlds, got {circles.n}")
+    return circles
+
+
+def _batch_args(geometry: GeometryBatch, circles: CircleBatch | None) -> tuple:
+    """The (packed, offsets, circles, circle offsets) arguments of the compiled batch kernels."""
+    if circles is None:
+        return geometry.packed, geometry.offsets, None, None
+    return geometry.packed, geometry.offsets, circles.circles, circles.offsets
+
+
+def ray_cast_batch(origins: np.ndarray, directions: np.ndarray, max_range: float,
+                   geometry: GeometryBatch,
+                   circles: CircleBatch | Sequence[np.ndarray | None] | None = None
+                   ) -> np.ndarray:
+    """:func:`ray_cast` in each of N worlds: row ``i`` casts world ``i``'s rays in world ``i``.
+
+    Args:
+        origins: (N, 2) one origin shared by every ray of a world, or (N, k, 2) an origin per
+            ray, world frame [m].
+        directions: (N, k) ray directions, world frame [rad].
+        max_range: hits farther than this are dropped [m].
+        geometry: the N worlds' static obstacles.
+        circles: the N worlds' moving circles (a :class:`CircleBatch`, or one (m_i, 3) array
+            or ``None`` per world), or ``None`` for none at all.
+
+    Returns:
+        (N, k) distance to the first hit [m]; ``inf`` = nothing within ``max_range``, 0 = the
+        origin is inside an obstacle.
+    """
+    n = geometry.n
+    directions = _float_array(directions)
+    origins = _float_array(origins)
+    if directions.ndim != 2 or directions.shape[0] != n:
+        raise ValueError(f"directions: expected ({n}, k), got {directions.shape}")
+    k = directions.shape[1]
+    if origins.shape not in ((n, 2), (n, k, 2)):
+        raise ValueError(f"origins: expected ({n}, 2) or ({n}, {k}, 2), got {origins.shape}")
+    circles = _circle_batch(circles, n)
+    kernels = _kernels
+    if kernels is None:
+        return _ray_cast_batch_numpy(origins, directions, max_range, geometry, circles)
+    out = np.empty((n, k))
+    kernels.ray_cast_batch(out, origins, directions, float(max_range),
+                           *_batch_args(geometry, circles))
+    return out
+
+
+def _ray_cast_batch_numpy(origins: np.ndarray, directions: np.ndarray, max_range: float,
+                          geometry: GeometryBatch, circles: CircleBatch | None) -> np.ndarray:
+    """:func:`ray_cast_batch` with the numpy reference, world by world."""
+    out = np.empty(directions.shape)
+    for i, static in enumerate(geometry.statics):
+        out[i] = _ray_cast_numpy(origins[i], directions[i], max_range, static,
+                                 None if circles is None else circles.world(i))
+    return out
+
+
+def segment_blocked_batch(a: np.ndarray, b: np.ndarray, geometry: GeometryBatch,
+                          circles: CircleBatch | Sequence[np.ndarray | None] | None = None
+                          ) -> np.ndarray:
+    """:func:`segment_blocked` in each of N worlds.
+
+    Args:
+        a: (N, 2) segment starts (e.g. the camera lenses), world frame [m].
+        b: (N, 2) segment ends (e.g. the people's centres) [m].
+        geometry: the N worlds' static obstacles.
+        circles: the N worlds' moving circles (leave each target out), as for
+            :func:`ray_cast_batch`.
+
+    Returns:
+        (N,) bool: an obstacle of world ``i`` lies on its segment (``a[i]`` inside counts).
+    """
+    n = geometry.n
+    a, b = _float_array(a), _float_array(b)
+    if a.shape != (n, 2) or b.shape != (n, 2):
+        raise ValueError(f"a, b: expected ({n}, 2) each, got {a.shape} and {b.shape}")
+    circles = _circle_batch(circles, n)
+    kernels = _kernels
+    if kernels is None:
+        return np.array([_segment_blocked_numpy(a[i], b[i], static,
+                                                None if circles is None else circles.world(i))
+                         for i, static in enumerate(geometry.statics)], dtype=bool).reshape(n)
+    out = np.empty(n, dtype=bool)
+    kernels.segment_blocked_batch(out, a, b, *_batch_args(geometry, circles))
+    return out
+
+
+def outline_clearance_batch(outline: OutlineConfig, poses: np.ndarray, geometry: GeometryBatch,
+                            circles: CircleBatch | Sequence[np.ndarray | None] | None = None
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`outline_clearance` of N robots, robot ``i`` at ``poses[i]`` in world ``i``.
+
+    Args:
+        outline: the robot footprint (shared by the N robots).
+        poses: (N, 3) robot poses ``(x, y, yaw)`` [m, m, rad], world frame.
+        geometry: the N worlds' static obstacles.
+        circles: the N worlds' moving circles, as for :func:`ray_cast_batch`.
+
+    Returns:
+        ``(d, obstacle_point, robot_point)``: (N,) clearances [m] (0 touching, ``inf`` no
+        obstacle) and the (N, 2) closest points on the obstacle and on the robot outline,
+        world frame [m] (``nan`` rows where there is no obstacle).
+    """
+    n = geometry.n
+    poses = _float_array(poses)
+    if poses.shape != (n, 3):
+        raise ValueError(f"poses: expected ({n}, 3), got {poses.shape}")
+    circles = _circle_batch(circles, n)
+    kernels = _kernels
+    if kernels is None:
+        return _outline_clearance_batch_numpy(outline, poses, geometry, circles)
+    out = np.empty((n, 5))
+    if outline.shape == "circle":
+        kernels.clearance_batch(out, 0, outline.radius, 0.0, poses,
+                                *_batch_args(geometry, circles))
+    else:
+        kernels.clearance_batch(out, 1, outline.length, outline.width, poses,
+                                *_batch_args(geometry, circles))
+    return out[:, 0], out[:, 1:3], out[:, 3:5]
+
+
+def _outline_clearance_batch_numpy(outline: OutlineConfig, poses: np.ndarray,
+                                   geometry: GeometryBatch, circles: CircleBatch | None
+                                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`outline_clearance_batch` with the numpy reference, world by world."""
+    n = geometry.n
+    d, obstacle, robot = np.empty(n), np.empty((n, 2)), np.empty((n, 2))
+    for i, static in enumerate(geometry.statics):
+        d[i], obstacle[i], robot[i] = _outline_clearance_numpy(
+            outline, poses[i], static, None if circles is None else circles.world(i))
+    return d, obstacle, robot

@@ -1,5 +1,9 @@
 """Tests of follow_env.sensors: lidar, IR and ultrasonic rings, camera, encoders/IMU, oracle.
 
+The devices read N robots at once (docs/batching.md); most cases here are a batch of one
+(``snapshot`` builds a ``SnapshotBatch`` of one world), tests/test_sensors_batch.py checks that a
+robot reads the same in any batch.
+
 Patent [0065] (obstacle sensors: 2-D lidar, IR ring, ultrasonic ring measuring the shortest
 outline distance), [0057]-[0058] (camera coordinates and the camera-to-robot transform),
 [0071] (``r`` points from the obstacle to the robot, ``theta`` its angle to X) and [0097]
@@ -30,6 +34,7 @@ from follow_env.sensors import (
     OdometrySensors,
     SensorSuite,
     SensorSuiteConfig,
+    SnapshotBatch,
     UltrasonicConfig,
     UltrasonicRing,
     WorldSnapshot,
@@ -44,10 +49,10 @@ EXACT_CAMERA = CameraConfig(noise_std_per_m=0.0, miss_prob=0.0)
 FAR = np.array([50.0, 50.0])  # where the person stands when a test does not need her
 
 
-def snapshot(static: StaticGeometry | None = None, pose=(0.0, 0.0, 0.0), person=FAR,
-             person_height: float = 1.1, person_radius: float = 0.22, dynamic=None,
-             robot: RobotConfig | None = None, head_angles=(0.0, 0.0), t: float = 0.0,
-             wheel_speeds=(1.0, 2.0)) -> WorldSnapshot:
+def world(static: StaticGeometry | None = None, pose=(0.0, 0.0, 0.0), person=FAR,
+          person_height: float = 1.1, person_radius: float = 0.22, dynamic=None,
+          robot: RobotConfig | None = None, head_angles=(0.0, 0.0), t: float = 0.0,
+          wheel_speeds=(1.0, 2.0)) -> WorldSnapshot:
     return WorldSnapshot(
         t=t, pose=np.array(pose, dtype=float), twist_world=np.zeros(3),
         wheel_speeds=np.array(wheel_speeds, dtype=float),
@@ -58,14 +63,25 @@ def snapshot(static: StaticGeometry | None = None, pose=(0.0, 0.0, 0.0), person=
         robot=robot or RobotConfig())
 
 
+def snapshot(*args, n: int = 1, **kwargs) -> SnapshotBatch:
+    """A batch of ``n`` copies of :func:`world` (one by default)."""
+    return SnapshotBatch.stack([world(*args, **kwargs)] * n)
+
+
 def room() -> StaticGeometry:
     """A closed 6 x 6 m room around the origin (walls 0.2 thick, inner faces at +-2.9)."""
     return StaticGeometry.from_obstacles(walls=[(-3, -3, 3, -3, 0.2), (3, -3, 3, 3, 0.2),
                                                 (3, 3, -3, 3, 0.2), (-3, 3, -3, -3, 0.2)])
 
 
-def rng(seed: int = 0) -> np.random.Generator:
-    return np.random.default_rng(seed)
+def rng(seed: int = 0) -> list[np.random.Generator]:
+    """The generators of a batch of one robot."""
+    return [np.random.default_rng(seed)]
+
+
+def rngs(seed: int, n: int) -> list[np.random.Generator]:
+    """Independent generators of ``n`` robots."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
 
 
 # ------------------------------------------------------------------------------- lidar
@@ -85,15 +101,16 @@ def test_lidar_angles():
 def test_lidar_exact_ranges_by_hand():
     static = StaticGeometry.from_obstacles(circles=[(3.0, 0.0, 1.0)])
     scan = Lidar(EXACT_LIDAR).read(snapshot(static), rng())
-    assert isinstance(scan, LidarScan)
+    assert isinstance(scan, LidarScan) and scan.ranges.shape == (1, 36)
+    ranges = scan.ranges[0]
     ahead = int(np.flatnonzero(scan.angles == 0.0)[0])
-    assert scan.ranges[ahead] == pytest.approx(2.0)  # 3 - 1
+    assert ranges[ahead] == pytest.approx(2.0)  # 3 - 1
     # the pillar spans +-asin(1/3) = +-19.47 deg: the 10 deg beams hit, the 20 deg ones miss
-    assert np.isfinite(scan.ranges[ahead - 1]) and np.isfinite(scan.ranges[ahead + 1])
-    assert np.isnan(scan.ranges[ahead - 2]) and np.isnan(scan.ranges[ahead + 2])
+    assert np.isfinite(ranges[ahead - 1]) and np.isfinite(ranges[ahead + 1])
+    assert np.isnan(ranges[ahead - 2]) and np.isnan(ranges[ahead + 2])
     # 10 deg beam: t = 3 cos10 - sqrt(1 - 9 sin^2 10) = 2.954423 - 0.854358 = 2.100065
     s10, c10 = math.sin(math.radians(10)), math.cos(math.radians(10))
-    assert scan.ranges[ahead + 1] == pytest.approx(3 * c10 - math.sqrt(1 - 9 * s10 ** 2))
+    assert ranges[ahead + 1] == pytest.approx(3 * c10 - math.sqrt(1 - 9 * s10 ** 2))
 
 
 def test_lidar_beams_follow_pose_and_mount():
@@ -102,7 +119,7 @@ def test_lidar_beams_follow_pose_and_mount():
     static = StaticGeometry.from_obstacles(circles=[(1.0, 4.0, 1.0)])
     lidar = Lidar(dataclasses.replace(EXACT_LIDAR, mount=(0.1, 0.0)))
     scan = lidar.read(snapshot(static, pose=(1.0, 1.0, math.pi / 2)), rng())
-    assert scan.ranges[scan.angles == 0.0][0] == pytest.approx(1.9)
+    assert scan.ranges[0, scan.angles == 0.0][0] == pytest.approx(1.9)
     np.testing.assert_array_equal(scan.origin, [0.1, 0.0])
 
 
@@ -110,24 +127,24 @@ def test_lidar_sees_the_person():
     # person at (2, 0), radius 0.22: 2 - 0.22 = 1.78; a pedestrian behind at (-1, 0) r 0.25
     scan = Lidar(EXACT_LIDAR).read(
         snapshot(person=(2.0, 0.0), dynamic=[[-1.0, 0.0, 0.25]]), rng())
-    assert scan.ranges[scan.angles == 0.0][0] == pytest.approx(1.78)
-    assert scan.ranges[scan.angles == math.pi][0] == pytest.approx(0.75)
+    assert scan.ranges[0, scan.angles == 0.0][0] == pytest.approx(1.78)
+    assert scan.ranges[0, scan.angles == math.pi][0] == pytest.approx(0.75)
 
 
 def test_lidar_range_limits():
     # a pillar 0.03 m from the sensor is under range_min 0.05; one 9 m away is beyond 8 m
     static = StaticGeometry.from_obstacles(circles=[(0.53, 0.0, 0.5), (-10.0, 0.0, 1.0)])
     scan = Lidar(EXACT_LIDAR).read(snapshot(static), rng())
-    assert np.isnan(scan.ranges[scan.angles == 0.0][0])
-    assert np.isnan(scan.ranges[scan.angles == math.pi][0])
+    assert np.isnan(scan.ranges[0, scan.angles == 0.0][0])
+    assert np.isnan(scan.ranges[0, scan.angles == math.pi][0])
 
 
 def test_lidar_dropout_rate_with_fixed_seed():
-    # every beam hits a wall of the room; dropout 0.2 over 20 x 360 beams: binomial std
-    # sqrt(0.2 * 0.8 / 7200) = 0.0047, so +-0.02 is over 4 sigma
+    # every beam hits a wall of the room; dropout 0.2 over 20 ticks x 2 robots x 360 beams:
+    # binomial std sqrt(0.2 * 0.8 / 14400) = 0.0033, so +-0.02 is over 6 sigma
     lidar = Lidar(LidarConfig(n_rays=360, noise_std=0.0, dropout=0.2))
-    generator, snap = rng(7), snapshot(room())
-    dropped = np.mean([np.isnan(lidar.read(snap, generator).ranges) for _ in range(20)])
+    generators, snap = rngs(7, 2), snapshot(room(), n=2)
+    dropped = np.mean([np.isnan(lidar.read(snap, generators).ranges) for _ in range(20)])
     assert abs(dropped - 0.2) < 0.02
 
 
@@ -136,8 +153,8 @@ def test_lidar_noise_statistics():
     exact = Lidar(dataclasses.replace(EXACT_LIDAR, n_rays=360)).read(snapshot(room()), rng())
     lidar = Lidar(LidarConfig(n_rays=360, noise_std=0.05, dropout=0.0))
     generator = rng(3)
-    errors = np.concatenate([lidar.read(snapshot(room()), generator).ranges - exact.ranges
-                             for _ in range(20)])
+    errors = np.concatenate([lidar.read(snapshot(room()), generator).ranges[0]
+                             - exact.ranges[0] for _ in range(20)])
     assert abs(errors.mean()) < 0.003
     assert errors.std() == pytest.approx(0.05, rel=0.05)
 
@@ -179,11 +196,12 @@ def test_ir_ring_by_hand():
     static = StaticGeometry.from_obstacles(walls=[(1.0, -5.0, 1.0, 5.0, 0.2)])
     ring = IRRing(IRConfig(noise_std=0.0, dropout=0.0)).read(snapshot(static), rng())
     assert isinstance(ring, RangeRing) and ring.kind == "ir" and ring.half_angle == 0.0
-    assert ring.ranges.shape == (12,)
-    assert ring.ranges[0] == pytest.approx(0.65)
+    assert ring.ranges.shape == (1, 12) and ring.positions.shape == (12, 2)
+    ranges = ring.ranges[0]
+    assert ranges[0] == pytest.approx(0.65)
     c30 = math.cos(math.radians(30))
-    assert ring.ranges[1] == pytest.approx((0.9 - 0.25 * c30) / c30)
-    assert np.isnan(ring.ranges[3]) and np.isnan(ring.ranges[6])
+    assert ranges[1] == pytest.approx((0.9 - 0.25 * c30) / c30)
+    assert np.isnan(ranges[3]) and np.isnan(ranges[6])
 
 
 def test_ultrasonic_cone_takes_the_nearest_echo():
@@ -197,10 +215,11 @@ def test_ultrasonic_cone_takes_the_nearest_echo():
     ring = UltrasonicRing(cfg).read(snapshot(static), rng())
     d = math.radians(2.5)
     assert ring.kind == "ultrasonic" and ring.half_angle == cfg.half_angle
-    assert ring.ranges[0] == pytest.approx(math.cos(d) - math.sqrt(0.01 - math.sin(d) ** 2))
+    assert ring.ranges.shape == (1, 8)
+    assert ring.ranges[0, 0] == pytest.approx(math.cos(d) - math.sqrt(0.01 - math.sin(d) ** 2))
     # the IR beam along the axis alone misses it
     assert np.isnan(IRRing(IRConfig(noise_std=0.0, dropout=0.0)).read(
-        snapshot(static), rng()).ranges[0])
+        snapshot(static), rng()).ranges[0, 0])
 
 
 def test_ultrasonic_misses_between_cones():
@@ -232,8 +251,9 @@ def test_camera_point_by_hand():
     # robot frame (3, 0, 1.1) -> about the pivot (3, 0, 0) -> head frame minus offset
     # (2.94, 0, -0.08) -> optical (x = -Y, y = -Z, z = X) = (0, 0.08, 2.94)
     detection = Camera(EXACT_CAMERA).read(snapshot(person=(3.0, 0.0), t=2.5), rng())
-    np.testing.assert_allclose(detection.point, [0.0, 0.08, 2.94], atol=1e-12)
-    assert detection.stamp == 2.5
+    assert detection.point.shape == (1, 3) and detection.stamp.shape == (1,)
+    np.testing.assert_allclose(detection.point[0], [0.0, 0.08, 2.94], atol=1e-12)
+    assert detection.stamp[0] == 2.5
 
 
 def test_camera_uses_pose_and_head_yaw():
@@ -242,7 +262,7 @@ def test_camera_uses_pose_and_head_yaw():
     detection = Camera(EXACT_CAMERA).read(
         snapshot(pose=(1.0, 1.0, 0.0), person=(1.0, 4.0), head_angles=(math.pi / 2, 0.0)),
         rng())
-    np.testing.assert_allclose(detection.point, [0.0, 0.08, 2.94], atol=1e-12)
+    np.testing.assert_allclose(detection.point[0], [0.0, 0.08, 2.94], atol=1e-12)
     # head straight: 90 deg off axis, outside the 1.2 rad field of view
     assert Camera(EXACT_CAMERA).read(snapshot(pose=(1.0, 1.0, 0.0), person=(1.0, 4.0)),
                                      rng()) is None
@@ -287,19 +307,30 @@ def test_camera_occlusion_by_pillar_and_pedestrian():
 
 
 def test_camera_miss_rate_and_noise_growth():
+    # 2000 robots in one batch, each with its own generator
     camera = Camera(CameraConfig(noise_std_per_m=0.02, miss_prob=0.3))
-    generator = rng(11)
-    near = [camera.read(snapshot(person=(2.06, 0.0), person_height=1.18), generator)
-            for _ in range(2000)]
-    missed = np.mean([d is None for d in near])
-    assert abs(missed - 0.3) < 0.04  # binomial std sqrt(0.21 / 2000) = 0.010
-    far = [camera.read(snapshot(person=(6.06, 0.0), person_height=1.18), generator)
-           for _ in range(2000)]
+    generators = rngs(11, 2000)
+    near = camera.read(snapshot(person=(2.06, 0.0), person_height=1.18, t=1.0, n=2000),
+                       generators)
+    missed = np.isnan(near.point[:, 0])
+    assert abs(missed.mean() - 0.3) < 0.04  # binomial std sqrt(0.21 / 2000) = 0.010
+    # a missed row is all nan, with a nan stamp; a detection is stamped with the frame time
+    assert np.isnan(near.point[missed]).all() and np.isnan(near.stamp[missed]).all()
+    assert (near.stamp[~missed] == 1.0).all()
+    far = camera.read(snapshot(person=(6.06, 0.0), person_height=1.18, n=2000), generators)
     # std per axis = 0.02 * distance: 0.04 at 2 m, 0.12 at 6 m
-    near_x = np.array([d.point[0] for d in near if d is not None])
-    far_x = np.array([d.point[0] for d in far if d is not None])
+    near_x = near.point[~missed, 0]
+    far_x = far.point[~np.isnan(far.point[:, 0]), 0]
     assert near_x.std() == pytest.approx(0.04, rel=0.1)
     assert far_x.std() == pytest.approx(0.12, rel=0.1)
+
+
+def test_camera_batch_rows_missed_and_seen():
+    # robot 0 sees her, robot 1 looks away (person behind it): one nan row, not None
+    snap = SnapshotBatch.stack([world(person=(3.0, 0.0)), world(person=(-3.0, 0.0))])
+    detection = Camera(EXACT_CAMERA).read(snap, rngs(0, 2))
+    np.testing.assert_allclose(detection.point[0], [0.0, 0.08, 2.94], atol=1e-12)
+    assert np.isnan(detection.point[1]).all() and np.isnan(detection.stamp[1])
 
 
 # ---------------------------------------------------------------------- encoders + IMU
@@ -308,15 +339,24 @@ def test_camera_miss_rate_and_noise_growth():
 def test_odometry_sensors_exact_and_reference_heading():
     sensors = OdometrySensors(OdometrySensorConfig(0.0, 0.0, 0.0, 0.0))
     wheels, yaw = sensors.read(snapshot(pose=(0, 0, 1.0), wheel_speeds=(3.0, 4.0)), rng())
-    np.testing.assert_array_equal(wheels, [3.0, 4.0])
-    assert yaw == 0.0  # the first reading defines the odometry frame
+    np.testing.assert_array_equal(wheels, [[3.0, 4.0]])
+    assert yaw.shape == (1,) and yaw[0] == 0.0  # the first reading defines the odometry frame
     _, yaw = sensors.read(snapshot(pose=(0, 0, 1.5), t=1.0), rng())
-    assert yaw == pytest.approx(0.5)
+    assert yaw[0] == pytest.approx(0.5)
     # continuous, not wrapped: 1 + 6 rad of turning reads 6
     _, yaw = sensors.read(snapshot(pose=(0, 0, 7.0), t=2.0), rng())
-    assert yaw == pytest.approx(6.0)
+    assert yaw[0] == pytest.approx(6.0)
     sensors.reset()
-    assert sensors.read(snapshot(pose=(0, 0, 7.0), t=3.0), rng())[1] == 0.0
+    assert sensors.read(snapshot(pose=(0, 0, 7.0), t=3.0), rng())[1][0] == 0.0
+
+
+def test_odometry_reset_mask_keeps_the_other_robots():
+    sensors = OdometrySensors(OdometrySensorConfig(0.0, 0.0, 0.0, 0.0), n=2)
+    generators = rngs(0, 2)
+    sensors.read(snapshot(pose=(0, 0, 1.0), n=2), generators)
+    sensors.reset(np.array([False, True]))
+    _, yaw = sensors.read(snapshot(pose=(0, 0, 2.0), t=1.0, n=2), generators)
+    np.testing.assert_allclose(yaw, [1.0, 0.0])  # robot 1 starts a new odometry frame
 
 
 def test_imu_bias_drift_grows_linearly():
@@ -324,18 +364,18 @@ def test_imu_bias_drift_grows_linearly():
     sensors = OdometrySensors(OdometrySensorConfig(imu_noise_std=0.0, imu_bias_std=0.01,
                                                    imu_bias_walk_std=0.0))
     generator = rng(5)
-    assert sensors.read(snapshot(t=0.0), generator)[1] == 0.0
-    e5 = sensors.read(snapshot(t=5.0), generator)[1]
-    e10 = sensors.read(snapshot(t=10.0), generator)[1]
-    assert e5 == pytest.approx(5.0 * sensors.bias) and e5 != 0.0
+    assert sensors.read(snapshot(t=0.0), generator)[1][0] == 0.0
+    e5 = sensors.read(snapshot(t=5.0), generator)[1][0]
+    e10 = sensors.read(snapshot(t=10.0), generator)[1][0]
+    assert e5 == pytest.approx(5.0 * sensors.bias[0]) and e5 != 0.0
     assert e10 == pytest.approx(2.0 * e5)
 
 
 def test_encoder_relative_noise():
     sensors = OdometrySensors(OdometrySensorConfig(encoder_rel_std=0.01))
     generator = rng(2)
-    readings = np.array([sensors.read(snapshot(wheel_speeds=(10.0, -20.0)), generator)[0]
-                         for _ in range(2000)])
+    readings = np.concatenate([sensors.read(snapshot(wheel_speeds=(10.0, -20.0)), generator)[0]
+                               for _ in range(2000)])
     # std 1 % of the speed: 0.1 and 0.2 rad/s
     np.testing.assert_allclose(readings.std(axis=0), [0.1, 0.2], rtol=0.1)
     np.testing.assert_allclose(readings.mean(axis=0), [10.0, -20.0], atol=0.02)
@@ -363,20 +403,34 @@ def test_suite_reads_the_fitted_sensors():
                        {"obstacle_sensors": ["lidar", "ultrasonic"], "lidar": {"n_rays": 8}},
                        "sensors")
     obs = SensorSuite(cfg).read(snapshot(room(), person=(2.0, 0.0), t=1.5), rng())
-    assert isinstance(obs, Observation) and obs.t == 1.5
-    assert obs.lidar.ranges.shape == (8,) and obs.ultrasonic.ranges.shape == (8,)
+    assert isinstance(obs, Observation) and obs.t.shape == (1,) and obs.t[0] == 1.5
+    assert obs.lidar.ranges.shape == (1, 8) and obs.ultrasonic.ranges.shape == (1, 8)
     assert obs.ir is None
-    assert obs.wheel_speeds.shape == (2,)
-    np.testing.assert_array_equal(obs.head_angles, [0.0, 0.0])
+    assert obs.wheel_speeds.shape == (1, 2) and obs.imu_yaw.shape == (1,)
+    np.testing.assert_array_equal(obs.head_angles, [[0.0, 0.0]])
+    # 8 lidar + 8 ultrasonic + 3 camera + 2 wheels + 3 IMU normals; 8 + 8 + 1 uniforms
+    assert SensorSuite(cfg).n_draws(snapshot()) == (24, 17)
     default = SensorSuite(SensorSuiteConfig()).read(snapshot(room()), rng())
     assert default.lidar is not None and default.ir is None and default.ultrasonic is None
 
 
+def test_suite_checks_the_batch():
+    suite = SensorSuite(SensorSuiteConfig(), n=2)
+    with pytest.raises(ValueError, match="2 generators"):
+        suite.read(snapshot(n=2), rng())
+    with pytest.raises(ValueError, match="2 generators"):
+        suite.read(snapshot(n=2), np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="sensor suite 2 robots"):
+        suite.read(snapshot(), rng())
+    with pytest.raises(TypeError, match="SnapshotBatch"):
+        suite.read(world(), rng())
+
+
 def _flatten(obs: Observation) -> list:
-    values = [obs.t, obs.imu_yaw, *obs.wheel_speeds, *obs.head_angles]
-    values += [math.nan] * 3 if obs.camera is None else list(obs.camera.point)
+    values = [obs.t[0], obs.imu_yaw[0], *obs.wheel_speeds[0], *obs.head_angles[0]]
+    values += [math.nan] * 3 if obs.camera is None else list(obs.camera.point[0])
     for ring in (obs.lidar, obs.ir, obs.ultrasonic):
-        values += list(ring.ranges)
+        values += list(ring.ranges[0])
     return values
 
 
@@ -400,27 +454,27 @@ def test_suite_is_deterministic_under_a_seed():
 def test_oracle_by_hand_and_theta_sign():
     static = StaticGeometry.from_obstacles(circles=[(1.0, 0.0, 0.25)])
     # obstacle straight ahead: d = 1 - 0.25 - 0.25 = 0.5; r points back -> theta = pi
-    d, theta = oracle(snapshot(static))
+    d, theta = oracle(world(static))
     assert d == pytest.approx(0.5) and abs(theta) == pytest.approx(math.pi)
     # facing +y, the obstacle at +x is on the robot's right: r points left, theta = +pi/2
-    d, theta = oracle(snapshot(static, pose=(0.0, 0.0, math.pi / 2)))
+    d, theta = oracle(world(static, pose=(0.0, 0.0, math.pi / 2)))
     assert d == pytest.approx(0.5) and theta == pytest.approx(math.pi / 2)
 
 
 def test_oracle_ignores_person_and_counts_pedestrians():
     static = StaticGeometry.from_obstacles(circles=[(1.0, 0.0, 0.25)])
     # the person at (0.6, 0) is nearer but not an obstacle for the oracle
-    assert oracle(snapshot(static, person=(0.6, 0.0)))[0] == pytest.approx(0.5)
+    assert oracle(world(static, person=(0.6, 0.0)))[0] == pytest.approx(0.5)
     # a pedestrian at (0, -0.8) r 0.25: 0.8 - 0.25 - 0.25 = 0.3, r points up: theta = pi/2
-    d, theta = oracle(snapshot(static, dynamic=[[0.0, -0.8, 0.25]]))
+    d, theta = oracle(world(static, dynamic=[[0.0, -0.8, 0.25]]))
     assert d == pytest.approx(0.3) and theta == pytest.approx(math.pi / 2)
-    assert oracle(snapshot()) == (math.inf, pytest.approx(math.nan, nan_ok=True))
+    assert oracle(world()) == (math.inf, pytest.approx(math.nan, nan_ok=True))
 
 
 def test_oracle_in_contact():
     # overlapping pillar at (0.4, 0): d = 0, theta from the contact point back to the centre
     static = StaticGeometry.from_obstacles(circles=[(0.4, 0.0, 0.2)])
-    d, theta = oracle(snapshot(static))
+    d, theta = oracle(world(static))
     assert d == 0.0 and abs(theta) == pytest.approx(math.pi)
 
 
@@ -429,16 +483,34 @@ def test_oracle_rectangle_robot():
     # r points from the wall up to the robot: theta = +pi/2
     robot = RobotConfig(outline=OutlineConfig(shape="rectangle", length=0.6, width=0.4))
     static = StaticGeometry.from_obstacles(walls=[(-5.0, -1.0, 5.0, -1.0, 0.2)])
-    d, theta = oracle(snapshot(static, robot=robot))
+    d, theta = oracle(world(static, robot=robot))
     assert d == pytest.approx(0.7) and theta == pytest.approx(math.pi / 2)
 
 
 def test_person_clearance_by_hand():
     # circle robot r 0.25, person r 0.22 at (1, 0): 1 - 0.25 - 0.22 = 0.53
-    assert person_clearance(snapshot(person=(1.0, 0.0))) == pytest.approx(0.53)
+    assert person_clearance(world(person=(1.0, 0.0))) == pytest.approx(0.53)
     # rectangle 0.6 x 0.4 facing +x, person at (1, 0.5): corner (0.3, 0.2),
     # hypot(0.7, 0.3) - 0.22 = 0.541577
     robot = RobotConfig(outline=OutlineConfig(shape="rectangle", length=0.6, width=0.4),
                         head=HeadConfig())
-    assert person_clearance(snapshot(person=(1.0, 0.5), robot=robot)) == \
+    assert person_clearance(world(person=(1.0, 0.5), robot=robot)) == \
         pytest.approx(math.hypot(0.7, 0.3) - 0.22)
+
+
+def test_oracle_and_person_clearance_batched():
+    # the single-world cases above as one batch: the same numbers, as arrays
+    static = StaticGeometry.from_obstacles(circles=[(1.0, 0.0, 0.25)])
+    worlds = [world(static), world(static, pose=(0.0, 0.0, math.pi / 2)), world(),
+              world(StaticGeometry.from_obstacles(circles=[(0.4, 0.0, 0.2)])),
+              world(static, dynamic=[[0.0, -0.8, 0.25]], person=(1.0, 0.0))]
+    d, theta = oracle(SnapshotBatch.stack(worlds))
+    assert d.shape == theta.shape == (5,)
+    np.testing.assert_allclose(d, [0.5, 0.5, math.inf, 0.0, 0.3])
+    np.testing.assert_allclose(np.abs(theta[[0, 3]]), math.pi)
+    np.testing.assert_allclose(theta[[1, 4]], math.pi / 2)
+    assert np.isnan(theta[2])
+    for i, w in enumerate(worlds):
+        assert (d[i], theta[i]) == pytest.approx(oracle(w), nan_ok=True)
+    clearance = person_clearance(SnapshotBatch.stack(worlds))
+    assert clearance.shape == (5,) and clearance[4] == pytest.approx(0.53)

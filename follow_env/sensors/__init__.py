@@ -1,9 +1,10 @@
 """Simulated sensors: lidar, IR ring, ultrasonic ring, head camera, encoders and IMU, oracle.
 
-Pure numpy (plus :mod:`follow_env.geometry`): every device reads a :class:`WorldSnapshot`
-that the world fills and returns the controller's reading types
-(:mod:`follow_env.controller.readings`). All randomness comes from the generator passed to
-``read``. The range sensors see the person as an obstacle; the oracle does not.
+Pure numpy (plus :mod:`follow_env.geometry`): every device reads N robots at once from a
+:class:`SnapshotBatch` that the world fills and returns the controller's reading types with a
+leading batch axis (:mod:`follow_env.controller.readings`, docs/batching.md). Robot ``i``'s
+randomness comes from its own generator ``rngs[i]``. The range sensors see the person as an
+obstacle; the oracle does not.
 """
 
 from follow_env.sensors.camera import Camera, CameraConfig
@@ -11,7 +12,7 @@ from follow_env.sensors.ir import IRConfig, IRRing
 from follow_env.sensors.lidar import Lidar, LidarConfig
 from follow_env.sensors.odometry import OdometrySensorConfig, OdometrySensors
 from follow_env.sensors.oracle import oracle, person_clearance
-from follow_env.sensors.snapshot import WorldSnapshot
+from follow_env.sensors.snapshot import SnapshotBatch, WorldSnapshot
 from follow_env.sensors.suite import (
     SENSORS,
     ObstacleSensor,
@@ -36,6 +37,7 @@ __all__ = [
     "SensorEntry",
     "SensorSuite",
     "SensorSuiteConfig",
+    "SnapshotBatch",
     "UltrasonicConfig",
     "UltrasonicRing",
     "WorldSnapshot",

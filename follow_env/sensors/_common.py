@@ -1,14 +1,18 @@
-"""Pieces shared by the range sensors: frame changes, ring mounts, the range noise model."""
+"""Pieces shared by the sensors: the device interface, the random draws, frame changes, ring
+mounts and the range noise model (batched over N robots, docs/batching.md)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
 from follow_env.controller.robot import OutlineConfig
 from follow_env.controller.schema import require
+from follow_env.sensors.snapshot import SnapshotBatch
 
 
 def check_range_limits(range_min: float, range_max: float) -> None:
@@ -26,49 +30,119 @@ def check_noise(noise_std: float, dropout: float) -> None:
     require(0.0 <= dropout < 1.0, "dropout", f"must be in [0, 1), got {dropout}")
 
 
-def robot_to_world(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Carry robot-frame points into the world frame.
+def robot_to_world(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Carry robot-frame points into the world frame, for each of N robots.
+
+    Elementwise products (no matrix product), so a robot's result does not depend on the
+    batch it is in.
 
     Args:
-        pose: (3,) robot pose ``(x, y, yaw)`` [m, m, rad].
-        points: (n, 2) points in the robot frame [m].
+        poses: (N, 3) robot poses ``(x, y, yaw)`` [m, m, rad], world frame.
+        points: (n, 2) points in the robot frame [m] (shared by the robots).
 
     Returns:
-        (n, 2) world-frame points [m].
+        (N, n, 2) world-frame points [m]: ``out[i, j]`` is point ``j`` of robot ``i``.
     """
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return points @ np.array([[c, s], [-s, c]]) + pose[:2]
+    c = np.cos(poses[:, 2])[:, None]
+    s = np.sin(poses[:, 2])[:, None]
+    out = np.empty((poses.shape[0], points.shape[0], 2))
+    out[:, :, 0] = poses[:, 0:1] + (c * points[:, 0] - s * points[:, 1])
+    out[:, :, 1] = poses[:, 1:2] + (s * points[:, 0] + c * points[:, 1])
+    return out
+
+
+def draw_noise(rngs: Sequence[np.random.Generator], n_normal: int, n_uniform: int
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Every random number of one tick: per robot one ``standard_normal`` and one ``random``.
+
+    Robot ``i`` draws from ``rngs[i]`` only and always the same amounts, so its readings (and
+    its generator's state afterwards) never depend on the world or on the batch it is in.
+
+    Args:
+        rngs: one generator per robot.
+        n_normal, n_uniform: draws per robot.
+
+    Returns:
+        ``(normals, uniforms)``: (N, n_normal) standard normal and (N, n_uniform) uniform
+        ``[0, 1)`` samples, row ``i`` from ``rngs[i]``.
+    """
+    n = len(rngs)
+    normals = np.empty((n, n_normal))
+    uniforms = np.empty((n, n_uniform))
+    for i, rng in enumerate(rngs):
+        rng.standard_normal(out=normals[i])
+        rng.random(out=uniforms[i])
+    return normals, uniforms
 
 
 def measure_ranges(true_ranges: np.ndarray, range_min: float, range_max: float,
-                   noise_std: float, dropout: float, rng: np.random.Generator) -> np.ndarray:
+                   noise_std: float, dropout: float, normals: np.ndarray,
+                   uniforms: np.ndarray) -> np.ndarray:
     """Turn exact ranges into sensor readings: Gaussian noise, limits, dropout.
 
     A true range outside ``[range_min, range_max]`` (``inf`` = nothing hit) gives no return;
     a noisy reading is clipped into the limits; each beam drops out with probability
-    ``dropout``. The same number of random draws is made whatever the ranges are, so the
-    random stream stays aligned between runs.
+    ``dropout`` (its uniform sample is below it). The random numbers are given, one of each
+    per beam, whatever the ranges are.
 
     Args:
-        true_ranges: (n,) exact ranges [m] (``inf`` = no hit).
+        true_ranges: (N, n) exact ranges [m] (``inf`` = no hit).
         range_min, range_max: sensor limits [m].
         noise_std: standard deviation of the additive range noise [m].
         dropout: probability that a beam returns nothing.
-        rng: the random generator (all randomness comes from it).
+        normals: (N, n) standard normal samples (the noise).
+        uniforms: (N, n) uniform ``[0, 1)`` samples (the dropout).
 
     Returns:
-        (n,) measured ranges [m]; ``nan`` = no return.
+        (N, n) measured ranges [m]; ``nan`` = no return.
     """
-    n = true_ranges.shape[0]
-    noise = rng.standard_normal(n)
-    valid = rng.random(n) >= dropout
+    valid = uniforms >= dropout
     valid &= true_ranges >= range_min
     valid &= true_ranges <= range_max
-    measured = true_ranges + noise_std * noise
+    measured = true_ranges + noise_std * normals
     np.maximum(measured, range_min, out=measured)
     np.minimum(measured, range_max, out=measured)
     np.putmask(measured, ~valid, np.nan)
     return measured
+
+
+class Device:
+    """What every simulated device offers: a fixed number of draws and a batched reading.
+
+    A device reads N robots at once from a :class:`SnapshotBatch`. :meth:`measure` takes the
+    random numbers; :meth:`read` draws them (robot ``i`` from ``rngs[i]``) and measures. The
+    sensor suite instead draws for all its devices together and hands each its columns.
+    """
+
+    name = "device"
+
+    def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]:
+        """``(normals, uniforms)`` each robot draws per reading (fixed by the config and the
+        robot, never by the world state)."""
+        raise NotImplementedError
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the state of the robots in ``mask`` ((N,) bool; ``None`` = all)."""
+
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
+                ) -> Any:
+        """The batched reading from the given (N, normals) and (N, uniforms) samples."""
+        raise NotImplementedError
+
+    def read(self, snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator]) -> Any:
+        """Draw this device's random numbers (robot ``i`` from ``rngs[i]``) and measure."""
+        check_rngs(snapshot, rngs)
+        return self.measure(snapshot, *draw_noise(rngs, *self.n_draws(snapshot)))
+
+
+def check_rngs(snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator]) -> None:
+    """Raise TypeError / ValueError unless there is one generator per world of ``snapshot``."""
+    if not isinstance(snapshot, SnapshotBatch):
+        raise TypeError(f"snapshot: expected a SnapshotBatch (SnapshotBatch.stack([s]) for one "
+                        f"WorldSnapshot), got {type(snapshot).__name__}")
+    if isinstance(rngs, np.random.Generator) or len(rngs) != snapshot.n:
+        raise ValueError(f"rngs: expected a sequence of {snapshot.n} generators (one per "
+                         "robot)")
 
 
 @lru_cache(maxsize=64)

@@ -9,8 +9,8 @@ inverse of the transform the controller applies, so the only errors are the simu
   vertically of the optical axis, in front of the lens, and between ``range_min`` and
   ``range_max`` from it;
 * occlusion: the floor-plane line from the camera to the person's centre must not touch a
-  static obstacle or a pedestrian (:func:`follow_env.geometry.segment_blocked`; obstacles are
-  taller than the camera);
+  static obstacle or a pedestrian (:func:`follow_env.geometry.segment_blocked_batch`, all N
+  robots in one call; obstacles are taller than the camera);
 * missed detections with probability ``miss_prob``;
 * isotropic Gaussian noise on the point whose standard deviation grows linearly with the
   distance: ``noise_std_per_m * |point|``.
@@ -25,11 +25,11 @@ import numpy as np
 
 from follow_env.controller.follow_path import camera_to_robot, robot_to_camera
 from follow_env.controller.readings import CameraDetection
+from follow_env.controller.robot import HeadConfig
 from follow_env.controller.schema import require
-from follow_env.geometry import segment_blocked
-from follow_env.sensors.snapshot import WorldSnapshot
-
-_ORIGIN = np.zeros(3)
+from follow_env.geometry import segment_blocked_batch
+from follow_env.sensors._common import Device
+from follow_env.sensors.snapshot import SnapshotBatch
 
 
 @dataclass(frozen=True)
@@ -65,59 +65,99 @@ class CameraConfig:
                 f"must be in [0, 1), got {self.miss_prob}")
 
 
-class Camera:
-    """Detects the person: a :class:`CameraDetection` or ``None``."""
+class Camera(Device):
+    """Detects the person for N robots: a batched :class:`CameraDetection` or ``None``."""
 
     name = "camera"
 
     def __init__(self, config: CameraConfig) -> None:
         self.config = config
 
-    def reset(self) -> None:
-        """The camera keeps no state between frames."""
+    def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]:
+        """Three noise samples (one per axis) and one miss sample per frame."""
+        return 3, 1
 
-    def in_view(self, point_cam: np.ndarray) -> bool:
-        """Is an optical-frame point inside the field of view and the range limits?
-
-        Args:
-            point_cam: (3,) point (x right, y down, z forward) [m].
-        """
-        cfg = self.config
-        x, y, z = float(point_cam[0]), float(point_cam[1]), float(point_cam[2])
-        distance = math.sqrt(x * x + y * y + z * z)
-        return (z > 0.0 and cfg.range_min <= distance <= cfg.range_max
-                and abs(math.atan2(x, z)) <= 0.5 * cfg.hfov
-                and abs(math.atan2(y, z)) <= 0.5 * cfg.vfov)
-
-    def read(self, snapshot: WorldSnapshot, rng: np.random.Generator) -> CameraDetection | None:
-        """One frame.
+    def in_view(self, point_cam: np.ndarray) -> np.ndarray:
+        """Which optical-frame points are inside the field of view and the range limits?
 
         Args:
-            snapshot: the true world state; ``head_angles`` are the joint angles used.
-            rng: random generator for the miss and the noise (4 draws every frame).
+            point_cam: (..., 3) points (x right, y down, z forward) [m].
 
         Returns:
-            The person's torso point in the optical frame [m] with ``stamp = snapshot.t``,
-            or ``None`` when out of view, occluded or missed.
+            (...,) bool.
         """
         cfg = self.config
-        noise = rng.standard_normal(3)
-        missed = rng.random() < cfg.miss_prob
+        x, y, z = point_cam[..., 0], point_cam[..., 1], point_cam[..., 2]
+        distance = np.sqrt(x * x + y * y + z * z)
+        return ((z > 0.0) & (distance >= cfg.range_min) & (distance <= cfg.range_max)
+                & (np.abs(np.arctan2(x, z)) <= 0.5 * cfg.hfov)
+                & (np.abs(np.arctan2(y, z)) <= 0.5 * cfg.vfov))
+
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
+                ) -> CameraDetection | None:
+        """One frame of every robot.
+
+        Args:
+            snapshot: the true state of the N worlds; ``head_angles`` are the joint angles.
+            normals: (N, 3) point noise samples; uniforms: (N, 1) miss samples.
+
+        Returns:
+            ``point`` (N, 3): each person's torso point in the optical frame [m], a row of
+            ``nan`` where out of view, occluded or missed; ``stamp`` (N,): ``snapshot.t``
+            (``nan`` where missed). ``None`` when every robot missed.
+        """
+        cfg = self.config
         head = snapshot.robot.head
-        yaw, pitch = float(snapshot.head_angles[0]), float(snapshot.head_angles[1])
-        x, y, heading = (float(v) for v in snapshot.pose)
-        c, s = math.cos(heading), math.sin(heading)
-        dx = float(snapshot.person_position[0]) - x
-        dy = float(snapshot.person_position[1]) - y
-        person_robot = np.array((c * dx + s * dy, -s * dx + c * dy, snapshot.person_height))
-        point = robot_to_camera(person_robot, head, yaw, pitch)
-        if missed or not self.in_view(point):
+        yaw, pitch = snapshot.head_angles[:, 0], snapshot.head_angles[:, 1]
+        x, y, heading = snapshot.pose[:, 0], snapshot.pose[:, 1], snapshot.pose[:, 2]
+        c, s = np.cos(heading), np.sin(heading)
+        dx = snapshot.person_position[:, 0] - x
+        dy = snapshot.person_position[:, 1] - y
+        person_robot = np.column_stack((c * dx + s * dy, -s * dx + c * dy,
+                                        snapshot.person_height))
+        point = _robot_to_camera(person_robot, head, yaw, pitch)
+        seen = (uniforms[:, 0] >= cfg.miss_prob) & self.in_view(point)
+        if not seen.any():
             return None
-        lens = camera_to_robot(_ORIGIN, head, yaw, pitch)
-        lens_world = np.array((x + c * lens[0] - s * lens[1], y + s * lens[0] + c * lens[1]))
-        if segment_blocked(lens_world, snapshot.person_position, snapshot.static,
-                           snapshot.dynamic_circles):
+        lens = _camera_to_robot(np.zeros((snapshot.n, 3)), head, yaw, pitch)
+        lens_world = np.column_stack((x + c * lens[:, 0] - s * lens[:, 1],
+                                      y + s * lens[:, 0] + c * lens[:, 1]))
+        seen &= ~segment_blocked_batch(lens_world, snapshot.person_position, snapshot.geometry,
+                                       snapshot.pedestrians)
+        if not seen.any():
             return None
-        px, py, pz = float(point[0]), float(point[1]), float(point[2])
-        sigma = cfg.noise_std_per_m * math.sqrt(px * px + py * py + pz * pz)
-        return CameraDetection(point=point + sigma * noise, stamp=float(snapshot.t))
+        px, py, pz = point[:, 0], point[:, 1], point[:, 2]
+        sigma = cfg.noise_std_per_m * np.sqrt(px * px + py * py + pz * pz)
+        measured = point + sigma[:, None] * normals
+        measured[~seen] = np.nan
+        stamp = np.where(seen, snapshot.t, np.nan)
+        return CameraDetection(point=measured, stamp=stamp)
+
+
+def _robot_to_camera(points: np.ndarray, head: HeadConfig, yaw: np.ndarray,
+                     pitch: np.ndarray) -> np.ndarray:
+    """(N, 3) robot-frame points into the optical frame, robot ``i`` with its own head angles.
+
+    TEMPORARY: row by row while ``follow_path.robot_to_camera`` takes single points only.
+    """
+    try:
+        out = np.asarray(robot_to_camera(points, head, yaw, pitch), dtype=float)
+        if out.shape == points.shape:
+            return out
+    except TypeError:
+        pass
+    return np.array([robot_to_camera(p, head, float(a), float(b))
+                     for p, a, b in zip(points, yaw, pitch)]).reshape(-1, 3)
+
+
+def _camera_to_robot(points: np.ndarray, head: HeadConfig, yaw: np.ndarray,
+                     pitch: np.ndarray) -> np.ndarray:
+    """(N, 3) optical-frame points into the robot frame (see :func:`_robot_to_camera`)."""
+    try:
+        out = np.asarray(camera_to_robot(points, head, yaw, pitch), dtype=float)
+        if out.shape == points.shape:
+            return out
+    except TypeError:
+        pass
+    return np.array([camera_to_robot(p, head, float(a), float(b))
+                     for p, a, b in zip(points, yaw, pitch)]).reshape(-1, 3)

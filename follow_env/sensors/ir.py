@@ -12,15 +12,16 @@ import numpy as np
 
 from follow_env.controller.readings import RangeRing
 from follow_env.controller.schema import require
-from follow_env.geometry import ray_cast
+from follow_env.geometry import ray_cast_batch
 from follow_env.sensors._common import (
+    Device,
     check_noise,
     check_range_limits,
     measure_ranges,
     ring_mounts,
     robot_to_world,
 )
-from follow_env.sensors.snapshot import WorldSnapshot
+from follow_env.sensors.snapshot import SnapshotBatch
 
 
 @dataclass(frozen=True)
@@ -47,34 +48,36 @@ class IRConfig:
         check_noise(self.noise_std, self.dropout)
 
 
-class IRRing:
-    """Reads the IR ring as a :class:`RangeRing` (``kind="ir"``, ``half_angle=0``)."""
+class IRRing(Device):
+    """Reads the IR ring of N robots as a :class:`RangeRing` (``kind="ir"``, ``half_angle=0``)."""
 
     name = "ir"
 
     def __init__(self, config: IRConfig) -> None:
         self.config = config
 
-    def reset(self) -> None:
-        """The ring keeps no state between readings."""
+    def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]:
+        """One noise and one dropout sample per beam."""
+        return self.config.n, self.config.n
 
-    def read(self, snapshot: WorldSnapshot, rng: np.random.Generator) -> RangeRing:
-        """One reading of every beam.
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
+                ) -> RangeRing:
+        """One reading of every beam of every robot.
 
         Args:
-            snapshot: the true world state (the person is an obstacle to the beams).
-            rng: random generator for noise and dropout.
+            snapshot: the true state of the N worlds (the person is an obstacle to the beams).
+            normals, uniforms: (N, n) each: range noise and dropout samples.
 
         Returns:
-            Mounts and directions in the robot frame; ranges [m], ``nan`` = no echo.
+            Mounts (n, 2) and directions (n,) in the robot frame (shared); ``ranges`` (N, n)
+            [m], ``nan`` = no echo.
         """
         cfg = self.config
         positions, directions = ring_mounts(snapshot.robot.outline, cfg.n)
-        pose = np.asarray(snapshot.pose, dtype=float)
-        true_ranges = ray_cast(robot_to_world(pose, positions), pose[2] + directions,
-                               cfg.range_max, snapshot.static, snapshot.range_circles)
+        true_ranges = ray_cast_batch(robot_to_world(snapshot.pose, positions),
+                                     snapshot.pose[:, 2:3] + directions, cfg.range_max,
+                                     snapshot.geometry, snapshot.range_circles)
         ranges = measure_ranges(true_ranges, cfg.range_min, cfg.range_max, cfg.noise_std,
-                                cfg.dropout, rng)
+                                cfg.dropout, normals, uniforms)
         return RangeRing(positions=positions, directions=directions, ranges=ranges,
                          half_angle=0.0, range_max=cfg.range_max, kind="ir")
-

@@ -1,8 +1,8 @@
 """Simulated 2-D lidar (patent [0065]: the robot's 2-D laser radar finds the nearest obstacle).
 
 One scan casts ``n_rays`` rays from the mount point against the static obstacles, the
-pedestrians and the person (the scanner cannot tell the person from an obstacle), in one
-vectorised call (:func:`follow_env.geometry.ray_cast`).
+pedestrians and the person (the scanner cannot tell the person from an obstacle); the scans of
+all N robots are one call (:func:`follow_env.geometry.ray_cast_batch`).
 """
 
 from __future__ import annotations
@@ -14,9 +14,15 @@ import numpy as np
 
 from follow_env.controller.readings import LidarScan
 from follow_env.controller.schema import require
-from follow_env.geometry import ray_cast
-from follow_env.sensors._common import check_noise, check_range_limits, measure_ranges
-from follow_env.sensors.snapshot import WorldSnapshot
+from follow_env.geometry import ray_cast_batch
+from follow_env.sensors._common import (
+    Device,
+    check_noise,
+    check_range_limits,
+    measure_ranges,
+    robot_to_world,
+)
+from follow_env.sensors.snapshot import SnapshotBatch
 
 TWO_PI = 2.0 * math.pi
 
@@ -67,8 +73,8 @@ class LidarConfig:
         return np.linspace(-0.5 * self.fov, 0.5 * self.fov, n)
 
 
-class Lidar:
-    """Reads a :class:`LidarScan` from a world snapshot."""
+class Lidar(Device):
+    """Reads a :class:`LidarScan` of N robots from a :class:`SnapshotBatch`."""
 
     name = "lidar"
 
@@ -79,27 +85,28 @@ class Lidar:
         self.mount = np.array(config.mount, dtype=float)
         self.mount.setflags(write=False)
 
-    def reset(self) -> None:
-        """The lidar keeps no state between scans."""
+    def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]:
+        """One noise and one dropout sample per beam."""
+        return self.config.n_rays, self.config.n_rays
 
-    def read(self, snapshot: WorldSnapshot, rng: np.random.Generator) -> LidarScan:
-        """One scan.
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
+                ) -> LidarScan:
+        """One scan of every robot.
 
         Args:
-            snapshot: the true world state.
-            rng: random generator for noise and dropout.
+            snapshot: the true state of the N worlds.
+            normals, uniforms: (N, n_rays) each: range noise and dropout samples.
 
         Returns:
-            The scan: ranges [m] from the mount along each beam, ``nan`` = no return.
+            The scans: ``ranges`` (N, n_rays) [m] from the mount along each beam, ``nan`` = no
+            return; ``angles``, ``origin`` (the mount, robot frame) and ``range_max`` shared.
         """
         cfg = self.config
-        x, y, yaw = snapshot.pose
-        c, s = math.cos(yaw), math.sin(yaw)
-        mx, my = cfg.mount
-        origin = np.array((x + c * mx - s * my, y + s * mx + c * my))
-        true_ranges = ray_cast(origin, yaw + self.angles, cfg.range_max, snapshot.static,
-                               snapshot.range_circles)
+        origins = robot_to_world(snapshot.pose, self.mount[None, :])[:, 0, :]
+        yaw = snapshot.pose[:, 2:3]
+        true_ranges = ray_cast_batch(origins, yaw + self.angles, cfg.range_max,
+                                     snapshot.geometry, snapshot.range_circles)
         ranges = measure_ranges(true_ranges, cfg.range_min, cfg.range_max, cfg.noise_std,
-                                cfg.dropout, rng)
+                                cfg.dropout, normals, uniforms)
         return LidarScan(angles=self.angles, ranges=ranges, origin=self.mount,
                          range_max=cfg.range_max)

@@ -3,10 +3,11 @@
 * Encoders: each wheel speed is measured with a relative Gaussian error,
   ``w_meas = w (1 + encoder_rel_std * N(0, 1))``.
 * IMU yaw: the heading in the odometry frame (the robot's heading at the first reading after
-  :meth:`OdometrySensors.reset` is 0). Like an integrated gyro it is continuous (not wrapped
-  into ``(-pi, pi]``) and drifts: a gyro bias ``b`` [rad/s], drawn at reset with standard
-  deviation ``imu_bias_std`` and then random-walking with ``imu_bias_walk_std`` [rad/s/sqrt(s)],
-  is integrated into the heading error, and white noise ``imu_noise_std`` [rad] is added::
+  :meth:`OdometrySensors.reset` is 0), kept per robot for N robots. Like an integrated gyro
+  it is continuous (not wrapped into ``(-pi, pi]``) and drifts: a gyro bias ``b`` [rad/s],
+  drawn at reset with standard deviation ``imu_bias_std`` and then random-walking with
+  ``imu_bias_walk_std`` [rad/s/sqrt(s)], is integrated into the heading error, and white
+  noise ``imu_noise_std`` [rad] is added::
 
       yaw_imu(t) = yaw(t) - yaw(t0) + integral_t0^t b dt + imu_noise_std * N(0, 1)
 """
@@ -19,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from follow_env.controller.schema import require
-from follow_env.sensors.snapshot import WorldSnapshot
+from follow_env.sensors._common import Device
+from follow_env.sensors.snapshot import SnapshotBatch
 
 
 @dataclass(frozen=True)
@@ -44,50 +46,67 @@ class OdometrySensorConfig:
             require(math.isfinite(value) and value >= 0.0, name, f"must be >= 0, got {value}")
 
 
-class OdometrySensors:
-    """Encoders and IMU; keeps the IMU's reference heading and bias state between readings.
+class OdometrySensors(Device):
+    """Encoders and IMU of N robots; keeps each IMU's reference heading and bias state.
 
     Attributes:
-        bias: current gyro bias [rad/s].
-        drift: heading error integrated from the bias so far [rad].
+        n: number of robots N.
+        yaw0: (N,) reference heading of each IMU [rad]; ``nan`` until its first reading.
+        t_last: (N,) time of each robot's last reading [s].
+        bias: (N,) current gyro bias [rad/s].
+        drift: (N,) heading error integrated from the bias so far [rad].
     """
 
     name = "odometry"
 
-    def __init__(self, config: OdometrySensorConfig) -> None:
+    def __init__(self, config: OdometrySensorConfig, n: int = 1) -> None:
+        require(n >= 1, "n", f"must be >= 1 robots, got {n}")
         self.config = config
-        self.reset()
+        self.n = n
+        self.yaw0 = np.full(n, np.nan)
+        self.t_last = np.zeros(n)
+        self.bias = np.zeros(n)
+        self.drift = np.zeros(n)
 
-    def reset(self) -> None:
-        """Forget the reference heading and the bias; the next reading starts a new run."""
-        self._yaw0: float | None = None
-        self._t_last = 0.0
-        self.bias = 0.0
-        self.drift = 0.0
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the reference heading and the bias of the robots in ``mask`` ((N,) bool;
+        ``None`` = all); their next reading starts a new run, the others carry on."""
+        rows = slice(None) if mask is None else np.asarray(mask, dtype=bool).reshape(self.n)
+        self.yaw0[rows] = np.nan
+        self.t_last[rows] = 0.0
+        self.bias[rows] = 0.0
+        self.drift[rows] = 0.0
 
-    def read(self, snapshot: WorldSnapshot, rng: np.random.Generator
-             ) -> tuple[np.ndarray, float]:
-        """Measure the wheel speeds and the IMU heading.
+    def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]:
+        """One sample per wheel, then IMU noise, bias walk and initial bias; no uniforms."""
+        return snapshot.wheel_speeds.shape[1] + 3, 0
+
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Measure the wheel speeds and the IMU heading of every robot.
 
         Args:
-            snapshot: the true world state.
-            rng: random generator (``n_wheels + 3`` draws every reading).
+            snapshot: the true state of the N worlds.
+            normals: (N, n_wheels + 3) standard normal samples; uniforms: (N, 0), unused.
 
         Returns:
-            ``(wheel_speeds, imu_yaw)``: (n_wheels,) measured wheel speeds [rad/s] and the
-            IMU heading in the odometry frame [rad].
+            ``(wheel_speeds, imu_yaw)``: (N, n_wheels) measured wheel speeds [rad/s] and the
+            (N,) IMU headings in each robot's odometry frame [rad].
         """
+        require(snapshot.n == self.n, "snapshot",
+                f"has {snapshot.n} worlds, the odometry sensors {self.n} robots")
         cfg = self.config
-        wheels = np.asarray(snapshot.wheel_speeds, dtype=float)
-        n = wheels.shape[0]
-        z = rng.standard_normal(n + 3)
-        t, yaw = float(snapshot.t), float(snapshot.pose[2])
-        if self._yaw0 is None:
-            self._yaw0, self._t_last = yaw, t
-            self.bias = cfg.imu_bias_std * float(z[n + 2])
-        dt = max(t - self._t_last, 0.0)
+        wheels = snapshot.wheel_speeds
+        n = wheels.shape[1]
+        t, yaw = snapshot.t, snapshot.pose[:, 2]
+        first = np.isnan(self.yaw0)
+        if first.any():
+            self.yaw0[first] = yaw[first]
+            self.t_last[first] = t[first]
+            self.bias[first] = cfg.imu_bias_std * normals[first, n + 2]
+        dt = np.maximum(t - self.t_last, 0.0)
         self.drift += self.bias * dt
-        self.bias += cfg.imu_bias_walk_std * math.sqrt(dt) * float(z[n + 1])
-        self._t_last = t
-        imu_yaw = yaw - self._yaw0 + self.drift + cfg.imu_noise_std * float(z[n])
-        return wheels * (1.0 + cfg.encoder_rel_std * z[:n]), imu_yaw
+        self.bias += cfg.imu_bias_walk_std * np.sqrt(dt) * normals[:, n + 1]
+        self.t_last[:] = t
+        imu_yaw = yaw - self.yaw0 + self.drift + cfg.imu_noise_std * normals[:, n]
+        return wheels * (1.0 + cfg.encoder_rel_std * normals[:, :n]), imu_yaw

@@ -16,7 +16,7 @@ from functools import cached_property
 import numpy as np
 
 from follow_env.controller.robot import RobotConfig
-from follow_env.geometry import StaticGeometry
+from follow_env.geometry import CircleBatch, GeometryBatch, StaticGeometry
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,15 +140,25 @@ class SnapshotBatch:
         return np.column_stack((self.person_position, self.person_radius))
 
     @cached_property
-    def range_circles(self) -> tuple[np.ndarray, ...]:
-        """Per world the (m_i + 1, 3) circles a range sensor sees: pedestrians, then the person.
+    def geometry(self) -> GeometryBatch:
+        """The N worlds' static obstacles packed for the batched queries (reused while the
+        worlds keep the same :class:`StaticGeometry` objects, i.e. until a reset)."""
+        return GeometryBatch.of(self.statics)
+
+    @cached_property
+    def pedestrians(self) -> CircleBatch:
+        """The N worlds' pedestrians (not the person) as one :class:`CircleBatch` [m]."""
+        return CircleBatch.of(self.dynamic_circles)
+
+    @cached_property
+    def range_circles(self) -> CircleBatch:
+        """Per world every moving circle a range sensor sees: pedestrians, then the person.
 
         See :attr:`WorldSnapshot.range_circles` (the person is an obstacle to the lidar, IR and
-        ultrasonic sensors, not to the oracle). Computed once per batch (do not modify).
+        ultrasonic sensors, not to the oracle); world ``i``'s block is exactly
+        ``self.world(i).range_circles``. Computed once per batch (do not modify).
         """
-        people = self.person_circles
-        return tuple(np.concatenate((dynamic, people[i:i + 1]))
-                     for i, dynamic in enumerate(self.dynamic_circles))
+        return self.pedestrians.append_each(self.person_circles)
 
     def world(self, i: int) -> WorldSnapshot:
         """World ``i`` as a single :class:`WorldSnapshot` (copies of its rows)."""

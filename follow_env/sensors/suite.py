@@ -3,14 +3,16 @@
 Obstacle sensors are chosen by name from the :data:`SENSORS` registry (the names are the
 ``Observation`` fields they fill), so a config lists them, e.g.
 ``obstacle_sensors: [lidar, ultrasonic]``; an unknown name is a ``ConfigError`` that lists
-the choices. :meth:`SensorSuite.read` turns one :class:`WorldSnapshot` into the controller's
-:class:`Observation`; every random draw comes from the generator passed in, in a fixed order
-(obstacle sensors in config order, then camera, then odometry), so the same seed gives the
-same observations.
+the choices. :meth:`SensorSuite.read` turns a :class:`SnapshotBatch` of N worlds into the
+controller's batched :class:`Observation` (docs/batching.md); robot ``i`` draws all its noise
+from its own generator ``rngs[i]``, a fixed amount per tick in a fixed order (obstacle sensors
+in config order, then camera, then odometry), so the same seeds give the same observations
+whatever the batch.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Protocol
 
@@ -18,22 +20,28 @@ import numpy as np
 
 from follow_env.controller.readings import Observation
 from follow_env.controller.schema import choice, require
+from follow_env.sensors._common import check_rngs, draw_noise
 from follow_env.sensors.camera import Camera, CameraConfig
 from follow_env.sensors.ir import IRConfig, IRRing
 from follow_env.sensors.lidar import Lidar, LidarConfig
 from follow_env.sensors.odometry import OdometrySensorConfig, OdometrySensors
-from follow_env.sensors.snapshot import WorldSnapshot
+from follow_env.sensors.snapshot import SnapshotBatch
 from follow_env.sensors.ultrasonic import UltrasonicConfig, UltrasonicRing
 
 
 class ObstacleSensor(Protocol):
-    """What every obstacle sensor offers."""
+    """What every obstacle sensor offers (see :class:`follow_env.sensors._common.Device`)."""
 
     name: str
 
-    def reset(self) -> None: ...
+    def reset(self, mask: np.ndarray | None = None) -> None: ...
 
-    def read(self, snapshot: WorldSnapshot, rng: np.random.Generator) -> Any: ...
+    def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]: ...
+
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
+                ) -> Any: ...
+
+    def read(self, snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator]) -> Any: ...
 
 
 class SensorEntry(NamedTuple):
@@ -95,39 +103,83 @@ class SensorSuiteConfig:
 
 
 class SensorSuite:
-    """Every fitted sensor; :meth:`read` makes the controller's :class:`Observation`."""
+    """Every fitted sensor of N robots; :meth:`read` makes the batched :class:`Observation`.
 
-    def __init__(self, config: SensorSuiteConfig) -> None:
+    Attributes:
+        config: which sensors and their parameters (shared by the N robots).
+        n: number of robots N.
+        obstacle_sensors: the fitted obstacle sensors by name, in config order.
+        camera: the head camera.
+        odometry: encoders and IMU (per-robot state).
+    """
+
+    def __init__(self, config: SensorSuiteConfig, n: int = 1) -> None:
+        require(n >= 1, "n", f"must be >= 1 robots, got {n}")
         self.config = config
+        self.n = n
         self.obstacle_sensors: dict[str, ObstacleSensor] = {
             name: make_sensor(name, getattr(config, name)) for name in config.obstacle_sensors
         }
         self.camera = Camera(config.camera)
-        self.odometry = OdometrySensors(config.odometry)
+        self.odometry = OdometrySensors(config.odometry, n)
+        self._devices: tuple[Any, ...] = (*self.obstacle_sensors.values(), self.camera,
+                                          self.odometry)
+        self._layout: tuple[int, tuple[tuple[slice, slice], ...], int, int] | None = None
 
-    def reset(self) -> None:
-        """Reset every device (the IMU takes a new reference heading and bias)."""
-        for sensor in self.obstacle_sensors.values():
-            sensor.reset()
-        self.camera.reset()
-        self.odometry.reset()
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Reset the devices of the robots in ``mask`` ((N,) bool; ``None`` = all): their IMUs
+        take a new reference heading and bias at the next reading."""
+        for device in self._devices:
+            device.reset(mask)
 
-    def read(self, snapshot: WorldSnapshot, rng: np.random.Generator) -> Observation:
-        """Read every fitted sensor.
+    def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]:
+        """``(normals, uniforms)`` each robot draws per :meth:`read`."""
+        _, _, n_normal, n_uniform = self._columns(snapshot)
+        return n_normal, n_uniform
+
+    def _columns(self, snapshot: SnapshotBatch
+                 ) -> tuple[int, tuple[tuple[slice, slice], ...], int, int]:
+        """Each device's columns of the per-robot draws (fixed per wheel count)."""
+        n_wheels = snapshot.wheel_speeds.shape[1]
+        layout = self._layout
+        if layout is None or layout[0] != n_wheels:
+            columns, a, b = [], 0, 0
+            for device in self._devices:
+                da, db = device.n_draws(snapshot)
+                columns.append((slice(a, a + da), slice(b, b + db)))
+                a, b = a + da, b + db
+            layout = self._layout = (n_wheels, tuple(columns), a, b)
+        return layout
+
+    def read(self, snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator]) -> Observation:
+        """Read every fitted sensor of every robot.
+
+        Robot ``i`` draws all its random numbers for the tick from ``rngs[i]``: one
+        ``standard_normal`` and one ``random`` call of fixed sizes (:meth:`n_draws`), split
+        between the devices in a fixed order (obstacle sensors in config order, then camera,
+        then odometry). So a robot's readings depend only on its own world and generator, not
+        on the batch it is in, and the same seeds give the same observations.
 
         Args:
-            snapshot: the true world state.
-            rng: the random generator all noise is drawn from.
+            snapshot: the true state of the N worlds.
+            rngs: one random generator per robot.
 
         Returns:
-            The observation; sensors not fitted are ``None``. Head angles are passed through
-            exactly (joint encoders).
+            The batched observation (docs/batching.md, "Readings"): ``t`` (N,),
+            ``camera`` (``point`` (N, 3), ``nan`` rows = missed; ``None`` when every robot
+            missed), ``wheel_speeds`` (N, n_wheels), ``imu_yaw`` (N,), ``head_angles`` (N, 2)
+            passed through exactly (joint encoders), obstacle sensors with ``ranges`` (N, n);
+            sensors not fitted are ``None``.
         """
-        readings = {name: sensor.read(snapshot, rng)
-                    for name, sensor in self.obstacle_sensors.items()}
-        camera = self.camera.read(snapshot, rng)
-        wheel_speeds, imu_yaw = self.odometry.read(snapshot, rng)
-        return Observation(t=float(snapshot.t), camera=camera, wheel_speeds=wheel_speeds,
-                           imu_yaw=imu_yaw,
-                           head_angles=np.array(snapshot.head_angles, dtype=float),
+        check_rngs(snapshot, rngs)
+        require(snapshot.n == self.n, "snapshot",
+                f"has {snapshot.n} worlds, the sensor suite {self.n} robots")
+        _, columns, n_normal, n_uniform = self._columns(snapshot)
+        normals, uniforms = draw_noise(rngs, n_normal, n_uniform)
+        out = [device.measure(snapshot, normals[:, a], uniforms[:, b])
+               for device, (a, b) in zip(self._devices, columns)]
+        readings = dict(zip(self.obstacle_sensors, out))
+        wheel_speeds, imu_yaw = out[-1]
+        return Observation(t=snapshot.t.copy(), camera=out[-2], wheel_speeds=wheel_speeds,
+                           imu_yaw=imu_yaw, head_angles=snapshot.head_angles.copy(),
                            **readings)

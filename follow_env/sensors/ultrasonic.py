@@ -2,8 +2,8 @@
 
 Each sensor has a cone of half-angle ``half_angle`` around its axis and reports the nearest
 echo anywhere in the cone, without telling where in the cone it came from. The cone is
-sampled with ``n_subrays`` rays evenly spread over ``[-half_angle, +half_angle]`` (all cast in
-one vectorised call) and the reading is the minimum over them.
+sampled with ``n_subrays`` rays evenly spread over ``[-half_angle, +half_angle]`` (the rays
+of all N robots cast in one call) and the reading is the minimum over them.
 """
 
 from __future__ import annotations
@@ -15,15 +15,16 @@ import numpy as np
 
 from follow_env.controller.readings import RangeRing
 from follow_env.controller.schema import require
-from follow_env.geometry import ray_cast
+from follow_env.geometry import ray_cast_batch
 from follow_env.sensors._common import (
+    Device,
     check_noise,
     check_range_limits,
     measure_ranges,
     ring_mounts,
     robot_to_world,
 )
-from follow_env.sensors.snapshot import WorldSnapshot
+from follow_env.sensors.snapshot import SnapshotBatch
 
 
 @dataclass(frozen=True)
@@ -64,8 +65,8 @@ class UltrasonicConfig:
         return np.linspace(-self.half_angle, self.half_angle, self.n_subrays)
 
 
-class UltrasonicRing:
-    """Reads the ultrasonic ring as a :class:`RangeRing` (``kind="ultrasonic"``)."""
+class UltrasonicRing(Device):
+    """Reads the ultrasonic ring of N robots as a :class:`RangeRing` (``kind="ultrasonic"``)."""
 
     name = "ultrasonic"
 
@@ -73,29 +74,33 @@ class UltrasonicRing:
         self.config = config
         self.offsets = config.subray_offsets
 
-    def reset(self) -> None:
-        """The ring keeps no state between readings."""
+    def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]:
+        """One noise and one dropout sample per sensor (not per sub-ray)."""
+        return self.config.n, self.config.n
 
-    def read(self, snapshot: WorldSnapshot, rng: np.random.Generator) -> RangeRing:
-        """One reading of every cone: the nearest echo within each cone.
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
+                ) -> RangeRing:
+        """One reading of every cone of every robot: the nearest echo within each cone.
 
         Args:
-            snapshot: the true world state (the person is an obstacle to the cones).
-            rng: random generator for noise and dropout.
+            snapshot: the true state of the N worlds (the person is an obstacle to the cones).
+            normals, uniforms: (N, n) each: range noise and dropout samples.
 
         Returns:
-            Mounts and axis directions in the robot frame; ranges [m], ``nan`` = no echo.
+            Mounts (n, 2) and axis directions (n,) in the robot frame (shared); ``ranges``
+            (N, n) [m], ``nan`` = no echo.
         """
         cfg = self.config
         positions, directions = ring_mounts(snapshot.robot.outline, cfg.n)
-        pose = np.asarray(snapshot.pose, dtype=float)
-        k = self.offsets.shape[0]
-        origins = np.repeat(robot_to_world(pose, positions), k, axis=0)
-        rays = (pose[2] + directions[:, None] + self.offsets).reshape(-1)
-        true_ranges = ray_cast(origins, rays, cfg.range_max, snapshot.static,
-                               snapshot.range_circles).reshape(cfg.n, k).min(axis=1)
+        n_robots, k = snapshot.n, self.offsets.shape[0]
+        origins = np.repeat(robot_to_world(snapshot.pose, positions), k, axis=1)
+        axes = snapshot.pose[:, 2:3] + directions
+        rays = (axes[:, :, None] + self.offsets).reshape(n_robots, cfg.n * k)
+        true_ranges = ray_cast_batch(origins, rays, cfg.range_max, snapshot.geometry,
+                                     snapshot.range_circles)
+        true_ranges = true_ranges.reshape(n_robots, cfg.n, k).min(axis=2)
         ranges = measure_ranges(true_ranges, cfg.range_min, cfg.range_max, cfg.noise_std,
-                                cfg.dropout, rng)
+                                cfg.dropout, normals, uniforms)
         return RangeRing(positions=positions, directions=directions, ranges=ranges,
                          half_angle=cfg.half_angle, range_max=cfg.range_max,
                          kind="ultrasonic")
