@@ -22,7 +22,7 @@ from follow_env.controller import (
 
 REPO = Path(__file__).resolve().parents[1]
 
-ISSUE_EXAMPLE = """\
+EXAMPLE_FILE = """\
 version: 1
 curves:
   k_x:  {family: constant, value: -2.0}
@@ -124,9 +124,9 @@ def test_param_names_follow_vector_order():
     assert c.n_params() == len(c.param_names()) == len(c.to_vector())
 
 
-def test_issue_example_file_loads(tmp_path):
-    """The curve-file format of issue 1 §3."""
-    c = GainCurves.from_yaml(ISSUE_EXAMPLE)
+def test_example_curve_file_loads(tmp_path):
+    """The curve-file format (a constant, a piecewise-linear and a power curve)."""
+    c = GainCurves.from_yaml(EXAMPLE_FILE)
     assert c.k_x.value == -2.0
     assert c.k_y.knots == (0.1, 0.3, 0.6)
     assert (c.k_rz.a, c.k_rz.b) == (1.0, 2.0)
@@ -159,7 +159,7 @@ def test_default_file_matches_default_curves():
 def test_bad_files_name_the_field(mutate, message):
     import yaml
 
-    data = yaml.safe_load(ISSUE_EXAMPLE)
+    data = yaml.safe_load(EXAMPLE_FILE)
     mutate(data)
     with pytest.raises(ConfigError, match=message):
         GainCurves.from_dict(data)

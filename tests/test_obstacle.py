@@ -165,18 +165,21 @@ def test_no_points_gives_no_obstacle():
 # ----------------------------------------------------------------------- sensors
 def test_lidar_points_by_hand():
     """[0065] 2D lidar: origin (0.1, 0); beams 0 (1 m), pi/2 (nan), pi (2 m), -pi/2 (inf):
-    points (0.1 + 1, 0) = (1.1, 0) and (0.1 - 2, 0) = (-1.9, 0)."""
+    points (0.1 + 1, 0) = (1.1, 0) and (0.1 - 2, 0) = (-1.9, 0); one row per beam, nan rows
+    for the beams without a return."""
     scan = LidarScan(
         angles=np.array([0.0, math.pi / 2, math.pi, -math.pi / 2]),
         ranges=np.array([1.0, np.nan, 2.0, np.inf]),
         origin=np.array([0.1, 0.0]),
     )
-    np.testing.assert_allclose(lidar_points(scan), [[1.1, 0.0], [-1.9, 0.0]], atol=1e-12)
+    nan = math.nan
+    expected = [[1.1, 0.0], [nan, nan], [-1.9, 0.0], [nan, nan]]
+    np.testing.assert_allclose(lidar_points(scan), expected, atol=1e-12)
 
 
 def test_ir_ring_points_by_hand():
     """[0065] IR ring: mount + range * dir. (0.25, 0) facing 0 with 0.5 m -> (0.75, 0);
-    (0, 0.25) facing pi/2 with 0.3 m -> (0, 0.55); a nan beam is dropped."""
+    (0, 0.25) facing pi/2 with 0.3 m -> (0, 0.55); a nan beam gives a nan row."""
     ring = RangeRing(
         positions=np.array([[0.25, 0.0], [0.0, 0.25], [-0.25, 0.0]]),
         directions=np.array([0.0, math.pi / 2, math.pi]),
@@ -184,7 +187,8 @@ def test_ir_ring_points_by_hand():
         half_angle=0.0,
         kind="ir",
     )
-    np.testing.assert_allclose(ring_points(ring), [[0.75, 0.0], [0.0, 0.55]], atol=1e-12)
+    np.testing.assert_allclose(ring_points(ring), [[0.75, 0.0], [0.0, 0.55], [math.nan] * 2],
+                               atol=1e-12)
 
 
 def test_ultrasonic_cone_uses_the_arc_point_nearest_the_robot():

@@ -92,7 +92,7 @@ def test_one_d_modes_use_side_of_ry():
 
 
 def test_shapes_per_dofs():
-    """Issue 1 §3: one entry per DOF in dofs order."""
+    """One entry per DOF in dofs order."""
     c = flat()
     assert potential_field(0.3, 1.0, c, dofs="xy").shape == (2,)
     assert potential_field(0.3, 1.0, c, dofs="xrz").shape == (2,)
@@ -156,6 +156,7 @@ angle_st = st.floats(-4 * math.pi, 4 * math.pi, allow_nan=False)
 @given(curves_st, st.floats(0.8, 1e6), angle_st, st.sampled_from(["xy", "xrz", "y", "rz"]),
        st.sampled_from(["patent", "directional"]))
 def test_property_zero_for_d_at_or_beyond_d0(curves, d, theta, dofs, form):
+    """Beyond d0 the field is off [0081]; at d0 itself it is on, but the taper is 0 there."""
     assert not potential_field(d, theta, curves, dofs=dofs, form=form).any()
 
 
@@ -176,7 +177,9 @@ def test_property_continuous_at_d0_with_vanish(curves, theta, dofs, form):
 
 
 def test_without_vanish_the_offset_jumps_at_d0():
-    """Why vanish_at_d0 exists: constant k_y gives f_y = 2 * 0.8 = 1.6 just inside d0."""
+    """Why vanish_at_d0 exists: constant k_y gives f_y = 2 * 0.8 = 1.6 just inside d0, and at
+    d0 itself (the field is on for d <= d0, [0081]); just beyond d0 it is 0."""
     inside = potential_field(0.8 - 1e-9, math.pi / 2, flat(vanish=False), dofs="xy")
     assert inside[1] == pytest.approx(1.6)
-    assert potential_field(0.8, math.pi / 2, flat(vanish=False), dofs="xy")[1] == 0.0
+    assert potential_field(0.8, math.pi / 2, flat(vanish=False), dofs="xy")[1] == pytest.approx(1.6)
+    assert potential_field(0.8 + 1e-9, math.pi / 2, flat(vanish=False), dofs="xy")[1] == 0.0

@@ -26,14 +26,18 @@ up to ``d0 - vanish_width`` and falls to exactly 0 at ``d0``, so the offset is c
 in ``[-1, 1]^n`` to the parameters of the *active* curves and back (each parameter scaled
 linearly into its ``bounds``), and reads and writes the YAML curve file that the tuner writes
 and the controller, the env and the evaluator read.
+
+:class:`CurveBatch` is its batched companion (``docs/batching.md``): one template's structure
+(families, knots, bounds, ``d0``, ``d_min``, taper) and a parameter matrix ``params (N, P)``,
+one row per robot. Each family writes its formula once (``Curve.formula`` on a parameter
+array); a single curve, :meth:`GainCurves.k` and :meth:`CurveBatch.k` all evaluate it.
 """
 
 from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from bisect import bisect_right
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, ClassVar
@@ -91,37 +95,6 @@ def _from_unit(x: float, bounds: Bounds) -> float:
     return lo + (min(max(float(x), -1.0), 1.0) + 1.0) * 0.5 * (hi - lo)
 
 
-def _is_scalar(d: Any) -> bool:
-    """``np.ndim(d) == 0``, with a fast path for Python and numpy floats."""
-    return isinstance(d, float) or np.ndim(d) == 0
-
-
-def _interp1(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
-    """``float(np.interp(x, xp, fp))`` for one float ``x`` and ``len(xp) >= 1``.
-
-    The same arithmetic as numpy's C loop (flat outside ``xp``, ``fp[j]`` on a knot, else
-    ``slope * (x - xp[j]) + fp[j]`` with numpy's nan fallbacks), so the result is bit-identical,
-    without the cost of building arrays for one value.
-    """
-    if x != x:  # nan
-        return x
-    n = len(xp)
-    if x > xp[n - 1]:
-        return fp[n - 1]
-    if x < xp[0]:
-        return fp[0]
-    j = bisect_right(xp, x) - 1  # xp[j] <= x < xp[j + 1]
-    if j == n - 1 or xp[j] == x:
-        return fp[j]
-    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-    out = slope * (x - xp[j]) + fp[j]
-    if out != out:
-        out = slope * (x - xp[j + 1]) + fp[j + 1]
-        if out != out and fp[j] == fp[j + 1]:
-            out = fp[j]
-    return out
-
-
 def _with(obj: Any, **changes: Any) -> Any:
     """A shallow copy of frozen dataclass ``obj`` with ``changes`` (no re-validation: only for
     changes that keep the validated structure, such as new parameter values)."""
@@ -139,8 +112,24 @@ class Curve(ABC):
     default_bounds: ClassVar[dict[str, Bounds]]
 
     @abstractmethod
-    def __call__(self, d: np.ndarray | float, d0: float) -> np.ndarray | float:
-        """Evaluate ``k(d)`` for distances ``d`` [m] already clamped to ``[d_min, d0]``."""
+    def formula(self, params: np.ndarray, d: np.ndarray | float, d0: float) -> np.ndarray:
+        """The family's ``k(d)`` from a parameter array (the one place it is written).
+
+        Args:
+            params: ``(..., n_params)`` parameters in real units, vector order (one row per
+                robot in a :class:`CurveBatch`, shape ``(n_params,)`` for one curve).
+            d: distances [m] already clamped to ``[d_min, d0]``, broadcastable against
+                ``params.shape[:-1]`` (``(N,)`` for a batch; any shape for one curve).
+            d0: avoidance threshold [m].
+
+        Returns:
+            ``k(d)``, shape ``broadcast(params.shape[:-1], shape(d))``.
+        """
+
+    def __call__(self, d: np.ndarray | float, d0: float) -> np.ndarray | np.floating:
+        """``k(d)`` of this curve for distances ``d`` [m] already clamped to ``[d_min, d0]``:
+        :meth:`formula` of :meth:`params` (a numpy float for a scalar ``d``)."""
+        return self.formula(np.asarray(self.params(), dtype=float), d, d0)[()]
 
     @abstractmethod
     def params(self) -> list[float]:
@@ -162,10 +151,6 @@ class Curve(ABC):
     @abstractmethod
     def from_dict(cls, data: Mapping[str, Any], path: str) -> Curve:
         """Parse and validate the YAML mapping ``data``; errors name ``path.field``."""
-
-    def _scalar(self, d: float, d0: float) -> float:
-        """``k(d)`` for one float ``d`` (the families override this with a numpy-free path)."""
-        return float(self(d, d0))
 
     def n_params(self) -> int:
         return len(self.params())
@@ -237,13 +222,11 @@ class Constant(Curve):
     param_keys: ClassVar[tuple[str, ...]] = ("value",)
     default_bounds: ClassVar[dict[str, Bounds]] = {"value": (-5.0, 5.0)}
 
-    def __call__(self, d, d0):
-        if _is_scalar(d):
-            return self.value
-        return np.full(np.shape(d), self.value, dtype=float)
-
-    def _scalar(self, d: float, d0: float) -> float:
-        return self.value
+    @staticmethod
+    def formula(params: np.ndarray, d: np.ndarray | float, d0: float) -> np.ndarray:
+        """``k(d) = value``: ``params (..., 1)`` -> ``broadcast(params.shape[:-1], shape(d))``."""
+        value = params[..., 0]
+        return np.full(np.broadcast_shapes(value.shape, np.shape(d)), value)
 
     def params(self) -> list[float]:
         return [self.value]
@@ -290,17 +273,11 @@ class PiecewiseLinear(Curve):
     param_keys: ClassVar[tuple[str, ...]] = ("values",)
     default_bounds: ClassVar[dict[str, Bounds]] = {"values": (-5.0, 5.0)}
 
-    def __call__(self, d, d0):
-        if _is_scalar(d):
-            return self._scalar(float(d), d0)
-        if len(self.knots) == 1:
-            return np.full(np.shape(d), self.values[0])
-        return np.interp(d, self.knots, self.values)
-
-    def _scalar(self, d: float, d0: float) -> float:
-        if len(self.knots) == 1:
-            return self.values[0]
-        return float(_interp1(d, self.knots, self.values))
+    def formula(self, params: np.ndarray, d: np.ndarray | float, d0: float) -> np.ndarray:
+        """Linear between ``(knots[j], params[..., j])``, flat outside: ``params (..., K)``
+        (one value per knot, each row its own curve) -> ``broadcast(params.shape[:-1],
+        shape(d))``."""
+        return interpolate_rows(d, np.asarray(self.knots, dtype=float), params)
 
     def params(self) -> list[float]:
         return list(self.values)
@@ -359,13 +336,27 @@ class Monotone(PiecewiseLinear):
         return [self.bounds["values"]] + [(0.0, 1.0)] * (len(self.values) - 1)
 
     def with_params(self, values):
-        values = [float(v) for v in values]
-        if len(values) != len(self.knots):
-            raise ValueError(f"expected {len(self.knots)} parameters, got {len(values)}")
-        out = [values[0]]
-        for ratio in values[1:]:
-            out.append(out[-1] * min(max(ratio, 0.0), 1.0))
-        return _with(self, values=tuple(out))
+        params = np.asarray(values, dtype=float).reshape(-1)
+        if params.shape[0] != len(self.knots):
+            raise ValueError(f"expected {len(self.knots)} parameters, got {params.shape[0]}")
+        return _with(self, values=tuple(self.values_from_params(params).tolist()))
+
+    @staticmethod
+    def values_from_params(params: np.ndarray) -> np.ndarray:
+        """Knot values from ``(v0, ratio[1], ...)``, shape ``(..., K)`` -> ``(..., K)``:
+        ``v[0] = v0``, ``v[i] = v[i-1] * clip(ratio[i], 0, 1)`` (a running product)."""
+        ratios = np.clip(params[..., 1:], 0.0, 1.0)
+        return np.cumprod(np.concatenate((params[..., :1], ratios), axis=-1), axis=-1)
+
+    def formula(self, params: np.ndarray, d: np.ndarray | float, d0: float) -> np.ndarray:
+        """The piecewise-linear formula of the knot values :meth:`values_from_params` gives
+        for ``params (..., K)`` = ``(v0, ratios)``."""
+        return PiecewiseLinear.formula(self, self.values_from_params(params), d, d0)
+
+    def __call__(self, d: np.ndarray | float, d0: float) -> np.ndarray | np.floating:
+        """``k(d)`` of the stored knot values (the same piecewise-linear formula; a curve read
+        from a file keeps its values exactly, not as re-multiplied ratios)."""
+        return PiecewiseLinear.formula(self, np.asarray(self.values, dtype=float), d, d0)[()]
 
     @classmethod
     def from_dict(cls, data, path):
@@ -389,13 +380,13 @@ class Power(Curve):
     param_keys: ClassVar[tuple[str, ...]] = ("a", "b")
     default_bounds: ClassVar[dict[str, Bounds]] = {"a": (-5.0, 5.0), "b": (0.25, 4.0)}
 
-    def __call__(self, d, d0):
-        if _is_scalar(d):
-            return self.a * (max(d0 - d, 0.0) / d0) ** self.b
-        return self.a * (np.maximum(d0 - np.asarray(d, dtype=float), 0.0) / d0) ** self.b
-
-    def _scalar(self, d: float, d0: float) -> float:
-        return self.a * (max(d0 - d, 0.0) / d0) ** self.b
+    @staticmethod
+    def formula(params: np.ndarray, d: np.ndarray | float, d0: float) -> np.ndarray:
+        """``a * ((d0 - d) / d0) ** b``: ``params (..., 2)`` = ``(a, b)`` ->
+        ``broadcast(params.shape[:-1], shape(d))``."""
+        a, b = params[..., 0], params[..., 1]
+        # np.power, not **: the ufunc gives the same bits for one robot as for a batch row
+        return a * np.power(np.maximum(d0 - np.asarray(d, dtype=float), 0.0) / d0, b)
 
     def params(self) -> list[float]:
         return [self.a, self.b]
@@ -440,18 +431,49 @@ def curve_from_dict(data: Mapping[str, Any], path: str = "curve") -> Curve:
     return FAMILIES[family].from_dict(data, path)
 
 
-def _taper1(d: float, d0: float, width: float) -> float:
-    """:func:`smoothstep_taper` for one float."""
-    s = min(max((d0 - d) / width, 0.0), 1.0)
-    return s * s * (3.0 - 2.0 * s)
-
-
-def smoothstep_taper(d: np.ndarray | float, d0: float, width: float) -> np.ndarray | float:
+def smoothstep_taper(d: np.ndarray | float, d0: float | np.ndarray,
+                     width: float) -> np.ndarray:
     """1 for ``d <= d0 - width``, 0 for ``d >= d0``, C1-smooth (smoothstep) in between."""
-    if _is_scalar(d):
-        return _taper1(d, d0, width)
     s = np.clip((d0 - np.asarray(d, dtype=float)) / width, 0.0, 1.0)
     return s * s * (3.0 - 2.0 * s)
+
+
+def interpolate_rows(x: np.ndarray | float, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Linear interpolation at fixed knots ``xp (K,)`` of values ``fp (..., K)``, row by row.
+
+    Each row of ``fp`` is its own curve through ``(xp[j], fp[..., j])``, held flat outside
+    ``[xp[0], xp[-1]]``; ``x`` broadcasts against ``fp.shape[:-1]``. Between knots the value is
+    ``slope * (x - xp[j]) + fp[j]`` with ``slope = (fp[j+1] - fp[j]) / (xp[j+1] - xp[j])``,
+    the arithmetic of ``np.interp`` (one row gives ``np.interp(x, xp, fp)`` bit for bit for
+    finite values); a ``nan`` ``x`` gives ``nan``.
+    """
+    x = np.asarray(x, dtype=float)
+    fp = np.asarray(fp, dtype=float)
+    shape = np.broadcast_shapes(x.shape, fp.shape[:-1])
+    x = np.broadcast_to(x, shape)
+    fp = np.broadcast_to(fp, (*shape, fp.shape[-1]))
+    n = xp.shape[0]
+    if n == 1:
+        return fp[..., 0].copy()
+    j = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, n - 2)  # x in [xp[j], xp[j+1])
+    f0 = np.take_along_axis(fp, j[..., None], axis=-1)[..., 0]
+    f1 = np.take_along_axis(fp, j[..., None] + 1, axis=-1)[..., 0]
+    slope = (f1 - f0) / (xp[j + 1] - xp[j])
+    inner = slope * (x - xp[j]) + f0
+    return np.where(x <= xp[0], fp[..., 0], np.where(x >= xp[-1], fp[..., -1], inner))
+
+
+def _effective_k(evaluate: Callable[[np.ndarray], np.ndarray], d: np.ndarray | float,
+                 d0: float | np.ndarray, d_min: float, taper_width: float | None) -> np.ndarray:
+    """The effective gain of the curve ``evaluate(dc)``: ``dc = max(d, d_min)``, times the
+    smoothstep taper when ``taper_width`` is given, and 0 for ``d > d0`` (the field is on for
+    ``d <= d0``, patent [0081]). Shared by :meth:`GainCurves.k` and :meth:`CurveBatch.k`."""
+    d = np.asarray(d, dtype=float)
+    dc = np.maximum(d, d_min)
+    value = evaluate(dc)
+    if taper_width is not None:
+        value = value * smoothstep_taper(dc, d0, taper_width)
+    return np.where(d > d0, 0.0, value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -460,7 +482,8 @@ class GainCurves:
 
     Attributes:
         k_x, k_y, k_rz: the curves (patent [0077]-[0079]).
-        d0: avoidance threshold [m] (patent [0081]); the field is off for ``d > d0``.
+        d0: avoidance threshold [m] (patent [0081]): the field is on for ``d <= d0``,
+            off for ``d > d0``.
         d_min: distances below it are clamped to it, so ``sin(theta) / d`` stays finite [m].
         vanish_at_d0: multiply each curve by a smoothstep taper that reaches 0 at ``d0``.
         vanish_width: width of that taper [m], ``0 < vanish_width <= d0 - d_min``.
@@ -494,8 +517,9 @@ class GainCurves:
             choice(name, "curve", CURVE_NAMES)
         return getattr(self, name)
 
-    def k(self, name: str, d: np.ndarray | float, d0: float | None = None):
-        """Effective ``k(d)``: ``d`` clamped to ``d_min``, taper applied, 0 beyond ``d0``.
+    def k(self, name: str, d: np.ndarray | float,
+          d0: float | None = None) -> np.ndarray | np.floating:
+        """Effective ``k(d)``: ``d`` clamped to ``d_min``, taper applied, 0 for ``d > d0``.
 
         Args:
             name: ``"k_x"``, ``"k_y"`` or ``"k_rz"``.
@@ -503,26 +527,16 @@ class GainCurves:
             d0: threshold [m]; defaults to ``self.d0``.
 
         Returns:
-            Same shape as ``d`` (a float for a scalar).
+            Same shape as ``d`` (a numpy float for a scalar).
         """
         d0 = self.d0 if d0 is None else d0
-        curve = getattr(self, name) if name in _CURVE_SET else self.curve(name)
-        if isinstance(d, float) or np.ndim(d) == 0:
-            d = float(d)
-            if d > d0:
-                return 0.0
-            d_min = self.d_min
-            dc = d_min if d_min > d else d  # max(d, d_min)
-            value = curve._scalar(dc, d0)
-            if self.vanish_at_d0:
-                value *= _taper1(dc, d0, self.vanish_width)
-            return float(value)
-        d = np.asarray(d, dtype=float)
-        dc = np.maximum(d, self.d_min)
-        value = np.asarray(curve(dc, d0), dtype=float)
-        if self.vanish_at_d0:
-            value = value * smoothstep_taper(dc, d0, self.vanish_width)
-        return np.where(d > d0, 0.0, value)
+        curve = self.curve(name)
+        return _effective_k(lambda dc: curve(dc, d0), d, d0, self.d_min, self.taper_width)[()]
+
+    @property
+    def taper_width(self) -> float | None:
+        """``vanish_width`` [m] when the taper is on (``vanish_at_d0``), else ``None``."""
+        return self.vanish_width if self.vanish_at_d0 else None
 
     def evaluate(self, d: np.ndarray | float, d0: float | None = None) -> np.ndarray:
         """All three curves at ``d``: array of shape ``(3,) + shape(d)`` (k_x, k_y, k_rz)."""
@@ -544,29 +558,17 @@ class GainCurves:
         require(len(set(names)) == len(names), "active", f"repeated curve in {list(names)}")
         return names
 
-    def _vector_plan(self, active: Iterable[str] | None) -> tuple:
-        """``(names, n, ((name, m, ((low, span), ...)), ...))`` of :meth:`from_vector`.
-
-        Memoised per ``active`` tuple in a dict that :meth:`from_vector` copies share with
-        their template (they have its families, knots and bounds: only parameter values
-        differ), so an agent that changes its action every step pays for it once.
-        """
-        plans = self.__dict__.get("_plans")
-        if plans is None:
-            plans = {}
-            object.__setattr__(self, "_plans", plans)
-        key = active if active is None or type(active) is tuple else tuple(active)
-        plan = plans.get(key)
-        if plan is None:
-            names = self._active(key)
-            parts = []
-            for name in names:
-                curve = getattr(self, name)
-                bounds = tuple((lo, hi - lo) for lo, hi in curve.param_bounds())
-                parts.append((name, len(bounds), bounds))
-            plan = (names, sum(p[1] for p in parts), tuple(parts))
-            plans[key] = plan
-        return plan
+    def param_slice(self, name: str) -> slice:
+        """The columns of curve ``name`` in the full parameter vector (all three curves, the
+        order of :meth:`param_names`), e.g. ``CurveBatch.params[:, slice]``."""
+        self.curve(name)  # an unknown name raises, naming the choices
+        start = 0
+        for other in CURVE_NAMES:
+            n = getattr(self, other).n_params()
+            if other == name:
+                return slice(start, start + n)
+            start += n
+        raise AssertionError(name)  # unreachable: name is one of CURVE_NAMES
 
     def n_params(self, active: Iterable[str] | None = None) -> int:
         """Length of the normalised vector for the ``active`` curves (default: all three)."""
@@ -613,31 +615,69 @@ class GainCurves:
         """A copy of these curves whose ``active`` curves take their parameters from ``x``.
 
         ``self`` is the template: it fixes families, knots and bounds; inactive curves are
-        kept as they are. Entries of ``x`` outside ``[-1, 1]`` are clipped.
-
-        Cheap enough to call every control step (an agent's action): the layout of the vector
-        (lengths and bounds per curve) is worked out once per ``active`` and shared with the
-        copies made from this template, which have the same structure (curves are values:
-        their ``bounds`` are never changed in place).
+        kept as they are. Entries of ``x`` outside ``[-1, 1]`` are clipped. One row of
+        :meth:`params_from_vectors` (the same arithmetic).
 
         Raises:
             ValueError: ``x`` has the wrong length or is not finite.
         """
-        names, n, parts = self._vector_plan(active)
+        names = self._active(active)
+        n = self.n_params(names)
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.shape[0] != n:
             raise ValueError(f"expected a vector of {n} entries for {list(names)}, got {x.size}")
-        values = x.tolist()
-        for v in values:
-            if not math.isfinite(v):
-                raise ValueError(f"curve vector must be finite, got {values}")
-        # The arithmetic of Curve.from_unit / _from_unit, without re-deriving bounds each call.
-        changes, i = {}, 0
-        for name, m, bounds in parts:
-            params = [lo + (min(max(v, -1.0), 1.0) + 1.0) * 0.5 * span
-                      for v, (lo, span) in zip(values[i:i + m], bounds)]
-            changes[name] = getattr(self, name).with_params(params)
-            i += m
+        if not np.isfinite(x).all():
+            raise ValueError(f"curve vector must be finite, got {x.tolist()}")
+        return self.with_param_row(self.params_from_vectors(x[None, :], names)[0], names)
+
+    def params_from_vectors(self, x: np.ndarray,
+                            active: Iterable[str] | None = None) -> np.ndarray:
+        """The vectorised :meth:`from_vector`: normalised vectors -> full parameter rows.
+
+        Args:
+            x: ``(N, n_active)``, one normalised vector per robot (e.g. an agent's actions):
+                the entries of the ``active`` curves in :meth:`param_names` order, clipped to
+                ``[-1, 1]`` and mapped linearly into each parameter's bounds.
+            active: the curves ``x`` sets (default all three); the others keep this
+                template's parameters.
+
+        Returns:
+            ``(N, P)`` parameters in real units, ``P = self.n_params()`` (all three curves,
+            :meth:`param_names` order): the ``params`` of a :class:`CurveBatch`.
+
+        Raises:
+            ValueError: ``x`` has the wrong shape, or a row is not finite (the message names
+                the row, e.g. ``actions[3]: must be finite, got [...]``).
+        """
+        names = self._active(active)
+        n_active = self.n_params(names)
+        x = np.asarray(x, dtype=float)
+        if x.ndim != 2 or x.shape[1] != n_active:
+            raise ValueError(f"actions: expected shape (N, {n_active}) for {list(names)}, "
+                             f"got {x.shape}")
+        finite = np.isfinite(x).all(axis=1)
+        if not finite.all():
+            i = int(np.argmin(finite))
+            raise ValueError(f"actions[{i}]: must be finite, got {x[i].tolist()}")
+        out = np.tile(self.params(), (x.shape[0], 1))
+        start = 0
+        for name in names:
+            cols = self.param_slice(name)
+            stop = start + cols.stop - cols.start
+            lo, hi = np.asarray(self.curve(name).param_bounds(), dtype=float).T
+            out[:, cols] = lo + (np.clip(x[:, start:stop], -1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
+            start = stop
+        return out
+
+    def with_param_row(self, row: np.ndarray,
+                       active: Iterable[str] | None = None) -> GainCurves:
+        """A copy whose ``active`` curves (default all three) take their parameters from
+        ``row``: a full ``(P,)`` parameter row in real units, :meth:`param_names` order,
+        values inside the bounds (as :meth:`params_from_vectors` and :class:`CurveBatch`
+        rows are); the other curves are kept."""
+        row = np.asarray(row, dtype=float)
+        changes = {name: self.curve(name).with_params(row[self.param_slice(name)].tolist())
+                   for name in self._active(active)}
         return _with(self, **changes)
 
     # ---------------------------------------------------------------- equality
@@ -735,6 +775,104 @@ class GainCurves:
         t = template or default_curves()
         zero = Constant(0.0)
         return replace(t, k_x=zero, k_y=zero, k_rz=zero)
+
+
+@dataclass(frozen=True, eq=False)
+class CurveBatch:
+    """Gain curves for ``N`` robots: one structure, each robot its own parameters.
+
+    ``template`` fixes the families, knots, bounds, ``d0``, ``d_min`` and the taper; row ``i``
+    of ``params`` holds robot ``i``'s parameters in real units, all three curves in the
+    order of ``template.param_names()`` (``docs/batching.md``). Row ``i`` evaluates exactly as
+    :meth:`row` ``(i)`` does alone.
+
+    Attributes:
+        template: the structure (its own parameter values are not used by :meth:`k`).
+        params: ``(N, P)`` parameters, ``P = template.n_params()``, finite and inside the
+            bounds; stored as a read-only copy.
+
+    Raises:
+        ValueError: ``params`` has the wrong shape, or a row is not finite or leaves the
+            bounds (the message names the row, e.g. ``params[2]``).
+    """
+
+    template: GainCurves
+    params: np.ndarray
+
+    def __post_init__(self) -> None:
+        t = self.template
+        params = np.array(self.params, dtype=float)  # a copy: the batch is a value
+        n_params = t.n_params()
+        if params.ndim != 2 or params.shape[1] != n_params:
+            raise ValueError(f"params: expected shape (N, {n_params}) for {t.param_names()}, "
+                             f"got {params.shape}")
+        finite = np.isfinite(params).all(axis=1)
+        if not finite.all():
+            i = int(np.argmin(finite))
+            raise ValueError(f"params[{i}]: must be finite, got {params[i].tolist()}")
+        lo, hi = np.asarray(t.param_bounds(), dtype=float).reshape(-1, 2).T
+        outside = (params < lo - 1e-12) | (params > hi + 1e-12)
+        if outside.any():
+            i, j = (int(v[0]) for v in np.nonzero(outside))
+            raise ValueError(f"params[{i}]: {t.param_names()[j]} = {params[i, j]} is outside "
+                             f"its bounds [{lo[j]}, {hi[j]}]")
+        params.setflags(write=False)
+        object.__setattr__(self, "params", params)
+
+    @classmethod
+    def of(cls, curves: GainCurves, n: int) -> CurveBatch:
+        """``n`` robots, every one with the parameters of ``curves``."""
+        if n < 1:
+            raise ValueError(f"n: must be >= 1, got {n}")
+        return cls(curves, np.tile(curves.params(), (n, 1)))
+
+    @property
+    def n(self) -> int:
+        """Number of robots ``N``."""
+        return self.params.shape[0]
+
+    @property
+    def d0(self) -> float:
+        """Avoidance threshold [m] (patent [0081]), the template's."""
+        return self.template.d0
+
+    @property
+    def d_min(self) -> float:
+        """Distances below it are clamped to it [m], the template's."""
+        return self.template.d_min
+
+    @property
+    def vanish_at_d0(self) -> bool:
+        """Whether the smoothstep taper is applied, the template's."""
+        return self.template.vanish_at_d0
+
+    @property
+    def vanish_width(self) -> float:
+        """Width of the taper [m], the template's."""
+        return self.template.vanish_width
+
+    def k(self, name: str, d: np.ndarray | float, d0: float | None = None) -> np.ndarray:
+        """Each robot's effective ``k(d)``, as :meth:`GainCurves.k` (``d`` clamped to
+        ``d_min``, taper applied, 0 for ``d > d0``).
+
+        Args:
+            name: ``"k_x"``, ``"k_y"`` or ``"k_rz"``.
+            d: ``(N,)`` distances [m], robot ``i``'s in row ``i`` (a scalar is shared).
+            d0: threshold [m]; defaults to ``self.d0``.
+
+        Returns:
+            ``(N,)`` gains.
+        """
+        t = self.template
+        d0 = t.d0 if d0 is None else d0
+        curve = t.curve(name)
+        params = self.params[:, t.param_slice(name)]
+        return _effective_k(lambda dc: curve.formula(params, dc, d0), d, d0, t.d_min,
+                            t.taper_width)
+
+    def row(self, i: int) -> GainCurves:
+        """Robot ``i``'s curves as a :class:`GainCurves` (the template's structure)."""
+        return self.template.with_param_row(self.params[i])
 
 
 def default_curves() -> GainCurves:
