@@ -13,6 +13,10 @@ is watertight at polygon vertices (a ray through a vertex hits one of its two ed
 numpy's two rounded quotients can both miss.
 ``distance_to_geometry`` and the circle clearance use no BLAS and agree bit for bit.
 
+The batched queries (N worlds in one call, docs/batching.md) must give, in row ``i``, exactly
+the single-world answer of the same implementation for world ``i``, and the compiled batch
+must agree with the numpy batch as the single-world kernels do.
+
 Every native-vs-numpy test is skipped when the extension is not built (CI builds it).
 """
 
@@ -33,6 +37,8 @@ from hypothesis import strategies as st
 from follow_env import geometry
 from follow_env.controller.robot import OutlineConfig
 from follow_env.geometry import (
+    CircleBatch,
+    GeometryBatch,
     StaticGeometry,
     _distance_to_geometry_numpy,
     _outline_clearance_numpy,
@@ -40,8 +46,11 @@ from follow_env.geometry import (
     _segment_blocked_numpy,
     distance_to_geometry,
     outline_clearance,
+    outline_clearance_batch,
     ray_cast,
+    ray_cast_batch,
     segment_blocked,
+    segment_blocked_batch,
 )
 
 requires_native = pytest.mark.skipif(
@@ -541,3 +550,181 @@ def test_pickle_rebuilds_the_packed_layout():
     assert "packed" not in state
     copy = pickle.loads(pickle.dumps(static))
     assert copy.packed == static.packed
+
+
+# ------------------------------------------------------------------------------ batches
+
+
+@st.composite
+def batches(draw, max_worlds: int = 4) -> tuple[GeometryBatch, list]:
+    """1 to ``max_worlds`` random worlds with their own dynamic circles (or none)."""
+    n = draw(st.integers(1, max_worlds))
+    statics = [draw(worlds()) for _ in range(n)]
+    return GeometryBatch.of(statics), [draw(dynamic_circles) for _ in range(n)]
+
+
+def both(fn, *args):
+    """``fn(*args)`` with the compiled kernels and with the numpy reference."""
+    with geometry.use_native(True):
+        native = fn(*args)
+    with geometry.use_native(False):
+        reference = fn(*args)
+    return native, reference
+
+
+@requires_native
+@settings(max_examples=50, deadline=None)
+@given(st.data(), batches(), st.integers(1, 12), max_ranges, st.booleans())
+def test_ray_cast_batch_rows_are_the_single_world_casts(data, batch, k, max_range, per_ray):
+    geometry_batch, dynamic = batch
+    n = geometry_batch.n
+    dirs = np.array([[data.draw(st.floats(-2 * math.pi, 2 * math.pi)) for _ in range(k)]
+                     for _ in range(n)])
+    if per_ray:
+        starts = np.array([[data.draw(origins(s)) for _ in range(k)]
+                           for s in geometry_batch.statics])
+    else:
+        starts = np.array([data.draw(origins(s)) for s in geometry_batch.statics])
+    native, reference = both(ray_cast_batch, starts, dirs, max_range, geometry_batch, dynamic)
+    assert native.shape == reference.shape == (n, k)
+    for i, static in enumerate(geometry_batch.statics):
+        single_native, single_reference = both(ray_cast, starts[i], dirs[i], max_range, static,
+                                               dynamic[i])
+        np.testing.assert_array_equal(native[i], single_native)
+        np.testing.assert_array_equal(reference[i], single_reference)
+        strict = all(clear_of_lines(o, static, dynamic[i]) for o in starts[i].reshape(-1, 2))
+        assert_rays_match(starts[i], dirs[i], max_range, static, dynamic[i], strict=strict)
+
+
+@requires_native
+@settings(max_examples=50, deadline=None)
+@given(st.data(), batches())
+def test_segment_blocked_batch_rows_are_the_single_world_answers(data, batch):
+    geometry_batch, dynamic = batch
+    a = np.array([data.draw(origins(s)) for s in geometry_batch.statics])
+    b = np.array([data.draw(origins(s)) for s in geometry_batch.statics])
+    native, reference = both(segment_blocked_batch, a, b, geometry_batch, dynamic)
+    assert native.dtype == reference.dtype == bool
+    assert native.shape == reference.shape == (geometry_batch.n,)
+    for i, static in enumerate(geometry_batch.statics):
+        single_native, single_reference = both(segment_blocked, a[i], b[i], static, dynamic[i])
+        assert native[i] == single_native and reference[i] == single_reference
+        want = stable_blocked(a[i], b[i], static, dynamic[i])
+        if want is not None:
+            assert native[i] == want
+
+
+@requires_native
+@settings(max_examples=50, deadline=None)
+@given(st.data(), batches(), st.sampled_from([CIRCLE, RECT]))
+def test_outline_clearance_batch_rows_are_the_single_world_answers(data, batch, outline):
+    geometry_batch, dynamic = batch
+    n = geometry_batch.n
+    poses = np.array([[data.draw(coords), data.draw(coords),
+                       data.draw(st.floats(-math.pi, math.pi))] for _ in range(n)])
+    native, reference = both(outline_clearance_batch, outline, poses, geometry_batch, dynamic)
+    for result in (native, reference):
+        assert [a.shape for a in result] == [(n,), (n, 2), (n, 2)]
+    for i, static in enumerate(geometry_batch.statics):
+        single_native, single_reference = both(outline_clearance, outline, poses[i], static,
+                                               dynamic[i])
+        for got, want in ((native, single_native), (reference, single_reference)):
+            assert got[0][i] == want[0]
+            np.testing.assert_array_equal(got[1][i], want[1])
+            np.testing.assert_array_equal(got[2][i], want[2])
+        if outline is CIRCLE:  # no BLAS on either side: bit for bit
+            assert native[0][i] == reference[0][i] or (
+                math.isinf(native[0][i]) and math.isinf(reference[0][i]))
+        else:
+            assert native[0][i] == pytest.approx(reference[0][i], abs=TOL)
+
+
+def test_batches_of_circles_and_geometries():
+    a, b = pillars()[0], StaticGeometry.empty()
+    batch = GeometryBatch.of([a, b, a])
+    assert batch.n == 3 and GeometryBatch.of((a, b, a)) is batch  # packed once
+    assert batch.offsets.tolist() == [0, len(a.packed) // 8, len(a.packed) // 8 + 3,
+                                      2 * len(a.packed) // 8 + 3]
+    copy = pickle.loads(pickle.dumps(batch))
+    np.testing.assert_array_equal(copy.packed, batch.packed)
+    circles = CircleBatch.of([np.array([[1.0, 0.0, 0.2]]), None, np.zeros((0, 3))])
+    assert circles.n == 3 and circles.offsets.tolist() == [0, 1, 1, 1]
+    person = CircleBatch.of([[(1.0, 0.0, 0.2)], None, [(2.0, 2.0, 0.1), (3.0, 3.0, 0.1)]])
+    people = np.array([[9.0, 9.0, 1.0], [8.0, 8.0, 1.0], [7.0, 7.0, 1.0]])
+    both_kinds = person.append_each(people)
+    for i in range(3):
+        np.testing.assert_array_equal(both_kinds.world(i),
+                                      np.concatenate((person.world(i), people[i:i + 1])))
+    np.testing.assert_array_equal(CircleBatch.one_each(people).world(1), people[1:2])
+    with pytest.raises(ValueError, match="offsets"):
+        CircleBatch(np.zeros((2, 3)), np.array([0, 3]))
+
+
+@pytest.mark.parametrize("native", [False, pytest.param(True, marks=requires_native)])
+def test_batch_shapes_are_checked(native):
+    static, dynamic = pillars()
+    batch = GeometryBatch.of([static, static])
+    with geometry.use_native(native):
+        with pytest.raises(ValueError, match="directions"):
+            ray_cast_batch(np.zeros((2, 2)), np.zeros(5), 1.0, batch)
+        with pytest.raises(ValueError, match="origins"):
+            ray_cast_batch(np.zeros((2, 3, 2)), np.zeros((2, 5)), 1.0, batch)
+        with pytest.raises(ValueError, match="circles"):
+            ray_cast_batch(np.zeros((2, 2)), np.zeros((2, 5)), 1.0, batch, [dynamic])
+        with pytest.raises(ValueError, match="a, b"):
+            segment_blocked_batch(np.zeros((3, 2)), np.zeros((2, 2)), batch)
+        with pytest.raises(ValueError, match="poses"):
+            outline_clearance_batch(CIRCLE, np.zeros((2, 2)), batch)
+        # no worlds at all
+        empty = GeometryBatch.of([])
+        assert ray_cast_batch(np.zeros((0, 2)), np.zeros((0, 4)), 1.0, empty).shape == (0, 4)
+        assert segment_blocked_batch(np.zeros((0, 2)), np.zeros((0, 2)), empty).shape == (0,)
+        # lists and non-contiguous arrays are converted
+        dirs = np.zeros((2, 10))[:, ::2]
+        np.testing.assert_array_equal(
+            ray_cast_batch([[0.0, 0.0], [0.0, 0.0]], dirs, 8.0, batch, [dynamic, None]),
+            [ray_cast(np.zeros(2), dirs[0], 8.0, static, dynamic),
+             ray_cast(np.zeros(2), dirs[1], 8.0, static)])
+
+
+@requires_native
+def test_native_batch_kernels_validate_their_buffers():
+    from follow_env import _geometry as kernels
+    static, dynamic = pillars()
+    batch = GeometryBatch.of([static, static])
+    out, org, dirs = np.empty((2, 3)), np.zeros((2, 2)), np.zeros((2, 3))
+    circles = CircleBatch.of([dynamic, dynamic])
+    kernels.ray_cast_batch(out, org, dirs, 8.0, batch.packed, batch.offsets, circles.circles,
+                           circles.offsets)
+    bad_offsets = batch.offsets.copy()
+    bad_offsets[1] += 1  # world 0 would end inside world 1's header
+    with pytest.raises(ValueError, match="malformed"):
+        kernels.ray_cast_batch(out, org, dirs, 8.0, batch.packed, bad_offsets, None, None)
+    with pytest.raises(ValueError, match="offsets"):
+        kernels.ray_cast_batch(out, org, dirs, 8.0, batch.packed, batch.offsets[:-1], None,
+                               None)
+    with pytest.raises(TypeError, match="int64"):
+        kernels.ray_cast_batch(out, org, dirs, 8.0, batch.packed,
+                               batch.offsets.astype(np.int32), None, None)
+    with pytest.raises(ValueError, match="both or neither"):
+        kernels.ray_cast_batch(out, org, dirs, 8.0, batch.packed, batch.offsets,
+                               circles.circles, None)
+    with pytest.raises(ValueError, match="circle_offsets"):
+        kernels.ray_cast_batch(out, org, dirs, 8.0, batch.packed, batch.offsets,
+                               circles.circles, np.array([0, 1, 1]))
+    with pytest.raises(ValueError, match="out"):
+        kernels.ray_cast_batch(np.empty((2, 2)), org, dirs, 8.0, batch.packed, batch.offsets,
+                               None, None)
+    with pytest.raises(TypeError, match="writable"):
+        read_only = np.empty((2, 3))
+        read_only.setflags(write=False)
+        kernels.ray_cast_batch(read_only, org, dirs, 8.0, batch.packed, batch.offsets, None,
+                               None)
+    with pytest.raises(TypeError, match="bool"):
+        kernels.segment_blocked_batch(np.empty(2), org, org, batch.packed, batch.offsets, None,
+                                      None)
+    with pytest.raises(ValueError, match="shape"):
+        kernels.clearance_batch(np.empty((2, 5)), 2, 0.3, 0.0, np.zeros((2, 3)), batch.packed,
+                                batch.offsets, None, None)
+    with pytest.raises(TypeError, match="expects 9"):
+        kernels.clearance_batch(np.empty((2, 5)))

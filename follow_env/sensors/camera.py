@@ -25,7 +25,6 @@ import numpy as np
 
 from follow_env.controller.follow_path import camera_to_robot, robot_to_camera
 from follow_env.controller.readings import CameraDetection
-from follow_env.controller.robot import HeadConfig
 from follow_env.controller.schema import require
 from follow_env.geometry import segment_blocked_batch
 from follow_env.sensors._common import Device
@@ -115,11 +114,11 @@ class Camera(Device):
         dy = snapshot.person_position[:, 1] - y
         person_robot = np.column_stack((c * dx + s * dy, -s * dx + c * dy,
                                         snapshot.person_height))
-        point = _robot_to_camera(person_robot, head, yaw, pitch)
+        point = robot_to_camera(person_robot, head, yaw, pitch)
         seen = (uniforms[:, 0] >= cfg.miss_prob) & self.in_view(point)
         if not seen.any():
             return None
-        lens = _camera_to_robot(np.zeros((snapshot.n, 3)), head, yaw, pitch)
+        lens = camera_to_robot(np.zeros((snapshot.n, 3)), head, yaw, pitch)
         lens_world = np.column_stack((x + c * lens[:, 0] - s * lens[:, 1],
                                       y + s * lens[:, 0] + c * lens[:, 1]))
         seen &= ~segment_blocked_batch(lens_world, snapshot.person_position, snapshot.geometry,
@@ -133,31 +132,3 @@ class Camera(Device):
         stamp = np.where(seen, snapshot.t, np.nan)
         return CameraDetection(point=measured, stamp=stamp)
 
-
-def _robot_to_camera(points: np.ndarray, head: HeadConfig, yaw: np.ndarray,
-                     pitch: np.ndarray) -> np.ndarray:
-    """(N, 3) robot-frame points into the optical frame, robot ``i`` with its own head angles.
-
-    TEMPORARY: row by row while ``follow_path.robot_to_camera`` takes single points only.
-    """
-    try:
-        out = np.asarray(robot_to_camera(points, head, yaw, pitch), dtype=float)
-        if out.shape == points.shape:
-            return out
-    except TypeError:
-        pass
-    return np.array([robot_to_camera(p, head, float(a), float(b))
-                     for p, a, b in zip(points, yaw, pitch)]).reshape(-1, 3)
-
-
-def _camera_to_robot(points: np.ndarray, head: HeadConfig, yaw: np.ndarray,
-                     pitch: np.ndarray) -> np.ndarray:
-    """(N, 3) optical-frame points into the robot frame (see :func:`_robot_to_camera`)."""
-    try:
-        out = np.asarray(camera_to_robot(points, head, yaw, pitch), dtype=float)
-        if out.shape == points.shape:
-            return out
-    except TypeError:
-        pass
-    return np.array([camera_to_robot(p, head, float(a), float(b))
-                     for p, a, b in zip(points, yaw, pitch)]).reshape(-1, 3)
