@@ -244,7 +244,7 @@ def test_unknown_person_gives_zero_setpoint():
         np.testing.assert_array_equal(p1, [0.0, 0.0])
         assert not following
         assert not path.visible
-        assert path.person_relative(ORIGIN) is None
+        assert np.isnan(path.person_relative(ORIGIN)).all()
         path.update(0.0, ORIGIN, None)
         assert not path.visible
 
@@ -267,7 +267,7 @@ def test_hold_through_gap_then_time_out():
         assert following
     path.update(1.01, ORIGIN, None)
     assert not path.visible
-    assert path.person_relative(ORIGIN) is None
+    assert np.isnan(path.person_relative(ORIGIN)).all()
     p1, following = path.setpoint(1.01, ORIGIN)
     np.testing.assert_array_equal(p1, [0.0, 0.0])
     assert not following
@@ -345,7 +345,7 @@ def test_update_ignores_z_and_reset_forgets():
     np.testing.assert_allclose(path.person_relative(ORIGIN), [3.0, 1.0])
     path.reset()
     assert not path.visible
-    assert path.person_relative(ORIGIN) is None
+    assert np.isnan(path.person_relative(ORIGIN)).all()
 
 
 _pose = st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(-math.pi, math.pi))
@@ -372,3 +372,66 @@ def test_omni_setpoint_is_ds_short_of_the_person(pose, person, Ds):
         assert dist - math.hypot(*p1) == pytest.approx(Ds, abs=1e-9)
         assert p1[0] * p[1] - p1[1] * p[0] == pytest.approx(0.0, abs=1e-9)  # collinear
         assert p1 @ p >= -1e-12  # same direction
+
+
+# ---------------------------------------------------------------- batches (docs/batching.md)
+def test_camera_transforms_on_batches():
+    """[0057]-[0058]: (N, 3) points with one head pose per robot; a nan row stays nan."""
+    points = np.array([[0.2, -0.1, 2.0], [0.0, 0.0, 1.0], [np.nan, np.nan, np.nan]])
+    yaw = np.array([math.pi / 2, -math.pi / 6, 0.0])
+    pitch = np.array([math.pi / 6, -math.pi / 4, 0.0])
+    got = camera_to_robot(points, HEAD, yaw, pitch)
+    # rows 0 and 1: the two hand-computed cases above
+    np.testing.assert_allclose(got[:2], [[0.3, 1.6753521, 2.1982051],
+                                         [0.8042283, -0.4065864, 0.3282486]], atol=1e-7)
+    assert np.isnan(got[2]).all()
+    for i in range(2):
+        np.testing.assert_array_equal(got[i], camera_to_robot(points[i], HEAD, yaw[i], pitch[i]))
+    np.testing.assert_allclose(robot_to_camera(got[:2], HEAD, yaw[:2], pitch[:2]), points[:2],
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize("omni", [True, False])
+def test_batch_rows_equal_single_follow_paths(omni):
+    """Module 1001 for N robots: row i of a batch is robot i's FollowPath alone, bit for bit
+    (detections, misses, timeouts and a masked reset)."""
+    n = 7
+    cfg = FollowConfig(Ds=1.0, smoothing=0.6, hold_timeout=0.3)
+    batch = FollowPath(cfg, omni, n)
+    singles = [FollowPath(cfg, omni) for _ in range(n)]
+    rng = np.random.default_rng(2)
+    for k in range(50):
+        t = np.full(n, 0.05 * k)
+        pose = np.column_stack([rng.normal(0, 2, n), rng.normal(0, 2, n),
+                                rng.uniform(-math.pi, math.pi, n)])
+        p = rng.normal(0.0, 2.0, (n, 2))
+        p[rng.random(n) < 0.4] = np.nan  # misses
+        if k == 25:
+            mask = rng.random(n) < 0.5
+            batch.reset(mask)
+            for i in np.flatnonzero(mask):
+                singles[i].reset()
+        batch.update(t, pose, p)
+        rel = batch.person_relative(pose)
+        p1, following = batch.setpoint(t, pose)
+        for i, path in enumerate(singles):
+            path.update(t[i], pose[i], None if np.isnan(p[i]).any() else p[i])
+            np.testing.assert_array_equal(path.person_relative(pose[i]), rel[i])
+            q1, f = path.setpoint(t[i], pose[i])
+            np.testing.assert_array_equal(q1, p1[i])
+            assert f == following[i] and path.visible == batch.visible[i]
+
+
+def test_setpoint_of_rule_by_hand_on_a_batch():
+    """[0061]-[0063] written once: rows far / inside Ds / unknown in one call.
+
+    omni: (3, 4) -> (2.4, 3.2) following; (0.3, 0.4) -> (0, 0) not; nan -> (0, 0) not.
+    differential: (3, 4) -> (4, 0.9272952); (0.3, 0.4) -> (0, 0.9272952); nan -> (0, 0).
+    """
+    person = np.array([[3.0, 4.0], [0.3, 0.4], [np.nan, np.nan]])
+    p1, following = _path(omni=True).setpoint_of(person)
+    np.testing.assert_allclose(p1, [[2.4, 3.2], [0.0, 0.0], [0.0, 0.0]], atol=1e-12)
+    np.testing.assert_array_equal(following, [True, False, False])
+    p1, following = _path(omni=False).setpoint_of(person)
+    np.testing.assert_allclose(p1, [[4.0, 0.9272952], [0.0, 0.9272952], [0.0, 0.0]], atol=1e-7)
+    np.testing.assert_array_equal(following, [True, False, False])

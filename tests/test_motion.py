@@ -447,7 +447,7 @@ def test_odometry_straight_line() -> None:
     np.testing.assert_allclose(pose, [0.5, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(odom.twist, [0.5, 0.0, 0.0], atol=1e-12)
     # from (1, 2) heading +y: 1 s at 0.5 m/s ends at (1, 2.5)
-    odom.reset(np.array([1.0, 2.0, math.pi / 2]))
+    odom.reset(pose=np.array([1.0, 2.0, math.pi / 2]))
     for _ in range(100):
         pose = odom.step(wheels, None, 0.01)
     np.testing.assert_allclose(pose, [1.0, 2.5, math.pi / 2], atol=1e-12)
@@ -478,7 +478,7 @@ def test_odometry_omnidirectional_sideways_move_rotated() -> None:
     """[0102]: mecanum synthesis; vy = 0.5 for 1 s while facing +y moves the robot to -x."""
     kin = Mecanum(0.05, 0.2, 0.15)
     odom = Odometry(kin, OdometryConfig())
-    odom.reset(np.array([0.0, 0.0, math.pi / 2]))
+    odom.reset(pose=np.array([0.0, 0.0, math.pi / 2]))
     wheels = kin.inverse(np.array([0.0, 0.5, 0.0]))
     for _ in range(10):
         pose = odom.step(wheels, None, 0.1)
@@ -516,7 +516,7 @@ def test_odometry_imu_weight_extremes_and_missing_imu() -> None:
 
 def test_odometry_yaw_is_wrapped() -> None:
     odom = _diff_odometry()
-    odom.reset(np.array([0.0, 0.0, math.pi - 0.05]))
+    odom.reset(pose=np.array([0.0, 0.0, math.pi - 0.05]))
     pose = odom.step(np.array([-2.0, 2.0]), None, 0.1)  # wz = 0.1 * 4 / 0.4 = 1 rad/s
     # pi - 0.05 + 0.1 = pi + 0.05 -> -pi + 0.05
     assert pose[2] == pytest.approx(-math.pi + 0.05)
@@ -585,3 +585,107 @@ def test_head_limits_and_rate_property(target: tuple[float, float],
         assert np.all(np.abs(nxt - angles) <= 2.5 * dt + 1e-12)
         assert -2.5 <= nxt[0] <= 2.5 and -0.6 <= nxt[1] <= 0.6
         angles = nxt
+
+
+# --------------------------------------------------------------------------------------------
+# Batches (docs/batching.md): N loops in lockstep, row i == the same loop alone
+# --------------------------------------------------------------------------------------------
+
+
+def test_pid_batch_rows_equal_single_loops() -> None:
+    """[0095]: a PID over (N,) errors is N independent loops, bit for bit."""
+    cfg = PIDConfig(kp=1.2, ki=0.8, kd=0.1, out_limit=1.0, i_limit=0.3, d_filter_tau=0.05)
+    rng = np.random.default_rng(0)
+    n = 7
+    batch = PID(cfg, n)
+    singles = [PID(cfg) for _ in range(n)]
+    for k in range(60):
+        errors = rng.normal(0.0, 1.5, n)
+        dt = rng.uniform(0.02, 0.08, n)
+        if k == 30:  # reset a few loops only
+            mask = np.arange(n) % 3 == 0
+            batch.reset(mask)
+            for i in np.flatnonzero(mask):
+                singles[i].reset()
+        u = batch.step(errors, dt)
+        assert u.shape == (n,)
+        for i, pid in enumerate(singles):
+            assert pid.step(float(errors[i]), float(dt[i])) == u[i]
+            assert pid.integral == batch.integral[i] and pid.derivative == batch.derivative[i]
+
+
+def test_pid_reset_mask_keeps_the_others() -> None:
+    """reset(mask) clears only the masked loops: integral, derivative and the previous error
+    (no derivative kick on their next step)."""
+    pid = PID(PIDConfig(kp=0.0, ki=1.0, kd=1.0), 3)
+    pid.step(np.array([1.0, 1.0, 1.0]), 0.5)   # I = 0.5 each, no D on the first step
+    pid.reset(np.array([False, True, False]))
+    np.testing.assert_array_equal(pid.integral, [0.5, 0.0, 0.5])
+    # second step, error 2: kept loops D = 1 * (2 - 1) / 0.5 = 2, I = 0.5 + 1 = 1.5 -> 3.5;
+    # the reset loop has no previous error: D = 0, I = 1 -> 1
+    np.testing.assert_allclose(pid.step(np.full(3, 2.0), 0.5), [3.5, 1.0, 3.5])
+
+
+def test_limit_twist_batched_rows_and_dt_per_robot() -> None:
+    """[0096]: (N, 3) twists, dt per robot: each row as limit_twist of that row alone."""
+    v_max, a_max = np.array([0.5, 0.5, 0.3]), np.array([2.0, 2.0, 4.0])
+    cmd = np.array([[1.0, -1.0, 2.0], [1.0, 0.0, 0.0]])
+    prev = np.array([[0.0, 0.0, 0.0], [0.45, 0.1, 0.0]])
+    dt = np.array([0.1, 0.05])
+    got = limit_twist(cmd, prev, v_max, a_max, dt)
+    # row 0 as the hand values above; row 1: steps (0.1, 0.1, 0.2): x 0.45 + 0.1 -> 0.5,
+    # y 0.1 - 0.1 = 0
+    np.testing.assert_allclose(got, [[0.2, -0.2, 0.3], [0.5, 0.0, 0.0]])
+    for i in range(2):
+        np.testing.assert_array_equal(got[i], limit_twist(cmd[i], prev[i], v_max, a_max, dt[i]))
+
+
+def test_kinematics_and_saturation_on_batches() -> None:
+    """[0097]: inverse/forward act on the last axis; saturate_wheels scales each robot alone."""
+    kin = Differential(wheel_radius=0.1, track_width=0.4)
+    twists = np.array([[1.0, 0.0, 1.0], [0.5, 0.0, -1.0]])
+    wheels = kin.inverse(twists)
+    np.testing.assert_allclose(wheels, [[8.0, 12.0], [7.0, 3.0]])
+    np.testing.assert_allclose(kin.forward(wheels), twists, atol=1e-12)
+    # robot 0 peak 12 > 10 -> x 10/12; robot 1 untouched
+    np.testing.assert_allclose(saturate_wheels(wheels, 10.0),
+                               [[8.0 * 10 / 12, 10.0], [7.0, 3.0]])
+
+
+def test_odometry_batch_rows_equal_single_odometries_and_masked_reset() -> None:
+    """[0097], [0107]: N odometries in one (N, 3) state; a masked reset moves only its rows."""
+    kin = Differential(0.1, 0.4)
+    n = 4
+    batch = Odometry(kin, OdometryConfig(imu_weight=0.7), n)
+    singles = [Odometry(kin, OdometryConfig(imu_weight=0.7)) for _ in range(n)]
+    rng = np.random.default_rng(1)
+    for k in range(40):
+        wheels = rng.normal(5.0, 3.0, (n, 2))
+        imu = np.where(rng.random(n) < 0.3, np.nan, rng.uniform(-3, 3, n))
+        dt = rng.uniform(0.02, 0.1, n)
+        if k == 20:
+            mask = np.array([True, False, True, False])
+            start = np.array([1.0, 2.0, 3.0])
+            batch.reset(mask, pose=start)
+            singles[0].reset(pose=start)
+            singles[2].reset(pose=start)
+            np.testing.assert_array_equal(batch.pose[0], [1.0, 2.0, 3.0])
+        poses = batch.step(wheels, imu, dt)
+        for i, odom in enumerate(singles):
+            np.testing.assert_array_equal(odom.step(wheels[i], imu[i], dt[i]), poses[i])
+            np.testing.assert_array_equal(odom.twist, batch.twist[i])
+
+
+def test_head_batch_rows_equal_single_steps() -> None:
+    """[0110], [0115]: the head loops are stateless; (N,) arguments give (N, 2)."""
+    head = HeadController(HeadConfig(dof=2), kp=4.0)
+    yaw_t = np.array([0.5, 3.0, np.nan])
+    pitch_t = np.array([0.4, 1.0, np.nan])
+    yaw = np.array([0.0, 2.4, 0.3])
+    pitch = np.array([0.0, 0.55, -0.2])
+    got = head.step(yaw_t, pitch_t, yaw, pitch, 0.1)
+    assert got.shape == (3, 2)
+    for i in range(3):
+        np.testing.assert_array_equal(got[i], head.step(yaw_t[i], pitch_t[i], yaw[i], pitch[i],
+                                                        0.1))
+    np.testing.assert_allclose(got[2], [0.3, -0.2])  # nan targets hold

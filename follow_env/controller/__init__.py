@@ -4,15 +4,22 @@ One module per patent module (Fig. 3, claim 11): ``follow_path`` (1001), ``obsta
 ``potential`` (1003), ``synthesis`` (1004), ``motion`` (1005), composed by
 ``PatentController``. Nothing here imports pymunk, gymnasium, pygame, torch, optuna or
 stable-baselines3, so the same code and curve files run on a real robot.
+
+Every layer works on arrays with a leading robot axis (``docs/batching.md``):
+``PatentController(config, curves, n_robots=N)`` steps N robots in lockstep, ``n_robots=None``
+is one robot (unbatched readings, the same code on a batch of one); ``readings.stack`` /
+``unstack`` convert between single readings and a batch.
 """
 
+from follow_env.controller.apf import KhatibConfig
 from follow_env.controller.config import AvoidanceConfig, ControllerConfig, MotionConfig
-from follow_env.controller.controller import PatentController, Perception
+from follow_env.controller.controller import AVOIDANCE_LAWS, PatentController, Perception
 from follow_env.controller.curves import (
     CURVE_NAMES,
     FAMILIES,
     Constant,
     Curve,
+    CurveBatch,
     GainCurves,
     Monotone,
     PiecewiseLinear,
@@ -27,12 +34,15 @@ from follow_env.controller.readings import (
     LidarScan,
     Observation,
     RangeRing,
+    stack,
+    unstack,
 )
 from follow_env.controller.robot import BaseConfig, HeadConfig, OutlineConfig, RobotConfig
 from follow_env.controller.schema import ConfigError
 from follow_env.controller.synthesis import synthesize
 
 __all__ = [
+    "AVOIDANCE_LAWS",
     "CURVE_NAMES",
     "DOFS",
     "DOF_CURVES",
@@ -47,8 +57,10 @@ __all__ = [
     "Constant",
     "ControllerConfig",
     "Curve",
+    "CurveBatch",
     "GainCurves",
     "HeadConfig",
+    "KhatibConfig",
     "LidarScan",
     "Monotone",
     "MotionConfig",
@@ -63,5 +75,7 @@ __all__ = [
     "default_curves",
     "potential_field",
     "preset",
+    "stack",
     "synthesize",
+    "unstack",
 ]

@@ -78,68 +78,90 @@ class KhatibConfig:
                 f"must be > 0 [m], got {self.max_offset}")
 
 
-def repulsive_potential(d: float, eta: float, rho0: float) -> float:
-    """``U_rep = 1/2 eta (1/d - 1/rho0)^2`` for ``0 < d < rho0``, else 0 [m^2]."""
-    if not (0.0 < d < rho0):
-        return 0.0
-    return 0.5 * eta * (1.0 / d - 1.0 / rho0) ** 2
+def repulsive_potential(d: np.ndarray | float, eta: float, rho0: float) -> np.ndarray | float:
+    """``U_rep = 1/2 eta (1/d - 1/rho0)^2`` for ``0 < d < rho0``, else 0 [m^2] (any shape)."""
+    d = np.asarray(d, dtype=float)
+    on = (d > 0.0) & (d < rho0)
+    safe = np.where(on, d, rho0)
+    return np.where(on, 0.5 * eta * (1.0 / safe - 1.0 / rho0) ** 2, 0.0)[()]
 
 
-def repulsive_magnitude(d: float, eta: float, rho0: float) -> float:
-    """``|F_rep| = eta (1/d - 1/rho0) / d^2`` for ``0 < d < rho0``, else 0 [m]."""
-    if not (0.0 < d < rho0):
-        return 0.0
-    return eta * (1.0 / d - 1.0 / rho0) / (d * d)
+def repulsive_magnitude(d: np.ndarray | float, eta: float, rho0: float) -> np.ndarray | float:
+    """``|F_rep| = eta (1/d - 1/rho0) / d^2`` for ``0 < d < rho0``, else 0 [m] (any shape)."""
+    d = np.asarray(d, dtype=float)
+    on = (d > 0.0) & (d < rho0)
+    safe = np.where(on, d, rho0)
+    return np.where(on, eta * (1.0 / safe - 1.0 / rho0) / (safe * safe), 0.0)[()]
 
 
-def repulsive_force(d: float, theta: float, config: KhatibConfig) -> np.ndarray:
-    """``F_rep`` (2,) in the robot frame [m]: along ``r`` (away from the obstacle), clamped.
+def repulsive_force(d: np.ndarray | float, theta: np.ndarray | float,
+                    config: KhatibConfig) -> np.ndarray:
+    """``F_rep`` (..., 2) in the robot frame [m]: along ``r`` (away from the obstacle), its
+    length clamped to ``max_offset``.
 
     Args:
-        d: shortest outline distance to the obstacle [m]; ``inf``/``nan`` = none.
-        theta: angle of ``r`` (obstacle -> robot) to the robot X axis [rad].
+        d: (...) shortest outline distance to the obstacle [m]; ``inf``/``nan`` = none.
+        theta: (...) angle of ``r`` (obstacle -> robot) to the robot X axis [rad].
         config: the gains.
     """
-    if not (d < config.rho0) or not math.isfinite(theta):  # also catches nan / inf d
-        return np.zeros(2)
-    magnitude = repulsive_magnitude(max(float(d), config.d_min), config.eta, config.rho0)
-    magnitude = min(magnitude, config.max_offset)
-    return np.array([magnitude * math.cos(theta), magnitude * math.sin(theta)])
+    d = np.asarray(d, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    on = (d < config.rho0) & np.isfinite(theta)  # also catches nan / inf d
+    magnitude = repulsive_magnitude(np.maximum(np.where(on, d, config.rho0), config.d_min),
+                                    config.eta, config.rho0)
+    magnitude = np.where(on, np.minimum(magnitude, config.max_offset), 0.0)
+    safe = np.where(on, theta, 0.0)
+    return np.stack((magnitude * np.cos(safe), magnitude * np.sin(safe)), axis=-1)
 
 
-def heading_offset(goal: np.ndarray, force: np.ndarray) -> float:
-    """``atan2(g + F) - atan2(g)`` wrapped to ``(-pi, pi]`` [rad]: turn toward the total field."""
-    total = math.atan2(goal[1] + force[1], goal[0] + force[0])
-    delta = total - math.atan2(goal[1], goal[0])
-    return math.atan2(math.sin(delta), math.cos(delta))
-
-
-def khatib_offset(d: float, theta: float, person: np.ndarray | None, config: KhatibConfig,
-                  dofs: str, Ds: float) -> np.ndarray:
-    """The set-point offset ``p2`` of the Khatib field in the base DOFs (see the module table).
+def heading_offset(goal: np.ndarray, force: np.ndarray) -> np.ndarray | float:
+    """``atan2(g + F) - atan2(g)`` wrapped to ``(-pi, pi]`` [rad]: turn toward the total field.
 
     Args:
-        d: shortest outline distance to the nearest obstacle [m] (module 1002).
-        theta: angle of ``r`` to the robot X axis [rad].
-        person: (2,) person estimate (X, Y) in the robot frame [m], or ``None``.
+        goal: (..., 2) goal points in the robot frame [m].
+        force: (..., 2) repulsive forces [m].
+    """
+    goal = np.asarray(goal, dtype=float)
+    force = np.asarray(force, dtype=float)
+    total = np.arctan2(goal[..., 1] + force[..., 1], goal[..., 0] + force[..., 0])
+    delta = total - np.arctan2(goal[..., 1], goal[..., 0])
+    return np.arctan2(np.sin(delta), np.cos(delta))[()]
+
+
+def khatib_offset(d: np.ndarray | float, theta: np.ndarray | float, person: np.ndarray | None,
+                  config: KhatibConfig, dofs: str, Ds: float) -> np.ndarray:
+    """The set-point offsets ``p2`` of the Khatib field in the base DOFs (see the module
+    table), for one robot or a batch.
+
+    Args:
+        d: (N,) (or scalar) shortest outline distance to the nearest obstacle [m] (module
+            1002).
+        theta: (N,) angle of ``r`` to the robot X axis [rad].
+        person: (N, 2) person estimates (X, Y) in the robot frame [m], a ``nan`` row (or
+            ``None`` for all) = no person.
         config: the gains.
         dofs: ``"xy"``, ``"xrz"``, ``"y"`` or ``"rz"`` (``ControllerConfig.dofs``).
         Ds: the follow safety distance [m]; without a person the goal is ``(Ds, 0)``.
 
     Returns:
-        (2,) ``p2``: m for X/Y, rad for Rz; zeros when no obstacle is inside ``rho0``.
+        (N, 2) (or (2,)) ``p2``: m for X/Y, rad for Rz; zeros where no obstacle is inside
+        ``rho0``.
     """
     if dofs not in APF_DOFS:
         raise ValueError(f"dofs: unknown value {dofs!r}; choose from {list(APF_DOFS)}")
     force = repulsive_force(d, theta, config)
-    if not force.any():
-        return np.zeros(2)
     if dofs == "xy":
         return force
+    out = np.zeros_like(force)
     if dofs == "y":
-        return np.array([0.0, force[1]])
-    goal = np.array([Ds, 0.0]) if person is None else np.asarray(person, dtype=float)
-    d_rz = heading_offset(goal, force)
+        out[..., 1] = force[..., 1]
+        return out
+    goal = np.full(force.shape, np.nan) if person is None else np.asarray(person, dtype=float)
+    known = np.isfinite(goal).all(axis=-1, keepdims=True)
+    goal = np.where(known, goal, np.array([Ds, 0.0]))
+    pushed = (force != 0.0).any(axis=-1)
+    d_rz = np.where(pushed, heading_offset(goal, force), 0.0)
     if dofs == "xrz":
-        return np.array([force[0], d_rz])
-    return np.array([0.0, d_rz])
+        out[..., 0] = force[..., 0]
+    out[..., 1] = d_rz
+    return out

@@ -12,7 +12,13 @@ diff_yaw_pitch_head  differential     2           (X, Rz) -> ``"xrz"``       [01
 ==================  ===============  ==========  ========================  =========
 
 With ``avoidance.mode: 1d`` the offset acts on Y (omni) or Rz (differential) only
-([0083]-[0086]).
+([0083]-[0086]). ``avoidance.law`` picks the avoidance law of module 1003: the patent's field
+of the gain curves (default) or Khatib's classic repulsive field (the baseline, gains in
+``avoidance.khatib``).
+
+The wheel velocity loops are the (simulated) robot's, not the controller's: they are
+configured in ``world.wheel_loop`` (``docs/batching.md``); a controller config that still
+names ``motion.wheel_loop`` is rejected with a message saying so.
 """
 
 from __future__ import annotations
@@ -22,11 +28,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from follow_env.controller.apf import KhatibConfig
 from follow_env.controller.follow_path import FollowConfig
-from follow_env.controller.motion import OdometryConfig, PIDConfig, WheelLoopConfig
+from follow_env.controller.motion import OdometryConfig, PIDConfig
 from follow_env.controller.obstacle import OBSTACLE_SENSORS
 from follow_env.controller.robot import RobotConfig
 from follow_env.controller.schema import ConfigError, choice, from_mapping, require
+
+AVOIDANCE_LAW_NAMES = ("patent", "khatib")
+"""The avoidance laws ``avoidance.law`` may name (``controller.AVOIDANCE_LAWS`` implements
+them)."""
 
 
 @dataclass(frozen=True)
@@ -44,6 +55,10 @@ class AvoidanceConfig:
         cluster_gap: distance between consecutive points that starts a new cluster [m].
         person_gate: range points within this radius of the person estimate are the person,
             not an obstacle [m]; 0 disables (see ``obstacle.exclude_person``).
+        law: the avoidance law giving ``p2``: ``"patent"`` (the field of the gain curves,
+            [0072]-[0086], on for ``d <= d0`` [0081]) or ``"khatib"`` (Khatib's repulsive
+            field with the gains of ``khatib``, on for ``d < rho0``; not the patent's).
+        khatib: gains of the ``"khatib"`` law (``eta``, ``rho0``, ``d_min``, ``max_offset``).
     """
 
     enabled: bool = True
@@ -54,8 +69,11 @@ class AvoidanceConfig:
     multi_obstacle: bool = False
     cluster_gap: float = 0.3
     person_gate: float = 0.5
+    law: Literal["patent", "khatib"] = "patent"
+    khatib: KhatibConfig = field(default_factory=KhatibConfig)
 
     def __post_init__(self) -> None:
+        choice(self.law, "law", AVOIDANCE_LAW_NAMES)
         require(self.person_gate >= 0.0, "person_gate",
                 f"must be >= 0 [m], got {self.person_gate}")
         require(self.preferred_side in (1.0, -1.0), "preferred_side",
@@ -73,7 +91,8 @@ def _pid(kp: float, ki: float, kd: float, out: float) -> PIDConfig:
 
 @dataclass(frozen=True)
 class MotionConfig:
-    """Module 1005 settings: position loops, twist limits, wheel loops, odometry, head.
+    """Module 1005 settings: position loops, twist limits, odometry, head (the wheel velocity
+    loops are the robot's: ``world.wheel_loop``).
 
     Attributes:
         pid_x, pid_y: position loops on the X and Y set-points [m -> m/s].
@@ -85,8 +104,11 @@ class MotionConfig:
             scale a forward vx by ``max(cos(Rz error), 0)`` so the base turns toward the
             set-point before it drives forward (backing off is never gated; off = the
             literal independent loops).
-        face_person: omni only: turn the base toward the person (needed by a fixed camera).
-        wheel_loop: per-wheel PI velocity loop.
+        face_person: omni only, an option not in the patent: the omnidirectional base also
+            turns toward the person (a ``pid_rz`` loop on ``atan2(Y, X)``). Example 1
+            ([0099]-[0102]) moves the omni base in (X, Y) only and does not turn it; a fixed
+            camera would lose a person walking sideways, so this is on by default; off = the
+            literal (X, Y)-only example.
         odometry: encoder + IMU fusion.
         head_kp: head joint proportional gain [1/s].
     """
@@ -98,7 +120,6 @@ class MotionConfig:
     a_max: tuple[float, float, float] = (1.5, 1.5, 5.0)
     heading_gate: bool = True
     face_person: bool = True
-    wheel_loop: WheelLoopConfig = field(default_factory=WheelLoopConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     head_kp: float = 4.0
 
@@ -149,7 +170,16 @@ class ControllerConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None) -> ControllerConfig:
-        """Build from a mapping; unknown keys, wrong types and bad ranges name the field."""
+        """Build from a mapping; unknown keys, wrong types and bad ranges name the field.
+
+        Raises:
+            ConfigError: also for ``motion.wheel_loop``, a key that was removed (the wheel
+                velocity loops are the simulated robot's: ``world.wheel_loop``).
+        """
+        motion = (data or {}).get("motion") if isinstance(data, dict) else None
+        if isinstance(motion, dict) and "wheel_loop" in motion:
+            raise ConfigError("controller.motion.wheel_loop: removed: the wheel velocity loops "
+                              "are the simulated robot's; set world.wheel_loop instead")
         return from_mapping(cls, data)
 
     @classmethod

@@ -1,69 +1,62 @@
-"""``PatentController``: the patent's five modules composed, one ``step()`` per control tick.
+"""``PatentController``: the patent's five modules composed, one tick for N robots at once.
 
-Data flow (patent Fig. 3, claim 11, SPEC §1):
+Data flow (patent Fig. 3, claim 11, SPEC §1), every step on arrays with a leading robot axis
+(``docs/batching.md``):
 
-1. odometry (module 1005, "kinematic synthesis" [0098]): encoder wheel speeds + IMU yaw ->
-   robot pose ``pr`` in the odometry frame;
-2. follow path (1001, [0060]-[0063]): camera detection -> robot frame -> smoothed target
-   ``pd = pr + p`` -> set-point ``p1`` (``Ds`` short of the person);
-3. obstacle detection (1002, [0064]-[0071]): range readings -> ``d``, ``theta``;
-4. potential field (1003, [0072]-[0086]): ``p2`` from ``k_x(d), k_y(d), k_rz(d)``;
-5. synthesis (1004, [0089]): ``p12 = p1 + p2``;
-6. motion control (1005, [0092]-[0116]): one PID position loop per DOF on ``p12`` -> body
-   twist, speed and acceleration limits -> inverse kinematics -> wheel speed set-points for
-   the wheel velocity loops; the head loop keeps the camera on the person.
+* 1005 feedback, "kinematic synthesis" [0097]-[0098]: encoder wheel speeds + IMU yaw ->
+  odometry pose ``pr`` (:class:`~follow_env.controller.motion.Odometry`);
+* 1001 follow path [0057]-[0063]: camera detection -> robot frame -> smoothed target
+  ``pd = pr + p`` -> set-point ``p1`` (``Ds`` short of the person);
+* 1002 obstacle detection [0064]-[0071]: range readings -> ``d``, ``theta`` (the followed
+  person gated out);
+* 1003 avoidance [0072]-[0086]: ``p2`` from the configured avoidance law (the patent's field
+  of ``k_x(d), k_y(d), k_rz(d)``, or Khatib's for the baseline), on for ``d <= d0`` [0081];
+* 1004 synthesis [0087]-[0091]: ``p12 = p1 + p2``;
+* 1005 motion control [0092]-[0116]: one PID position loop per DOF on ``p12`` -> body twist,
+  speed and acceleration limits -> inverse kinematics -> wheel speed set-points for the wheel
+  velocity loops (which are the robot's: ``follow_env.world.drive``); the head loop keeps the
+  camera on the person.
 
-A tick is two halves: :meth:`PatentController.perceive` (steps 1-3 and the person estimate:
-everything that depends only on the readings) returns a :class:`Perception`;
-:meth:`PatentController.act` (the rest: set-point, field with the *current* curves,
-synthesis, loops, head) turns it into a :class:`Command`. ``step(obs)`` is
-``act(perceive(obs))``. A simulator can so perceive right after reading its sensors (and build
-its own observation from the :class:`Perception`), change the curves, and act later.
+A tick is two halves: :meth:`PatentController.perceive` (1005 feedback, 1001's estimate and
+1002: everything that depends only on the readings) returns a :class:`Perception`;
+:meth:`PatentController.act` (1001's set-point, 1003, 1004, 1005 with the *current* curves)
+turns it into a :class:`~follow_env.controller.readings.Command`. ``step(obs)`` is
+``act(perceive(obs))``.
 
 All set-points are expressed relative to the robot at the current tick (robot frame), so the
 position-loop error of each DOF is the set-point itself: ``e = p12 - pr`` with ``pr = 0``.
 
-The per-tick path works on Python floats (``math``) rather than numpy for the 2- and
-3-vectors, with the same arithmetic in the same order, so its outputs are those of the
-straightforward numpy formulation bit for bit (``tests/test_controller_speed.py``).
+Single robot (``n_robots=None``, as on a real robot): unbatched readings in, unbatched
+:class:`Perception` and ``Command`` out; internally the same code on a batch of one.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from follow_env.controller.apf import khatib_offset
 from follow_env.controller.config import ControllerConfig
-from follow_env.controller.curves import GainCurves, default_curves
-from follow_env.controller.follow_path import FollowPath, _camera_to_robot
+from follow_env.controller.curves import CurveBatch, GainCurves, default_curves
+from follow_env.controller.follow_path import FollowPath, camera_to_robot
 from follow_env.controller.motion import (
     PID,
     HeadController,
-    Kinematics,
     Odometry,
-    _check_dt,
-    _limit_twist,
-    _saturate_in_place,
+    limit_twist,
     make_kinematics,
     saturate_wheels,
 )
-from follow_env.controller.obstacle import (
-    NO_OBSTACLE,
-    ObstacleReading,
-    clusters,
-    detect,
-    exclude_person,
-    nearest_obstacle,
-    sensor_points,
-)
-from follow_env.controller.potential import _offset, _offset_sum, check_dofs, check_form
-from follow_env.controller.readings import Command, Observation
+from follow_env.controller.obstacle import ObstacleReading, clusters, detect_points
+from follow_env.controller.potential import check_dofs, check_form, potential_field
+from follow_env.controller.readings import Command, Observation, is_batch, stack
 from follow_env.controller.synthesis import synthesize
-
-_FLOAT = np.dtype(float)
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,138 +64,295 @@ class Perception:
     """What one tick's readings tell the controller (:meth:`PatentController.perceive`).
 
     Everything here depends on the readings and the controller's estimators (odometry,
-    follow-path target), not on the gain curves or the position loops.
+    follow-path target), not on the gain curves or the position loops. Batched, every field
+    has a leading robot axis ``(N, ...)``; a single robot's perception (``row(i)``, or what
+    single-robot mode returns) has the same fields without it.
 
     Attributes:
-        t: time of the readings [s].
-        dt: time since the previous perception [s] (the configured period on the first one
-            or when time did not advance).
-        pose: (3,) odometry pose ``pr`` (x [m], y [m], yaw [rad]) in the odometry frame.
-        twist: (3,) body twist from the encoders (vx [m/s], vy [m/s], wz [rad/s]), robot
-            frame (``odometry.twist``).
-        person_fix: (2,) this tick's camera detection of the person (X, Y) in the robot frame
-            [m], or ``None`` when the camera missed the person.
-        person: (2,) the smoothed / held person estimate (X, Y) in the robot frame [m] (module
-            1001, the target of ``p1``), or ``None`` when never seen or timed out.
-        person_z: height of the last detection in the robot frame [m] (``nan`` before the
-            first; the head pitch loop aims at it).
-        obstacle: module 1002's nearest obstacle, range points within ``person_gate`` of
+        t: (N,) time of the readings [s].
+        dt: (N,) time since the previous perception [s] (the configured period on the first
+            one or when time did not advance).
+        pose: (N, 3) odometry pose ``pr`` (x [m], y [m], yaw [rad]) in the odometry frame.
+        twist: (N, 3) body twist from the encoders (vx [m/s], vy [m/s], wz [rad/s]), robot
+            frame.
+        person_fix: (N, 2) this tick's camera detection of the person (X, Y) in the robot
+            frame [m]; a ``nan`` row where the camera missed the person.
+        person: (N, 2) the smoothed / held person estimate (X, Y) in the robot frame [m]
+            (module 1001, the target of ``p1``); ``nan`` where never seen or timed out.
+        person_visible: (N,) a person estimate exists (fresh or held).
+        person_z: (N,) height of the last detection in the robot frame [m] (``nan`` before
+            the first; the head pitch loop aims at it).
+        obstacle: module 1002's nearest obstacle (``d (N,)``, ``inf`` = nothing; ``theta``,
+            ``r (N, 2)``, ``point (N, 2)``), range points within ``person_gate`` of
             ``person`` excluded.
-        head_yaw: measured head yaw joint angle [rad], positive left.
-        head_pitch: measured head pitch joint angle [rad], positive up.
+        head_yaw: (N,) measured head yaw joint angle [rad], positive left.
+        head_pitch: (N,) measured head pitch joint angle [rad], positive up.
+        points: (N, m, 2) the pooled robot-frame obstacle points of the configured sensors,
+            the person's gated out (``nan`` rows = no return or gated) [m].
+        points_d: (N, m) their outline distances [m] (``nan`` where the point is ``nan``).
         observation: the readings themselves (the avoidance law may look at them again).
     """
 
-    t: float
-    dt: float
+    t: Any
+    dt: Any
     pose: np.ndarray
     twist: np.ndarray
-    person_fix: np.ndarray | None
-    person: np.ndarray | None
-    person_z: float
+    person_fix: np.ndarray
+    person: np.ndarray
+    person_visible: Any
+    person_z: Any
     obstacle: ObstacleReading
-    head_yaw: float
-    head_pitch: float
+    head_yaw: Any
+    head_pitch: Any
+    points: np.ndarray
+    points_d: np.ndarray
     observation: Observation
 
-    @property
-    def person_visible(self) -> bool:
-        """A person estimate exists (fresh or held): ``person is not None``."""
-        return self.person is not None
+    def row(self, i: int, observation: Observation | None = None) -> Perception:
+        """Robot ``i``'s perception (scalars as Python ``float`` / ``bool``); ``observation``
+        replaces the batched readings (single-robot mode passes the robot's own)."""
+        ob = self.obstacle
+        return Perception(
+            t=float(self.t[i]), dt=float(self.dt[i]), pose=self.pose[i], twist=self.twist[i],
+            person_fix=self.person_fix[i], person=self.person[i],
+            person_visible=bool(self.person_visible[i]), person_z=float(self.person_z[i]),
+            obstacle=ObstacleReading(d=float(ob.d[i]), theta=float(ob.theta[i]),
+                                     r=ob.r[i].copy(), point=ob.point[i].copy()),
+            head_yaw=float(self.head_yaw[i]), head_pitch=float(self.head_pitch[i]),
+            points=self.points[i], points_d=self.points_d[i],
+            observation=self.observation if observation is None else observation)
+
+    def batched(self) -> Perception:
+        """This single-robot perception as a batch of one (the inverse of ``row(0)``)."""
+        ob = self.obstacle
+        values = {f.name: np.asarray(getattr(self, f.name))[None]
+                  for f in fields(self) if f.name not in ("obstacle", "observation")}
+        reading = ObstacleReading(d=np.asarray(ob.d, dtype=float)[None],
+                                  theta=np.asarray(ob.theta, dtype=float)[None],
+                                  r=np.asarray(ob.r, dtype=float)[None],
+                                  point=np.asarray(ob.point, dtype=float)[None])
+        return Perception(obstacle=reading, observation=self.observation, **values)
 
 
-def _new(cls, **fields):
-    """An instance of frozen dataclass ``cls`` from all its ``fields`` (no ``__post_init__``),
-    without the per-field ``object.__setattr__`` of the generated ``__init__``."""
-    obj = object.__new__(cls)
-    obj.__dict__.update(fields)
-    return obj
+# ----------------------------------------------------------------- avoidance laws (1003)
+class AvoidanceLaw(NamedTuple):
+    """One avoidance law of module 1003.
+
+    Attributes:
+        offset: ``(controller, perception) -> p2 (N, 2)`` in the base DOFs (zero where off).
+        active: ``(controller, d (N,)) -> (N,) bool``, where the law acts (the
+            ``Command.avoiding`` flag, with ``avoidance.enabled``).
+    """
+
+    offset: Callable[[PatentController, Perception], np.ndarray]
+    active: Callable[[PatentController, np.ndarray], np.ndarray]
+
+
+def _patent_active(ctrl: PatentController, d: np.ndarray) -> np.ndarray:
+    """[0081]: ``d > d0`` -> no avoidance; ``d <= d0`` -> avoidance on."""
+    return np.asarray(d) <= ctrl.curve_batch.d0
+
+
+def _patent_offset(ctrl: PatentController, perception: Perception) -> np.ndarray:
+    """The patent's field [0072]-[0086] of the nearest obstacle (or, with the
+    ``multi_obstacle`` extension, summed over each robot's obstacle clusters)."""
+    cfg = ctrl.config.avoidance
+    reading = perception.obstacle
+    dofs = ctrl.dofs
+    n = reading.d.shape[0]
+    if cfg.multi_obstacle:  # extension, not in the patent: one loop over the robots
+        field = np.zeros((n, 1 if dofs in ("y", "rz") else 2))
+        outline = ctrl.config.robot.outline
+        for i in range(n):
+            groups = clusters(perception.points[i], outline, cfg.cluster_gap)
+            if groups:
+                d = np.array([float(g.d) for g in groups])
+                theta = np.array([float(g.theta) for g in groups])
+                field[i] = potential_field(d, theta, ctrl.curve_batch.row(i), None, dofs,
+                                           cfg.form, cfg.preferred_side).sum(axis=0)
+    else:
+        field = potential_field(reading.d, reading.theta, ctrl.curve_batch, None, dofs,
+                                cfg.form, cfg.preferred_side)
+    if field.shape[1] == 2:
+        return field
+    # 1-D [0083]-[0086]: X untouched, the offset acts on the second DOF (Y or Rz)
+    return np.column_stack((np.zeros(n), field[:, 0]))
+
+
+def _khatib_active(ctrl: PatentController, d: np.ndarray) -> np.ndarray:
+    """Khatib's field acts inside the influence distance: ``d < rho0``."""
+    return np.asarray(d) < ctrl.config.avoidance.khatib.rho0
+
+
+def _khatib_offset(ctrl: PatentController, perception: Perception) -> np.ndarray:
+    """Khatib's repulsive field (``follow_env.controller.apf``), not the patent's."""
+    cfg = ctrl.config
+    reading = perception.obstacle
+    return khatib_offset(reading.d, reading.theta, perception.person, cfg.avoidance.khatib,
+                         cfg.dofs, cfg.follow.Ds)
+
+
+AVOIDANCE_LAWS: dict[str, AvoidanceLaw] = {
+    "patent": AvoidanceLaw(_patent_offset, _patent_active),
+    "khatib": AvoidanceLaw(_khatib_offset, _khatib_active),
+}
+"""``avoidance.law`` -> the law (keys: ``config.AVOIDANCE_LAW_NAMES``, which the config
+validates against)."""
 
 
 class PatentController:
-    """The person-following, obstacle-avoiding controller of CN 113485362 A.
+    """The person-following, obstacle-avoiding controller of CN 113485362 A, for one robot or
+    N robots in lockstep.
 
     Args:
-        config: the validated controller configuration.
-        curves: the gain curves ``k_x, k_y, k_rz``; defaults to :func:`default_curves`.
+        config: the validated controller configuration (default: ``ControllerConfig()``).
+        curves: the gain curves ``k_x, k_y, k_rz`` of every robot; defaults to
+            :func:`default_curves`.
+        n_robots: ``None`` = single-robot mode (unbatched readings in, unbatched perception
+            and command out); ``N`` = batch mode (every field with a leading robot axis).
+
+    Attributes:
+        following_enabled: (N,) bool, following started ([0060] function 1, start / stop):
+            :meth:`start` / :meth:`stop`. A stopped robot has ``p1 = 0`` and its position
+            loops are reset every tick; the avoidance offset still acts.
 
     Example:
         >>> ctrl = PatentController(ControllerConfig(), default_curves())
         >>> command = ctrl.step(observation)          # doctest: +SKIP
         >>> command.wheel_speeds, command.p12         # doctest: +SKIP
-        >>> perception = ctrl.perceive(observation)   # doctest: +SKIP
-        >>> command = ctrl.act(perception)            # the same command  # doctest: +SKIP
+        >>> batch = PatentController(config, curves, n_robots=8)
+        >>> batch.step(stack(observations)).p12.shape  # doctest: +SKIP
+        (8, 2)
     """
 
-    def __init__(self, config: ControllerConfig | None = None,
-                 curves: GainCurves | None = None) -> None:
-        self.config = config or ControllerConfig()
-        self.curves = curves if curves is not None else default_curves()
-        cfg = self.config
+    def __init__(self, config: ControllerConfig | None = None, curves: GainCurves | None = None,
+                 n_robots: int | None = None) -> None:
+        cfg = ControllerConfig() if config is None else config
+        if n_robots is not None and not (isinstance(n_robots, int) and n_robots >= 1):
+            raise ValueError(f"n_robots: must be None or an int >= 1, got {n_robots!r}")
+        self.config = cfg
+        self.single = n_robots is None
+        self.n = 1 if n_robots is None else n_robots
+        n = self.n
         self.kinematics = make_kinematics(cfg.robot.base)
-        self.odometry = Odometry(self.kinematics, cfg.motion.odometry)
-        self.follow = FollowPath(cfg.follow, cfg.robot.base.omnidirectional)
-        self.pid_x = PID(cfg.motion.pid_x)
-        self.pid_y = PID(cfg.motion.pid_y)
-        self.pid_rz = PID(cfg.motion.pid_rz)
+        self.odometry = Odometry(self.kinematics, cfg.motion.odometry, n)
+        self.follow = FollowPath(cfg.follow, cfg.robot.base.omnidirectional, n)
+        self.pid_x = PID(cfg.motion.pid_x, n)
+        self.pid_y = PID(cfg.motion.pid_y, n)
+        self.pid_rz = PID(cfg.motion.pid_rz, n)
         self.head = HeadController(cfg.robot.head, kp=cfg.motion.head_kp)
         self._v_max = np.asarray(cfg.motion.v_max, dtype=float)
         self._a_max = np.asarray(cfg.motion.a_max, dtype=float)
-        # config-derived constants of the per-tick path (the config is frozen)
-        self._dt0 = cfg.dt
         self._omni = cfg.robot.base.omnidirectional
-        self._dofs = cfg.dofs
-        self._multi = cfg.avoidance.multi_obstacle
-        self._own_detect = type(self).detect_obstacle is PatentController.detect_obstacle
-        self._outline = cfg.robot.outline
-        self._sensors = cfg.avoidance.sensors
-        self._person_gate = cfg.avoidance.person_gate
-        self._two_d = self._dofs in ("xy", "xrz")
-        self._v_max_l = self._v_max.tolist()
-        self._a_max_l = self._a_max.tolist()
-        self._max_wheel_speed = cfg.robot.base.max_wheel_speed
-        self._head_cfg = cfg.robot.head
-        self._pivot = tuple(float(v) for v in cfg.robot.head.pivot)
+        self.law = AVOIDANCE_LAWS[cfg.avoidance.law]
+        check_dofs(cfg.dofs)
+        check_form(cfg.avoidance.form)
+        # A subclass overriding the old hook avoidance_offset(obs, reading, person) (one
+        # robot, unbatched arguments) still works in single-robot mode.
+        hook = type(self).avoidance_offset
+        self._legacy_hook = (hook is not PatentController.avoidance_offset
+                             and len(inspect.signature(hook).parameters) == 4)
+        if self._legacy_hook and not self.single:
+            raise TypeError(f"{type(self).__name__}.avoidance_offset(obs, reading, person) is "
+                            "the single-robot hook; batch mode calls avoidance_offset("
+                            "perception) -> (N, 2) (or set avoidance.law)")
+        self.following_enabled = np.ones(n, dtype=bool)
+        self._curves: GainCurves | None = None
+        self.set_curves(default_curves() if curves is None else curves)
         self.reset()
 
     # ------------------------------------------------------------------ set-up
     @classmethod
-    def from_yaml(cls, config_path: str | Path,
-                  curves_path: str | Path | None = None) -> PatentController:
+    def from_yaml(cls, config_path: str | Path, curves_path: str | Path | None = None,
+                  n_robots: int | None = None) -> PatentController:
         """Build from a controller YAML and (optionally) a curve file."""
         curves = GainCurves.from_yaml(curves_path) if curves_path is not None else None
-        return cls(ControllerConfig.from_yaml(config_path), curves)
+        return cls(ControllerConfig.from_yaml(config_path), curves, n_robots)
 
     @property
     def dofs(self) -> str:
         """Potential-field DOFs of this configuration (``"xy"``, ``"xrz"``, ``"y"``, ``"rz"``)."""
         return self.config.dofs
 
-    def set_curves(self, curves: GainCurves) -> None:
-        """Replace the gain curves (the env does this every step for gain scheduling); the
-        next :meth:`act` uses them."""
-        self.curves = curves
+    @property
+    def curve_batch(self) -> CurveBatch:
+        """The curves in use, one row per robot."""
+        return self._curve_batch
 
-    def reset(self, pose: np.ndarray | None = None) -> None:
-        """Forget the person, zero the loops and set the odometry pose (default: origin)."""
-        self.odometry.reset(pose)
-        self.follow.reset()
+    @property
+    def curves(self) -> GainCurves | CurveBatch:
+        """Batch mode: the :class:`CurveBatch` in use. Single-robot mode: the
+        :class:`GainCurves` last given to :meth:`set_curves` (or row 0 of the parameters set
+        by :meth:`set_curve_params`)."""
+        if not self.single:
+            return self._curve_batch
+        if self._curves is None:
+            self._curves = self._curve_batch.row(0)
+        return self._curves
+
+    def set_curves(self, curves: GainCurves) -> None:
+        """Give every robot the gain curves ``curves`` (the env does this every step for gain
+        scheduling); the next :meth:`act` uses them."""
+        self._curves = curves
+        self._curve_batch = CurveBatch.of(curves, self.n)
+
+    def set_curve_params(self, params: np.ndarray) -> None:
+        """Give each robot its own curve parameters: ``params`` (N, P) in real units, vector
+        order of ``GainCurves.param_names()`` (rows of a :class:`CurveBatch` on the structure
+        of the curves in use)."""
+        params = np.asarray(params, dtype=float)
+        if params.shape != self._curve_batch.params.shape:
+            raise ValueError(f"set_curve_params: expected shape "
+                             f"{self._curve_batch.params.shape}, got {params.shape}")
+        self._curve_batch = CurveBatch(self._curve_batch.template, params)
+        self._curves = None
+
+    def reset(self, mask: np.ndarray | None = None, pose: np.ndarray | None = None) -> None:
+        """Forget the person, zero the loops and set the odometry pose of the robots in
+        ``mask`` (``(N,)`` bool; ``None`` = all); the others keep their state.
+
+        Args:
+            mask: which robots to reset.
+            pose: (N, 3) or (3,) odometry pose (x [m], y [m], yaw [rad]); default the origin.
+
+        ``following_enabled`` (start / stop) is an operator command, not an estimate: a reset
+        keeps it. The last perception and command are forgotten (perceive before acting).
+        """
+        m = None if mask is None else np.asarray(mask, dtype=bool).reshape(self.n)
+        self.odometry.reset(m, pose)
+        self.follow.reset(m)
         for pid in (self.pid_x, self.pid_y, self.pid_rz):
-            pid.reset()
-        self._twist = np.zeros(3)
-        self._t_last: float | None = None
-        self._person_z = float("nan")
+            pid.reset(m)
+        keep = np.zeros(self.n, dtype=bool) if m is None else ~m
+        if mask is None:
+            self._twist = np.zeros((self.n, 3))
+            self._t_last = np.full(self.n, np.nan)
+            self._person_z = np.full(self.n, np.nan)
+        else:
+            self._twist = np.where(keep[:, None], self._twist, 0.0)
+            self._t_last = np.where(keep, self._t_last, np.nan)
+            self._person_z = np.where(keep, self._person_z, np.nan)
         self.last_command: Command | None = None
-        self.last_obstacle: ObstacleReading = NO_OBSTACLE
         self.last_perception: Perception | None = None
-        self._gated_points: tuple | None = None
+        self.last_obstacle: ObstacleReading | None = None
+        self._batch_perception: Perception | None = None
+
+    def start(self, mask: np.ndarray | None = None) -> None:
+        """Start following ([0060] function 1) for the robots in ``mask`` (``None`` = all)."""
+        self.following_enabled = np.where(_mask(mask, self.n), True, self.following_enabled)
+
+    def stop(self, mask: np.ndarray | None = None) -> None:
+        """Stop following ([0060] function 1): ``p1 = 0`` and the position loops reset every
+        tick until :meth:`start`; the avoidance offset still acts."""
+        self.following_enabled = np.where(_mask(mask, self.n), False, self.following_enabled)
 
     # ---------------------------------------------------------------- the tick
     def step(self, obs: Observation) -> Command:
         """Run one control tick: ``act(perceive(obs))``.
 
         Args:
-            obs: the sensor readings of this tick (robot frame; see ``readings.py``).
+            obs: the sensor readings of this tick (robot frame; see ``readings.py``):
+                unbatched in single-robot mode, batched (N robots) in batch mode.
 
         Returns:
             The wheel and head set-points with every intermediate (``p1``, ``p2``, ``p12``,
@@ -213,70 +363,61 @@ class PatentController:
     def perceive(self, obs: Observation) -> Perception:
         """First half of a tick: what the readings say, independent of the curves and loops.
 
-        Advances the clock (``dt`` from ``obs.t``) and the odometry, carries the camera fix
-        into the robot frame, updates the follow-path target (module 1001) and runs the
-        obstacle detection (1002) with the smoothed person estimate as the person gate.
-        Call it once per set of readings; :meth:`act` then makes the command.
+        Advances the clock (``dt`` from ``obs.t``) and the odometry (1005 feedback), carries
+        the camera fix into the robot frame and updates the follow-path target (1001), then
+        runs the obstacle detection (1002) with the smoothed person estimate as the person
+        gate. Call it once per set of readings; :meth:`act` then makes the command.
 
         Args:
-            obs: the sensor readings of this tick (robot frame; see ``readings.py``).
+            obs: the sensor readings of this tick (unbatched in single-robot mode).
 
         Returns:
-            The :class:`Perception`; also kept as ``last_perception`` (what ``act()`` uses).
+            The :class:`Perception` (unbatched in single-robot mode); also kept as
+            ``last_perception`` (what ``act()`` uses).
         """
-        t = obs.t
+        batch = self._as_batch(obs)
+        cfg = self.config
+        t = np.asarray(batch.t, dtype=float)
         t_last = self._t_last
-        if t_last is None or t <= t_last:
-            dt = self._dt0
-        else:
-            dt = t - t_last
-            if dt < 1e-6:  # max(dt, 1e-6), nan kept
-                dt = 1e-6
+        fresh_clock = np.isnan(t_last) | (t <= t_last)
+        dt = np.where(fresh_clock, cfg.dt, np.maximum(t - np.where(fresh_clock, 0.0, t_last),
+                                                      1e-6))
         self._t_last = t
 
-        odometry = self.odometry
-        pose = odometry.step(obs.wheel_speeds, obs.imu_yaw, dt)
-        head_angles = obs.head_angles
-        if (type(head_angles) is np.ndarray and head_angles.shape == (2,)
-                and head_angles.dtype is _FLOAT):
-            head_yaw, head_pitch = head_angles.tolist()
+        # 1005 feedback: kinematic synthesis of the encoder speeds, fused with the IMU
+        pose = self.odometry.step(batch.wheel_speeds, batch.imu_yaw, dt)
+        head_angles = np.asarray(batch.head_angles, dtype=float)
+        head_yaw, head_pitch = head_angles[:, 0], head_angles[:, 1]
+
+        # 1001: camera fix -> robot frame -> follow-path target pd = pr + p
+        if batch.camera is None:
+            fix = np.full((self.n, 3), np.nan)
         else:
-            head_yaw, head_pitch = float(head_angles[0]), float(head_angles[1])
+            fix = camera_to_robot(batch.camera.point, cfg.robot.head, head_yaw, head_pitch)
+        person_fix = fix[:, :2]
+        self._person_z = np.where(np.isfinite(fix).all(axis=1), fix[:, 2], self._person_z)
+        self.follow.update(t, pose, person_fix)
+        person = self.follow.person_relative(pose)
 
-        # 1001: camera fix -> robot frame -> follow-path target
-        fix = None
-        person_fix = None
-        if obs.camera is not None:
-            x, y, z = _camera_to_robot(obs.camera.point, self._head_cfg, head_yaw, head_pitch)
-            fix = (x, y)
-            person_fix = np.array(fix)
-            self._person_z = z
-        x, y, yaw = pose.tolist()
-        relative = self.follow._track(t, x, y, yaw, fix)
-        person = None if relative is None else np.array(relative)
-
-        # 1002: nearest obstacle, the person estimate gated out
-        if not self._own_detect:  # a subclass's detection
-            reading = self.detect_obstacle(obs, person)
-        elif self._multi:
-            # = detect_obstacle(); the multi-obstacle field needs the gated points again in
-            # act(): keep them
-            points = exclude_person(sensor_points(obs, self._outline, self._sensors), person,
-                                    self._person_gate)
-            reading = nearest_obstacle(points, self._outline)
-            self._gated_points = (obs, person, points)
-        else:  # detect_obstacle() without the method call
-            reading = detect(obs, self._outline, self._sensors, person, self._person_gate)
-        perception = _new(Perception, t=t, dt=dt, pose=pose, twist=odometry.twist,
-                          person_fix=person_fix, person=person, person_z=self._person_z,
-                          obstacle=reading, head_yaw=head_yaw, head_pitch=head_pitch,
-                          observation=obs)
+        # 1002: nearest obstacle over the pooled sensors, the person estimate gated out
+        avoidance = cfg.avoidance
+        reading, points, points_d = detect_points(batch, cfg.robot.outline, avoidance.sensors,
+                                                  person, avoidance.person_gate)
+        perception = Perception(
+            t=t, dt=dt, pose=pose, twist=self.odometry.twist, person_fix=person_fix,
+            person=person, person_visible=np.isfinite(person).all(axis=1),
+            person_z=self._person_z, obstacle=reading, head_yaw=head_yaw, head_pitch=head_pitch,
+            points=points, points_d=points_d, observation=batch)
+        self._batch_perception = perception
+        if self.single:
+            perception = perception.row(0, observation=obs)
         self.last_perception = perception
-        self.last_obstacle = reading
+        self.last_obstacle = perception.obstacle
         return perception
 
     def act(self, perception: Perception | None = None) -> Command:
-        """Second half of a tick: set-point, potential field, synthesis, loops, head.
+        """Second half of a tick: set-point (1001), avoidance (1003), synthesis (1004), loops
+        and head (1005).
 
         Uses the curves set *now* (so ``set_curves`` between :meth:`perceive` and ``act``
         takes effect this tick) and advances the position loops, the twist limiter and the
@@ -286,7 +427,7 @@ class PatentController:
             perception: from :meth:`perceive`; ``None`` takes the last one.
 
         Returns:
-            The command (also ``last_command``).
+            The command (unbatched in single-robot mode; also ``last_command``).
 
         Raises:
             RuntimeError: no perception given and none since construction or ``reset()``.
@@ -297,145 +438,138 @@ class PatentController:
                 raise RuntimeError("PatentController.act(): no perception to act on; call "
                                    "perceive(obs) first (or step(obs)); reset() forgets the "
                                    "last one")
+        single = perception
+        if self.single:
+            if perception is self.last_perception and self._batch_perception is not None:
+                perception = self._batch_perception
+            else:
+                perception = perception.batched()
         cfg = self.config
         dt = perception.dt
-        person = perception.person
         reading = perception.obstacle
+        enabled = self.following_enabled
 
-        # 1001: follow set-point p1 relative to the robot
-        if person is None:
-            X = Y = 0.0
-            (p1x, p1y), following = (0.0, 0.0), False
+        # 1001: follow set-point p1 relative to the robot ([0061]-[0063]); a stopped robot
+        # has none ([0060])
+        p1, following = self.follow.setpoint_of(perception.person)
+        p1 = np.where(enabled[:, None], p1, 0.0)
+        following = following & enabled
+
+        # 1003: avoidance offset p2 ([0081]: on for d <= d0), 1004: p12 = p1 + p2 ([0089])
+        avoiding = self.law.active(self, reading.d) & cfg.avoidance.enabled
+        if self._legacy_hook:
+            person = single.person if bool(single.person_visible) else None
+            p2 = np.asarray(self.avoidance_offset(single.observation, single.obstacle, person),
+                            dtype=float)[None]
         else:
-            X, Y = person.tolist()
-            (p1x, p1y), following = self.follow._setpoint(X, Y)
+            p2 = self.avoidance_offset(perception)
+        p12 = synthesize(p1, p2)
 
-        # 1003: avoidance offset p2 (overridable), 1004: synthesis
-        p2 = self.avoidance_offset(perception.observation, reading, person)
-        if type(p2) is np.ndarray and p2.shape == (2,) and p2.dtype is _FLOAT:
-            p2x, p2y = p2.tolist()
-            p12x, p12y = p1x + p2x, p1y + p2y
-        else:  # any other array-like: the general synthesis (checks the DOFs)
-            p12x, p12y = synthesize(np.array([p1x, p1y]), p2).tolist()
-
-        # 1005: position loops -> twist -> wheels
-        if not dt > 0.0:
-            _check_dt(dt)
-        twist = np.array(_limit_twist(self._position_loops(p12x, p12y, following, person, X, Y,
-                                                           dt),
-                                      self._twist.tolist(), self._v_max_l, self._a_max_l, dt))
+        # 1005: position loops -> twist limits -> kinematic decomposition -> wheels
+        twist = limit_twist(self._position_loops(p12, following, perception.person, dt),
+                            self._twist, self._v_max, self._a_max, dt)
         self._twist = twist
-        kinematics = self.kinematics
-        if type(kinematics).inverse is Kinematics.inverse:
-            # saturate_wheels without its copy: the product is a new array
-            wheels = kinematics._matrix @ twist
-            _saturate_in_place(wheels, self._max_wheel_speed)
-        else:
-            wheels = saturate_wheels(kinematics.inverse(twist), self._max_wheel_speed)
-        head_targets = self._head_targets(perception, X, Y)
-
-        d = float(reading.d)
-        command = _new(
-            Command,
-            wheel_speeds=wheels,
-            body_velocity=twist,
-            head_targets=head_targets,
-            p1=np.array([p1x, p1y]),
-            p2=p2,
-            p12=np.array([p12x, p12y]),
-            d=d,
-            theta=float(reading.theta),
-            avoiding=bool(d <= self.curves.d0) and cfg.avoidance.enabled,
-            person_visible=person is not None,
-            following=following,
-            pose=perception.pose.copy(),
-        )
+        wheels = saturate_wheels(self.kinematics.inverse(twist),
+                                 cfg.robot.base.max_wheel_speed)
+        command = Command(
+            wheel_speeds=wheels, body_velocity=twist, head_targets=self._head_targets(perception),
+            p1=p1, p2=p2, p12=p12, d=np.asarray(reading.d, dtype=float),
+            theta=np.asarray(reading.theta, dtype=float), avoiding=avoiding,
+            person_visible=np.asarray(perception.person_visible, dtype=bool),
+            following=following, pose=perception.pose.copy())
+        if self.single:
+            command = command.row(0)
         self.last_command = command
-        self.last_obstacle = reading
         return command
 
     # ------------------------------------------------------------------ parts
-    def detect_obstacle(self, obs: Observation,
-                        person: np.ndarray | None = None) -> ObstacleReading:
-        """Module 1002 on ``obs``, the followed person excluded (``avoidance.person_gate``)."""
-        avoidance = self.config.avoidance
-        return detect(obs, self.config.robot.outline, avoidance.sensors, person,
-                      avoidance.person_gate)
+    def avoidance_offset(self, perception: Perception) -> np.ndarray:
+        """Module 1003: the offsets ``p2`` (N, 2) in the base DOFs from this tick's
+        (batched) perception: the configured ``avoidance.law`` (:data:`AVOIDANCE_LAWS`),
+        zero where it is off (``d > d0`` for the patent's field, [0081]) or avoidance is
+        disabled.
 
-    def avoidance_offset(self, obs: Observation, reading: ObstacleReading,
-                         person: np.ndarray | None) -> np.ndarray:
-        """Module 1003: the offset ``p2`` (2,) in the base DOFs from this tick's reading.
-
-        The patent's field of the gain curves; a subclass may put another avoidance law here
-        (``follow_env.baselines`` puts Khatib's) and keep everything else of the controller.
+        A subclass may put another law here and keep everything else of the controller.
         """
-        cfg = self.config
-        avoidance = cfg.avoidance
-        curves = self.curves
-        if not avoidance.enabled or not reading.d <= curves.d0:
-            return np.zeros(2)
-        dofs = check_dofs(self._dofs)
-        form = check_form(avoidance.form)
-        if avoidance.multi_obstacle:
-            outline = cfg.robot.outline
-            memo = self._gated_points
-            if memo is not None and memo[0] is obs and memo[1] is person:
-                points = memo[2]  # perceive() gated these very readings
-            else:
-                points = exclude_person(sensor_points(obs, outline, avoidance.sensors), person,
-                                        avoidance.person_gate)
-            groups = clusters(points, outline, avoidance.cluster_gap)
-            offset = _offset_sum(((g.d, g.theta) for g in groups), curves, None, dofs, form,
-                                 avoidance.preferred_side)
-        else:
-            offset = _offset(reading.d, reading.theta, curves, None, dofs, form,
-                             avoidance.preferred_side)
-        if self._two_d:
-            return np.array(offset)
-        # 1-D: X untouched, the offset acts on the second DOF (Y or Rz)
-        return np.array([0.0, offset[0]])
+        active = self.law.active(self, perception.obstacle.d) & self.config.avoidance.enabled
+        if not active.any():
+            return np.zeros((self.n, 2))
+        return np.where(active[:, None], self.law.offset(self, perception), 0.0)
 
-    def _position_loops(self, ex: float, e2: float, following: bool,
-                        person: np.ndarray | None, X: float, Y: float,
-                        dt: float) -> tuple[float, float, float]:
-        """One PID per DOF on the set-point error (= ``p12`` in the robot frame) -> twist."""
-        if not following:
-            # No follow target ([0063]: inside Ds, or the person is lost): the translation
-            # loops restart from rest so no integral keeps the base creeping on; only the
-            # avoidance offset (if any) acts, through P and D.
-            self.pid_x.reset()
-            self.pid_y.reset()
+    def _position_loops(self, p12: np.ndarray, following: np.ndarray, person: np.ndarray,
+                        dt: np.ndarray) -> np.ndarray:
+        """One PID per DOF on the set-point error (= ``p12`` in the robot frame) -> (N, 3)
+        twist."""
+        # No follow target ([0063]: inside Ds, the person lost, or following stopped): the
+        # translation loops restart from rest so no integral keeps the base creeping on;
+        # only the avoidance offset (if any) acts, through P and D.
+        rest = ~following
+        self.pid_x.reset(rest)
+        self.pid_y.reset(rest)
+        stopped = ~self.following_enabled
+        self.pid_rz.reset(stopped)
         motion = self.config.motion
+        twist = np.zeros((self.n, 3))
         if self._omni:
-            vx = self.pid_x.step(ex, dt)
-            vy = self.pid_y.step(e2, dt)
-            wz = 0.0
-            if motion.face_person and person is not None:
-                wz = self.pid_rz.step(math.atan2(Y, X), dt)
-            else:
-                self.pid_rz.reset()
-            return vx, vy, wz
+            twist[:, 0] = self.pid_x.step(p12[:, 0], dt)
+            twist[:, 1] = self.pid_y.step(p12[:, 1], dt)
+            if motion.face_person:
+                # not in Example 1 [0102] (which does not turn the omni base): an option
+                face = np.isfinite(person).all(axis=1) & self.following_enabled
+                bearing = np.arctan2(np.where(face, person[:, 1], 0.0),
+                                     np.where(face, person[:, 0], 1.0))
+                twist[:, 2] = np.where(face, self.pid_rz.step(bearing, dt), 0.0)
+                self.pid_rz.reset(~face)
+            return twist
         # p12_rz = p1_rz + f_rz is a heading set-point: p1_rz is in (-pi, pi] and f_rz grows
         # like 1/d, so saturate (never wrap, which would flip the turn) at +-pi.
-        e_rz = -math.pi if -math.pi > e2 else e2  # min(max(e2, -pi), pi)
-        e_rz = math.pi if math.pi < e_rz else e_rz
-        vx = self.pid_x.step(ex, dt)
-        if motion.heading_gate and vx > 0.0:
-            gate = math.cos(e_rz)
-            vx *= 0.0 if gate < 0.0 else gate  # max(cos, 0.0), nan and -0.0 alike
-        wz = self.pid_rz.step(e_rz, dt)
-        return vx, 0.0, wz
+        e_rz = np.minimum(np.maximum(p12[:, 1], -math.pi), math.pi)
+        vx = self.pid_x.step(p12[:, 0], dt)
+        if motion.heading_gate:  # turn toward the set-point before driving forward
+            vx = np.where(vx > 0.0, vx * np.maximum(np.cos(e_rz), 0.0), vx)
+        twist[:, 0] = vx
+        twist[:, 2] = self.pid_rz.step(e_rz, dt)
+        return twist
 
-    def _head_targets(self, perception: Perception, X: float, Y: float) -> np.ndarray:
-        """Head loop ([0108]-[0116]): yaw on ``atan2(Y, X)``, pitch on the person's height."""
+    def _head_targets(self, perception: Perception) -> np.ndarray:
+        """Head loop ([0108]-[0116]): yaw on ``atan2(Y, X)`` [0110], pitch on the person's
+        height (``robot.head.pitch_rule``, [0115]); a joint holds without a person."""
+        head = self.config.robot.head
         yaw, pitch = perception.head_yaw, perception.head_pitch
-        yaw_target, pitch_target = yaw, pitch
-        if perception.person is not None:
-            # bearing from the head pivot, not the base centre (they differ on some robots)
-            bx, by, bz = self._pivot
-            yaw_target = math.atan2(Y - by, X - bx)
+        person = perception.person
+        known = np.isfinite(person).all(axis=1)
+        X = np.where(known, person[:, 0], 1.0)
+        Y = np.where(known, person[:, 1], 0.0)
+        # bearing from the head pivot, not the base centre (they differ on some robots)
+        bx, by, bz = head.pivot
+        yaw_target = np.where(known, np.arctan2(Y - by, X - bx), yaw)
+        pitch_target = pitch
+        if head.dof == 2:
             z = perception.person_z
-            if self._head_cfg.dof == 2 and math.isfinite(z):
-                horizontal = max(math.hypot(X - bx, Y - by), 1e-3)
-                pitch_target = math.atan2(z - bz, horizontal)
+            has_z = known & np.isfinite(z)
+            z = np.where(has_z, z, bz + 1.0)
+            if head.pitch_rule == "patent":  # [0115] Ry = arctan(X / Z), literally
+                rule = np.arctan2(X, z)  # = arctan(X / Z) for Z > 0, and defined at Z = 0
+            else:
+                horizontal = np.maximum(np.hypot(X - bx, Y - by), 1e-3)
+                rule = np.arctan2(z - bz, horizontal)
+            pitch_target = np.where(has_z, rule, pitch)
         return self.head.step(yaw_target, pitch_target, yaw, pitch, perception.dt)
+
+    def _as_batch(self, obs: Observation) -> Observation:
+        """The readings as a batch of ``n`` robots (single-robot mode stacks one)."""
+        if self.single:
+            if is_batch(obs):
+                raise ValueError("single-robot PatentController: expects unbatched readings "
+                                 "(build it with n_robots=N for a batch)")
+            return stack([obs])
+        if not is_batch(obs) or np.shape(obs.t) != (self.n,):
+            raise ValueError(f"PatentController(n_robots={self.n}): expects readings batched "
+                             f"over {self.n} robots (readings.stack), got t of shape "
+                             f"{np.shape(obs.t)}")
+        return obs
+
+
+def _mask(mask: np.ndarray | None, n: int) -> np.ndarray:
+    """``mask`` as an (n,) bool array; ``None`` = all."""
+    return np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool).reshape(n)

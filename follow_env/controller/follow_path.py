@@ -11,6 +11,10 @@ set-point ``p1 = pd - Ds`` ([0061]) is re-expressed relative to the robot at eve
 ``(X, Y)`` for an omnidirectional base, ``(X, Rz)`` with ``X = sqrt(X^2 + Y^2)``,
 ``Rz = atan2(Y, X)`` for a differential one ([0060], [0063]). Closer than ``Ds`` the robot does
 not follow ([0063]).
+
+Batching (``docs/batching.md``): the frame transforms take ``(3,)`` or ``(N, 3)`` points and
+:class:`FollowPath` keeps one target per robot (state ``(N,)``); a missed detection or an
+unknown person is a ``nan`` row.
 """
 
 from __future__ import annotations
@@ -23,13 +27,11 @@ import numpy as np
 from follow_env.controller.robot import HeadConfig
 from follow_env.controller.schema import require
 
-_FLOAT = np.dtype(float)
-
 
 def camera_to_robot(
-    point_cam: np.ndarray, head: HeadConfig, yaw: float, pitch: float
+    point_cam: np.ndarray, head: HeadConfig, yaw: np.ndarray | float, pitch: np.ndarray | float
 ) -> np.ndarray:
-    """Carry a point from the camera optical frame into the robot frame (patent [0057]-[0058]).
+    """Carry points from the camera optical frame into the robot frame (patent [0057]-[0058]).
 
     Chain: optical (x right, y down, z forward) -> head frame (X = z, Y = -x, Z = -y)
     -> ``+ head.camera_offset`` -> rotate by ``pitch`` about the head Y axis (positive pitch
@@ -37,64 +39,58 @@ def camera_to_robot(
     -> ``+ head.pivot``.
 
     Args:
-        point_cam: (3,) point in the camera optical frame [m].
+        point_cam: (3,) or (N, 3) points in the camera optical frame [m] (a ``nan`` row stays
+            ``nan``).
         head: head geometry (pivot and camera offset) [m].
-        yaw: head yaw joint angle [rad], positive to the left.
-        pitch: head pitch joint angle [rad], positive looking up.
+        yaw: head yaw joint angle(s) [rad], positive to the left: scalar or (N,).
+        pitch: head pitch joint angle(s) [rad], positive looking up: scalar or (N,).
 
     Returns:
-        (3,) the point (X, Y, Z) in the robot frame [m].
+        (3,) or (N, 3): the points (X, Y, Z) in the robot frame [m].
     """
-    return np.array(_camera_to_robot(point_cam, head, yaw, pitch))
-
-
-def _camera_to_robot(point_cam, head: HeadConfig, yaw: float,
-                     pitch: float) -> tuple[float, float, float]:
-    """:func:`camera_to_robot` as a tuple of floats (the controller's per-tick path)."""
+    q = np.asarray(point_cam, dtype=float)
     ox, oy, oz = head.camera_offset
-    if (type(point_cam) is np.ndarray and point_cam.shape == (3,)
-            and point_cam.dtype is _FLOAT):
-        cx, cy_, cz = point_cam.tolist()
-    else:
-        cx, cy_, cz = float(point_cam[0]), float(point_cam[1]), float(point_cam[2])
-    hx = cz + ox
-    hy = -cx + oy
-    hz = -cy_ + oz
-    cp, sp = math.cos(pitch), math.sin(pitch)
+    hx = q[..., 2] + ox
+    hy = -q[..., 0] + oy
+    hz = -q[..., 1] + oz
+    cp, sp = np.cos(pitch), np.sin(pitch)
     px = cp * hx - sp * hz
     pz = sp * hx + cp * hz
-    cy, sy = math.cos(yaw), math.sin(yaw)
+    cy, sy = np.cos(yaw), np.sin(yaw)
     bx, by, bz = head.pivot
-    return cy * px - sy * hy + bx, sy * px + cy * hy + by, pz + bz
+    return np.stack((cy * px - sy * hy + bx, sy * px + cy * hy + by, pz + bz), axis=-1)
 
 
 def robot_to_camera(
-    point_robot: np.ndarray, head: HeadConfig, yaw: float, pitch: float
+    point_robot: np.ndarray, head: HeadConfig, yaw: np.ndarray | float,
+    pitch: np.ndarray | float
 ) -> np.ndarray:
-    """Carry a robot-frame point into the camera optical frame: the exact inverse of
+    """Carry robot-frame points into the camera optical frame: the exact inverse of
     :func:`camera_to_robot` (the simulated camera uses it).
 
     Args:
-        point_robot: (3,) point (X, Y, Z) in the robot frame [m].
+        point_robot: (3,) or (N, 3) points (X, Y, Z) in the robot frame [m].
         head: head geometry (pivot and camera offset) [m].
-        yaw: head yaw joint angle [rad], positive to the left.
-        pitch: head pitch joint angle [rad], positive looking up.
+        yaw: head yaw joint angle(s) [rad], positive to the left: scalar or (N,).
+        pitch: head pitch joint angle(s) [rad], positive looking up: scalar or (N,).
 
     Returns:
-        (3,) the point (x right, y down, z forward) in the camera optical frame [m].
+        (3,) or (N, 3): the points (x right, y down, z forward) in the camera optical
+        frame [m].
     """
+    q = np.asarray(point_robot, dtype=float)
     bx, by, bz = head.pivot
-    qx = float(point_robot[0]) - bx
-    qy = float(point_robot[1]) - by
-    qz = float(point_robot[2]) - bz
-    cy, sy = math.cos(yaw), math.sin(yaw)
+    qx = q[..., 0] - bx
+    qy = q[..., 1] - by
+    qz = q[..., 2] - bz
+    cy, sy = np.cos(yaw), np.sin(yaw)
     px = cy * qx + sy * qy
     hy = -sy * qx + cy * qy
-    cp, sp = math.cos(pitch), math.sin(pitch)
+    cp, sp = np.cos(pitch), np.sin(pitch)
     hx = cp * px + sp * qz
     hz = -sp * px + cp * qz
     ox, oy, oz = head.camera_offset
-    return np.array([-(hy - oy), -(hz - oz), hx - ox])
+    return np.stack((-(hy - oy), -(hz - oz), hx - ox), axis=-1)
 
 
 @dataclass(frozen=True)
@@ -131,140 +127,146 @@ class FollowConfig:
         )
 
 
+
 class FollowPath:
-    """Module 1001. Keeps the person target ``pd = pr + R(yaw) p`` in the odometry frame, so a
-    held estimate stays where the person was while the robot moves (patent [0063]:
-    ``pd = pr + p``).
+    """Module 1001 for N robots. Keeps each person target ``pd = pr + R(yaw) p`` in the
+    odometry frame, so a held estimate stays where the person was while the robot moves
+    (patent [0063]: ``pd = pr + p``).
 
     Each detection ``p`` (robot frame) is carried into the odometry frame with the pose ``pr``
-    at that tick and blended into ``pd`` by an exponential moving average; the set-point
-    :meth:`setpoint` re-expresses ``pd`` in the robot frame of the current tick and stops
-    ``Ds`` short of it: ``p1 = pd - Ds`` ([0061]).
+    at that tick and blended into ``pd`` by an exponential moving average; :meth:`setpoint`
+    re-expresses ``pd`` in the robot frame of the current tick and stops ``Ds`` short of it:
+    ``p1 = pd - Ds`` ([0061]).
 
     Args:
-        config: the follow settings.
+        config: the follow settings (shared by every robot).
         omnidirectional: True for a base with DOFs (X, Y) (mecanum, omni3); False for a
             differential base with DOFs (X, Rz) ([0060], [0063]).
+        n: number of robots (state ``(n,)``); ``None`` = one robot (state of shape ``()``,
+            the same code on 0-d arrays).
     """
 
-    def __init__(self, config: FollowConfig, omnidirectional: bool) -> None:
+    def __init__(self, config: FollowConfig, omnidirectional: bool, n: int | None = None) -> None:
         self.config = config
         self.omnidirectional = bool(omnidirectional)
-        self.reset()
+        self.n = n
+        shape = () if n is None else (int(n),)
+        self._xd = np.zeros(shape)  # pd, odometry frame [m]
+        self._yd = np.zeros(shape)
+        self._seen = np.zeros(shape, dtype=bool)
+        self._t_seen = np.full(shape, -np.inf)  # time of the last detection [s]
+        self._t_now = np.full(shape, -np.inf)  # time of the last update [s]
 
-    def reset(self) -> None:
-        """Forget the person."""
-        self._xd = 0.0  # pd, odometry frame [m]
-        self._yd = 0.0
-        self._seen = False
-        self._t_seen = -math.inf  # time of the last detection [s]
-        self._t_now = -math.inf  # time of the last update [s]
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the person of the robots in ``mask`` (``(n,)`` bool; ``None`` = all)."""
+        keep = np.zeros(self._seen.shape, dtype=bool) if mask is None else ~np.asarray(mask)
+        self._xd = np.where(keep, self._xd, 0.0)
+        self._yd = np.where(keep, self._yd, 0.0)
+        self._seen = keep & self._seen
+        self._t_seen = np.where(keep, self._t_seen, -np.inf)
+        self._t_now = np.where(keep, self._t_now, -np.inf)
 
-    def _fresh(self, t: float) -> bool:
+    def _fresh(self, t: np.ndarray | float) -> np.ndarray:
         """A person estimate exists and is not older than ``hold_timeout`` at time ``t``."""
-        return self._seen and t - self._t_seen <= self.config.hold_timeout
+        age = t - np.where(self._seen, self._t_seen, 0.0)  # no inf - inf before a sighting
+        return self._seen & (age <= self.config.hold_timeout)
 
     @property
-    def visible(self) -> bool:
-        """The estimate is fresh or held (not timed out) at the time of the last update."""
+    def visible(self) -> np.ndarray:
+        """(n,) the estimate is fresh or held (not timed out) as of the last update."""
         return self._fresh(self._t_now)
 
-    def update(self, t: float, pose: np.ndarray, p: np.ndarray | None) -> None:
-        """Take in this tick's detection.
+    def update(self, t: np.ndarray | float, pose: np.ndarray, p: np.ndarray | None) -> None:
+        """Take in this tick's detections.
 
         Args:
-            t: time [s].
-            pose: (3,) odometry pose ``pr`` (x [m], y [m], yaw [rad]) in the odometry frame.
-            p: (2,) person (X, Y) in the robot frame [m] (further entries, e.g. Z, are
-                ignored), or ``None`` when the camera missed the person.
+            t: (n,) time [s] (or a scalar).
+            pose: (n, 3) odometry poses ``pr`` (x [m], y [m], yaw [rad]), odometry frame.
+            p: (n, 2) person (X, Y) in the robot frame [m] (further columns, e.g. Z, are
+                ignored); a ``nan`` row (or ``None`` for all) = the camera missed the person.
         """
-        point = None if p is None else (float(p[0]), float(p[1]))
-        self._track(t, float(pose[0]), float(pose[1]), float(pose[2]), point)
+        t = np.asarray(t, dtype=float) + np.zeros(self._seen.shape)
+        pose = np.asarray(pose, dtype=float)
+        if p is None:
+            p = np.full((*self._seen.shape, 2), np.nan)
+        p = np.asarray(p, dtype=float)
+        px, py = p[..., 0], p[..., 1]
+        x, y, yaw = pose[..., 0], pose[..., 1], pose[..., 2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        xd = x + c * px - s * py
+        yd = y + s * px + c * py
+        got = np.isfinite(xd) & np.isfinite(yd)
+        fresh = self._fresh(t)  # fresh: smooth, else start anew
+        w = self.config.smoothing
+        self._xd = np.where(got, np.where(fresh, self._xd + w * (xd - self._xd), xd), self._xd)
+        self._yd = np.where(got, np.where(fresh, self._yd + w * (yd - self._yd), yd), self._yd)
+        self._seen = self._seen | got
+        self._t_seen = np.where(got, t, self._t_seen)
+        self._t_now = t
 
-    def _track(self, t: float, x: float, y: float, yaw: float,
-               p: tuple[float, float] | None) -> tuple[float, float] | None:
-        """Take in this tick's detection ``p`` (robot frame (X, Y) [m] or ``None``) at the
-        odometry pose ``(x, y, yaw)``, then return :meth:`person_relative` (floats, no arrays:
-        the controller's per-tick path; :meth:`update` calls it too).
-
-        Returns:
-            The person (X, Y) in the robot frame [m], or ``None`` when not visible.
-        """
-        self._t_now = t = float(t)
-        c, s = math.cos(yaw), math.sin(yaw)
-        hold = self.config.hold_timeout
-        if p is not None:
-            px, py = p
-            xd = x + c * px - s * py
-            yd = y + s * px + c * py
-            if self._seen and t - self._t_seen <= hold:  # fresh: smooth, else start anew
-                w = self.config.smoothing
-                self._xd += w * (xd - self._xd)
-                self._yd += w * (yd - self._yd)
-            else:
-                self._xd, self._yd = xd, yd
-            self._seen = True
-            self._t_seen = t
-        if not (self._seen and t - self._t_seen <= hold):
-            return None
-        dx = self._xd - x
-        dy = self._yd - y
-        return c * dx + s * dy, -s * dx + c * dy
-
-    def _relative(self, pose: np.ndarray) -> tuple[float, float]:
-        """``pd`` in the robot frame of ``pose``: ``R(yaw)^T (pd - pr)`` [m]."""
-        dx = self._xd - float(pose[0])
-        dy = self._yd - float(pose[1])
-        yaw = float(pose[2])
-        c, s = math.cos(yaw), math.sin(yaw)
-        return c * dx + s * dy, -s * dx + c * dy
-
-    def person_relative(self, pose: np.ndarray) -> np.ndarray | None:
-        """The current person estimate relative to the robot.
+    def person_relative(self, pose: np.ndarray) -> np.ndarray:
+        """The current person estimates relative to the robots: ``R(yaw)^T (pd - pr)``.
 
         Args:
-            pose: (3,) odometry pose (x [m], y [m], yaw [rad]).
+            pose: (n, 3) odometry poses (x [m], y [m], yaw [rad]).
 
         Returns:
-            (2,) person (X, Y) in the robot frame [m], or ``None`` if never seen or held
-            longer than ``hold_timeout`` (as of the last :meth:`update`).
+            (n, 2) person (X, Y) in the robot frame [m]; a ``nan`` row where never seen or
+            held longer than ``hold_timeout`` (as of the last :meth:`update`).
         """
-        if not self.visible:
-            return None
-        return np.array(self._relative(pose))
+        pose = np.asarray(pose, dtype=float)
+        dx = self._xd - pose[..., 0]
+        dy = self._yd - pose[..., 1]
+        c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+        rel = np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)
+        return np.where(self.visible[..., None], rel, np.nan)
 
-    def setpoint(self, t: float, pose: np.ndarray) -> tuple[np.ndarray, bool]:
-        """The follow set-point ``p1`` relative to the robot (patent [0061], [0063]).
+    def setpoint(self, t: np.ndarray | float, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The follow set-points ``p1`` relative to the robots at time ``t`` and ``pose``:
+        :meth:`setpoint_of` the estimates that are fresh or held at ``t``.
+
+        Returns:
+            ``(p1 (n, 2), following (n,))``, see :meth:`setpoint_of`.
+        """
+        pose = np.asarray(pose, dtype=float)
+        dx = self._xd - pose[..., 0]
+        dy = self._yd - pose[..., 1]
+        c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+        rel = np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)
+        return self.setpoint_of(np.where(self._fresh(t)[..., None], rel, np.nan))
+
+    def setpoint_of(self, person: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The follow set-points ``p1`` for persons at ``person`` (patent [0061]-[0063]).
 
         * Omni base, DOFs (X, Y): ``p1 = (X, Y) * (1 - Ds/|p|)``, the point ``Ds`` short of
-          the person along the line of sight.
-        * Differential base, DOFs (X, Rz): ``p1 = (sqrt(X^2 + Y^2) - Ds, atan2(Y, X))``.
-        * Inside ``Ds`` (``|p| < Ds``) with ``stop_inside_Ds``: no following; ``p1 = (0, 0)``
-          (omni) or ``(0, atan2(Y, X))`` (differential: keep facing, do not move).
-        * Person unknown or timed out: ``p1 = (0, 0)``.
+          the person along the line of sight ([0061]).
+        * Differential base, DOFs (X, Rz): ``p1 = (sqrt(X^2 + Y^2) - Ds, atan2(Y, X))``
+          ([0060], [0063]; ``atan2`` so a person behind gives ``Rz = pi``).
+        * Inside ``Ds`` (``|p| < Ds``) with ``stop_inside_Ds``: no following ([0063]);
+          ``p1 = (0, 0)`` (omni) or ``(0, atan2(Y, X))`` (differential: keep facing, do not
+          move).
+        * Person unknown (a ``nan`` row): ``p1 = (0, 0)``.
 
         Args:
-            t: time [s].
-            pose: (3,) odometry pose (x [m], y [m], yaw [rad]).
+            person: (n, 2) person (X, Y) in the robot frame [m]; ``nan`` rows = unknown.
 
         Returns:
-            ``(p1, following)``: p1 (2,) in [m, m] or [m, rad]; ``following`` is True when
-            ``p1`` is an active follow set-point (person known and not in the ``Ds`` dead zone).
+            ``(p1, following)``: p1 (n, 2) in [m, m] or [m, rad]; ``following`` (n,) bool,
+            True where ``p1`` is an active follow set-point (person known and not in the
+            ``Ds`` dead zone).
         """
-        if not self._fresh(float(t)):
-            return np.zeros(2), False
-        p1, following = self._setpoint(*self._relative(pose))
-        return np.array(p1), following
-
-    def _setpoint(self, X: float, Y: float) -> tuple[tuple[float, float], bool]:
-        """:meth:`setpoint` for a known person at (X, Y) in the robot frame [m], as floats."""
-        dist = math.hypot(X, Y)
+        person = np.asarray(person, dtype=float)
+        X, Y = person[..., 0], person[..., 1]
+        known = np.isfinite(X) & np.isfinite(Y)
         Ds = self.config.Ds
-        if dist < Ds and self.config.stop_inside_Ds:
-            if self.omnidirectional:
-                return (0.0, 0.0), False
-            return (0.0, math.atan2(Y, X)), False
+        dist = np.hypot(X, Y)
+        inside = (dist < Ds) & self.config.stop_inside_Ds
         if self.omnidirectional:
-            scale = 1.0 - Ds / dist if dist > 0.0 else 0.0
-            return (X * scale, Y * scale), True
-        return (dist - Ds, math.atan2(Y, X)), True
+            scale = np.where(dist > 0.0, 1.0 - Ds / np.where(dist > 0.0, dist, 1.0), 0.0)
+            first, second = X * scale, Y * scale
+            second = np.where(inside, 0.0, second)
+        else:
+            first, second = dist - Ds, np.arctan2(Y, X)
+        first = np.where(inside, 0.0, first)
+        p1 = np.where(known[..., None], np.stack((first, second), axis=-1), 0.0)
+        return p1, known & ~inside

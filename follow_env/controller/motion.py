@@ -15,6 +15,11 @@ Patent [0094]-[0098] (Fig. 4) splits motion control into three parts:
 The head has 0, 1 (yaw, Rz) or 2 (yaw and pitch, Rz and Ry) joints, each a position loop on
 the follow angle ([0110], [0115]).
 
+Batching (``docs/batching.md``): every state and every argument may carry a leading robot
+axis ``(N, ...)``; :class:`PID`, :class:`Odometry` and :class:`HeadController` take ``n``
+(``None`` = one robot, state of shape ``()``, which is the same code on 0-d arrays). Each
+formula is written once with numpy ufuncs (``np.minimum`` / ``np.maximum`` for the limits).
+
 Conventions: body twist ``(vx [m/s], vy [m/s], wz [rad/s])`` in the robot frame (X forward,
 Y left, Z up); wheel speeds are wheel angular speeds [rad/s], positive when the wheel drives
 its contact point forward (differential, mecanum) or counter-clockwise around the centre
@@ -55,14 +60,32 @@ __all__ = [
 _TWO_PI = 2.0 * math.pi
 
 
-def _wrap(angle: float) -> float:
-    """Wrap an angle to [-pi, pi) [rad]."""
+def _wrap(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to [-pi, pi) [rad] (any shape)."""
     return (angle + math.pi) % _TWO_PI - math.pi
 
 
-def _check_dt(dt: float) -> None:
-    if not dt > 0.0:
+def _check_dt(dt: np.ndarray | float) -> None:
+    """Raise ``ValueError`` unless every ``dt`` [s] is > 0 (nan included)."""
+    if not np.all(np.greater(dt, 0.0)):
         raise ValueError(f"dt: must be > 0 [s], got {dt}")
+
+
+def _state(n: int | None) -> np.ndarray:
+    """A zero state: shape ``()`` for one robot (``n is None``), else ``(n,)``."""
+    if n is None:
+        return np.zeros(())
+    require(n >= 1, "n", f"must be >= 1, got {n}")
+    return np.zeros(n)
+
+
+def _where(mask: np.ndarray | None, new: np.ndarray | float, old: np.ndarray) -> np.ndarray:
+    """``new`` where ``mask`` (broadcast over trailing axes), else ``old``; ``None`` = all."""
+    if mask is None:
+        return np.broadcast_to(np.asarray(new, dtype=float), old.shape).copy()
+    mask = np.asarray(mask, dtype=bool)
+    mask = mask.reshape(mask.shape + (1,) * (old.ndim - mask.ndim))
+    return np.where(mask, new, old)
 
 
 # --------------------------------------------------------------------------------------------
@@ -103,7 +126,8 @@ class PIDConfig:
 
 
 class PID:
-    """Discrete PID with output saturation, integral limit and clamping anti-windup.
+    """Discrete PID with output saturation, integral limit and clamping anti-windup, for one
+    loop per robot of a batch.
 
     ``u = kp * e + I + D``, with ``I += ki * e * dt`` (clamped to ``±i_limit``) and
     ``D = kd * de/dt`` passed through a first-order low-pass of time constant
@@ -113,128 +137,89 @@ class PID:
     saturated in the direction of the error, so it never grows while saturated and the
     output still settles exactly on the limit.
 
+    Args:
+        config: gains and limits (shared by every robot).
+        n: number of robots (state ``(n,)``); ``None`` = one loop (state of shape ``()``).
+
     Attributes:
-        integral: current integral term ``I`` [output unit].
-        derivative: current (filtered) derivative term ``D`` [output unit].
+        integral: current integral terms ``I`` [output unit], ``(n,)`` or ``()``.
+        derivative: current (filtered) derivative terms ``D`` [output unit].
     """
 
-    def __init__(self, config: PIDConfig) -> None:
+    def __init__(self, config: PIDConfig, n: int | None = None) -> None:
         self.config = config
-        self._kp = config.kp
-        self._ki = config.ki
-        self._kd = config.kd
-        self._out_limit = config.out_limit
-        self._i_limit = config.i_limit
-        self._tau = config.d_filter_tau
-        self.integral = 0.0
-        self.derivative = 0.0
-        self._prev_error: float | None = None
+        self.n = n
+        self.integral = _state(n)
+        self.derivative = _state(n)
+        self._prev_error = _state(n)
+        self._has_prev = np.zeros(self.integral.shape, dtype=bool)
 
-    def reset(self) -> None:
-        """Clear the integral, the derivative filter and the previous error."""
-        self.integral = 0.0
-        self.derivative = 0.0
-        self._prev_error = None
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Clear the integral, the derivative filter and the previous error of the loops in
+        ``mask`` (``(n,)`` bool; ``None`` = all)."""
+        self.integral = _where(mask, 0.0, self.integral)
+        self.derivative = _where(mask, 0.0, self.derivative)
+        self._prev_error = _where(mask, 0.0, self._prev_error)
+        self._has_prev = _where(mask, False, self._has_prev).astype(bool)
 
-    def step(self, error: float, dt: float) -> float:
-        """Advance the controller by one tick.
+    def step(self, error: np.ndarray | float, dt: np.ndarray | float) -> np.ndarray:
+        """Advance the loops by one tick.
 
         Args:
-            error: set-point minus feedback [error unit].
-            dt: time since the previous step [s], > 0.
+            error: set-point minus feedback [error unit], ``(n,)`` (or a scalar for one loop).
+            dt: time since the previous step [s], > 0, scalar or ``(n,)``.
 
         Returns:
-            The saturated output ``u``, ``|u| <= out_limit``.
+            The saturated outputs ``u``, ``|u| <= out_limit``, shape of the state.
         """
-        if not dt > 0.0:
-            _check_dt(dt)
-        kd = self._kd
-        if kd > 0.0 and self._prev_error is not None:
-            raw = kd * (error - self._prev_error) / dt
-            tau = self._tau
-            if tau > 0.0:
-                alpha = dt / (tau + dt)
-                self.derivative += alpha * (raw - self.derivative)
+        _check_dt(dt)
+        cfg = self.config
+        error = np.asarray(error, dtype=float)
+        if cfg.kd > 0.0:
+            raw = cfg.kd * (error - self._prev_error) / dt
+            if cfg.d_filter_tau > 0.0:
+                alpha = dt / (cfg.d_filter_tau + dt)
+                new = self.derivative + alpha * (raw - self.derivative)
             else:
-                self.derivative = raw
-        self._prev_error = error
-        proportional = self._kp * error
-        out_limit = self._out_limit
+                new = raw
+            self.derivative = np.where(self._has_prev, new, self.derivative)
+        self._prev_error = error + np.zeros_like(self._prev_error)
+        self._has_prev = np.ones_like(self._has_prev)
+        proportional = cfg.kp * error
+        out_limit = cfg.out_limit
         integral = self.integral
         derivative = self.derivative
         # Clamping anti-windup: integrate at most up to the output limit; an integral already
         # beyond it (P or D grew) is held, never pushed further out.
-        # (``b if b > a else a`` is ``max(a, b)`` and ``b if b < a else a`` is ``min(a, b)``,
-        # nan included, without the builtin-call overhead.)
-        hi = out_limit - proportional - derivative
-        headroom_hi = hi if hi > integral else integral
-        lo = -out_limit - proportional - derivative
-        headroom_lo = lo if lo < integral else integral
-        v = integral + self._ki * error * dt
-        v = headroom_lo if headroom_lo > v else v
-        v = headroom_hi if headroom_hi < v else v
-        i_limit = self._i_limit
-        v = -i_limit if -i_limit > v else v
-        v = i_limit if i_limit < v else v
-        self.integral = v
+        headroom_hi = np.maximum(integral, out_limit - proportional - derivative)
+        headroom_lo = np.minimum(integral, -out_limit - proportional - derivative)
+        v = np.minimum(np.maximum(integral + cfg.ki * error * dt, headroom_lo), headroom_hi)
+        self.integral = v = np.minimum(np.maximum(v, -cfg.i_limit), cfg.i_limit)
         u = proportional + v + derivative
-        u = -out_limit if -out_limit > u else u
-        return out_limit if out_limit < u else u
+        return np.minimum(np.maximum(u, -out_limit), out_limit)
 
 
 def limit_twist(v_cmd: np.ndarray, v_prev: np.ndarray, v_max: np.ndarray,
-                a_max: np.ndarray, dt: float) -> np.ndarray:
-    """Acceleration then speed limit of a body twist, axis by axis.
+                a_max: np.ndarray, dt: np.ndarray | float) -> np.ndarray:
+    """Acceleration then speed limit of body twists, axis by axis.
 
     Args:
-        v_cmd: (3,) commanded twist (vx [m/s], vy [m/s], wz [rad/s]), robot frame.
-        v_prev: (3,) twist sent the previous tick.
+        v_cmd: (N, 3) (or (3,)) commanded twists (vx [m/s], vy [m/s], wz [rad/s]), robot
+            frame.
+        v_prev: (N, 3) twists sent the previous tick.
         v_max: (3,) speed limits (> 0) [m/s, m/s, rad/s].
         a_max: (3,) acceleration limits (> 0) [m/s^2, m/s^2, rad/s^2].
-        dt: control period [s], > 0.
+        dt: control period [s], > 0: a scalar or (N,).
 
     Returns:
-        (3,) twist with ``|v - v_prev| <= a_max * dt`` and then ``|v| <= v_max``.
+        (N, 3) twists with ``|v - v_prev| <= a_max * dt`` and then ``|v| <= v_max``.
     """
     _check_dt(dt)
-    return np.array(_limit_twist(np.asarray(v_cmd, dtype=float).tolist(),
-                                 np.asarray(v_prev, dtype=float).tolist(),
-                                 np.asarray(v_max, dtype=float).tolist(),
-                                 np.asarray(a_max, dtype=float).tolist(), dt))
-
-
-def _limit_twist(v_cmd: Sequence[float], v_prev: Sequence[float], v_max: Sequence[float],
-                 a_max: Sequence[float], dt: float) -> list[float]:
-    """:func:`limit_twist` on sequences of floats, ``dt`` already checked."""
-    if len(v_cmd) == 3 and len(v_prev) == 3 and len(v_max) == 3 and len(a_max) == 3:
-        (c0, c1, c2), (p0, p1, p2) = v_cmd, v_prev
-        (t0, t1, t2), (s0, s1, s2) = v_max, a_max
-        s0 *= dt
-        s1 *= dt
-        s2 *= dt
-        # the loop below, unrolled for the 3 axes
-        c0 -= p0
-        c0 = -s0 if -s0 > c0 else c0
-        c0 = p0 + (s0 if s0 < c0 else c0)
-        c0 = -t0 if -t0 > c0 else c0
-        c1 -= p1
-        c1 = -s1 if -s1 > c1 else c1
-        c1 = p1 + (s1 if s1 < c1 else c1)
-        c1 = -t1 if -t1 > c1 else c1
-        c2 -= p2
-        c2 = -s2 if -s2 > c2 else c2
-        c2 = p2 + (s2 if s2 < c2 else c2)
-        c2 = -t2 if -t2 > c2 else c2
-        return [t0 if t0 < c0 else c0, t1 if t1 < c1 else c1, t2 if t2 < c2 else c2]
-    out = []
-    for cmd, prev, top, acc in zip(v_cmd, v_prev, v_max, a_max):
-        step = acc * dt
-        dv = cmd - prev  # min(max(dv, -step), step), then min(max(v, -top), top)
-        dv = -step if -step > dv else dv
-        v = prev + (step if step < dv else dv)
-        v = -top if -top > v else v
-        out.append(top if top < v else v)
-    return out
+    v_prev = np.asarray(v_prev, dtype=float)
+    v_max = np.asarray(v_max, dtype=float)
+    step = np.asarray(a_max, dtype=float) * np.expand_dims(np.asarray(dt, dtype=float), -1)
+    dv = np.minimum(np.maximum(np.asarray(v_cmd, dtype=float) - v_prev, -step), step)
+    return np.minimum(np.maximum(v_prev + dv, -v_max), v_max)
 
 
 # --------------------------------------------------------------------------------------------
@@ -248,7 +233,8 @@ class Kinematics(ABC):
     A subclass stores its dimensions, then calls ``super().__init__()``, which builds the
     (n, 3) wheel matrix ``J`` (``wheels = J @ twist``) from :meth:`_build_matrix` and the
     forward map as its least-squares inverse ``pinv(J)``; for a differential base, whose
-    ``vy`` column is zero, the forward map returns ``vy = 0``.
+    ``vy`` column is zero, the forward map returns ``vy = 0``. Both maps act on the last axis,
+    so any leading (robot) axes pass through.
 
     Attributes:
         n_wheels: number of wheels ``n``.
@@ -259,6 +245,8 @@ class Kinematics(ABC):
     def __init__(self) -> None:
         self._matrix = np.asarray(self._build_matrix(), dtype=float)
         self._forward = np.linalg.pinv(self._matrix)
+        self._matrix_t = np.ascontiguousarray(self._matrix.T)
+        self._forward_t = np.ascontiguousarray(self._forward.T)
         self.n_wheels = self._matrix.shape[0]
 
     @abstractmethod
@@ -266,30 +254,40 @@ class Kinematics(ABC):
         """The (n_wheels, 3) wheel matrix ``J`` from the stored dimensions [1/m, 1, 1]."""
 
     def inverse(self, twist: np.ndarray) -> np.ndarray:
-        """Kinematic decomposition: body twist -> wheel speeds.
+        """Kinematic decomposition: body twists -> wheel speeds.
 
         Args:
-            twist: (3,) (vx [m/s], vy [m/s], wz [rad/s]), robot frame.
+            twist: (..., 3) (vx [m/s], vy [m/s], wz [rad/s]), robot frame.
 
         Returns:
-            (n_wheels,) wheel angular speeds [rad/s].
+            (..., n_wheels) wheel angular speeds [rad/s].
         """
-        return self._matrix @ np.asarray(twist, dtype=float)
+        return _rows_times(np.asarray(twist, dtype=float), self._matrix_t)
 
     def forward(self, wheel_speeds: np.ndarray) -> np.ndarray:
-        """Kinematic synthesis: wheel speeds -> body twist (least squares).
+        """Kinematic synthesis: wheel speeds -> body twists (least squares).
 
         Args:
-            wheel_speeds: (n_wheels,) wheel angular speeds [rad/s].
+            wheel_speeds: (..., n_wheels) wheel angular speeds [rad/s].
 
         Returns:
-            (3,) (vx [m/s], vy [m/s], wz [rad/s]), robot frame.
+            (..., 3) (vx [m/s], vy [m/s], wz [rad/s]), robot frame.
         """
-        return self._forward @ np.asarray(wheel_speeds, dtype=float)
+        return _rows_times(np.asarray(wheel_speeds, dtype=float), self._forward_t)
 
     def wheel_matrix(self) -> np.ndarray:
         """The (n_wheels, 3) matrix ``J`` with ``inverse(twist) == J @ twist``."""
         return self._matrix.copy()
+
+
+def _rows_times(x: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """``x @ matrix`` for ``x`` (..., k), ``matrix`` (k, m), summed in the fixed order
+    ``j = 0..k-1``: a row's result does not depend on how many rows there are (a BLAS product
+    may pick another kernel, and so another rounding, for another batch size)."""
+    out = x[..., 0, None] * matrix[0]
+    for j in range(1, matrix.shape[0]):
+        out = out + x[..., j, None] * matrix[j]
+    return out
 
 
 class Differential(Kinematics):
@@ -400,39 +398,27 @@ def make_kinematics(base: BaseConfig) -> Kinematics:
     return KINEMATICS[choice(base.kind, "kind", KINEMATICS)](base)
 
 
+
 def saturate_wheels(wheel_speeds: np.ndarray, max_wheel_speed: float) -> np.ndarray:
-    """Scale all wheel speeds down by one common factor so none exceeds the limit.
+    """Scale each robot's wheel speeds down by one common factor so none exceeds the limit.
 
     Scaling every wheel together keeps the direction of the body twist (the map is linear),
-    only slowing it, instead of clipping wheels one by one, which would bend the path.
+    only slowing it, instead of clipping wheels one by one, which would bend the path. A
+    ``nan`` wheel leaves its robot's wheels unscaled (the nan propagates).
 
     Args:
-        wheel_speeds: (n,) wheel angular speeds [rad/s].
+        wheel_speeds: (..., n) wheel angular speeds [rad/s] (a leading robot axis passes
+            through: one factor per robot).
         max_wheel_speed: limit on ``|omega|`` [rad/s], > 0.
 
     Returns:
-        (n,) new array with ``max |omega| <= max_wheel_speed``.
+        (..., n) new array with ``max |omega| <= max_wheel_speed`` per robot.
     """
-    wheel_speeds = np.array(wheel_speeds, dtype=float)
-    _saturate_in_place(wheel_speeds, max_wheel_speed)
-    return wheel_speeds
-
-
-def _saturate_in_place(wheel_speeds: np.ndarray, max_wheel_speed: float) -> None:
-    """:func:`saturate_wheels` on a float array of our own, in place."""
-    if wheel_speeds.ndim == 1 and wheel_speeds.shape[0] <= 8:
-        # a handful of wheels: a Python loop beats np.max(np.abs(...)) (nan propagates alike)
-        peak = 0.0
-        for v in wheel_speeds.tolist():
-            a = abs(v)
-            if a > peak or a != a:
-                peak = a
-                if a != a:
-                    break
-    else:
-        peak = float(np.max(np.abs(wheel_speeds))) if wheel_speeds.size else 0.0
-    if peak > max_wheel_speed:
-        wheel_speeds *= max_wheel_speed / peak
+    wheel_speeds = np.asarray(wheel_speeds, dtype=float)
+    peak = np.max(np.abs(wheel_speeds), axis=-1, keepdims=True, initial=0.0)
+    over = peak > max_wheel_speed
+    scale = np.where(over, max_wheel_speed / np.where(over, peak, 1.0), 1.0)
+    return wheel_speeds * scale
 
 
 # --------------------------------------------------------------------------------------------
@@ -646,6 +632,7 @@ class WheelDrive:
         return plan
 
 
+
 # --------------------------------------------------------------------------------------------
 # Kinematic synthesis: odometry fused with the IMU (patent [0097], [0102], [0107], module 632)
 # --------------------------------------------------------------------------------------------
@@ -668,7 +655,8 @@ class OdometryConfig:
 
 
 class Odometry:
-    """Kinematic synthesis: encoder wheel speeds (+ IMU yaw) -> pose ``pr`` in the odom frame.
+    """Kinematic synthesis: encoder wheel speeds (+ IMU yaw) -> pose ``pr`` in the odom frame,
+    for each robot of a batch.
 
     Each step the body twist is ``kinematics.forward(wheel_speeds)``; the yaw predicted from
     the wheels, ``yaw + wz * dt``, is pulled toward the IMU yaw by ``imu_weight``; the
@@ -681,63 +669,68 @@ class Odometry:
     Args:
         kinematics: the base's kinematics.
         config: fusion settings.
+        n: number of robots (pose ``(n, 3)``); ``None`` = one robot (pose ``(3,)``).
 
     Attributes:
-        pose: (3,) (x [m], y [m], yaw [rad]) in the odometry frame, yaw in [-pi, pi).
-        twist: (3,) last body twist (vx [m/s], vy [m/s], wz [rad/s]), robot frame.
+        pose: (n, 3) (or (3,)) (x [m], y [m], yaw [rad]) in the odometry frame, yaw in
+            [-pi, pi).
+        twist: (n, 3) last body twists (vx [m/s], vy [m/s], wz [rad/s]), robot frame.
     """
 
-    def __init__(self, kinematics: Kinematics, config: OdometryConfig) -> None:
+    def __init__(self, kinematics: Kinematics, config: OdometryConfig,
+                 n: int | None = None) -> None:
         self.kinematics = kinematics
         self.config = config
-        self._w = config.imu_weight
-        self._x = 0.0
-        self._y = 0.0
-        self._yaw = 0.0
-        self._imu_offset: float | None = None
-        self.pose = np.zeros(3)
-        self.twist = np.zeros(3)
+        self.n = n
+        shape = _state(n).shape
+        self.pose = np.zeros((*shape, 3))
+        self.twist = np.zeros((*shape, 3))
+        self._imu_offset = np.full(shape, np.nan)  # nan = not fixed yet
 
-    def reset(self, pose: np.ndarray | None = None) -> None:
-        """Restart at ``pose`` (3,) (x [m], y [m], yaw [rad]); default the origin."""
-        x, y, yaw = (0.0, 0.0, 0.0) if pose is None else (float(v) for v in pose)
-        self._x, self._y, self._yaw = x, y, _wrap(yaw)
-        self._imu_offset = None
-        self.pose = np.array([self._x, self._y, self._yaw])
-        self.twist = np.zeros(3)
+    def reset(self, mask: np.ndarray | None = None, pose: np.ndarray | None = None) -> None:
+        """Restart the robots in ``mask`` (``(n,)`` bool, ``None`` = all) at ``pose`` ((n, 3)
+        or (3,), x [m], y [m], yaw [rad]; default the origin); the others keep their state."""
+        new = np.zeros(3) if pose is None else np.array(pose, dtype=float)
+        new = np.broadcast_to(new, self.pose.shape).copy()
+        new[..., 2] = _wrap(new[..., 2])
+        self.pose = _where(mask, new, self.pose)
+        self.twist = _where(mask, 0.0, self.twist)
+        self._imu_offset = _where(mask, np.nan, self._imu_offset)
 
-    def step(self, wheel_speeds: np.ndarray, imu_yaw: float | None, dt: float) -> np.ndarray:
-        """Integrate one encoder sample.
+    def step(self, wheel_speeds: np.ndarray, imu_yaw: np.ndarray | float | None,
+             dt: np.ndarray | float) -> np.ndarray:
+        """Integrate one encoder sample per robot.
 
         Args:
-            wheel_speeds: (n_wheels,) measured wheel angular speeds [rad/s].
-            imu_yaw: IMU yaw [rad] (its own frame), or ``None`` / nan when not available.
-            dt: time since the previous sample [s], > 0.
+            wheel_speeds: (n, n_wheels) measured wheel angular speeds [rad/s].
+            imu_yaw: (n,) IMU yaw [rad] (its own frame); ``nan`` (or ``None`` for all) when
+                not available.
+            dt: time since the previous sample [s], > 0, scalar or (n,).
 
         Returns:
-            (3,) the new pose (x [m], y [m], yaw [rad]); also stored in ``pose``.
+            (n, 3) the new poses (x [m], y [m], yaw [rad]); also stored in ``pose``.
         """
-        if not dt > 0.0:
-            _check_dt(dt)
-        twist = self.kinematics.forward(wheel_speeds)
-        vx, vy, wz = (twist.tolist() if isinstance(twist, np.ndarray)
-                      else [float(v) for v in twist])
-        yaw0 = self._yaw
+        _check_dt(dt)
+        twist = self.kinematics.forward(wheel_speeds) + np.zeros_like(self.twist)
+        vx, vy, wz = twist[..., 0], twist[..., 1], twist[..., 2]
+        imu = np.asarray(np.nan if imu_yaw is None else imu_yaw, dtype=float)
+        pose = self.pose
+        yaw0 = pose[..., 2]
         yaw1 = yaw0 + wz * dt
-        if imu_yaw is not None and math.isfinite(imu_yaw):
-            if self._imu_offset is None:
-                self._imu_offset = imu_yaw - yaw1
-            yaw_imu = imu_yaw - self._imu_offset
-            yaw1 += self._w * ((yaw_imu - yaw1 + math.pi) % _TWO_PI - math.pi)  # _wrap
+        has_imu = np.isfinite(imu)
+        offset = np.where(has_imu & np.isnan(self._imu_offset), imu - yaw1, self._imu_offset)
+        self._imu_offset = offset
+        fused = yaw1 + self.config.imu_weight * _wrap((imu - offset) - yaw1)
+        yaw1 = np.where(has_imu, fused, yaw1)
         mid = yaw0 + 0.5 * (yaw1 - yaw0)
-        c, s = math.cos(mid), math.sin(mid)
-        x = self._x + (c * vx - s * vy) * dt
-        y = self._y + (s * vx + c * vy) * dt
-        yaw = (yaw1 + math.pi) % _TWO_PI - math.pi  # _wrap
-        self._x, self._y, self._yaw = x, y, yaw
+        c, s = np.cos(mid), np.sin(mid)
+        new = np.empty_like(pose)
+        new[..., 0] = pose[..., 0] + (c * vx - s * vy) * dt
+        new[..., 1] = pose[..., 1] + (s * vx + c * vy) * dt
+        new[..., 2] = _wrap(yaw1)
         self.twist = twist
-        self.pose = pose = np.array([x, y, yaw])
-        return pose
+        self.pose = new
+        return new
 
 
 # --------------------------------------------------------------------------------------------
@@ -751,7 +744,7 @@ class HeadController:
     Each joint moves proportionally toward its target, ``kp * (target - angle) * dt`` (never
     past the target), clipped to ``±max_rate * dt`` and to the joint limits. A joint the head
     lacks stays at 0 (yaw) or ``head.fixed_pitch`` (pitch). A non-finite target holds the
-    current angle.
+    current angle. Stateless: every argument may carry a leading robot axis.
 
     Args:
         head: joint count, limits and rate.
@@ -763,45 +756,46 @@ class HeadController:
         self.head = head
         self.kp = kp
 
-    def _joint(self, target: float, angle: float, limits: tuple[float, float],
-               dt: float) -> float:
-        # min(max(x, lo), hi) written as conditionals (same results, nan included)
+    def _joint(self, target: np.ndarray, angle: np.ndarray, limits: tuple[float, float],
+               dt: np.ndarray) -> np.ndarray:
+        """One joint's next angle [rad] (any shape)."""
         lo, hi = limits
-        angle = lo if lo > angle else angle
-        angle = hi if hi < angle else angle
-        if not math.isfinite(target):
-            return angle
-        target = lo if lo > target else target
-        error = (hi if hi < target else target) - angle
+        target = np.asarray(target, dtype=float)
+        angle = np.minimum(np.maximum(angle, lo), hi)
+        error = np.minimum(np.maximum(target, lo), hi) - angle
         max_step = self.head.max_rate * dt
-        gain = self.kp * dt
-        move = error * (1.0 if gain > 1.0 else gain)
-        move = -max_step if -max_step > move else move
-        move = max_step if max_step < move else move
-        angle += move
-        angle = lo if lo > angle else angle
-        return hi if hi < angle else angle
+        move = error * np.minimum(self.kp * dt, 1.0)
+        move = np.minimum(np.maximum(move, -max_step), max_step)
+        moved = np.minimum(np.maximum(angle + move, lo), hi)
+        return np.where(np.isfinite(target), moved, angle)
 
-    def step(self, yaw_target: float, pitch_target: float, yaw: float, pitch: float,
-             dt: float) -> np.ndarray:
+    def step(self, yaw_target: np.ndarray | float, pitch_target: np.ndarray | float,
+             yaw: np.ndarray | float, pitch: np.ndarray | float,
+             dt: np.ndarray | float) -> np.ndarray:
         """Joint set-points for the next tick.
 
         Args:
-            yaw_target: desired yaw joint angle [rad], positive left.
-            pitch_target: desired pitch joint angle [rad], positive up.
-            yaw: current yaw joint angle [rad].
-            pitch: current pitch joint angle [rad].
-            dt: control period [s], > 0.
+            yaw_target: (N,) desired yaw joint angles [rad], positive left.
+            pitch_target: (N,) desired pitch joint angles [rad], positive up.
+            yaw: (N,) current yaw joint angles [rad].
+            pitch: (N,) current pitch joint angles [rad].
+            dt: control period [s], > 0, scalar or (N,).
 
         Returns:
-            (2,) (yaw, pitch) joint angle set-points [rad].
+            (N, 2) (yaw, pitch) joint angle set-points [rad] ((2,) for scalar inputs).
         """
-        if not dt > 0.0:
-            _check_dt(dt)
+        _check_dt(dt)
         head = self.head
-        yaw_next = self._joint(yaw_target, yaw, head.yaw_limits, dt) if head.dof >= 1 else 0.0
-        if head.dof >= 2:
-            pitch_next = self._joint(pitch_target, pitch, head.pitch_limits, dt)
+        dt = np.asarray(dt, dtype=float)
+        shape = np.broadcast_shapes(np.shape(yaw_target), np.shape(pitch_target),
+                                    np.shape(yaw), np.shape(pitch), dt.shape)
+        out = np.empty((*shape, 2))
+        if head.dof >= 1:
+            out[..., 0] = self._joint(yaw_target, yaw, head.yaw_limits, dt)
         else:
-            pitch_next = head.fixed_pitch
-        return np.array([yaw_next, pitch_next])
+            out[..., 0] = 0.0
+        if head.dof >= 2:
+            out[..., 1] = self._joint(pitch_target, pitch, head.pitch_limits, dt)
+        else:
+            out[..., 1] = head.fixed_pitch
+        return out

@@ -10,11 +10,32 @@ Frames (SPEC §1.1, patent [0057], [0071]):
 
 A missing value (no echo, dropout, out of range) is ``nan`` in a range array and ``None`` for
 a whole sensor or a missed camera detection.
+
+Batched forms (``docs/batching.md``): for N robots in lockstep every per-robot field carries a
+leading robot axis, the sensor geometry is shared:
+
+================  ==========================  ==============================================
+field             one robot                   batch of N
+================  ==========================  ==============================================
+``t``             float                       ``(N,)``
+``camera``        ``CameraDetection``/None     ``CameraDetection(point (N, 3), stamp (N,))``,
+                                              a ``nan`` row = missed; ``None`` = all missed
+``wheel_speeds``  ``(n_w,)``                  ``(N, n_w)``
+``imu_yaw``       float                       ``(N,)`` (``nan`` = no IMU sample)
+``head_angles``   ``(2,)``                    ``(N, 2)``
+``lidar``         ``ranges (n,)``             ``ranges (N, n)``; angles, origin, range_max
+                                              shared
+``ir``, ``us``    ``ranges (n,)``             ``ranges (N, n)``; positions, directions shared
+================  ==========================  ==============================================
+
+:func:`stack` builds a batch from single readings and :func:`unstack` the reverse. A
+:class:`Command` is batched the same way (``Command.row(i)`` is robot ``i``'s).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -78,8 +99,8 @@ class CameraDetection:
 
     Attributes:
         point: (3,) the person's reference point (torso centre) in the camera optical
-            frame [m]: x right, y down, z forward.
-        stamp: time of the image [s].
+            frame [m]: x right, y down, z forward. Batched: (N, 3), a ``nan`` row = missed.
+        stamp: time of the image [s]; batched (N,) (``nan`` where missed).
     """
 
     point: np.ndarray
@@ -88,16 +109,18 @@ class CameraDetection:
 
 @dataclass(frozen=True)
 class Observation:
-    """Everything the controller receives in one control tick.
+    """Everything the controller receives in one control tick (one robot, or N robots with a
+    leading robot axis on every per-robot field: see the module table).
 
     Attributes:
-        t: time [s].
-        camera: the person detection, or ``None`` when the camera missed it.
+        t: time [s]; batched (N,).
+        camera: the person detection, or ``None`` when the camera missed it (batched: nan
+            rows for the robots whose camera missed).
         lidar / ir / ultrasonic: the obstacle sensors fitted (``None`` when absent).
-        wheel_speeds: (n_wheels,) encoder wheel angular speeds [rad/s].
-        imu_yaw: IMU heading in the odometry frame [rad].
+        wheel_speeds: (n_wheels,) encoder wheel angular speeds [rad/s]; batched (N, n_w).
+        imu_yaw: IMU heading in the odometry frame [rad]; batched (N,), ``nan`` = no sample.
         head_angles: (2,) measured head joint angles (yaw, pitch) [rad]; yaw positive to the
-            left (about +Z), pitch positive looking up.
+            left (about +Z), pitch positive looking up; batched (N, 2).
     """
 
     t: float
@@ -114,6 +137,11 @@ class Observation:
 class Command:
     """What the controller sends out in one control tick, with every intermediate.
 
+    Batched (N robots): every array field gains a leading robot axis (``wheel_speeds
+    (N, n_w)``, ``body_velocity (N, 3)``, ``head_targets``, ``p1``, ``p2``, ``p12 (N, 2)``,
+    ``pose (N, 3)``) and every scalar becomes ``(N,)`` (``d``, ``theta`` float, ``avoiding``,
+    ``person_visible``, ``following`` bool). :meth:`row` gives one robot's command.
+
     Attributes:
         wheel_speeds: (n_wheels,) wheel angular speed set-points for the wheel velocity loops
             [rad/s].
@@ -125,7 +153,8 @@ class Command:
         p12: ``p1 + p2`` (patent [0089]).
         d: shortest outline-to-outline obstacle distance [m]; ``inf`` when nothing is seen.
         theta: angle of ``r`` (from obstacle to robot) to the robot X axis [rad].
-        avoiding: ``d <= d0`` this tick (patent [0081]).
+        avoiding: the avoidance field is on this tick: enabled and ``d <= d0`` (patent
+            [0081]; the reach of the configured avoidance law).
         person_visible: the person estimate is fresh or held (not timed out).
         following: the robot is following (person known and farther than ``Ds``).
         pose: (3,) odometry pose (x, y, yaw) in the odometry frame [m, m, rad].
@@ -143,3 +172,110 @@ class Command:
     person_visible: bool
     following: bool
     pose: np.ndarray
+
+    def row(self, i: int) -> Command:
+        """Robot ``i``'s command of a batched command (arrays copied, scalars as Python
+        ``float`` / ``bool``)."""
+        return Command(
+            wheel_speeds=self.wheel_speeds[i].copy(), body_velocity=self.body_velocity[i].copy(),
+            head_targets=self.head_targets[i].copy(), p1=self.p1[i].copy(), p2=self.p2[i].copy(),
+            p12=self.p12[i].copy(), d=float(self.d[i]), theta=float(self.theta[i]),
+            avoiding=bool(self.avoiding[i]), person_visible=bool(self.person_visible[i]),
+            following=bool(self.following[i]), pose=self.pose[i].copy())
+
+
+# ------------------------------------------------------------------ batches of readings
+def is_batch(observation: Observation) -> bool:
+    """True when ``observation`` carries a leading robot axis (``t`` is an array)."""
+    return np.ndim(observation.t) == 1
+
+
+def _shared(items: Sequence, name: str, attr: str):
+    """The value of ``attr`` common to every item (sensor geometry is shared in a batch)."""
+    first = getattr(items[0], attr)
+    for item in items[1:]:
+        other = getattr(item, attr)
+        if other is not first and not np.array_equal(other, first):
+            raise ValueError(f"stack: {name}.{attr} differs between robots; a batch shares "
+                             "the sensor geometry")
+    return first
+
+
+def stack(observations: Sequence[Observation]) -> Observation:
+    """The batch of N single-robot observations (robot ``i`` = ``observations[i]``).
+
+    Missed camera detections become ``nan`` rows (``camera`` is ``None`` only when every
+    robot missed); a range sensor must be fitted on all robots or none, with the same
+    geometry (beam angles, origin, mounts, ``range_max``, ``half_angle``).
+
+    Raises:
+        ValueError: no observations, an already batched one, a sensor fitted on some robots
+            only, or geometry that differs between robots.
+    """
+    if len(observations) == 0:
+        raise ValueError("stack: no observations")
+    if any(is_batch(o) for o in observations):
+        raise ValueError("stack: expects single-robot observations")
+    n = len(observations)
+    cams = [o.camera for o in observations]
+    camera = None
+    if any(c is not None for c in cams):
+        point = np.full((n, 3), np.nan)
+        stamp = np.full(n, np.nan)
+        for i, c in enumerate(cams):
+            if c is not None:
+                point[i] = c.point
+                stamp[i] = c.stamp
+        camera = CameraDetection(point=point, stamp=stamp)
+    sensors = {}
+    for name in ("lidar", "ir", "ultrasonic"):
+        readings = [getattr(o, name) for o in observations]
+        fitted = [r is not None for r in readings]
+        if not any(fitted):
+            continue
+        if not all(fitted):
+            raise ValueError(f"stack: {name} fitted on some robots only")
+        ranges = np.array([r.ranges for r in readings], dtype=float)
+        if name == "lidar":
+            sensors[name] = LidarScan(angles=_shared(readings, name, "angles"), ranges=ranges,
+                                      origin=_shared(readings, name, "origin"),
+                                      range_max=_shared(readings, name, "range_max"))
+        else:
+            sensors[name] = RangeRing(
+                positions=_shared(readings, name, "positions"),
+                directions=_shared(readings, name, "directions"), ranges=ranges,
+                half_angle=_shared(readings, name, "half_angle"),
+                range_max=_shared(readings, name, "range_max"),
+                kind=_shared(readings, name, "kind"))
+    return Observation(
+        t=np.array([o.t for o in observations], dtype=float), camera=camera,
+        wheel_speeds=np.array([o.wheel_speeds for o in observations], dtype=float),
+        imu_yaw=np.array([np.nan if o.imu_yaw is None else o.imu_yaw for o in observations],
+                         dtype=float),
+        head_angles=np.array([o.head_angles for o in observations], dtype=float), **sensors)
+
+
+def unstack(batch: Observation) -> list[Observation]:
+    """The N single-robot observations of a batch (the inverse of :func:`stack`; a ``nan``
+    camera row becomes ``camera=None``)."""
+    if not is_batch(batch):
+        raise ValueError("unstack: expects a batched observation (t of shape (N,))")
+    out = []
+    for i in range(len(batch.t)):
+        camera = None
+        if batch.camera is not None and np.isfinite(batch.camera.point[i]).all():
+            camera = CameraDetection(point=batch.camera.point[i].copy(),
+                                     stamp=float(batch.camera.stamp[i]))
+        sensors = {}
+        for name in ("lidar", "ir", "ultrasonic"):
+            reading = getattr(batch, name)
+            if reading is None:
+                continue
+            values = {f.name: getattr(reading, f.name) for f in fields(reading)}
+            values["ranges"] = np.array(reading.ranges[i], dtype=float)
+            sensors[name] = type(reading)(**values)
+        out.append(Observation(t=float(batch.t[i]), camera=camera,
+                               wheel_speeds=batch.wheel_speeds[i].copy(),
+                               imu_yaw=float(batch.imu_yaw[i]),
+                               head_angles=batch.head_angles[i].copy(), **sensors))
+    return out

@@ -13,8 +13,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from follow_env.controller.schema import require
+from follow_env.controller.schema import choice, require
 
+PITCH_RULES = ("elevation", "patent")
 BASE_KINDS = ("differential", "mecanum", "omni3")
 OMNIDIRECTIONAL = ("mecanum", "omni3")
 
@@ -112,6 +113,14 @@ class HeadConfig:
         pitch_limits: (min, max) pitch joint angle [rad]; positive looks up.
         max_rate: joint speed limit [rad/s].
         fixed_pitch: pitch of a head without a pitch joint [rad].
+        pitch_rule: how a 2-DOF head's pitch target ``Ry`` follows the person ([0115]):
+            ``"elevation"`` (default): ``atan2(Z - pivot_z, |(X, Y) - pivot_xy|)``, the
+            elevation of the person seen from the head pivot, which points the optical axis
+            at the person in this joint convention (pitch 0 = horizontal, positive up);
+            ``"patent"``: [0115]'s literal ``Ry = arctan(X / Z)`` of the person's robot-frame
+            ``X`` and ``Z``, an angle measured from the vertical, which the joint limits
+            then clip (kept to compare with the text; the default is the rule that keeps the
+            person in view).
     """
 
     dof: Literal[0, 1, 2] = 1
@@ -121,8 +130,10 @@ class HeadConfig:
     pitch_limits: tuple[float, float] = (-0.6, 0.6)
     max_rate: float = 2.5
     fixed_pitch: float = 0.0
+    pitch_rule: Literal["elevation", "patent"] = "elevation"
 
     def __post_init__(self) -> None:
+        choice(self.pitch_rule, "pitch_rule", PITCH_RULES)
         require(self.yaw_limits[0] < self.yaw_limits[1], "yaw_limits",
                 f"must be (min, max) with min < max, got {self.yaw_limits}")
         require(self.pitch_limits[0] < self.pitch_limits[1], "pitch_limits",
