@@ -57,6 +57,7 @@ def run(preset_name: str, curves: GainCurves, seconds: float = 14.0):
     head = np.array([0.0, cfg.robot.head.fixed_pitch])
     clearance = []
     radius = cfg.robot.outline.radius
+    wheels = np.zeros(cfg.robot.base.n_wheels)  # ideal encoders: last tick's set-points
     for k in range(int(seconds / dt)):
         t = k * dt
         person = person_at(t)
@@ -65,10 +66,11 @@ def run(preset_name: str, curves: GainCurves, seconds: float = 14.0):
         p_robot = np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], 1.0])
         cam = CameraDetection(point=robot_to_camera(p_robot, cfg.robot.head, head[0], head[1]),
                               stamp=t)
-        obs = Observation(t=t, camera=cam, wheel_speeds=ctrl.kinematics.inverse(ctrl._twist),
+        obs = Observation(t=t, camera=cam, wheel_speeds=wheels,
                           imu_yaw=float(pose[2]), head_angles=head.copy(),
                           lidar=analytic_lidar(pose))
         cmd = ctrl.step(obs)
+        wheels = cmd.wheel_speeds
         vx, vy, wz = ctrl.kinematics.forward(cmd.wheel_speeds)
         # ideal base: integrate the commanded twist (midpoint heading)
         mid = pose[2] + 0.5 * wz * dt
