@@ -16,15 +16,12 @@ from follow_env.controller.motion import (
     KINEMATICS,
     PID,
     Differential,
-    FirstOrderMotor,
     HeadController,
     Mecanum,
     Odometry,
     OdometryConfig,
     OmniThree,
     PIDConfig,
-    WheelDrive,
-    WheelLoopConfig,
     limit_twist,
     make_kinematics,
     saturate_wheels,
@@ -52,16 +49,11 @@ def test_configs_reject_bad_values_naming_the_field() -> None:
         PIDConfig(kp=1.0, out_limit=0.0)
     with pytest.raises(ConfigError, match="d_filter_tau"):
         PIDConfig(kp=1.0, d_filter_tau=-0.1)
-    with pytest.raises(ConfigError, match="u_limit"):
-        WheelLoopConfig(u_limit=1.5)
-    with pytest.raises(ConfigError, match="motor_tau"):
-        WheelLoopConfig(motor_tau=0.0)
     with pytest.raises(ConfigError, match="imu_weight"):
         OdometryConfig(imu_weight=1.2)
     with pytest.raises(ConfigError, match="allowed keys"):
         from_mapping(PIDConfig, {"kp": 1.0, "kq": 2.0})
     assert from_mapping(PIDConfig, {"kp": 2, "out_limit": 0.8}) == PIDConfig(kp=2.0, out_limit=0.8)
-    assert from_mapping(WheelLoopConfig, {"motor_tau": 0.1}).motor_tau == 0.1
 
 
 # --------------------------------------------------------------------------------------------
@@ -324,109 +316,6 @@ def test_saturate_wheels_keeps_the_twist_direction(twist: np.ndarray, limit: flo
     scale = float(np.dot(back, twist) / max(np.dot(twist, twist), 1e-300))
     assert 0.0 <= scale <= 1.0 + 1e-9
     np.testing.assert_allclose(back, scale * twist, atol=1e-9)
-
-
-# --------------------------------------------------------------------------------------------
-# Motors and wheel velocity loops
-# --------------------------------------------------------------------------------------------
-
-
-def test_first_order_motor_reaches_63_percent_at_tau() -> None:
-    """[0096]: wheel drive; a first-order motor reaches 1 - e^-1 = 63.2% after tau."""
-    motor = FirstOrderMotor(tau=0.05, gain=25.0)
-    for _ in range(50):
-        motor.step(1.0, 0.001)  # 50 * 1 ms = tau
-    # 25 * (1 - e^-1) = 25 * 0.6321206 = 15.803
-    assert motor.omega == pytest.approx(15.803014, rel=1e-6)
-    # exact discretisation: one step of tau gives the same
-    one = FirstOrderMotor(tau=0.05, gain=25.0)
-    assert one.step(1.0, 0.05) == pytest.approx(15.803014, rel=1e-6)
-    # decay from 10 with u = 0 over 0.1 s: 10 * e^-2 = 1.353353
-    one.omega = 10.0
-    assert one.step(0.0, 0.1) == pytest.approx(1.3533528)
-
-
-def test_wheel_drive_first_step_hand_value() -> None:
-    """[0096]: PI on the normalised encoder error, then the motor."""
-    drive = WheelDrive(1, BaseConfig(max_wheel_speed=25.0, motor_tau=0.05), WheelLoopConfig())
-    # e = 10 / 25 = 0.4; P = 0.8 * 0.4 = 0.32; I = 12 * 0.01 * 0.4 = 0.048; u = 0.368
-    # a = e^(-0.01 / 0.05) = 0.8187308; omega = (1 - a) * 25 * 0.368 = 0.1812692 * 9.2
-    #   = 1.667677
-    out = drive.step(np.array([10.0]), 0.01)
-    np.testing.assert_allclose(out, [1.667677], rtol=1e-6)
-    np.testing.assert_allclose(drive.integral, [0.048])
-    assert drive.wheel_speeds is out
-
-
-@pytest.mark.parametrize("dt", [0.001, 0.005])
-def test_wheel_drive_tracks_a_constant_setpoint(dt: float) -> None:
-    """[0096]: each wheel velocity loop reaches its set-point within 2% after 0.5 s."""
-    drive = WheelDrive(3, BaseConfig(), WheelLoopConfig())
-    setpoints = np.array([10.0, -15.0, 3.0])
-    for _ in range(round(0.5 / dt)):
-        out = drive.step(setpoints, dt)
-    np.testing.assert_allclose(out, setpoints, rtol=0.02)
-
-
-def test_wheel_drive_is_vectorised_and_wheels_are_independent() -> None:
-    base = BaseConfig()
-    both = WheelDrive(2, base, WheelLoopConfig())
-    left = WheelDrive(1, base, WheelLoopConfig())
-    right = WheelDrive(1, base, WheelLoopConfig())
-    for k in range(100):
-        sp = np.array([8.0 * math.sin(0.1 * k), -30.0])
-        out = both.step(sp, 0.005)
-        np.testing.assert_allclose(out, np.concatenate([left.step(sp[:1], 0.005),
-                                                        right.step(sp[1:], 0.005)]))
-    assert isinstance(both.wheel_speeds, np.ndarray)
-
-
-def test_wheel_drive_saturates_without_windup() -> None:
-    """[0096]: a wheel asked beyond max_wheel_speed holds the limit and does not wind up."""
-    base = BaseConfig(max_wheel_speed=25.0)
-    drive = WheelDrive(1, base, WheelLoopConfig())
-    for _ in range(400):
-        drive.step(np.array([40.0]), 0.005)
-    # u -> 1 -> omega -> 25 * 1 = 25. The integral only fills the headroom 1 - P: at the end
-    # e = (40 - 25) / 25 = 0.6, P = 0.8 * 0.6 = 0.48, I = 1 - 0.48 = 0.52 (unclamped it would
-    # have grown by 12 * 0.6 * 2 s = 14.4)
-    assert drive.wheel_speeds[0] == pytest.approx(25.0, rel=1e-6)
-    assert drive.integral[0] == pytest.approx(0.52, rel=1e-6)
-    for _ in range(100):
-        drive.step(np.array([10.0]), 0.005)
-    np.testing.assert_allclose(drive.wheel_speeds, [10.0], rtol=0.02)
-    drive.reset()
-    np.testing.assert_array_equal(drive.wheel_speeds, [0.0])
-    np.testing.assert_array_equal(drive.integral, [0.0])
-
-
-def test_wheel_drive_integral_held_when_p_alone_saturates() -> None:
-    """[0096]: from rest, 0.8 * 40 / 25 = 1.28 > 1 already saturates: the integral stays 0."""
-    drive = WheelDrive(2, BaseConfig(max_wheel_speed=25.0), WheelLoopConfig())
-    drive.step(np.array([40.0, -40.0]), 0.005)
-    np.testing.assert_array_equal(drive.integral, [0.0, 0.0])
-
-
-@settings(max_examples=50, deadline=None)
-@given(setpoints=st.lists(st.tuples(st.floats(-60.0, 60.0), st.floats(-60.0, 60.0)),
-                          min_size=1, max_size=30),
-       u_limit=st.floats(0.2, 1.0))
-def test_wheel_drive_bounds_property(setpoints: list[tuple[float, float]],
-                                     u_limit: float) -> None:
-    """[0096]: |I| <= u_limit and, from rest, |omega| <= u_limit * max_wheel_speed."""
-    drive = WheelDrive(2, BaseConfig(max_wheel_speed=25.0),
-                       WheelLoopConfig(u_limit=u_limit))
-    for sp in setpoints:
-        for _ in range(10):
-            out = drive.step(np.array(sp), 0.005)
-        assert np.all(np.abs(drive.integral) <= u_limit + 1e-12)
-        assert np.all(np.abs(out) <= 25.0 * u_limit + 1e-9)
-
-
-def test_wheel_loop_motor_tau_override() -> None:
-    base = BaseConfig(motor_tau=0.05)
-    assert WheelDrive(2, base, WheelLoopConfig()).tau == 0.05
-    assert WheelDrive(2, base, WheelLoopConfig(motor_tau=0.1)).tau == 0.1
 
 
 # --------------------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from follow_env.controller.motion import WheelDrive, make_kinematics
+from follow_env.controller.motion import make_kinematics
 from follow_env.controller.robot import BaseConfig, HeadConfig, OutlineConfig, RobotConfig
 from follow_env.controller.schema import ConfigError, from_mapping
 from follow_env.geometry import StaticGeometry, outline_clearance
@@ -37,6 +37,7 @@ from follow_env.world import (
     traction_arm,
     traction_force,
 )
+from follow_env.world.drive import WheelDrive
 from follow_env.world.obstacles import smallest_feature
 
 DT = 0.05  # control period [s]
@@ -156,7 +157,7 @@ def test_robot_driven_into_wall_stops_at_it_and_counts_one_collision():
     assert w.collisions == 1 and w.person_collisions == 0
     assert w.in_contact
     # the wheels still turn at full speed: they slip, the wall holds the base
-    assert np.allclose(w.robot_body.drive.wheel_speeds, MAX_WHEEL, rtol=1e-3)
+    assert np.allclose(w.wheel_speeds, MAX_WHEEL, rtol=1e-3)
     assert abs(poses[-1][1]) < 1e-6 and abs(poses[-1][2]) < 1e-6
 
 
@@ -279,12 +280,12 @@ def test_speed_clamp_bounds_the_motion():
 
 def test_straight_drive_follows_the_wheels_and_measures_path_length():
     w = world()
-    reference = WheelDrive(2, w.robot.base, WorldConfig().wheel_loop)
+    reference = WheelDrive(1, 2, w.robot.base, WorldConfig().wheel_loop)
     x_wheels = 0.0
     for _ in range(40):
         w.step(np.array([10.0, 10.0]), np.zeros(2), DT)
         for _ in range(10):  # 200 Hz physics: 10 steps of 5 ms per control period
-            x_wheels += 0.06 * reference.step(np.array([10.0, 10.0]), 0.005).mean() * 0.005
+            x_wheels += 0.06 * reference.step(np.array([[10.0, 10.0]]), 0.005).mean() * 0.005
     # final speed v = r w = 0.06 * 10 = 0.6 m/s
     assert w.robot_body.twist_world[0] == pytest.approx(0.6, rel=1e-3)
     # the base lags the wheel integral only while the wheels spin up faster than traction
@@ -459,7 +460,8 @@ def test_walkers_reach_their_trajectory_point_exactly_at_each_key():
             expected = agent.position_at(w.t)
             # pymunk integrated the chord velocity over the 5 steps of the period
             assert np.allclose(tuple(agent.body.position), expected, atol=1e-9)
-            assert (agent.x, agent.y) == expected
+            # the key point from the episode's table is the trajectory's point
+            assert np.allclose((agent.x, agent.y), expected, rtol=0.0, atol=1e-12)
 
 
 def test_fast_body_accessors_match_the_pymunk_properties():

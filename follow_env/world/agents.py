@@ -27,8 +27,9 @@ __all__ = ["KinematicAgent", "Trajectory"]
 class Trajectory(Protocol):
     """Anything with ``state(t) -> (position (2,) [m], velocity (2,) [m/s])``, world frame.
 
-    An optional ``point(t) -> (x, y)`` of floats (as ``PersonTrajectory`` has) is used
-    instead of ``state`` when present: it is the world's per-key query and avoids arrays.
+    Optional, used instead of ``state`` when present (``PersonTrajectory`` has both):
+    ``point(t) -> (x, y)`` of floats, and ``positions(times (n,)) -> (n, 2)``, which the world
+    calls once per episode for every key time (:meth:`KinematicAgent.positions_at`).
     """
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]: ...
@@ -49,11 +50,14 @@ class KinematicAgent:
         body: the kinematic body; ``shape``: its circle.
         x, y: current position on the trajectory [m], world frame.
         path_length: distance walked since the start [m].
+        revision: grows whenever ``trajectory`` or ``time_offset`` is set, so the world knows
+            to recompute the key points it took from them.
     """
 
     def __init__(self, space: pymunk.Space, trajectory: Trajectory, radius: float,
                  collision_type: CollisionType, max_speed: float,
                  time_offset: float = 0.0) -> None:
+        self.revision = 0
         self.trajectory = trajectory
         self.radius = float(radius)
         self.max_speed = float(max_speed)
@@ -66,6 +70,41 @@ class KinematicAgent:
         self.x = 0.0
         self.y = 0.0
         self.place(0.0)
+
+    @property
+    def trajectory(self) -> Trajectory:
+        """The walk, queried at ``t + time_offset``."""
+        return self._trajectory
+
+    @trajectory.setter
+    def trajectory(self, trajectory: Trajectory) -> None:
+        self._trajectory = trajectory
+        self.revision += 1
+
+    @property
+    def time_offset(self) -> float:
+        """Trajectory time at world time 0 [s]."""
+        return self._time_offset
+
+    @time_offset.setter
+    def time_offset(self, offset: float) -> None:
+        self._time_offset = float(offset)
+        self.revision += 1
+
+    def positions_at(self, times: np.ndarray) -> np.ndarray:
+        """Trajectory positions at the world times ``times`` (n,) [s] -> (n, 2) [m].
+
+        The same values as :meth:`position_at` at each time, in one call of the trajectory's
+        ``positions`` when it has one.
+        """
+        times = np.asarray(times, dtype=float).reshape(-1)
+        positions = getattr(self.trajectory, "positions", None)
+        if positions is not None:
+            return np.asarray(positions(times + self.time_offset), dtype=float).reshape(-1, 2)
+        out = np.empty((times.size, 2))
+        for k, t in enumerate(times.tolist()):
+            out[k] = self.position_at(t)
+        return out
 
     def position_at(self, t: float) -> tuple[float, float]:
         """Trajectory position at world time ``t`` [s] -> (x [m], y [m])."""

@@ -11,8 +11,8 @@ import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 
-from follow_env.controller.motion import WheelLoopConfig
 from follow_env.controller.schema import require
+from follow_env.world.drive import WheelLoopConfig
 
 __all__ = ["CollisionType", "G", "WorldConfig"]
 
@@ -54,7 +54,8 @@ class WorldConfig:
         spawn_max_shift: give up moving the robot start back after this distance [m], > 0.
         person_spawn_step: how far along its path (in trajectory time) the person start moves
             per re-sample try [s], > 0.
-        wheel_loop: the wheel velocity loops (helper A's PI loop + first-order motor).
+        wheel_loop: the simulated robot's wheel velocity loops (PI loop + first-order motor
+            per wheel, :mod:`follow_env.world.drive`).
     """
 
     physics_rate: float = 100.0

@@ -1,11 +1,11 @@
 """Static obstacles as pymunk shapes: circles (pillars), boxes and thick walls.
 
-The shapes are built from the very ``StaticGeometry`` (helper C's ``follow_env.geometry``)
-that the simulated sensors ray-cast against, so physics and sensors see one geometry. Walls
+The shapes are built from the very ``StaticGeometry`` (:mod:`follow_env.geometry`) that the
+simulated sensors ray-cast against, so physics and sensors see one geometry. Walls
 are boxes of their thickness, never zero-width segments, so a fast body cannot tunnel
 through one.
 
-Tuples, world frame (as helper D's ``Scenario.circles()`` / ``boxes()`` / ``walls()`` give them):
+Tuples, world frame (as ``Scenario.circles()`` / ``boxes()`` / ``walls()`` give them):
     circle ``(cx, cy, radius)`` [m]; box ``(cx, cy, w, h, angle)`` [m, m, m, m, rad] (``w``
     along the box's own x axis, rotated by ``angle``); wall ``(x0, y0, x1, y1, thickness)``
     [m].

@@ -1,8 +1,8 @@
 """The robot base as a pymunk body driven through its wheels (patent [0092]-[0098]).
 
 The base is a dynamic body with the robot's outline (circle or rectangle, ``OutlineConfig``).
-It is driven the way pymunk's ``examples/tank.py`` drives its tank: a kinematic *control
-body* carries the velocity the wheels ask for, and two joints tie the base to it
+It is driven like a top-down tank: a kinematic *control body* carries the velocity the wheels
+ask for, and two joints tie the base to it
 
 * a ``PivotJoint`` at the base centre, ``max_bias = 0`` (match velocities, never positions)
   and ``max_force`` = traction ``friction * mass * G``: the floor can push the base toward the
@@ -12,11 +12,12 @@ body* carries the velocity the wheels ask for, and two joints tie the base to it
   ``friction * mass * G * arm`` (``arm`` = mean distance of the wheel contacts from the
   centre), which makes the base turn at the wheel yaw rate.
 
-The velocity of the control body is the body twist that forward kinematics (helper A's
-``Kinematics.forward``) gives for the actual wheel speeds of helper A's ``WheelDrive`` (PI
-loop + first-order motor per wheel), rotated into the world frame. An obstacle therefore
-really pushes back: the joints can only pull the base as hard as traction allows, and the
-wheels keep spinning (slip) while the base is held.
+The velocity of the control body is the body twist that forward kinematics (the least-squares
+inverse of the controller's wheel matrix, :func:`forward_matrix`, applied by
+:func:`body_twists`) gives for the actual wheel speeds of the drive modules
+(:class:`~follow_env.world.drive.WheelDrive`: PI loop + first-order motor per wheel), rotated
+into the world frame. An obstacle therefore really pushes back: the joints can only pull the
+base as hard as traction allows, and the wheels keep spinning (slip) while the base is held.
 
 The per-physics-step accessors (:meth:`steer`, :meth:`clamp_speed`, :meth:`position`) call
 Chipmunk through pymunk's own cffi ``lib`` (``pymunk._chipmunk_cffi``) instead of the
@@ -33,12 +34,14 @@ import numpy as np
 import pymunk
 from pymunk._chipmunk_cffi import lib as _cp
 
-from follow_env.controller.motion import WheelDrive, WheelLoopConfig, make_kinematics
+from follow_env.controller.motion import make_kinematics
 from follow_env.controller.robot import BaseConfig, OutlineConfig, RobotConfig
 from follow_env.world.config import CollisionType, G
 
 __all__ = [
     "RobotBody",
+    "body_twists",
+    "forward_matrix",
     "outline_moment",
     "torque_limit",
     "traction_arm",
@@ -80,6 +83,36 @@ def outline_moment(outline: OutlineConfig, mass: float) -> float:
     return mass * (outline.length**2 + outline.width**2) / 12.0
 
 
+def forward_matrix(base: BaseConfig) -> np.ndarray:
+    """The (3, n_wheels) forward kinematics map, wheel speeds [rad/s] -> body twist.
+
+    The least-squares inverse ``pinv(J)`` of the base's wheel matrix ``J`` (patent [0097],
+    ``Kinematics.wheel_matrix()``), computed once per robot; for a differential base the
+    ``vy`` row is zero.
+    """
+    return np.linalg.pinv(make_kinematics(base).wheel_matrix())
+
+
+def body_twists(wheel_speeds: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """Forward kinematics of wheel speeds with a leading batch shape.
+
+    Written out as elementwise products summed wheel by wheel, in a fixed order, instead of a
+    matrix product: a product's rounding can depend on how many rows it is given, and a world
+    must move the same whatever batch it is stepped in (``docs/batching.md``).
+
+    Args:
+        wheel_speeds: (..., n_wheels) wheel angular speeds [rad/s].
+        forward: (3, n_wheels) map of :func:`forward_matrix`.
+
+    Returns:
+        (..., 3) robot-frame body twists ``(vx [m/s], vy [m/s], wz [rad/s])``.
+    """
+    twist = wheel_speeds[..., 0:1] * forward[:, 0]
+    for k in range(1, forward.shape[1]):
+        twist += wheel_speeds[..., k:k + 1] * forward[:, k]
+    return twist
+
+
 def _outline_shape(body: pymunk.Body, outline: OutlineConfig) -> pymunk.Shape:
     if outline.shape == "circle":
         return pymunk.Circle(body, outline.radius)
@@ -93,7 +126,6 @@ class RobotBody:
         space: the space to add the bodies, shape and joints to.
         robot: outline, base (mass, friction, wheels) and head of the robot.
         pose: (3,) start pose (x [m], y [m], yaw [rad]) in the world frame.
-        wheel_loop: the wheel velocity loop settings for ``WheelDrive``.
         friction: Coulomb friction of the outline against what it touches.
         elasticity: restitution of the outline's contacts, in [0, 1].
 
@@ -103,12 +135,10 @@ class RobotBody:
         control: the kinematic control body.
         pivot: the traction ``PivotJoint``; ``pivot.max_force == traction_force(base)``.
         gear: the yaw ``GearJoint``; ``gear.max_force == torque_limit(base)``.
-        drive: the wheels (``WheelDrive``); ``drive.wheel_speeds`` are the actual speeds.
-        kinematics: the base's kinematics (``make_kinematics(robot.base)``).
     """
 
     def __init__(self, space: pymunk.Space, robot: RobotConfig, pose: np.ndarray,
-                 wheel_loop: WheelLoopConfig, friction: float, elasticity: float) -> None:
+                 friction: float, elasticity: float) -> None:
         base = robot.base
         self.robot = robot
         self.body = pymunk.Body(base.mass, outline_moment(robot.outline, base.mass))
@@ -125,8 +155,6 @@ class RobotBody:
         self.gear.max_force = torque_limit(base)
         space.add(self.body, self.shape, self.control, self.pivot, self.gear)
         self._body, self._control = self.body._body, self.control._body  # Chipmunk handles
-        self.kinematics = make_kinematics(base)
-        self.drive = WheelDrive(self.kinematics.n_wheels, base, wheel_loop)
         self.set_pose(pose)
 
     def __getstate__(self) -> dict:
@@ -160,26 +188,6 @@ class RobotBody:
             body.angular_velocity = 0.0
         if self.body.space is not None:
             self.body.space.reindex_shapes_for_body(self.body)
-
-    def drive_period(self, setpoints: np.ndarray, dt: float,
-                     n: int) -> list[tuple[float, float, float]]:
-        """Run the wheel loops for ``n`` physics steps of ``dt`` at once (set-points held).
-
-        The wheel speeds of every step come from one call of ``WheelDrive.step_many`` (exact
-        linear propagation between saturations) and their body twists from one forward
-        kinematics product; :meth:`steer` then applies them step by step.
-
-        Args:
-            setpoints: (n_wheels,) wheel speed set-points [rad/s].
-            dt: one physics step [s], > 0.
-            n: number of physics steps, >= 1.
-
-        Returns:
-            ``n`` body twists ``(vx [m/s], vy [m/s], wz [rad/s])``, robot frame, one per step
-            (forward kinematics of the wheel speeds at the end of that step).
-        """
-        speeds = self.drive.step_many(setpoints, dt, n)
-        return self.kinematics.forward(speeds.T).T.tolist()
 
     def steer(self, vx: float, vy: float, wz: float, dt: float) -> None:
         """Give the control body the robot-frame twist ``(vx, vy, wz)`` for the coming step.

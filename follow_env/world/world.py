@@ -1,17 +1,26 @@
 """The simulated world: robot, person, pedestrians and static obstacles in a pymunk space.
 
-Top-down, no gravity (SPEC §2.1). One :meth:`World.step` advances one control period:
+Top-down, no gravity (SPEC §2.1). :class:`World` is one world: its construction, contacts and
+state (the renderer draws it). :func:`step_worlds` advances any number of worlds by one control
+period in lockstep; :meth:`World.step` is that function for a batch of one, and
+:class:`~follow_env.world.batch.WorldBatch` calls it for its ``N`` worlds (``docs/batching.md``).
+One period:
 
 1. the period is cut into physics steps of at most ``1 / physics_rate`` and each of those into
    ``n_substeps`` equal parts (:func:`substep_count`), so no body moves more than half its
    radius, nor half the half-size of the thinnest obstacle, in one step;
-2. the wheel loops of the period run in one vectorised call (helper A's ``WheelDrive``) and
-   forward kinematics turns each step's wheel speeds into the control body's velocity
-   (:mod:`follow_env.world.robot_body`); at each key step (every ``agent_key_dt``) the person
-   and the pedestrians are aimed at their next trajectory point
-   (:mod:`follow_env.world.agents`); every step pymunk steps, the robot's speed is clamped
-   and its state is checked to be finite;
+2. the wheel loops of every world's whole period run in one batched call
+   (:meth:`~follow_env.world.drive.WheelDrive.step_many`, one call per distinct physics
+   schedule) and forward kinematics turns each step's wheel speeds into the control body's
+   velocity (:func:`~follow_env.world.robot_body.body_twists`); at each key step (every
+   ``agent_key_dt``) the person and the pedestrians are aimed at their next trajectory point
+   (:mod:`follow_env.world.agents`), taken from a table of the key points of the coming
+   periods, computed with one trajectory call per agent; every physics step pymunk steps,
+   the robot's speed is clamped and its state is checked to be finite;
 3. the head joints move toward their targets at the head's rate limit.
+
+Each world has its own pymunk space, so a world's motion and contacts are bit-identical
+whatever batch it is stepped in, and the same as the world stepped alone.
 
 Contacts are counted by pymunk collision callbacks: ``collisions`` counts the begin events
 of the robot with obstacles and pedestrians, ``person_collisions`` those with the person. A
@@ -19,9 +28,9 @@ begin within ``contact_debounce`` of the same pair parting is the same contact r
 body pushed along by a walker, or scraping a wall, loses and regains contact for single
 steps) and is not counted again.
 
-Faults: a non-finite input or state sets :attr:`World.fault` to a message and stops the
-world (later steps do nothing) without raising; the state is left as it was at the start of
-the failed step.
+Faults: a non-finite input or state sets :attr:`World.fault` to a message and stops that
+world (later steps do nothing) without raising; its state is left as it was at the start of
+the failed step. The other worlds of a batch go on.
 
 Spawn re-sampling (construction): if the person's start overlaps an obstacle, the person is
 moved forward along its path (its trajectory clock is advanced by ``person_spawn_step`` until
@@ -45,14 +54,17 @@ from follow_env.scenarios import Scenario
 from follow_env.sensors.snapshot import WorldSnapshot
 from follow_env.world.agents import KinematicAgent
 from follow_env.world.config import CollisionType, WorldConfig
+from follow_env.world.drive import WheelDrive
 from follow_env.world.obstacles import add_static_obstacles, smallest_feature
-from follow_env.world.robot_body import RobotBody
+from follow_env.world.robot_body import RobotBody, body_twists, forward_matrix
 
-__all__ = ["World", "substep_count"]
+__all__ = ["Slot", "World", "step_worlds", "substep_count"]
 
 _CONTACT_TYPES = (CollisionType.OBSTACLE, CollisionType.PEDESTRIAN, CollisionType.PERSON)
 _NO_CIRCLES = np.zeros((0, 3))
 _NO_CIRCLES.setflags(write=False)
+_KEY_PERIODS = 64
+"""Control periods of walker key points computed per table fill (3.2 s at 20 Hz)."""
 
 
 def substep_count(dt: float, robot_speed: float, robot_radius: float, agent_speed: float,
@@ -82,6 +94,31 @@ def substep_count(dt: float, robot_speed: float, robot_radius: float, agent_spee
     return max(1, *(math.ceil(d / (0.5 * size) - 1e-9) for d, size in travel))
 
 
+@dataclass(frozen=True, eq=False)
+class Slot:
+    """Where a world's batched state lives: row ``row`` of a batch's arrays.
+
+    Attributes:
+        drive: the wheel loops of the batch (state ``(N, n_wheels)``).
+        heads: (N, 2) head joint angles (yaw, pitch) [rad], updated in place.
+        forward: (3, n_wheels) forward kinematics map
+            (:func:`~follow_env.world.robot_body.forward_matrix`).
+        row: the world's row.
+    """
+
+    drive: WheelDrive
+    heads: np.ndarray
+    forward: np.ndarray
+    row: int
+
+    @classmethod
+    def alone(cls, robot: RobotConfig, config: WorldConfig) -> Slot:
+        """Row 0 of a batch of one: the state of a world stepped on its own."""
+        forward = forward_matrix(robot.base)
+        drive = WheelDrive(1, forward.shape[1], robot.base, config.wheel_loop)
+        return cls(drive, np.zeros((1, 2)), forward, 0)
+
+
 @dataclass
 class _Saved:
     """State at the start of a control period, restored when the period faults."""
@@ -89,18 +126,36 @@ class _Saved:
     robot: tuple[tuple[float, float], float, tuple[float, float], float]
     wheel_speeds: np.ndarray
     wheel_integral: np.ndarray
-    agents: list[tuple[float, float, float]]
+    agents: list[tuple[float, float, float, tuple[float, float], tuple[float, float]]]
     counters: tuple[int, int, int, float]
+
+
+@dataclass
+class _KeyTable:
+    """The walkers' trajectory points at the key times of the coming control periods.
+
+    Period ``p`` starts at world time ``starts[p]`` [s] (the float sums ``t0 + duration + ...``
+    the world clock makes); ``points[p][j][a]`` is agent ``a``'s ``[x, y]`` [m] at the
+    period's key ``j``; ``bad[p][j]`` is the first agent whose point is not finite (-1: none).
+    """
+
+    duration: float
+    revision: int
+    starts: list[float]
+    points: list[list[list[list[float]]]]
+    bad: list[list[int]]
+    next: int = 0
 
 
 class World:
     """The robot, the person, the pedestrians and the static obstacles of one scenario.
 
     Args:
-        scenario: helper D's scenario (robot start pose, person walk, obstacles,
-            pedestrians).
+        scenario: the scenario (robot start pose, person walk, obstacles, pedestrians).
         robot: the robot's outline, base and head.
         config: physics settings.
+        slot: the row of a batch's wheel and head arrays this world's state lives in (a
+            ``WorldBatch`` passes it); ``None``: a batch of one of its own.
 
     Raises:
         ConfigError: a bad obstacle, or no free spawn for the person or the robot.
@@ -116,18 +171,21 @@ class World:
         person_time_offset: the person's trajectory time at world time 0 [s] (> 0 after spawn
             re-sampling).
         head_angles: (2,) head joint angles (yaw, pitch) [rad].
+        wheel_speeds: (n_wheels,) actual wheel speeds [rad/s].
         n_substeps: parts each physics step is cut into (:func:`substep_count`).
         space: the pymunk space (for drawing with ``space.debug_draw``).
-        static: the static obstacles as helper C's ``StaticGeometry``.
+        static: the static obstacles as the sensors' ``StaticGeometry``.
         robot_body: the driven base (:class:`~follow_env.world.robot_body.RobotBody`).
         person: the person; ``pedestrians``: the other walkers
             (:class:`~follow_env.world.agents.KinematicAgent`).
     """
 
-    def __init__(self, scenario: Scenario, robot: RobotConfig, config: WorldConfig) -> None:
+    def __init__(self, scenario: Scenario, robot: RobotConfig, config: WorldConfig,
+                 slot: Slot | None = None) -> None:
         self.scenario = scenario
         self.robot = robot
         self.config = config
+        self.slot = slot if slot is not None else Slot.alone(robot, config)
         self._build()
 
     # ---------------------------------------------------------------------------------------
@@ -150,12 +208,13 @@ class World:
         self._add_walkers()
         self._respawn_person()
         pose = np.asarray(scenario.robot_pose, dtype=float)
-        self.robot_body = RobotBody(space, self.robot, pose, config.wheel_loop,
-                                    config.contact_friction, config.contact_elasticity)
+        self.robot_body = RobotBody(space, self.robot, pose, config.contact_friction,
+                                    config.contact_elasticity)
         self.robot_start = self._respawn_robot(pose)
         self._setup_contacts()
         self.n_substeps = self._substeps(circles, boxes, walls)
-        self._schedule_cache: dict[float, tuple[int, float]] = {}
+        self._schedule_cache: dict[float, tuple[int, float, tuple[int, ...]]] = {}
+        self._keys: _KeyTable | None = None
         self._reset_state()
 
     def _add_walkers(self) -> None:
@@ -174,12 +233,16 @@ class World:
         self._agents = [self.person, *self.pedestrians]
 
     def _reset_state(self) -> None:
-        """Clock, fault, path length and head at their start values."""
+        """Clock, fault, path length, wheels and head at their start values."""
         head = self.robot.head
         pitch = head.fixed_pitch
         if head.dof == 2:
             pitch = min(max(pitch, head.pitch_limits[0]), head.pitch_limits[1])
-        self.head_angles = np.array([0.0, pitch])
+        slot = self.slot
+        slot.heads[slot.row] = (0.0, pitch)
+        mask = np.zeros(slot.drive.n_worlds, dtype=bool)
+        mask[slot.row] = True
+        slot.drive.reset(mask)
         self.t = 0.0
         self.fault: str | None = None
         self.robot_path_length = 0.0
@@ -279,26 +342,43 @@ class World:
         """(3,) true robot pose (x [m], y [m], yaw [rad]) in the world frame."""
         return self.robot_body.pose
 
+    @property
+    def head_angles(self) -> np.ndarray:
+        """(2,) head joint angles (yaw, pitch) [rad] (a view of the batch's row)."""
+        return self.slot.heads[self.slot.row]
+
+    @property
+    def wheel_speeds(self) -> np.ndarray:
+        """(n_wheels,) actual wheel speeds [rad/s] (a copy)."""
+        return self.slot.drive.wheel_speeds[self.slot.row].copy()
+
+    @property
+    def wheel_integral(self) -> np.ndarray:
+        """(n_wheels,) integral terms of the wheel PI loops [normalised command] (a copy)."""
+        return self.slot.drive.integral[self.slot.row].copy()
+
+    def pedestrian_circles(self) -> np.ndarray:
+        """(m, 3) the pedestrians' ``(cx, cy, radius)`` [m], world frame (not the person)."""
+        pedestrians = self.pedestrians
+        if not pedestrians:
+            return _NO_CIRCLES
+        return np.array([agent.circle() for agent in pedestrians], dtype=float)
+
     def snapshot(self) -> WorldSnapshot:
-        """The true state for the sensors and the metrics (helper C's ``WorldSnapshot``)."""
+        """The true state for the sensors and the metrics (``WorldSnapshot``)."""
         person = self.person
         body = self.robot_body
-        pedestrians = self.pedestrians
-        if pedestrians:
-            dynamic = np.array([agent.circle() for agent in pedestrians], dtype=float)
-        else:
-            dynamic = _NO_CIRCLES
         return WorldSnapshot(
             t=self.t,
             pose=np.array(body.position()),
             twist_world=np.array(body.velocity()),
-            wheel_speeds=body.drive.wheel_speeds.copy(),
+            wheel_speeds=self.wheel_speeds,
             head_angles=self.head_angles.copy(),
             person_position=np.array((person.x, person.y)),
             person_height=self.person_height,
             person_radius=person.radius,
             static=self.static,
-            dynamic_circles=dynamic,
+            dynamic_circles=self.pedestrian_circles(),
             robot=self.robot,
         )
 
@@ -308,7 +388,7 @@ class World:
 
     def step(self, wheel_setpoints: np.ndarray, head_targets: np.ndarray,
              duration: float) -> None:
-        """Advance the world by one control period.
+        """Advance the world by one control period (:func:`step_worlds` of this world alone).
 
         Args:
             wheel_setpoints: (n_wheels,) wheel speed set-points [rad/s], held for the period.
@@ -321,45 +401,20 @@ class World:
 
         Raises:
             ValueError: ``wheel_setpoints`` of the wrong length, or ``duration <= 0``.
+            RuntimeError: the world belongs to a ``WorldBatch`` of more than one world (step
+                the batch).
         """
+        if self.slot.drive.n_worlds != 1:
+            raise RuntimeError("this world is row of a WorldBatch: step it with the batch")
         if self.fault is not None:
             return
         setpoints = np.asarray(wheel_setpoints, dtype=float)
-        n_wheels = self.robot_body.drive.n_wheels
+        n_wheels = self.slot.drive.n_wheels
         if setpoints.shape != (n_wheels,):
             require(False, "wheel_setpoints",
                     f"must have shape ({n_wheels},), got {setpoints.shape}")
-        targets = np.asarray(head_targets, dtype=float).reshape(2)
-        message = self._check_inputs(setpoints, targets, duration)
-        if message is not None:
-            self.fault = message
-            return
-        require(duration > 0.0, "duration", f"must be > 0 [s], got {duration}")
-        n_steps, h, keys = self._schedule(float(duration))
-        saved = self._save()
-        t0 = self.t
-        # The wheel loops of the whole period in one vectorised call; the walkers are aimed
-        # at their next trajectory point at each key step and coast on that chord between.
-        twists = self.robot_body.drive_period(setpoints, h, n_steps)
-        message = self._advance(twists, keys, t0, h)
-        if message is not None:
-            self._restore(saved)
-            self.fault = message
-            return
-        self.t = t0 + duration
-        self.robot_body.sync_control()
-        self._move_head(targets, float(duration))
-
-    def _check_inputs(self, setpoints: np.ndarray, targets: np.ndarray,
-                      duration: float) -> str | None:
-        if not math.isfinite(duration):
-            return f"t={self.t:.4f} s: duration is not finite ({duration})"
-        if not math.isfinite(float(setpoints.sum())):
-            return f"t={self.t:.4f} s: wheel_setpoints not finite {setpoints.tolist()}"
-        used = targets[: self.robot.head.dof]
-        if not math.isfinite(float(used.sum())):
-            return f"t={self.t:.4f} s: head_targets not finite {targets.tolist()}"
-        return None
+        targets = np.asarray(head_targets, dtype=float).reshape(1, 2)
+        step_worlds([self], setpoints.reshape(1, n_wheels), targets, duration)
 
     def _schedule(self, duration: float) -> tuple[int, float, tuple[int, ...]]:
         """Physics steps of a control period of ``duration`` [s].
@@ -380,34 +435,69 @@ class World:
             self._schedule_cache[duration] = cached
         return cached
 
-    def _advance(self, twists: list, keys: tuple[int, ...], t0: float,
-                 h: float) -> str | None:
+    def _key_points(self, duration: float) -> tuple[list[list[list[float]]], list[int]]:
+        """The walkers' points at this period's keys (from the key table) and the first bad
+        agent per key (-1: all finite).
+
+        The table holds the key points of the next ``_KEY_PERIODS`` periods, one
+        ``positions`` call per agent for all of them, and is refilled when they are used up;
+        it is rebuilt when the period's duration changes, the clock is not at the next
+        period's start, or an agent's trajectory was replaced.
+        """
+        t0 = self.t
+        revision = sum(agent.revision for agent in self._agents)
+        table = self._keys
+        if (table is None or table.duration != duration or table.revision != revision
+                or table.next >= len(table.starts) or table.starts[table.next] != t0):
+            table = self._keys = self._key_table(duration, revision)
+        index = table.next
+        return table.points[index], table.bad[index]
+
+    def _key_table(self, duration: float, revision: int) -> _KeyTable:
+        """Key points of the next ``_KEY_PERIODS`` periods from the current time on."""
+        _, h, keys = self._schedule(duration)
+        n_periods = _KEY_PERIODS
+        starts = [self.t]
+        for _ in range(n_periods - 1):
+            starts.append(starts[-1] + duration)  # the clock's own float sums
+        offsets = np.array(keys, dtype=float) * h
+        times = (np.array(starts)[:, None] + offsets[None, :]).reshape(-1)
+        points = np.stack([agent.positions_at(times) for agent in self._agents])  # (a, m, 2)
+        finite = np.isfinite(points).all(axis=2)  # (a, m)
+        first_bad = np.where(finite.all(axis=0), -1, np.argmin(finite, axis=0))
+        shape = (n_periods, len(keys))
+        return _KeyTable(duration, revision, starts,
+                         points.transpose(1, 0, 2).reshape(*shape, -1, 2).tolist(),
+                         first_bad.reshape(shape).tolist())
+
+    def _advance(self, twists: list, keys: tuple[int, ...], points: list, bad: list[int],
+                 t0: float, h: float) -> str | None:
         """Run the physics steps of one period; returns a fault message or None.
 
         Args:
             twists: the robot-frame body twists ``(vx, vy, wz)`` of the wheels, one per step.
             keys: step counts at which the walkers reach their next key point.
+            points: per key, each agent's ``[x, y]`` there [m]; ``bad``: per key, the first
+                agent whose point is not finite (-1: none).
             t0: world time at the start of the period [s].
             h: step length [s].
         """
         robot, space, agents = self.robot_body, self.space, self._agents
         max_speed, max_spin = self.config.max_robot_speed, self.config.max_robot_spin
         start = 0
-        for key in keys:
-            t_key = t0 + key * h
-            for agent in agents:
-                x1, y1 = agent.position_at(t_key)
-                if not (math.isfinite(x1) and math.isfinite(y1)):
-                    kind = CollisionType(agent.shape.collision_type).name.lower()
-                    return f"t={t_key:.4f} s: trajectory of the {kind} not finite"
-                agent.move_to(x1, y1, (key - start) * h)
+        for key, key_points, first_bad in zip(keys, points, bad):
+            if first_bad >= 0:
+                kind = CollisionType(agents[first_bad].shape.collision_type).name.lower()
+                return f"t={t0 + key * h:.4f} s: trajectory of the {kind} not finite"
+            chord = (key - start) * h
+            for agent, (x1, y1) in zip(agents, key_points):
+                agent.move_to(x1, y1, chord)
             for k in range(start, key):
                 t_end = t0 + (k + 1) * h
                 self._t_physics = t_end  # the clock the contact callbacks read
                 vx, vy, wz = twists[k]
                 if not math.isfinite(vx + vy + wz):
-                    return (f"t={t_end:.4f} s: wheel speeds not finite "
-                            f"{robot.drive.wheel_speeds.tolist()}")
+                    return f"t={t_end:.4f} s: wheel speeds not finite {self.wheel_speeds.tolist()}"
                 robot.steer(vx, vy, wz, h)
                 space.step(h)
                 bvx, bvy, bw = robot.clamp_speed(max_speed, max_spin)
@@ -419,39 +509,155 @@ class World:
             start = key
         return None
 
-    def _move_head(self, targets: np.ndarray, duration: float) -> None:
-        """Move each head joint toward its target by at most ``max_rate * duration``."""
-        head = self.robot.head
-        reach = head.max_rate * duration
-        joints = ((0, head.yaw_limits), (1, head.pitch_limits))
-        for index, (lo, hi) in joints[: head.dof]:
-            angle = self.head_angles[index]
-            target = min(max(float(targets[index]), lo), hi)
-            self.head_angles[index] = angle + min(max(target - angle, -reach), reach)
-
     def _save(self) -> _Saved:
-        body = self.robot_body.body
-        drive = self.robot_body.drive
+        drive, row = self.slot.drive, self.slot.row
         x, y, angle = self.robot_body.position()
+        vx, vy, spin = self.robot_body.velocity()
         return _Saved(
-            robot=((x, y), angle, tuple(body.velocity), body.angular_velocity),
-            wheel_speeds=drive.wheel_speeds,
-            wheel_integral=drive.integral,
-            agents=[(agent.x, agent.y, agent.path_length) for agent in self._agents],
+            robot=((x, y), angle, (vx, vy), spin),
+            wheel_speeds=drive.wheel_speeds[row].copy(),
+            wheel_integral=drive.integral[row].copy(),
+            agents=[(agent.x, agent.y, agent.path_length, tuple(agent.body.position),
+                     tuple(agent.body.velocity)) for agent in self._agents],
             counters=(self.collisions, self.person_collisions, self._touching,
                       self.robot_path_length),
         )
 
     def _restore(self, saved: _Saved) -> None:
         body = self.robot_body.body
-        drive = self.robot_body.drive
+        drive, row = self.slot.drive, self.slot.row
         body.position, body.angle, body.velocity, body.angular_velocity = saved.robot
         self.robot_body.sync_control()
-        drive.wheel_speeds = saved.wheel_speeds
-        drive.integral = saved.wheel_integral
-        for agent, (x, y, length) in zip(self._agents, saved.agents):
+        drive.wheel_speeds[row] = saved.wheel_speeds
+        drive.integral[row] = saved.wheel_integral
+        for agent, (x, y, length, position, velocity) in zip(self._agents, saved.agents):
             agent.x, agent.y, agent.path_length = x, y, length
-            agent.body.position = (x, y)
+            agent.body.position, agent.body.velocity = position, velocity
         self.collisions, self.person_collisions, self._touching, self.robot_path_length = (
             saved.counters)
         self._x, self._y = saved.robot[0]
+
+
+def _input_faults(worlds: Sequence[World], rows: list[int], setpoints: np.ndarray,
+                  targets: np.ndarray, duration: float) -> list[int]:
+    """Set the fault of the worlds in ``rows`` whose inputs are not finite.
+
+    Returns:
+        the rows whose inputs are fine.
+    """
+    if not math.isfinite(duration):
+        for i in rows:
+            worlds[i].fault = f"t={worlds[i].t:.4f} s: duration is not finite ({duration})"
+        return []
+    dof = worlds[rows[0]].robot.head.dof
+    if len(rows) == len(worlds):
+        wheels, heads = setpoints, targets[:, :dof]
+    else:
+        wheels, heads = setpoints[rows], targets[rows, :dof]
+    if math.isfinite(float(wheels.sum()) + float(heads.sum())):
+        return rows  # all finite (a sum that overflows takes the exact check below)
+    wheels_ok = np.isfinite(wheels).all(axis=1).tolist()
+    heads_ok = np.isfinite(heads).all(axis=1).tolist()
+    good = []
+    for i, wheel_ok, head_ok in zip(rows, wheels_ok, heads_ok):
+        world = worlds[i]
+        if not wheel_ok:
+            world.fault = (f"t={world.t:.4f} s: wheel_setpoints not finite "
+                           f"{setpoints[i].tolist()}")
+        elif not head_ok:
+            world.fault = f"t={world.t:.4f} s: head_targets not finite {targets[i].tolist()}"
+        else:
+            good.append(i)
+    return good
+
+
+def _move_heads(worlds: Sequence[World], heads: np.ndarray, rows: list[int],
+                targets: np.ndarray, duration: float) -> None:
+    """Move each head joint of the worlds in ``rows`` toward its target by at most
+    ``max_rate * duration`` (targets clipped to the joint's limits), in place in ``heads``
+    (N, 2) [rad]; joints the head lacks stay where they are."""
+    head = worlds[rows[0]].robot.head
+    dof = head.dof
+    if dof == 0:
+        return
+    reach = head.max_rate * duration
+    limits = np.array((head.yaw_limits, head.pitch_limits)[:dof], dtype=float)  # (dof, 2)
+    if len(rows) == len(worlds):
+        angles = heads[:, :dof]  # a view: updated in place
+        move = np.minimum(np.maximum(targets[:, :dof], limits[:, 0]), limits[:, 1])
+        move -= angles
+        np.minimum(np.maximum(move, -reach, out=move), reach, out=move)
+        angles += move
+        return
+    index = np.array(rows)
+    angles = heads[index, :dof]
+    move = np.minimum(np.maximum(targets[index, :dof], limits[:, 0]), limits[:, 1])
+    move -= angles
+    np.minimum(np.maximum(move, -reach, out=move), reach, out=move)
+    heads[index, :dof] = angles + move
+
+
+def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndarray,
+                duration: float, active: np.ndarray | None = None) -> None:
+    """Advance the active worlds of one batch by one control period, in lockstep.
+
+    ``worlds[i]`` must be row ``i`` of one batch (``worlds[i].slot.row == i``, one ``drive``,
+    ``heads`` and robot for all). Worlds with a fault, and those not in ``active``, are left
+    alone. The wheel loops of all stepped worlds run in one :meth:`WheelDrive.step_many` call
+    per distinct physics schedule, their forward kinematics in one array operation, then each
+    world's physics steps run (a tight loop per world) and the heads move in one array
+    operation. A world whose input or state is not finite gets a fault and is rolled back to
+    the start of the period; the others go on.
+
+    Args:
+        worlds: the batch's worlds, row order.
+        setpoints: (N, n_wheels) wheel speed set-points [rad/s], held for the period.
+        targets: (N, 2) head joint targets (yaw, pitch) [rad]; joints a head lacks ignored.
+        duration: the control period [s], > 0.
+        active: (N,) bool, the worlds to step; ``None`` = all.
+
+    Raises:
+        ValueError: ``duration <= 0`` (a non-finite duration is a fault of every stepped
+            world instead).
+    """
+    first = worlds[0].slot
+    drive, heads, forward = first.drive, first.heads, first.forward
+    n = len(worlds)
+    candidates = range(n) if active is None else np.flatnonzero(active).tolist()
+    rows = [i for i in candidates if worlds[i].fault is None]
+    if not rows:
+        return
+    good = _input_faults(worlds, rows, setpoints, targets, duration)
+    if not good:
+        return
+    require(duration > 0.0, "duration", f"must be > 0 [s], got {duration}")
+    duration = float(duration)
+    groups: dict[tuple[int, float, tuple[int, ...]], list[int]] = {}
+    for i in good:
+        groups.setdefault(worlds[i]._schedule(duration), []).append(i)
+    done = []
+    for (n_steps, h, keys), members in groups.items():
+        saved = [worlds[i]._save() for i in members]
+        if len(members) == n:
+            speeds = drive.step_many(setpoints, h, n_steps)  # (n_steps, N, n_wheels)
+        else:
+            mask = np.zeros(n, dtype=bool)
+            mask[members] = True
+            speeds = drive.step_many(setpoints, h, n_steps, mask)[:, members]
+        twists = body_twists(speeds, forward).transpose(1, 0, 2).tolist()
+        for i, twist, state in zip(members, twists, saved):
+            world = worlds[i]
+            t0 = world.t
+            points, bad = world._key_points(duration)
+            message = world._advance(twist, keys, points, bad, t0, h)
+            if message is not None:
+                world._restore(state)
+                world.fault = message
+                continue
+            world.t = t0 + duration
+            world._keys.next += 1
+            world.robot_body.sync_control()
+            done.append(i)
+    if done:
+        done.sort()
+        _move_heads(worlds, heads, done, targets, duration)
