@@ -455,11 +455,12 @@ def interpolate_rows(x: np.ndarray | float, xp: np.ndarray, fp: np.ndarray) -> n
     n = xp.shape[0]
     if n == 1:
         return fp[..., 0].copy()
-    j = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, n - 2)  # x in [xp[j], xp[j+1])
+    xc = np.clip(x, xp[0], xp[-1])  # (an infinite x would make slope * (x - xp[j]) nan)
+    j = np.clip(np.searchsorted(xp, xc, side="right") - 1, 0, n - 2)  # xc in [xp[j], xp[j+1]]
     f0 = np.take_along_axis(fp, j[..., None], axis=-1)[..., 0]
     f1 = np.take_along_axis(fp, j[..., None] + 1, axis=-1)[..., 0]
     slope = (f1 - f0) / (xp[j + 1] - xp[j])
-    inner = slope * (x - xp[j]) + f0
+    inner = slope * (xc - xp[j]) + f0
     return np.where(x <= xp[0], fp[..., 0], np.where(x >= xp[-1], fp[..., -1], inner))
 
 

@@ -355,7 +355,8 @@ def exclude_person(points: np.ndarray, person: np.ndarray | None,
         return points
     person = np.asarray(person, dtype=float)[..., None, :]  # (..., 1, 2)
     offset = points - person
-    dist2 = offset[..., 0] * offset[..., 0] + offset[..., 1] * offset[..., 1]
+    offset *= offset
+    dist2 = offset[..., 0] + offset[..., 1]  # (..., m) squared distance to the person [m^2]
     gate = gate[..., None]  # one per robot: broadcast along the points
     gated = (dist2 <= gate * gate) & (gate > 0.0)  # False for a nan person
     return np.where(gated[..., None], np.nan, points)
@@ -371,9 +372,9 @@ def _nearest(q: np.ndarray, d: np.ndarray, outline: OutlineConfig) -> ObstacleRe
         d_min = np.full(batch, math.inf)
         point = np.full((*batch, 2), np.nan)
     else:
-        i = np.argmin(key, axis=-1)[..., None]  # (..., 1): first minimum
-        d_min = np.take_along_axis(key, i, axis=-1)[..., 0]
-        point = np.take_along_axis(q, i[..., None], axis=-2)[..., 0, :]
+        i = np.argmin(key, axis=-1)  # (...,): the first minimum
+        d_min = key.min(axis=-1)
+        point = np.take_along_axis(q, i[..., None, None], axis=-2)[..., 0, :]
     seen = d_min < math.inf
     point = np.where(seen[..., None], point, np.nan)
     theta, r = _readings(point, d_min, outline)
@@ -507,9 +508,13 @@ def sector_minima(
     valid = np.isfinite(d)
     bearing = np.where(valid, np.arctan2(q[..., 1], q[..., 0]), 0.0)
     k = np.floor((bearing + math.pi) * (n_sectors / _TWO_PI)).astype(np.intp) % n_sectors
-    in_sector = k[..., None] == np.arange(n_sectors)  # (..., m, n_sectors)
-    per_sector = np.where(in_sector & valid[..., None], d[..., None], math.inf)
-    return np.min(per_sector, axis=-2, initial=float(range_max))
+    batch = d.shape[:-1]
+    minima = np.full((*batch, n_sectors), float(range_max))
+    # one flat index per point into the (..., n_sectors) result: robot row, then sector
+    row_start = n_sectors * np.arange(math.prod(batch)).reshape((*batch, 1))
+    np.minimum.at(minima.reshape(-1), (row_start + k).reshape(-1),
+                  np.where(valid, d, math.inf).reshape(-1))
+    return minima
 
 
 def clusters(points: np.ndarray, outline: OutlineConfig, gap: float = 0.3) -> list[ObstacleReading]:
