@@ -5,7 +5,8 @@ in each direction; their values must be found by debugging on the real robot". T
 gives them a parameterisation so that a tuner can search them instead.
 
 Each curve is defined on ``[d_min, d0]`` [m] (``d`` is clamped to ``d_min`` below); the
-potential field is off beyond ``d0``. Families (YAML ``family:`` key):
+potential field is on for ``d <= d0`` and off for ``d > d0`` (patent [0081]). Families (YAML
+``family:`` key):
 
 ============== ======================================= ==============================
 family          k(d)                                     parameters (vector order)
