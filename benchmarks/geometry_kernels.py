@@ -5,6 +5,10 @@ Both are measured in the same process on one pillars-like scene (8 pillars, 4 bo
 ratios mean much. Targets: lidar ray cast (36 rays) >= 10x, ``segment_blocked`` and the
 circle outline clearance >= 20x.
 
+The batched kernels (docs/batching.md) are then timed for N worlds (64 by default, the scene
+shifted a little per world): one compiled call for all N, N compiled single-world calls,
+and the numpy reference (world by world), per world.
+
 Usage::
 
     python benchmarks/geometry_kernels.py              # ~10 s
@@ -82,10 +86,62 @@ def cases(static: StaticGeometry, dynamic: np.ndarray) -> dict[str, Callable[[],
     }
 
 
+def batch_cases(static: StaticGeometry, dynamic: np.ndarray, n: int
+                ) -> dict[str, tuple[Callable[[], object], Callable[[], object]]]:
+    """The same queries for ``n`` worlds: ``(one batched call, n single-world calls)``."""
+    rng = np.random.default_rng(1)
+    shifts = rng.uniform(-0.3, 0.3, (n, 2))
+    shift3 = np.column_stack((shifts, np.zeros(n)))
+    statics = [StaticGeometry.from_polygons(static.circles + shift3[i],
+                                            [p + shifts[i] for p in static.polygons])
+               for i in range(n)]
+    batch = geometry.GeometryBatch.of(statics)
+    circles = geometry.CircleBatch.of([dynamic + shift3[i] for i in range(n)])
+    per_world = [circles.world(i) for i in range(n)]
+    angles = np.linspace(-math.pi, math.pi, 36, endpoint=False)
+    poses = np.column_stack((0.3 + shifts[:, 0], 0.2 + shifts[:, 1], rng.uniform(-1, 1, n)))
+    origins = poses[:, :2].copy()
+    directions = poses[:, 2:3] + angles
+    beam_origins = (origins[:, None, :] + 0.25 * np.column_stack(
+        (np.cos(angles[::4]), np.sin(angles[::4])))[None])
+    beam_dirs = poses[:, 2:3] + angles[::4]
+    person = np.array([3.2, 1.6]) + shifts
+    circle = OutlineConfig(shape="circle", radius=0.25)
+    rect = OutlineConfig(shape="rectangle", length=0.6, width=0.4)
+
+    def each(fn: Callable[[int], object]) -> Callable[[], object]:
+        return lambda: [fn(i) for i in range(n)]
+
+    return {
+        "lidar ray_cast (36 rays, shared origin)": (
+            lambda: geometry.ray_cast_batch(origins, directions, 8.0, batch, circles),
+            each(lambda i: geometry.ray_cast(origins[i], directions[i], 8.0, statics[i],
+                                             per_world[i]))),
+        "beam ray_cast (9 rays, own origins)": (
+            lambda: geometry.ray_cast_batch(beam_origins, beam_dirs, 2.0, batch, circles),
+            each(lambda i: geometry.ray_cast(beam_origins[i], beam_dirs[i], 2.0, statics[i],
+                                             per_world[i]))),
+        "segment_blocked (camera line of sight)": (
+            lambda: geometry.segment_blocked_batch(origins, person, batch, circles),
+            each(lambda i: geometry.segment_blocked(origins[i], person[i], statics[i],
+                                                    per_world[i]))),
+        "outline_clearance (circle robot)": (
+            lambda: geometry.outline_clearance_batch(circle, poses, batch, circles),
+            each(lambda i: geometry.outline_clearance(circle, poses[i], statics[i],
+                                                      per_world[i]))),
+        "outline_clearance (rectangle robot)": (
+            lambda: geometry.outline_clearance_batch(rect, poses, batch, circles),
+            each(lambda i: geometry.outline_clearance(rect, poses[i], statics[i],
+                                                      per_world[i]))),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=0.8,
                         help="Wall time per measurement [s] (default: 0.8).")
+    parser.add_argument("--worlds", type=int, default=64,
+                        help="Worlds N of the batched kernels (default: 64).")
     args = parser.parse_args(argv)
     static, dynamic = pillars_scene()
     print(f"scene: {static.circles.shape[0]} circles, {len(static.polygons)} polygons "
@@ -102,6 +158,22 @@ def main(argv: list[str] | None = None) -> int:
                   f"{t_numpy / t_native:6.1f}x")
         else:
             print(f"{name:42s} {t_numpy * 1e6:11.2f} {'-':>12s} {'-':>7s}")
+    n = args.worlds
+    print(f"\nbatched, N = {n} worlds, time per world [us] (one call for N vs N single calls "
+          "vs numpy world by world)")
+    print(f"{'query':42s} {'batch':>8s} {'singles':>8s} {'numpy':>8s} {'singles/batch':>14s} "
+          f"{'numpy/batch':>12s}")
+    for name, (batched, singles) in batch_cases(static, dynamic, n).items():
+        with geometry.use_native(False):
+            t_numpy = per_call(batched, args.seconds) / n
+        if not geometry.NATIVE:
+            print(f"{name:42s} {'-':>8s} {'-':>8s} {t_numpy * 1e6:8.2f}")
+            continue
+        with geometry.use_native(True):
+            t_batch = per_call(batched, args.seconds) / n
+            t_single = per_call(singles, args.seconds) / n
+        print(f"{name:42s} {t_batch * 1e6:8.2f} {t_single * 1e6:8.2f} {t_numpy * 1e6:8.2f} "
+              f"{t_single / t_batch:13.1f}x {t_numpy / t_batch:11.1f}x")
     return 0
 
 

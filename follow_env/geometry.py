@@ -906,14 +906,22 @@ class CircleBatch:
     offsets: np.ndarray
 
     def __post_init__(self) -> None:
-        circles = _float_array(np.asarray(self.circles, dtype=np.float64).reshape(-1, 3))
-        offsets = np.require(np.asarray(self.offsets, dtype=np.int64), np.int64, ("C", "A"))
+        circles = _contiguous(np.asarray(self.circles, dtype=np.float64).reshape(-1, 3))
+        offsets = np.ascontiguousarray(self.offsets, dtype=np.int64)
         if (offsets.ndim != 1 or offsets.size < 1 or offsets[0] != 0
                 or offsets[-1] != circles.shape[0] or bool((np.diff(offsets) < 0).any())):
             raise ValueError("CircleBatch.offsets: expected (N + 1,) non-decreasing offsets "
                              f"from 0 to {circles.shape[0]}, got {offsets}")
         object.__setattr__(self, "circles", circles)
         object.__setattr__(self, "offsets", offsets)
+
+    @classmethod
+    def _trusted(cls, circles: np.ndarray, offsets: np.ndarray) -> CircleBatch:
+        """A batch of arrays already in shape (the constructors below; no checks)."""
+        batch = object.__new__(cls)
+        object.__setattr__(batch, "circles", circles)
+        object.__setattr__(batch, "offsets", offsets)
+        return batch
 
     @property
     def n(self) -> int:
@@ -927,14 +935,14 @@ class CircleBatch:
                   for c in circles]
         offsets = np.zeros(len(arrays) + 1, dtype=np.int64)
         np.cumsum([a.shape[0] for a in arrays], out=offsets[1:])
-        data = np.concatenate(arrays) if arrays else NO_CIRCLES
-        return cls(data, offsets)
+        data = np.concatenate(arrays) if arrays else NO_CIRCLES.copy()
+        return cls._trusted(data, offsets)
 
     @classmethod
     def one_each(cls, circles: np.ndarray) -> CircleBatch:
         """Exactly one circle per world: row ``i`` of the (N, 3) ``circles`` is world ``i``'s."""
-        circles = np.asarray(circles, dtype=np.float64).reshape(-1, 3)
-        return cls(circles, np.arange(circles.shape[0] + 1, dtype=np.int64))
+        circles = _contiguous(np.asarray(circles, dtype=np.float64).reshape(-1, 3))
+        return cls._trusted(circles, np.arange(circles.shape[0] + 1, dtype=np.int64))
 
     def world(self, i: int) -> np.ndarray:
         """(m_i, 3) world ``i``'s circles (a view)."""
@@ -954,7 +962,12 @@ class CircleBatch:
         own[last] = False
         data[own] = self.circles
         data[last] = extra
-        return CircleBatch(data, offsets)
+        return CircleBatch._trusted(data, offsets)
+
+
+def _contiguous(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array (the same array when it already is one)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def _circle_batch(circles: CircleBatch | Sequence[np.ndarray | None] | None, n: int
@@ -996,8 +1009,8 @@ def ray_cast_batch(origins: np.ndarray, directions: np.ndarray, max_range: float
         origin is inside an obstacle.
     """
     n = geometry.n
-    directions = _float_array(directions)
-    origins = _float_array(origins)
+    directions = _contiguous(directions)
+    origins = _contiguous(origins)
     if directions.ndim != 2 or directions.shape[0] != n:
         raise ValueError(f"directions: expected ({n}, k), got {directions.shape}")
     k = directions.shape[1]
@@ -1039,7 +1052,7 @@ def segment_blocked_batch(a: np.ndarray, b: np.ndarray, geometry: GeometryBatch,
         (N,) bool: an obstacle of world ``i`` lies on its segment (``a[i]`` inside counts).
     """
     n = geometry.n
-    a, b = _float_array(a), _float_array(b)
+    a, b = _contiguous(a), _contiguous(b)
     if a.shape != (n, 2) or b.shape != (n, 2):
         raise ValueError(f"a, b: expected ({n}, 2) each, got {a.shape} and {b.shape}")
     circles = _circle_batch(circles, n)
@@ -1070,7 +1083,7 @@ def outline_clearance_batch(outline: OutlineConfig, poses: np.ndarray, geometry:
         world frame [m] (``nan`` rows where there is no obstacle).
     """
     n = geometry.n
-    poses = _float_array(poses)
+    poses = _contiguous(poses)
     if poses.shape != (n, 3):
         raise ValueError(f"poses: expected ({n}, 3), got {poses.shape}")
     circles = _circle_batch(circles, n)

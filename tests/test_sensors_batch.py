@@ -214,3 +214,27 @@ def test_snapshot_batch_round_trip():
     with pytest.raises(ValueError, match="same robot"):
         SnapshotBatch.stack([tick[0], dataclasses.replace(
             tick[1], robot=RobotConfig(outline=OutlineConfig(radius=0.3)))])
+
+
+def test_robots_outside_the_read_mask_draw_nothing_and_keep_their_state():
+    # robots 1 and 4 of 7 sit out tick 2: their generators are untouched, and afterwards they
+    # read what a lone robot reads that skipped that tick (the IMU integrates across the gap)
+    ticks = worlds(7, RobotConfig(), seed=13)
+    suite, rngs = SensorSuite(ALL_SENSORS, n=7), generators(7)
+    mask = np.ones(7, dtype=bool)
+    mask[[1, 4]] = False
+    batched = []
+    for k, tick in enumerate(ticks):
+        before = [str(r.bit_generator.state) for r in rngs]
+        batched.append(rows(suite.read(SnapshotBatch.stack(tick), rngs,
+                                       mask if k == 2 else None), 7))
+        if k == 2:
+            assert [str(r.bit_generator.state) == b for r, b in zip(rngs, before)] == \
+                (~mask).tolist()
+    for i, rng in enumerate(generators(7)):
+        alone = SensorSuite(ALL_SENSORS)
+        for k, tick in enumerate(ticks):
+            if k == 2 and not mask[i]:
+                continue
+            assert_same(batched[k][i], rows(alone.read(SnapshotBatch.stack([tick[i]]), [rng]),
+                                            1)[0], f"robot {i}, tick {k}")

@@ -51,8 +51,8 @@ def robot_to_world(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out
 
 
-def draw_noise(rngs: Sequence[np.random.Generator], n_normal: int, n_uniform: int
-               ) -> tuple[np.ndarray, np.ndarray]:
+def draw_noise(rngs: Sequence[np.random.Generator], n_normal: int, n_uniform: int,
+               mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Every random number of one tick: per robot one ``standard_normal`` and one ``random``.
 
     Robot ``i`` draws from ``rngs[i]`` only and always the same amounts, so its readings (and
@@ -61,17 +61,26 @@ def draw_noise(rngs: Sequence[np.random.Generator], n_normal: int, n_uniform: in
     Args:
         rngs: one generator per robot.
         n_normal, n_uniform: draws per robot.
+        mask: (N,) bool, the robots that draw (``None`` = all); the others' generators are
+            not touched and their rows are zeros.
 
     Returns:
         ``(normals, uniforms)``: (N, n_normal) standard normal and (N, n_uniform) uniform
         ``[0, 1)`` samples, row ``i`` from ``rngs[i]``.
     """
     n = len(rngs)
-    normals = np.empty((n, n_normal))
-    uniforms = np.empty((n, n_uniform))
-    for i, rng in enumerate(rngs):
-        rng.standard_normal(out=normals[i])
-        rng.random(out=uniforms[i])
+    if mask is None:
+        normals = np.empty((n, n_normal))
+        uniforms = np.empty((n, n_uniform))
+        for i, rng in enumerate(rngs):
+            rng.standard_normal(out=normals[i])
+            rng.random(out=uniforms[i])
+        return normals, uniforms
+    normals = np.zeros((n, n_normal))
+    uniforms = np.zeros((n, n_uniform))
+    for i in np.flatnonzero(mask).tolist():
+        rngs[i].standard_normal(out=normals[i])
+        rngs[i].random(out=uniforms[i])
     return normals, uniforms
 
 
@@ -124,15 +133,31 @@ class Device:
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the state of the robots in ``mask`` ((N,) bool; ``None`` = all)."""
 
-    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
-                ) -> Any:
-        """The batched reading from the given (N, normals) and (N, uniforms) samples."""
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray,
+                mask: np.ndarray | None = None) -> Any:
+        """The batched reading from the given (N, normals) and (N, uniforms) samples.
+
+        ``mask`` ((N,) bool, ``None`` = all): the robots that read this tick; a device with
+        state (the IMU) leaves the others' state alone. Their rows are computed anyway and
+        mean nothing.
+        """
         raise NotImplementedError
 
-    def read(self, snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator]) -> Any:
-        """Draw this device's random numbers (robot ``i`` from ``rngs[i]``) and measure."""
+    def read(self, snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator],
+             mask: np.ndarray | None = None) -> Any:
+        """Draw this device's random numbers (robot ``i`` from ``rngs[i]``, only the robots of
+        ``mask``) and measure."""
         check_rngs(snapshot, rngs)
-        return self.measure(snapshot, *draw_noise(rngs, *self.n_draws(snapshot)))
+        mask = check_mask(mask, snapshot.n)
+        return self.measure(snapshot, *draw_noise(rngs, *self.n_draws(snapshot), mask), mask)
+
+
+def check_mask(mask: np.ndarray | None, n: int) -> np.ndarray | None:
+    """``mask`` as an (N,) bool array, or ``None`` when it selects every robot."""
+    if mask is None:
+        return None
+    mask = np.asarray(mask, dtype=bool).reshape(n)
+    return None if mask.all() else mask
 
 
 def check_rngs(snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator]) -> None:

@@ -92,8 +92,8 @@ class Camera(Device):
                 & (np.abs(np.arctan2(x, z)) <= 0.5 * cfg.hfov)
                 & (np.abs(np.arctan2(y, z)) <= 0.5 * cfg.vfov))
 
-    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
-                ) -> CameraDetection | None:
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray,
+                mask: np.ndarray | None = None) -> CameraDetection | None:
         """One frame of every robot.
 
         Args:

@@ -60,8 +60,8 @@ class IRRing(Device):
         """One noise and one dropout sample per beam."""
         return self.config.n, self.config.n
 
-    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
-                ) -> RangeRing:
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray,
+                mask: np.ndarray | None = None) -> RangeRing:
         """One reading of every beam of every robot.
 
         Args:

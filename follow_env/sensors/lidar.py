@@ -89,8 +89,8 @@ class Lidar(Device):
         """One noise and one dropout sample per beam."""
         return self.config.n_rays, self.config.n_rays
 
-    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
-                ) -> LidarScan:
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray,
+                mask: np.ndarray | None = None) -> LidarScan:
         """One scan of every robot.
 
         Args:

@@ -81,13 +81,15 @@ class OdometrySensors(Device):
         """One sample per wheel, then IMU noise, bias walk and initial bias; no uniforms."""
         return snapshot.wheel_speeds.shape[1] + 3, 0
 
-    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray,
+                mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Measure the wheel speeds and the IMU heading of every robot.
 
         Args:
             snapshot: the true state of the N worlds.
             normals: (N, n_wheels + 3) standard normal samples; uniforms: (N, 0), unused.
+            mask: (N,) bool, the robots that read this tick (``None`` = all): the others'
+                IMU state is left as it is (their rows mean nothing).
 
         Returns:
             ``(wheel_speeds, imu_yaw)``: (N, n_wheels) measured wheel speeds [rad/s] and the
@@ -100,13 +102,20 @@ class OdometrySensors(Device):
         n = wheels.shape[1]
         t, yaw = snapshot.t, snapshot.pose[:, 2]
         first = np.isnan(self.yaw0)
+        if mask is not None:
+            first &= mask
         if first.any():
             self.yaw0[first] = yaw[first]
             self.t_last[first] = t[first]
             self.bias[first] = cfg.imu_bias_std * normals[first, n + 2]
         dt = np.maximum(t - self.t_last, 0.0)
-        self.drift += self.bias * dt
-        self.bias += cfg.imu_bias_walk_std * np.sqrt(dt) * normals[:, n + 1]
-        self.t_last[:] = t
+        if mask is None:
+            self.drift += self.bias * dt
+            self.bias += cfg.imu_bias_walk_std * np.sqrt(dt) * normals[:, n + 1]
+            self.t_last[:] = t
+        else:
+            self.drift[mask] += self.bias[mask] * dt[mask]
+            self.bias[mask] += cfg.imu_bias_walk_std * np.sqrt(dt[mask]) * normals[mask, n + 1]
+            self.t_last[mask] = t[mask]
         imu_yaw = yaw - self.yaw0 + self.drift + cfg.imu_noise_std * normals[:, n]
         return wheels * (1.0 + cfg.encoder_rel_std * normals[:, :n]), imu_yaw

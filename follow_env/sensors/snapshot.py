@@ -67,10 +67,11 @@ class WorldSnapshot:
         return np.concatenate((dynamic, self.person_circle))
 
 
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
+_BATCH_FIELDS = (("t", 1), ("pose", 3), ("twist_world", 3), ("wheel_speeds", 0),
+                 ("head_angles", 2), ("person_position", 2), ("person_height", 1),
+                 ("person_radius", 1))
+"""The per-world array fields of :class:`SnapshotBatch` and their width (1: shape (N,); 0:
+any width)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,7 +81,8 @@ class SnapshotBatch:
     The batched counterpart of :class:`WorldSnapshot` (docs/batching.md, "World"): the fields
     are the same, each with a leading axis ``N``; the static obstacles and the pedestrians are
     per world (tuples of length ``N``) because their counts differ between worlds. World frame,
-    SI units. The arrays are copied into read-only float64 arrays on construction.
+    SI units. The per-world arrays are copied into read-only float64 arrays on construction;
+    the pedestrian arrays are kept as given (as float64 ``(m_i, 3)``; do not modify them).
 
     Attributes:
         t: (N,) simulation time of each world [s].
@@ -111,19 +113,18 @@ class SnapshotBatch:
 
     def __post_init__(self) -> None:
         n = len(self.statics)
-        shapes = {"t": (n,), "pose": (n, 3), "twist_world": (n, 3), "wheel_speeds": (n, -1),
-                  "head_angles": (n, 2), "person_position": (n, 2), "person_height": (n,),
-                  "person_radius": (n,)}
-        for name, shape in shapes.items():
-            a = _frozen(getattr(self, name))
-            if a.ndim != len(shape) or any(s not in (-1, d) for s, d in zip(shape, a.shape)):
-                raise ValueError(f"SnapshotBatch.{name}: expected shape "
-                                 f"{tuple('n_w' if s == -1 else s for s in shape)}, "
-                                 f"got {a.shape}")
+        for name, width in _BATCH_FIELDS:
+            a = np.array(getattr(self, name), dtype=float)  # a copy: the world may reuse its own
+            shape = a.shape
+            if (shape[:1] != (n,) or len(shape) != (1 if width == 1 else 2)
+                    or (width > 1 and shape[1] != width)):
+                want = "(N,)" if width == 1 else f"(N, {width or 'n_wheels'})"
+                raise ValueError(f"SnapshotBatch.{name}: expected {want} with N = {n}, "
+                                 f"got {shape}")
+            a.setflags(write=False)
             object.__setattr__(self, name, a)
         object.__setattr__(self, "statics", tuple(self.statics))
-        dynamic = tuple(_frozen(np.asarray(c, dtype=float).reshape(-1, 3))
-                        for c in self.dynamic_circles)
+        dynamic = tuple(np.asarray(c, dtype=float).reshape(-1, 3) for c in self.dynamic_circles)
         if len(dynamic) != n:
             raise ValueError(f"SnapshotBatch.dynamic_circles: expected {n} arrays, "
                              f"got {len(dynamic)}")

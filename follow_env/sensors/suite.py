@@ -20,7 +20,7 @@ import numpy as np
 
 from follow_env.controller.readings import Observation
 from follow_env.controller.schema import choice, require
-from follow_env.sensors._common import check_rngs, draw_noise
+from follow_env.sensors._common import check_mask, check_rngs, draw_noise
 from follow_env.sensors.camera import Camera, CameraConfig
 from follow_env.sensors.ir import IRConfig, IRRing
 from follow_env.sensors.lidar import Lidar, LidarConfig
@@ -38,10 +38,11 @@ class ObstacleSensor(Protocol):
 
     def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]: ...
 
-    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
-                ) -> Any: ...
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray,
+                mask: np.ndarray | None = None) -> Any: ...
 
-    def read(self, snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator]) -> Any: ...
+    def read(self, snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator],
+             mask: np.ndarray | None = None) -> Any: ...
 
 
 class SensorEntry(NamedTuple):
@@ -151,8 +152,9 @@ class SensorSuite:
             layout = self._layout = (n_wheels, tuple(columns), a, b)
         return layout
 
-    def read(self, snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator]) -> Observation:
-        """Read every fitted sensor of every robot.
+    def read(self, snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator],
+             mask: np.ndarray | None = None) -> Observation:
+        """Read every fitted sensor of every robot (of ``mask``).
 
         Robot ``i`` draws all its random numbers for the tick from ``rngs[i]``: one
         ``standard_normal`` and one ``random`` call of fixed sizes (:meth:`n_draws`), split
@@ -163,6 +165,9 @@ class SensorSuite:
         Args:
             snapshot: the true state of the N worlds.
             rngs: one random generator per robot.
+            mask: (N,) bool, the robots that read this tick (``None`` = all). The others draw
+                nothing (their generators are not touched), their IMU state stays as it is,
+                and their rows of the observation mean nothing (computed without noise).
 
         Returns:
             The batched observation (docs/batching.md, "Readings"): ``t`` (N,),
@@ -174,9 +179,10 @@ class SensorSuite:
         check_rngs(snapshot, rngs)
         require(snapshot.n == self.n, "snapshot",
                 f"has {snapshot.n} worlds, the sensor suite {self.n} robots")
+        mask = check_mask(mask, self.n)
         _, columns, n_normal, n_uniform = self._columns(snapshot)
-        normals, uniforms = draw_noise(rngs, n_normal, n_uniform)
-        out = [device.measure(snapshot, normals[:, a], uniforms[:, b])
+        normals, uniforms = draw_noise(rngs, n_normal, n_uniform, mask)
+        out = [device.measure(snapshot, normals[:, a], uniforms[:, b], mask)
                for device, (a, b) in zip(self._devices, columns)]
         readings = dict(zip(self.obstacle_sensors, out))
         wheel_speeds, imu_yaw = out[-1]

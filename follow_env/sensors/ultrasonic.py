@@ -78,8 +78,8 @@ class UltrasonicRing(Device):
         """One noise and one dropout sample per sensor (not per sub-ray)."""
         return self.config.n, self.config.n
 
-    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray
-                ) -> RangeRing:
+    def measure(self, snapshot: SnapshotBatch, normals: np.ndarray, uniforms: np.ndarray,
+                mask: np.ndarray | None = None) -> RangeRing:
         """One reading of every cone of every robot: the nearest echo within each cone.
 
         Args:
