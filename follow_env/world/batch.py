@@ -65,7 +65,7 @@ class WorldBatch:
             ConfigError: a bad obstacle, or no free spawn for the person or the robot.
         """
         require(0 <= i < self.n, "i", f"must be in [0, {self.n}), got {i}")
-        slot = Slot(self.drive, self.head_angles, self._forward, i)
+        slot = Slot.of(self.robot, self.drive, self.head_angles, i, self._forward)
         world = World(scenario, self.robot, self.config, slot)
         self.worlds[i] = world
         return world

@@ -103,25 +103,38 @@ class Slot:
         heads: (N, 2) head joint angles (yaw, pitch) [rad], updated in place.
         forward: (3, n_wheels) forward kinematics map
             (:func:`~follow_env.world.robot_body.forward_matrix`).
+        head_limits: (2, 2) ``(yaw_limits, pitch_limits)`` of the head [rad].
         row: the world's row.
     """
 
     drive: WheelDrive
     heads: np.ndarray
     forward: np.ndarray
+    head_limits: np.ndarray
     row: int
+
+    @classmethod
+    def of(cls, robot: RobotConfig, drive: WheelDrive, heads: np.ndarray, row: int,
+           forward: np.ndarray | None = None) -> Slot:
+        """Row ``row`` of a batch's ``drive`` and ``heads`` (N, 2) for worlds of ``robot``
+        (``forward``: the batch's :func:`forward_matrix`, computed here when not given)."""
+        limits = np.array((robot.head.yaw_limits, robot.head.pitch_limits), dtype=float)
+        if forward is None:
+            forward = forward_matrix(robot.base)
+        return cls(drive, heads, forward, limits, row)
 
     @classmethod
     def alone(cls, robot: RobotConfig, config: WorldConfig) -> Slot:
         """Row 0 of a batch of one: the state of a world stepped on its own."""
         forward = forward_matrix(robot.base)
         drive = WheelDrive(1, forward.shape[1], robot.base, config.wheel_loop)
-        return cls(drive, np.zeros((1, 2)), forward, 0)
+        return cls.of(robot, drive, np.zeros((1, 2)), 0, forward)
 
 
 @dataclass
 class _Saved:
-    """State at the start of a control period, restored when the period faults."""
+    """State at the start of a control period, restored when the period faults (the wheel
+    arrays are the batch's whole ``(N, n_wheels)`` arrays of before the step)."""
 
     robot: tuple[tuple[float, float], float, tuple[float, float], float]
     wheel_speeds: np.ndarray
@@ -510,13 +523,14 @@ class World:
         return None
 
     def _save(self) -> _Saved:
-        drive, row = self.slot.drive, self.slot.row
+        drive = self.slot.drive
         x, y, angle = self.robot_body.position()
         vx, vy, spin = self.robot_body.velocity()
         return _Saved(
             robot=((x, y), angle, (vx, vy), spin),
-            wheel_speeds=drive.wheel_speeds[row].copy(),
-            wheel_integral=drive.integral[row].copy(),
+            # whole arrays, not row copies: step_many replaces them, never writes into them
+            wheel_speeds=drive.wheel_speeds,
+            wheel_integral=drive.integral,
             agents=[(agent.x, agent.y, agent.path_length, tuple(agent.body.position),
                      tuple(agent.body.velocity)) for agent in self._agents],
             counters=(self.collisions, self.person_collisions, self._touching,
@@ -528,8 +542,8 @@ class World:
         drive, row = self.slot.drive, self.slot.row
         body.position, body.angle, body.velocity, body.angular_velocity = saved.robot
         self.robot_body.sync_control()
-        drive.wheel_speeds[row] = saved.wheel_speeds
-        drive.integral[row] = saved.wheel_integral
+        drive.wheel_speeds[row] = saved.wheel_speeds[row]
+        drive.integral[row] = saved.wheel_integral[row]
         for agent, (x, y, length, position, velocity) in zip(self._agents, saved.agents):
             agent.x, agent.y, agent.path_length = x, y, length
             agent.body.position, agent.body.velocity = position, velocity
@@ -581,7 +595,7 @@ def _move_heads(worlds: Sequence[World], heads: np.ndarray, rows: list[int],
     if dof == 0:
         return
     reach = head.max_rate * duration
-    limits = np.array((head.yaw_limits, head.pitch_limits)[:dof], dtype=float)  # (dof, 2)
+    limits = worlds[rows[0]].slot.head_limits[:dof]  # (dof, 2)
     if len(rows) == len(worlds):
         angles = heads[:, :dof]  # a view: updated in place
         move = np.minimum(np.maximum(targets[:, :dof], limits[:, 0]), limits[:, 1])
