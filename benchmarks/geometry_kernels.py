@@ -9,10 +9,15 @@ The batched kernels (docs/batching.md) are then timed for N worlds (64 by defaul
 shifted a little per world): one compiled call for all N, N compiled single-world calls,
 and the numpy reference (world by world), per world.
 
+``--suite`` also times ``SensorSuite.read`` (building the tick's ``SnapshotBatch`` included)
+per robot for N = 1, 8 and 64 robots in the same scene, as CPU time of this thread (the
+machines are shared: wall time includes waiting for a core).
+
 Usage::
 
     python benchmarks/geometry_kernels.py              # ~10 s
     python benchmarks/geometry_kernels.py --seconds 0.2
+    python benchmarks/geometry_kernels.py --suite
 """
 
 from __future__ import annotations
@@ -20,13 +25,15 @@ from __future__ import annotations
 import argparse
 import math
 import time
+import timeit
 from collections.abc import Callable
 
 import numpy as np
 
 from follow_env import geometry
-from follow_env.controller.robot import OutlineConfig
+from follow_env.controller.robot import OutlineConfig, RobotConfig
 from follow_env.geometry import StaticGeometry
+from follow_env.sensors import SensorSuite, SensorSuiteConfig, SnapshotBatch
 
 
 def pillars_scene() -> tuple[StaticGeometry, np.ndarray]:
@@ -136,12 +143,38 @@ def batch_cases(static: StaticGeometry, dynamic: np.ndarray, n: int
     }
 
 
+def suite_per_robot(static: StaticGeometry, dynamic: np.ndarray, n: int,
+                    config: SensorSuiteConfig) -> float:
+    """CPU time of one ``SensorSuite.read`` per robot [s], ``n`` robots near the origin."""
+    rng = np.random.default_rng(0)
+    robot = RobotConfig()
+    pose = np.column_stack((0.3 + rng.uniform(-0.3, 0.3, n), 0.2 + rng.uniform(-0.3, 0.3, n),
+                            rng.uniform(-1.0, 1.0, n)))
+    arrays = dict(t=np.ones(n), pose=pose, twist_world=np.zeros((n, 3)),
+                  wheel_speeds=rng.uniform(-3.0, 3.0, (n, 2)), head_angles=np.zeros((n, 2)),
+                  person_position=pose[:, :2] + (2.0, 0.3), person_height=np.full(n, 1.1),
+                  person_radius=np.full(n, 0.22))
+    statics, pedestrians = (static,) * n, (dynamic,) * n
+    suite = SensorSuite(config, n)
+    rngs = [np.random.default_rng(i) for i in range(n)]
+
+    def tick() -> object:
+        return suite.read(SnapshotBatch(**arrays, statics=statics, dynamic_circles=pedestrians,
+                                        robot=robot), rngs)
+
+    number = max(1, 400 // n)
+    return min(timeit.repeat(tick, number=number, repeat=20, timer=time.thread_time)) \
+        / number / n
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=0.8,
                         help="Wall time per measurement [s] (default: 0.8).")
     parser.add_argument("--worlds", type=int, default=64,
                         help="Worlds N of the batched kernels (default: 64).")
+    parser.add_argument("--suite", action="store_true",
+                        help="Also time SensorSuite.read per robot for N = 1, 8, 64.")
     args = parser.parse_args(argv)
     static, dynamic = pillars_scene()
     print(f"scene: {static.circles.shape[0]} circles, {len(static.polygons)} polygons "
@@ -174,6 +207,14 @@ def main(argv: list[str] | None = None) -> int:
             t_single = per_call(singles, args.seconds) / n
         print(f"{name:42s} {t_batch * 1e6:8.2f} {t_single * 1e6:8.2f} {t_numpy * 1e6:8.2f} "
               f"{t_single / t_batch:13.1f}x {t_numpy / t_batch:11.1f}x")
+    if args.suite:
+        print("\nSensorSuite.read, CPU time per robot [us] (SnapshotBatch built every tick)")
+        for label, config in (("lidar, camera, odometry", SensorSuiteConfig()),
+                              ("lidar, IR, ultrasonic, camera, odometry",
+                               SensorSuiteConfig(obstacle_sensors=("lidar", "ir", "ultrasonic")))):
+            times = [suite_per_robot(static, dynamic, n, config) for n in (1, 8, 64)]
+            print(f"{label:42s} " + "  ".join(f"N={n}: {t * 1e6:6.1f}"
+                                               for n, t in zip((1, 8, 64), times)))
     return 0
 
 

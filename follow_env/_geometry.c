@@ -22,6 +22,11 @@
  * in the circle (cx, cy, radius) (its vertices' centroid and farthest vertex), which lets
  * ray_cast skip the edges of polygons a ray cannot reach. Dynamic circles are a separate
  * (m, 3) buffer or None, taken after the static circles (the order of numpy's argmin).
+ *
+ * The *_batch kernels (end of the file) answer for N worlds in one call: the N packed layouts
+ * concatenated with (N + 1,) offsets (follow_env.geometry.GeometryBatch) and the N worlds'
+ * dynamic circles concatenated with (N + 1,) row offsets (CircleBatch); each world runs the
+ * single-world routines, so row i is the single-world answer bit for bit.
  */
 
 #define PY_SSIZE_T_CLEAN

@@ -85,9 +85,12 @@ class Camera(Device):
         Returns:
             (...,) bool.
         """
+        return self._in_view(point_cam, _norm(point_cam))
+
+    def _in_view(self, point_cam: np.ndarray, distance: np.ndarray) -> np.ndarray:
+        """:meth:`in_view` given the points' distances from the lens [m]."""
         cfg = self.config
         x, y, z = point_cam[..., 0], point_cam[..., 1], point_cam[..., 2]
-        distance = np.sqrt(x * x + y * y + z * z)
         return ((z > 0.0) & (distance >= cfg.range_min) & (distance <= cfg.range_max)
                 & (np.abs(np.arctan2(x, z)) <= 0.5 * cfg.hfov)
                 & (np.abs(np.arctan2(y, z)) <= 0.5 * cfg.vfov))
@@ -115,7 +118,8 @@ class Camera(Device):
         person_robot = np.column_stack((c * dx + s * dy, -s * dx + c * dy,
                                         snapshot.person_height))
         point = robot_to_camera(person_robot, head, yaw, pitch)
-        seen = (uniforms[:, 0] >= cfg.miss_prob) & self.in_view(point)
+        distance = _norm(point)
+        seen = (uniforms[:, 0] >= cfg.miss_prob) & self._in_view(point, distance)
         if not seen.any():
             return None
         lens = camera_to_robot(np.zeros((snapshot.n, 3)), head, yaw, pitch)
@@ -125,10 +129,13 @@ class Camera(Device):
                                        snapshot.pedestrians)
         if not seen.any():
             return None
-        px, py, pz = point[:, 0], point[:, 1], point[:, 2]
-        sigma = cfg.noise_std_per_m * np.sqrt(px * px + py * py + pz * pz)
-        measured = point + sigma[:, None] * normals
+        measured = point + (cfg.noise_std_per_m * distance)[:, None] * normals
         measured[~seen] = np.nan
         stamp = np.where(seen, snapshot.t, np.nan)
         return CameraDetection(point=measured, stamp=stamp)
 
+
+def _norm(point: np.ndarray) -> np.ndarray:
+    """(...,) length of (..., 3) points [m]."""
+    x, y, z = point[..., 0], point[..., 1], point[..., 2]
+    return np.sqrt(x * x + y * y + z * z)

@@ -84,6 +84,7 @@ class Lidar(Device):
         self.angles.setflags(write=False)
         self.mount = np.array(config.mount, dtype=float)
         self.mount.setflags(write=False)
+        self._centred = not self.mount.any()
 
     def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]:
         """One noise and one dropout sample per beam."""
@@ -102,7 +103,10 @@ class Lidar(Device):
             return; ``angles``, ``origin`` (the mount, robot frame) and ``range_max`` shared.
         """
         cfg = self.config
-        origins = robot_to_world(snapshot.pose, self.mount[None, :])[:, 0, :]
+        if self._centred:  # x + (c 0 - s 0) is x: the same numbers, fewer operations
+            origins = snapshot.pose[:, :2]
+        else:
+            origins = robot_to_world(snapshot.pose, self.mount[None, :])[:, 0, :]
         yaw = snapshot.pose[:, 2:3]
         true_ranges = ray_cast_batch(origins, yaw + self.angles, cfg.range_max,
                                      snapshot.geometry, snapshot.range_circles)
