@@ -87,10 +87,13 @@ def test_shipped_example_is_the_issue_example_made_feasible():
 
 
 def test_issue_example_loads(tmp_path):
-    """The example of issue #3, verbatim, loads as written (loading never checks feasibility)."""
+    """The example of the scenario format, verbatim, loads as written with ``check=False``;
+    it is infeasible, so a plain load refuses it."""
     path = tmp_path / "issue.yaml"
     path.write_text(ISSUE_EXAMPLE)
-    sc = load_scenario(path)
+    with pytest.raises(ConfigError, match=r"issue\.yaml: infeasible: "):
+        load_scenario(path)
+    sc = load_scenario(path, check=False)
     assert sc.version == 1 and sc.name == "hall_with_pillars" and sc.duration == 40.0
     assert sc.robot_pose == (0.0, 0.0, 0.0)
     assert sc.person.waypoints == ((1.5, 0.0), (6.0, 0.0), (9.0, 2.0))
@@ -132,7 +135,7 @@ def test_yaml_round_trip_generated(family, tmp_path):
 def test_yaml_round_trip_every_field(tmp_path):
     sc = _full_custom()
     save_scenario(sc, tmp_path / "sub" / "custom.yaml")
-    back = load_scenario(tmp_path / "sub" / "custom.yaml")
+    back = load_scenario(tmp_path / "sub" / "custom.yaml", check=False)  # a format test
     assert back == sc
     assert back.pedestrians[0].loop and back.pedestrians[0].delay == 1.5
 

@@ -137,7 +137,8 @@ def test_unreachable_postgres_is_one_clear_config_error() -> None:
 def test_uncreatable_journal_folder_is_a_config_error(tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    with pytest.raises(ConfigError, match="storage: cannot open journal file"):
+    with pytest.raises(ConfigError, match=r"storage: cannot open journal file .*: .*file is a "
+                                          r"file, not a folder"):
         make_storage(f"journal:{blocker}/study.journal")
 
 

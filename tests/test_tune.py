@@ -34,11 +34,10 @@ from follow_env.controller.curves import (
     default_curves,
 )
 from follow_env.controller.schema import ConfigError
-from follow_env.evaluation import EpisodeSpec
+from follow_env.evaluation import EpisodeSpec, env_seed
 from tuning.objective import (
     ScoreConfig,
     batch_specs,
-    env_seed,
     interleave,
     multi_objective_values,
     score,

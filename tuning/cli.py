@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from follow_env.controller.schema import ConfigError
+from follow_env.controller.schema import ConfigError, read_yaml
 
 EXIT_CONFIG = 2
 
@@ -29,24 +29,49 @@ class OneLineErrorParser(argparse.ArgumentParser):
         raise SystemExit(EXIT_CONFIG)
 
 
-def load_config_file(path: str | Path) -> dict[str, Any]:
+def load_config_file(path: str | Path, what: str = "--config") -> dict[str, Any]:
     """Read a YAML config file: a mapping of settings (an empty file = all defaults).
 
+    Read by :func:`follow_env.controller.schema.read_yaml`, so every unusable file is one line.
+
     Raises:
-        ConfigError: missing file, invalid YAML, or not a mapping.
+        ConfigError: missing file, a directory, not UTF-8 text, invalid YAML (line and column),
+            a key given twice, no permission, or not a mapping.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"--config: file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML: {str(err).splitlines()[0]}") from None
+    data = read_yaml(path, what)
     if data is None:
         return {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of settings, got {type(data).__name__}")
     return data
+
+
+def make_folder(path: str | Path, what: str) -> Path:
+    """Create folder ``path`` (and its parents) or raise one :class:`ConfigError` line.
+
+    Args:
+        path: the folder.
+        what: the option or key it was given for (``"--out"``, ``"storage"``).
+
+    Raises:
+        ConfigError: ``path`` or one of its parents is a regular file, or the folder cannot be
+            created (permission denied, read-only file system, ...).
+    """
+    path = Path(path)
+    for parent in (path, *path.parents):
+        if parent.exists() or parent.is_symlink():
+            if parent.is_dir():
+                break
+            if parent == path:
+                raise ConfigError(f"{what}: {path} is a file, not a folder")
+            raise ConfigError(f"{what}: cannot create {path}: its parent {parent} is a file, "
+                              "not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"{what}: cannot create {path}: {err.strerror or err}") from None
+    return path
 
 
 def parse_value(raw: str) -> Any:

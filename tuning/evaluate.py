@@ -29,6 +29,12 @@ command.txt          the command line
 ==================  ==========================================================================
 
 Exit codes: 0 done, 1 unexpected error, 2 bad option, controller spec or file (one line).
+
+**One env per table.** Every controller plays on the same env (id and kwargs), printed in the
+first line and recorded in ``results.json``; a trained model plays only on the env it was
+trained on (:func:`resolve_env`). **Scenario files** must be feasible
+(:func:`follow_env.scenarios.load_scenario`); ``--allow-infeasible`` runs infeasible ones on
+purpose.
 """
 
 from __future__ import annotations
@@ -57,22 +63,25 @@ from follow_env.baselines import (
     make_controllers,
     register_controller,
 )
-from follow_env.controller.schema import ConfigError, merge
+from follow_env.controller.schema import ConfigError, merge, read_yaml
 from follow_env.evaluation import (
     EpisodeSpec,
     Policy,
     env_seed,
     episode_specs,
     run_episode,
+    run_episodes,
     scenario_file_specs,
     summarize,
 )
-from tuning.cli import parse_command_line, run_guarded
+from tuning.cli import make_folder, parse_command_line, run_guarded
 
 PROG = "follow-eval"
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG = 0, 1, 2
 OVERALL = "overall"
 DEFAULT_CONTROLLERS = "follow-only,default,apf"
+MAX_SEED = 2**31 - 1
+"""Largest ``--seed`` (env seeds are ``seed + scenario seed``)."""
 
 
 # ------------------------------------------------------------------ PPO kind
@@ -103,10 +112,7 @@ class PPOController(Controller):
         for candidate in (folder, folder.parent, folder.parent.parent):
             config = candidate / "config.yaml"
             if config.is_file():
-                try:
-                    data = yaml.safe_load(config.read_text())
-                except yaml.YAMLError:
-                    raise ConfigError(f"ppo: {config} is not valid YAML") from None
+                data = read_yaml(config, "ppo")
                 return data if isinstance(data, dict) else {}
         return {}
 
@@ -122,7 +128,20 @@ class PPOController(Controller):
         return self._loaded
 
     def env_id(self, default: str = DEFAULT_ENV_ID) -> str:
+        """The env id the model was trained on (its run's ``config.yaml``), else ``default``.
+
+        ``follow-eval`` never lets the model play on another id than the other controllers:
+        :func:`resolve_env` makes this the id of the whole table, or refuses the mix.
+        """
         return str(self.run_config.get("env_id") or default)
+
+    def trained_env(self) -> tuple[str, dict[str, Any]] | None:
+        """``(env_id, env_kwargs)`` of the run the model was trained in, or None when the
+        model comes without a run ``config.yaml`` (a bare ``.zip``)."""
+        if not self.run_config.get("env_id") and not self.run_config.get("env_kwargs"):
+            return None
+        return (str(self.run_config.get("env_id") or DEFAULT_ENV_ID),
+                dict(self.run_config.get("env_kwargs") or {}))
 
     def env_kwargs(self, base: Mapping[str, Any] | None = None) -> dict[str, Any]:
         return merge(dict(self.run_config.get("env_kwargs") or {}), dict(base or {}))
@@ -326,17 +345,40 @@ def run_job(job: Job, controller: Controller | None = None,
             on_episode: Callable[[], None] | None = None) -> list[tuple[int, dict, Any, Any]]:
     """Play the job's episodes; ``(spec index, row, trajectory or None, video path or None)``.
 
-    Every episode runs in a freshly made env (about a millisecond), so a row depends only on
-    its spec and env seed, never on the episodes played before it (order, chunking and
-    ``--workers`` cannot change a number).
+    The episodes are played as batches on the native vector env (up to
+    :data:`BATCH_SIZE` at a time, slots refilled as episodes end); the few whose trajectory is
+    kept or that are filmed run alone in a single env. A sub-env plays exactly what a single
+    env plays with the same scenario and env seed, so a row depends only on its spec and env
+    seed, never on the other episodes (order, batching and ``--workers`` cannot change a
+    number).
     """
     ctrl = controller or make_controller(job.controller)
     out = []
-    for index, spec in job.items:
+    alone = [(i, s) for i, s in job.items if i in job.record or i in job.video]
+    batched = [(i, s) for i, s in job.items if i not in job.record and i not in job.video]
+    if batched:
+        envs = ctrl.make_envs(job.env_id, job.env_kwargs, min(BATCH_SIZE, len(batched)))
+        try:
+            def done(k: int, row: dict[str, Any]) -> None:
+                if on_episode is not None:
+                    on_episode()
+
+            rows = run_episodes(envs, ctrl.policy(envs), [s for _, s in batched], job.seed,
+                                on_episode=done)
+        finally:
+            envs.close()
+        for (index, spec), row in zip(batched, rows):
+            row["env_seed"] = env_seed(spec, job.seed)
+            out.append((index, row, None, None))
+    for index, spec in alone:
         out.append((index, *_play_one(ctrl, job, index, spec)))
         if on_episode is not None:
             on_episode()
-    return out
+    return sorted(out, key=lambda item: item[0])
+
+
+BATCH_SIZE = 32
+"""Episodes one vector env of ``follow-eval`` plays at a time."""
 
 
 def _play_one(ctrl: Controller, job: Job, index: int, spec: EpisodeSpec
@@ -415,6 +457,16 @@ def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpe
     if len(set(labels)) != len(labels):
         raise ConfigError(f"controllers: labels must be unique, got {labels}")
     kwargs = dict(env_kwargs or {})
+    for ctrl in ctrls:  # one env per table (see resolve_env)
+        if ctrl.env_id(env_id) != env_id:
+            raise ConfigError(f"controllers: {ctrl.label!r} plays on {ctrl.env_id(env_id)}, "
+                              f"not {env_id}; one table compares controllers on one env "
+                              "(see resolve_env)")
+        own = {k: v for k, v in ctrl.env_kwargs(kwargs).items() if k != "curves"}
+        if own != {k: v for k, v in kwargs.items() if k != "curves"}:
+            raise ConfigError(f"controllers: {ctrl.label!r} plays with other env_kwargs "
+                              f"({_first_difference(kwargs, own)}); one table compares "
+                              "controllers on one env (see resolve_env)")
     video_set = frozenset(video) if video_dir is not None else frozenset()
     items = tuple(enumerate(specs))
     # several chunks per controller: the workers stay busy and the progress bar moves
@@ -476,7 +528,9 @@ def build_specs(split: str, families: Sequence[str], scenarios: Sequence[str], e
     """``episodes`` per family (seeds ``start..`` of ``split``) and per scenario file.
 
     Raises:
-        ConfigError: unknown family, missing or bad scenario file, ``episodes < 1``.
+        ConfigError: unknown family, ``episodes < 1``, a missing, unreadable, bad or
+            infeasible scenario file (infeasible ones pass inside
+            :func:`follow_env.scenarios.allowing_infeasible`).
     """
     from follow_env.scenarios import FAMILIES
 
@@ -486,6 +540,14 @@ def build_specs(split: str, families: Sequence[str], scenarios: Sequence[str], e
         if family not in FAMILIES:
             raise ConfigError(f"--families: unknown family {family!r}; choose from "
                               f"{list(FAMILIES)}")
+    from follow_env.scenarios import load_scenario
+
+    for path in scenarios:
+        try:
+            load_scenario(path)
+        except ConfigError as err:
+            message = str(err).removeprefix("scenario: ")
+            raise ConfigError(f"--scenarios: {message}") from None
     specs = episode_specs(split, families, episodes, start=start, difficulty=difficulty)
     return specs + scenario_file_specs(scenarios, episodes)
 
@@ -641,6 +703,9 @@ def build_parser() -> argparse.ArgumentParser:
     a("--scenarios", nargs="+", default=[], metavar="FILE",
       help="Scenario YAML files to run as well (each --episodes times with different env "
            "seeds).")
+    a("--allow-infeasible", action="store_true",
+      help="Run --scenarios files that fail the feasibility check on purpose (default: refuse "
+           "them with the problem).")
     a("--episodes", type=int, default=10,
       help="Episodes per family and per scenario file (default: 10).")
     a("--difficulty", type=float,
@@ -650,7 +715,9 @@ def build_parser() -> argparse.ArgumentParser:
     a("--seed", type=int, default=0,
       help="Env-seed offset: episode of scenario seed s runs with env seed SEED + s "
            "(default: 0).")
-    a("--env-id", default=DEFAULT_ENV_ID, help=f"Gymnasium id (default: {DEFAULT_ENV_ID}).")
+    a("--env-id", default=None,
+      help=f"Gymnasium id of every controller's env (default: the env a ppo: model was trained "
+           f"on, else {DEFAULT_ENV_ID}); a model trained on another env is refused.")
     a("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
       help="Env keyword argument (dotted key, YAML value) for every controller, e.g. "
            "--set lost_timeout=3 --set sensors.lidar.noise_std=0.02; repeatable.")
@@ -697,6 +764,90 @@ def parse_overrides(texts: Sequence[str]) -> dict[str, Any]:
     return out
 
 
+def _first_difference(a: Any, b: Any, path: str = "") -> str:
+    """Dotted key of the first difference of two (nested) mappings, and both values."""
+    if isinstance(a, Mapping) and isinstance(b, Mapping):
+        for key in sorted(set(a) | set(b), key=str):
+            if a.get(key) != b.get(key):
+                return _first_difference(a.get(key), b.get(key),
+                                         f"{path}.{key}" if path else str(key))
+    return f"{path or 'env_kwargs'}: {a!r} vs {b!r}"
+
+
+def resolve_env(ctrls: Sequence[Controller], env_id: str | None,
+                overrides: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:
+    """The one env every controller of the table plays on: ``(env_id, env_kwargs)``.
+
+    A table compares controllers, so all of them play the same robot, sensors and scenarios.
+    A trained model (``ppo:RUN``) can only play the env it was trained on (observation and
+    action spaces, robot), so that env becomes the table's: its ``env_id``, and its training
+    ``env_kwargs`` for every controller (``--set`` overrides on top). Running the model on
+    its env and the others on ``--env-id`` in one table -- what an env per row would show --
+    compares robots rather than controllers, and a table read without its env column tells
+    the wrong story; so the mix is refused with one line saying what to run instead (one
+    evaluation per env).
+
+    Args:
+        ctrls: the controllers.
+        env_id: ``--env-id``, or None when not given.
+        overrides: the ``--set`` env kwargs.
+
+    Raises:
+        ConfigError: ``--env-id`` differs from a model's training env, or two models were
+            trained on different envs.
+    """
+    trained = [(c, env) for c in ctrls if isinstance(c, PPOController)
+               and (env := c.trained_env()) is not None]
+    if not trained:
+        return env_id or DEFAULT_ENV_ID, dict(overrides)
+    first, (first_id, first_kwargs) = trained[0]
+    for ctrl, (other_id, other_kwargs) in trained[1:]:
+        if other_id != first_id:
+            raise ConfigError(f"--controllers: {first.label!r} was trained on {first_id} and "
+                              f"{ctrl.label!r} on {other_id}; one table compares controllers "
+                              "on one env: evaluate them in separate runs")
+        if other_kwargs != first_kwargs:
+            raise ConfigError(f"--controllers: {first.label!r} and {ctrl.label!r} were "
+                              "trained with different env_kwargs ("
+                              f"{_first_difference(first_kwargs, other_kwargs)}); one table "
+                              "compares controllers on one env: evaluate them in separate runs")
+    if env_id is not None and env_id != first_id:
+        raise ConfigError(f"--env-id: {first.label!r} was trained on {first_id}, not {env_id}; "
+                          "one table compares controllers on one env: drop --env-id to "
+                          f"evaluate every controller on {first_id}, or leave {first.label!r} "
+                          "out")
+    return first_id, merge(first_kwargs, overrides)
+
+
+def build_controllers(texts: Sequence[str]) -> list[Controller]:
+    """:func:`~follow_env.baselines.make_controllers`, every error naming its spec.
+
+    A ``curves:PATH`` file is read by :func:`~follow_env.controller.schema.read_yaml` first,
+    so a directory, a binary file, a YAML error or a duplicate key is one line naming the
+    file; a bad curve inside the file is prefixed with the spec, so with several ``curves:``
+    controllers the message says which file it is.
+    """
+    from follow_env.baselines import split_list, split_spec
+
+    items = split_list(",".join(texts))
+    for item in items:
+        try:
+            _label, kind, argument, _params = split_spec(item)
+        except ConfigError:
+            continue  # make_controllers reports it
+        if kind == "curves" and argument:
+            read_yaml(argument, f"--controllers {item}")
+            try:
+                make_controller(item)
+            except ConfigError as err:
+                if argument in str(err):
+                    raise
+                raise ConfigError(f"--controllers {item}: {err}") from None
+            except (OSError, UnicodeDecodeError) as err:
+                raise ConfigError(f"--controllers {item}: {argument}: {err}") from None
+    return make_controllers(",".join(items)) if items else make_controllers("")
+
+
 def check_envs(ctrls: Sequence[Controller], env_id: str, env_kwargs: Mapping[str, Any]) -> None:
     """Build each controller's env and policy once: bad kwargs or models fail before any
     episode runs."""
@@ -715,9 +866,14 @@ def check_envs(ctrls: Sequence[Controller], env_id: str, env_kwargs: Mapping[str
 
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Everything after parsing; returns the exit code."""
-    from follow_env.scenarios import FAMILIES
+    from follow_env.scenarios import FAMILIES, allowing_infeasible
 
-    ctrls = make_controllers(",".join(args.controllers))
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ConfigError(f"--seed: must be in [0, {MAX_SEED}], got {args.seed}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} is a file, not a folder")
+    ctrls = build_controllers(args.controllers)
     if args.families is None:
         families = [] if args.scenarios else list(FAMILIES)
     else:
@@ -728,25 +884,35 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         raise ConfigError(f"--workers: must be >= 1, got {args.workers}")
     if args.plots < 0:
         raise ConfigError(f"--plots: must be >= 0, got {args.plots}")
+    with allowing_infeasible(args.allow_infeasible):
+        return _run(args, argv, ctrls, families, out)
+
+
+def _run(args: argparse.Namespace, argv: Sequence[str], ctrls: Sequence[Controller],
+         families: list[str], out: Path) -> int:
+    """:func:`run` after the option checks (inside ``--allow-infeasible``'s setting)."""
     specs = build_specs(args.split, families, args.scenarios, args.episodes, args.difficulty,
                         args.start)
     if not specs:
         raise ConfigError("--families/--scenarios: nothing to evaluate")
-    env_kwargs = parse_overrides(args.overrides)
-    check_envs(ctrls, args.env_id, env_kwargs)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    env_id, env_kwargs = resolve_env(ctrls, args.env_id, parse_overrides(args.overrides))
+    check_envs(ctrls, env_id, env_kwargs)
+    make_folder(out, "--out")
+    if args.json:
+        make_folder(Path(args.json).parent, "--json")
+        if Path(args.json).is_dir():
+            raise ConfigError(f"--json: {args.json} is a folder, not a file")
     command = " ".join([PROG, *map(shlex.quote, argv)])
     (out / "command.txt").write_text(command + "\n")
     record = record_indices(specs, args.plots)
-    result = evaluate(ctrls, specs, args.env_id, env_kwargs, args.seed, args.workers,
+    result = evaluate(ctrls, specs, env_id, env_kwargs, args.seed, args.workers,
                       progress=not args.no_progress, record=record,
                       video=record if args.video else (),
                       video_dir=out / "videos" if args.video else None,
                       video_format=args.video_format)
     where = ", ".join(families + [Path(s).name for s in args.scenarios])
-    text = (f"follow-eval: split {args.split}, {args.episodes} episode(s) per scenario group "
-            f"({where}), env seed = {args.seed} + scenario seed\n\n"
+    text = (f"follow-eval: env {env_id}, split {args.split}, {args.episodes} episode(s) per "
+            f"scenario group ({where}), env seed = {args.seed} + scenario seed\n\n"
             + result.format(title=f"{args.split} · "))
     print(text, end="")
     (out / "table.md").write_text(text)
@@ -777,12 +943,14 @@ __all__ = [
     "CONTROLLERS",
     "EvalResult",
     "PPOController",
+    "build_controllers",
     "build_specs",
     "evaluate",
     "main",
     "make_controller",
     "make_controllers",
     "record_indices",
+    "resolve_env",
 ]
 
 

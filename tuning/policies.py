@@ -55,6 +55,7 @@ __all__ = [
     "checkpoint_name",
     "latest_checkpoint",
     "load_policy",
+    "newest_good_checkpoint",
     "read_manifest",
     "remove_stale_temporaries",
     "write_artifacts",
@@ -163,6 +164,41 @@ def latest_checkpoint(run: Path) -> Path | None:
     return max(found)[1] if found else None
 
 
+def newest_good_checkpoint(run: Path, exclude: Path | None = None) -> Path | None:
+    """The newest checkpoint of a run folder whose files all match their manifest, or None.
+
+    Args:
+        run: the run folder.
+        exclude: a checkpoint to pass over (the damaged one being reported).
+    """
+    folder = Path(run) / CHECKPOINT_DIR
+    if not folder.is_dir():
+        return None
+    found = sorted(((int(m.group(1)), p) for p in folder.iterdir()
+                    if (m := CHECKPOINT_PATTERN.match(p.name))), reverse=True)
+    for _, path in found:
+        if exclude is not None and path.resolve() == Path(exclude).resolve():
+            continue
+        try:
+            _read_manifest(path, verify=True)
+        except CheckpointError:
+            continue
+        return path
+    return None
+
+
+def _resume_hint(folder: Path) -> str:
+    """For a damaged checkpoint ``RUN/checkpoints/step_N``: where to resume from instead."""
+    if folder.parent.name != CHECKPOINT_DIR:
+        return ""
+    run = folder.parent.parent
+    good = newest_good_checkpoint(run, exclude=folder)
+    if good is None:
+        return f"; no other checkpoint of {run} is intact"
+    return (f"; the newest good checkpoint is {good}: resume from it with "
+            f"follow-train --resume {good}")
+
+
 # ------------------------------------------------------------------- reading
 def read_manifest(folder: Path, verify: bool = True) -> dict[str, Any]:
     """Read and check a saved-policy folder's manifest.
@@ -172,9 +208,21 @@ def read_manifest(folder: Path, verify: bool = True) -> dict[str, Any]:
         verify: recompute every file's SHA-256 and compare with the manifest.
 
     Raises:
-        CheckpointError: no folder, no or unreadable manifest, a listed file missing or changed.
+        CheckpointError: no folder, no or unreadable manifest, a listed file missing or changed;
+            for a damaged checkpoint of a run the message also names the newest intact
+            checkpoint to resume from (:func:`newest_good_checkpoint`).
     """
     folder = Path(folder)
+    try:
+        return _read_manifest(folder, verify)
+    except CheckpointError as err:
+        if not folder.is_dir():
+            raise
+        raise CheckpointError(f"{err}{_resume_hint(folder)}") from None
+
+
+def _read_manifest(folder: Path, verify: bool) -> dict[str, Any]:
+    """:func:`read_manifest` without the resume hint."""
     if not folder.is_dir():
         raise CheckpointError(f"{folder}: not found")
     path = folder / MANIFEST_FILE

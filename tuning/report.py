@@ -39,11 +39,10 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 
 from follow_env.controller.curves import CURVE_NAMES, GainCurves
-from follow_env.evaluation import EpisodeSpec, episode_specs, summarize
+from follow_env.evaluation import EpisodeSpec, env_seed, episode_specs, summarize
 from tuning.objective import (
     MULTI_OBJECTIVES,
     SUMMARY_KEYS,
-    env_seed,
     evaluate_curves,
     evaluate_job,
     score,
@@ -435,16 +434,45 @@ def trial_record(t: FrozenTrial) -> dict[str, Any]:
             "retry_of": t.system_attrs.get("failed_trial")}
 
 
+def trials_of_run(trials: Sequence[FrozenTrial], run_id: str | None,
+                  started: float | None = None) -> list[FrozenTrial]:
+    """The finished (complete or pruned) trials one ``follow-tune`` invocation ran.
+
+    With ``run_id`` those that recorded it (:func:`tuning.storage.record_worker`), whoever
+    else works on the study; without, those finished since ``started`` (epoch [s]), which
+    also counts the trials of other processes sharing the study.
+    """
+    from tuning.storage import run_of
+
+    done = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+    if run_id is not None:
+        return [t for t in done if run_of(t) == run_id]
+    start_dt = datetime.fromtimestamp(started or 0.0)
+    return [t for t in done if t.datetime_complete is not None
+            and t.datetime_complete >= start_dt]
+
+
 def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: float,
-           argv: Sequence[str]) -> int:
-    """Write every result file, print the summary and the validation table; exit code."""
+           argv: Sequence[str], run_id: str | None = None,
+           still_running: Sequence[int] = ()) -> int:
+    """Write every result file, print the summary and the validation table; exit code.
+
+    Args:
+        setup: the run's :class:`tuning.tune.Setup`.
+        study: the study (read again here, after every trial of this run ended).
+        out: output folder.
+        started, elapsed: start time (epoch [s]) and duration [s] of this run.
+        argv: the command line.
+        run_id: this invocation's id, to count its own trials (see :func:`trials_of_run`).
+        still_running: trials other processes were still running when this one stopped
+            waiting for them: the files then cover only the finished trials, which one line
+            and ``summary.json`` (``"incomplete"``) say.
+    """
     cfg = setup.config
     space = setup.space
     trials = study.get_trials(deepcopy=False)
     by_state = counts(trials)
-    start_dt = datetime.fromtimestamp(started)
-    this_run = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)
-                and t.datetime_complete is not None and t.datetime_complete >= start_dt]
+    this_run = trials_of_run(trials, run_id, started)
     rate = len(this_run) / (elapsed / 60.0) if elapsed > 0 else math.nan
     waiting = by_state["waiting"]
     summary: dict[str, Any] = {
@@ -468,6 +496,13 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
           f"{cfg.workers} worker{'s' if cfg.workers > 1 else ''} ({rate:.1f} trials/min)")
     if waiting:
         print("  queued trials remain (timeout): rerun the same command to finish them")
+    if still_running:
+        summary["incomplete"] = {"running_trials": list(still_running)}
+        print(f"follow-tune: note: other processes are still running trial(s) "
+              f"{list(still_running)}; these files cover the "
+              f"{by_state['complete'] + by_state['pruned']} finished trials; rerun the same "
+              "command when they are done to rewrite them from the whole study",
+              file=sys.stderr)
     chosen, selection = select(cfg, space, study)
     if chosen is None:
         write_json(out / "summary.json", summary)

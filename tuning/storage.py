@@ -48,11 +48,14 @@ from optuna.storages.journal import JournalFileBackend, JournalFileSymlinkLock, 
 from optuna.trial import FrozenTrial, TrialState
 
 from follow_env.controller.schema import ConfigError
+from tuning.cli import make_folder
 
 JOURNAL_PREFIX = "journal:"
 RDB_SCHEMES = ("sqlite", "postgresql", "postgres", "mysql")
 WORKER_ATTR = "worker"
-"""User attribute holding ``{"host", "pid", "pid_start", "started"}`` of a trial's process."""
+"""User attribute holding ``{"host", "pid", "pid_start", "started", "run"}`` of a trial's
+process (``run``: the id of the ``follow-tune`` invocation that ran it, see
+:func:`record_worker`)."""
 _RECORD_START = b'{"op_code":'
 
 
@@ -152,11 +155,9 @@ def _rdb_storage(url: str, heartbeat_interval: int, grace_period: int | None,
     if scheme == "sqlite":
         db = url.split(":///", 1)[1] if ":///" in url else ""
         if db and db != ":memory:":
-            try:
-                Path(db).parent.mkdir(parents=True, exist_ok=True)
-            except OSError as err:
-                raise ConfigError(f"storage: cannot create the folder of {url!r}: "
-                                  f"{err.strerror}") from None
+            if Path(db).is_dir():
+                raise ConfigError(f"storage: {url!r}: {db} is a folder, not a database file")
+            make_folder(Path(db).parent, f"storage: cannot create the folder of {url!r}")
         engine_kwargs["connect_args"] = {"timeout": 60}  # [s] wait on a locked database
     elif scheme in ("postgresql", "postgres"):
         engine_kwargs["connect_args"] = {"connect_timeout": 10}  # [s]
@@ -185,8 +186,10 @@ def _first_line(err: BaseException) -> str:
 
 
 def _journal_storage(path: Path, repair: bool) -> JournalStorage:
+    if path.is_dir():
+        raise ConfigError(f"storage: journal file {str(path)!r} is a folder, not a file")
+    make_folder(path.parent, f"storage: cannot open journal file {str(path)!r}")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
         if repair and path.exists():
             removed = repair_journal(path)
             if removed:
@@ -272,20 +275,35 @@ def process_start(pid: int) -> int | None:
     return int(fields[19])
 
 
-def this_worker() -> dict[str, Any]:
-    """Identity of the calling process, stored with each trial it runs."""
+def this_worker(run: str | None = None) -> dict[str, Any]:
+    """Identity of the calling process, stored with each trial it runs.
+
+    Args:
+        run: id of the ``follow-tune`` invocation this process works for (its worker
+            processes share it), or None.
+    """
     pid = os.getpid()
     return {
         "host": socket.gethostname(),
         "pid": pid,
         "pid_start": process_start(pid),
         "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "run": run,
     }
 
 
-def record_worker(trial: optuna.trial.Trial) -> None:
-    """Store this process's identity in ``trial``'s user attributes (see module docstring)."""
-    trial.set_user_attr(WORKER_ATTR, this_worker())
+def record_worker(trial: optuna.trial.Trial, run: str | None = None) -> None:
+    """Store this process's identity (and the id of its ``follow-tune`` invocation, so each
+    invocation counts the trials it ran even when several share one study) in ``trial``'s
+    user attributes (see module docstring)."""
+    trial.set_user_attr(WORKER_ATTR, this_worker(run))
+
+
+def run_of(trial: FrozenTrial) -> str | None:
+    """The id of the ``follow-tune`` invocation that ran ``trial`` (see :func:`record_worker`),
+    or None."""
+    info = trial.user_attrs.get(WORKER_ATTR)
+    return info.get("run") if isinstance(info, dict) else None
 
 
 def worker_alive(info: dict[str, Any]) -> bool | None:

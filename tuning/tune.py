@@ -50,6 +50,7 @@ from tuning.cli import (
     OneLineErrorParser,
     config_keys,
     load_config_file,
+    make_folder,
     parse_assignment,
     parse_command_line,
     run_guarded,
@@ -64,6 +65,8 @@ SAMPLERS = ("auto", "tpe", "cmaes", "random", "nsga2")
 PRUNERS = ("auto", "median", "halving", "none")
 SPLITS = ("train", "validation", "test")
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+MAX_SEED = 2**31 - 1
+"""Largest ``seed``: the samplers take seeds below 2**32, env seeds add the scenario seed."""
 
 
 # ---------------------------------------------------------------------- config
@@ -226,6 +229,9 @@ class TuneConfig:
                 "grace_period", f"must be > heartbeat_interval = {self.heartbeat_interval} [s], "
                 f"got {self.grace_period}")
         require(self.max_retry >= 0, "max_retry", f"must be >= 0, got {self.max_retry}")
+        require(0 <= self.seed <= MAX_SEED, "seed",
+                f"must be in [0, {MAX_SEED}] (the samplers' and the env's seeds derive from "
+                f"it), got {self.seed}")
         require_fraction_or_none(self.difficulty, "difficulty")
         require(self.validation.episodes == 0 or self.validation.split != self.split,
                 "validation.split", f"must differ from the search split {self.split!r}")
@@ -430,7 +436,7 @@ def check_env(cfg: TuneConfig, template: GainCurves) -> tuple[str, ...]:
 
     import follow_env
     from follow_env.scenarios import FAMILIES
-    from tuning.objective import make_env
+    from tuning.objective import make_envs
 
     for i, family in enumerate(cfg.families):
         choice(family, f"families[{i}]", FAMILIES)
@@ -440,7 +446,7 @@ def check_env(cfg: TuneConfig, template: GainCurves) -> tuple[str, ...]:
         raise ConfigError(f"env_id: unknown environment {cfg.env_id!r}; choose from "
                           f"{sorted(follow_env.ENV_IDS)}")
     try:
-        env = make_env(cfg.env_id, cfg.env_kwargs, template, cfg.curves.active)
+        env = make_envs(cfg.env_id, cfg.env_kwargs, template, cfg.curves.active, 1)
     except ConfigError as err:
         raise ConfigError(f"env_kwargs: {err}") from None
     except (TypeError, ValueError) as err:
@@ -513,6 +519,9 @@ def _build(kind: str, cls: Any, options: Mapping[str, Any]) -> Any:
         raise ConfigError(f"{kind}: {cls.__name__} needs a package that is not installed "
                           f"({err}); e.g. pip install cmaes") from None
     except (TypeError, ValueError) as err:
+        if "seed" in str(err).lower():  # the seed is the config's (make_sampler sets it)
+            raise ConfigError(f"seed: {cls.__name__} rejects seed {options.get('seed')!r}: "
+                              f"{err}") from None
         raise ConfigError(f"{kind}_options: {cls.__name__} rejects them: {err}") from None
 
 
@@ -627,12 +636,14 @@ def _diff(stored: Mapping[str, Any], value: Mapping[str, Any]) -> str:
 
 
 def build_objective(setup: Setup) -> Any:
-    """This process's env and the trial objective."""
-    from tuning.objective import CurveObjective, make_env
+    """This process's vector env (one chunk of a trial's episodes a batch) and the trial
+    objective."""
+    from tuning.objective import CurveObjective, make_envs
 
     cfg = setup.config
-    env = make_env(cfg.env_id, cfg.env_kwargs, setup.space.template, setup.space.active)
-    return CurveObjective(env, setup.space, cfg.split, cfg.families, cfg.episodes,
+    envs = make_envs(cfg.env_id, cfg.env_kwargs, setup.space.template, setup.space.active,
+                     cfg.chunk_size)
+    return CurveObjective(envs, setup.space, cfg.split, cfg.families, cfg.episodes,
                           cfg.chunk_size, cfg.difficulty, cfg.seed, cfg.objective,
                           cfg.multi_objective, cfg.batches)
 
@@ -640,11 +651,7 @@ def build_objective(setup: Setup) -> Any:
 # ---------------------------------------------------------------------- the run
 def write_run_files(cfg: TuneConfig, argv: Sequence[str]) -> Path:
     """The run folder gets the resolved config and the command line."""
-    out = Path(cfg.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ConfigError(f"out: cannot create {out}: {err.strerror}") from None
+    out = make_folder(cfg.out, "out")
     (out / "config.yaml").write_text(
         "# follow-tune: resolved config of the last run (defaults <- --config <- options)\n"
         + yaml.safe_dump(to_mapping(cfg), sort_keys=False))
@@ -652,8 +659,10 @@ def write_run_files(cfg: TuneConfig, argv: Sequence[str]) -> Path:
     return out
 
 
-def worker_main(raw: dict[str, Any], index: int, deadline: float | None) -> None:
-    """Entry point of a worker process (``spawn``): rebuild, load the study, run slots."""
+def worker_main(raw: dict[str, Any], index: int, deadline: float | None,
+                run_id: str | None = None) -> None:
+    """Entry point of a worker process (``spawn``): rebuild, load the study, run slots
+    (recording ``run_id``, the invocation that started it)."""
     from tuning.workers import parent_watch, run_worker
 
     _quiet()
@@ -662,7 +671,8 @@ def worker_main(raw: dict[str, Any], index: int, deadline: float | None) -> None
     study = open_study(setup, worker=index, repair=False)
     objective = build_objective(setup)
     try:
-        run_worker(study, objective, deadline, cfg.max_retry, should_stop=parent_watch())
+        run_worker(study, objective, deadline, cfg.max_retry, should_stop=parent_watch(),
+                   run_id=run_id)
     except KeyboardInterrupt:
         raise SystemExit(EXIT_INTERRUPTED) from None
     raise SystemExit(EXIT_OK)  # failed trials were reported one line each
@@ -687,37 +697,61 @@ def _quiet() -> None:
 
 
 def run(cfg: TuneConfig, argv: Sequence[str]) -> int:
-    """Checks, study, trials, report. Returns the exit code."""
+    """Checks, study, trials, report. Returns the exit code.
+
+    Several invocations may share one study (same ``--storage`` and ``--study-name``): each
+    records its id with the trials it runs (``this run`` counts only those), and when its
+    queue is empty it waits for the trials the others still run
+    (:func:`tuning.workers.wait_for_others`), so ``summary.json`` and ``best_curves.yaml``
+    are written from the finished study. If the waiting stops early (``timeout`` or Ctrl-C)
+    one line says so; rerunning the same command afterwards rewrites the files.
+    """
+    import uuid
+
     from tuning import report
-    from tuning.workers import Progress, run_processes, run_worker
+    from tuning.storage import warn
+    from tuning.workers import Progress, run_processes, run_worker, wait_for_others
 
     setup = prepare(cfg)
     out = write_run_files(cfg, argv)
     study = open_study(setup, worker=0, repair=True)
     _queued, recovered = coordinate(setup, study)
     if recovered:
-        from tuning.storage import warn
-
         warn(f"trial(s) {recovered} of dead workers failed and re-queued")
+    run_id = uuid.uuid4().hex
     started = time.time()
     deadline = started + cfg.timeout if cfg.timeout else None
     progress = Progress(study, cfg.trials, cfg.multi_objective, enabled=cfg.progress)
+    objective: list[Any] = []
+
+    def run_here_now() -> None:
+        if not objective:
+            objective.append(build_objective(setup))
+        run_worker(study, objective[0], deadline, cfg.max_retry, on_trial=progress.update,
+                   run_id=run_id)
+
+    def announce(running: list[int]) -> None:
+        warn(f"waiting for trial(s) {running} that other processes are running, so that the "
+             "results cover the whole study (Ctrl-C writes them now)")
+
     try:
         run_here = cfg.workers == 1
         if not run_here:
             resolved = to_mapping(dataclasses.replace(cfg, storage=setup.storage_url))
-            args = [(resolved, i, deadline) for i in range(cfg.workers)]
+            args = [(resolved, i, deadline, run_id) for i in range(cfg.workers)]
             codes = run_processes(worker_main, args, study, on_poll=progress.update,
                                   max_retry=cfg.max_retry)
             # a worker died after the others had finished: run its re-queued trial here
             run_here = any(code != 0 for code in codes) and _queued_left(study)
         if run_here:
-            run_worker(study, build_objective(setup), deadline, cfg.max_retry,
-                       on_trial=progress.update)
+            run_here_now()
+        still_running = wait_for_others(study, run_here_now, deadline, cfg.max_retry,
+                                        on_poll=progress.update, announce=announce)
     finally:
         progress.close()
     elapsed = time.time() - started
-    return report.finish(setup, study, out, started, elapsed, argv)
+    return report.finish(setup, study, out, started, elapsed, argv, run_id=run_id,
+                         still_running=still_running)
 
 
 def _queued_left(study: Any) -> bool:

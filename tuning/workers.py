@@ -150,11 +150,14 @@ class WorkerStats:
 def run_worker(study: optuna.Study, objective: Callable[[optuna.trial.Trial], Any],
                deadline: float | None = None, max_retry: int | None = 3,
                on_trial: Callable[[FrozenTrial], None] | None = None,
-               should_stop: Callable[[], bool] | None = None) -> WorkerStats:
+               should_stop: Callable[[], bool] | None = None,
+               run_id: str | None = None) -> WorkerStats:
     """Run queued trials of ``study`` until the queue is empty or ``deadline`` (epoch [s]).
 
     A trial whose objective raises ends FAIL with a one-line warning; an interrupt
-    (Ctrl-C) fails the running trial, re-queues it and re-raises.
+    (Ctrl-C) fails the running trial, re-queues it and re-raises. Every trial records this
+    process and ``run_id`` (the ``follow-tune`` invocation, see
+    :func:`tuning.storage.record_worker`).
     """
     stats = WorkerStats()
     heartbeat = heartbeat_interval(study._storage) is not None
@@ -174,7 +177,7 @@ def run_worker(study: optuna.Study, objective: Callable[[optuna.trial.Trial], An
             study.tell(trial, state=TrialState.FAIL)
             stats.duplicates += 1
             continue
-        record_worker(trial)
+        record_worker(trial, run_id)
         frozen = _run_one(study, trial, objective, max_retry, stats)
         if on_trial is not None:
             on_trial(frozen)
@@ -264,6 +267,54 @@ def _report_dead(procs: Iterable[Any], reported: set[int], study: optuna.Study,
         recovered = recover_dead_trials(study, max_retry)
         again = f"; re-queued trial(s) {recovered}" if recovered else ""
         warn(f"worker {i} (pid {p.pid}) ended with {how}{again}")
+
+
+def wait_for_others(study: optuna.Study, run_queued: Callable[[], Any],
+                    deadline: float | None = None, max_retry: int | None = 3,
+                    poll: float = 1.0, on_poll: Callable[[], None] | None = None,
+                    announce: Callable[[list[int]], None] | None = None) -> list[int]:
+    """Wait until no trial of ``study`` is RUNNING: the trials other processes sharing the
+    study still run, so that the results are written from the finished study.
+
+    While waiting, trials of dead workers are failed and re-queued (as at start-up), and any
+    re-queued trial is run here by ``run_queued``.
+
+    Args:
+        study: the study.
+        run_queued: runs the WAITING trials in this process (the worker loop).
+        deadline: stop waiting at this time (epoch [s]; the run's ``timeout``).
+        max_retry: passed to the retry callback.
+        poll: seconds between two looks at the study.
+        on_poll: called at every look (the progress bar).
+        announce: called once with the running trials' numbers when waiting starts.
+
+    Returns:
+        The numbers of the trials still running when waiting stopped (deadline or Ctrl-C);
+        empty when the study is finished.
+    """
+    running: list[int] = []
+    announced = False
+    try:
+        while True:
+            recover_dead_trials(study, max_retry)
+            if heartbeat_interval(study._storage) is not None:
+                fail_stale_trials(study)
+            late = deadline is not None and time.time() >= deadline
+            if not late and study.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
+                run_queued()
+                continue
+            running = [t.number for t in
+                       study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))]
+            if not running or late:
+                return running
+            if not announced and announce is not None:
+                announce(running)
+            announced = True
+            if on_poll is not None:
+                on_poll()
+            time.sleep(poll)
+    except KeyboardInterrupt:
+        return running
 
 
 # -------------------------------------------------------------------- progress

@@ -5,15 +5,26 @@ mapping, rejecting unknown keys and wrong types with a :class:`ConfigError` that
 field by its dotted path (``"motion.pid_x.kp"``). Range checks live in each dataclass's
 ``__post_init__`` and raise through :func:`require`, so the message names the field too.
 
-Only the standard library is used, so the controller stays runnable on a robot.
+Config *files* are read by :func:`read_yaml`, the one YAML reader of follow-env: every way a
+file can be unusable (missing, a directory, not UTF-8 text, a YAML syntax error, a duplicate
+key, no permission) is one :class:`ConfigError` line naming the file.
+
+Only the standard library and PyYAML (imported by :func:`read_yaml` when a file is read) are
+used, so the controller stays runnable on a robot.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
+import math
+import os
+import re
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
 T = TypeVar("T")
@@ -21,6 +32,74 @@ T = TypeVar("T")
 
 class ConfigError(ValueError):
     """A config value is unknown, of the wrong type or out of range; the message names it."""
+
+
+class ConfigFileNotFoundError(ConfigError, FileNotFoundError):
+    """A config or scenario file does not exist: a :class:`ConfigError` (one line, exit code 2
+    in the CLIs) that ``except FileNotFoundError`` also catches."""
+
+
+def with_prefix(path: str, message: str) -> str:
+    """``message`` ("field: what is wrong") with ``path`` put in front of its field.
+
+    ``with_prefix("controller", "avoidance.form: ...")`` is ``"controller.avoidance.form:
+    ..."``; a message already starting with ``path`` (followed by ``.``, ``[`` or ``:``) is
+    returned as it is.
+    """
+    if not path:
+        return message
+    if message.startswith((f"{path}.", f"{path}[", f"{path}:")):
+        return message
+    if message.startswith("["):
+        return f"{path}{message}"
+    return f"{path}.{message}"
+
+
+@contextlib.contextmanager
+def field_prefix(path: str) -> Iterator[None]:
+    """Put ``path`` in front of the field of any :class:`ConfigError` raised inside.
+
+    For code that builds a nested config from a sub-mapping without knowing where that
+    mapping sits::
+
+        with field_prefix("controller"):
+            config = ControllerConfig.from_dict(kwargs["controller"])
+
+    turns ``"avoidance: unknown key 'fomr'; ..."`` into
+    ``"controller.avoidance: unknown key 'fomr'; ..."``.
+    """
+    try:
+        yield
+    except ConfigFileNotFoundError:
+        raise
+    except ConfigError as err:
+        raise ConfigError(with_prefix(path, str(err))) from None
+
+
+def number_text_hint(value: Any) -> str:
+    """Why a number-looking string is text, or ``""``.
+
+    PyYAML reads YAML 1.1: a float needs a dot, and an exponent needs its sign, so
+    ``1.0e+300``, ``3.0e-4`` and ``.inf`` are numbers but ``1.0e300``, ``1e300``, ``1e-3`` and
+    ``inf`` are strings. The hint names the spelling PyYAML reads as the same number.
+    """
+    if not isinstance(value, str):
+        return ""
+    text = value.strip()
+    try:
+        number = float(text.replace("_", ""))
+    except ValueError:
+        return ""
+    if not math.isfinite(number):
+        spelled = ".nan" if math.isnan(number) else ("-.inf" if number < 0 else ".inf")
+        return f" (PyYAML reads this as text; it spells this number {spelled})"
+    m = re.fullmatch(r"([-+]?)(\d*)(?:\.(\d*))?[eE]([-+]?)(\d+)", text)
+    if m is None:  # no exponent: a quoted number is text on purpose
+        return ""
+    sign, whole, frac, exp_sign, exp = m.groups()
+    spelled = f"{sign}{whole or '0'}.{frac or '0'}e{exp_sign or '+'}{exp}"
+    return (f" (PyYAML reads a number with an exponent only with a dot and a signed "
+            f"exponent, so this is text: write {spelled})")
 
 
 def require(condition: bool, field: str, message: str) -> None:
@@ -41,6 +120,12 @@ def choice(value: str, field: str, allowed: typing.Iterable[str]) -> str:
     if value not in allowed:
         raise ConfigError(f"{field}: unknown value {value!r}; choose from {allowed}")
     return value
+
+
+def _shown(value: Any) -> str:
+    """A wrong value in a message; a number read as text says so (:func:`number_text_hint`)."""
+    hint = number_text_hint(value)
+    return f"the text {value!r}{hint}" if hint else repr(value)
 
 
 def _join(path: str, key: str) -> str:
@@ -93,11 +178,11 @@ def _convert(value: Any, hint: Any, path: str) -> Any:
         return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{path}: expected a number, got {value!r}")
+            raise ConfigError(f"{path}: expected a number, got {_shown(value)}")
         return float(value)
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{path}: expected an integer, got {value!r}")
+            raise ConfigError(f"{path}: expected an integer, got {_shown(value)}")
         return value
     if hint is str:
         if not isinstance(value, str):
@@ -136,8 +221,9 @@ def from_mapping(cls: type[T], data: Mapping[str, Any] | None, path: str = "") -
     try:
         return cls(**kwargs)
     except ConfigError as err:
-        if path and not str(err).startswith(path):
-            raise ConfigError(f"{path}.{err}") from None
+        message = with_prefix(path, str(err))
+        if message != str(err):
+            raise ConfigError(message) from None
         raise
 
 
@@ -163,3 +249,107 @@ def to_mapping(obj: Any) -> Any:
     if isinstance(obj, Mapping):
         return {k: to_mapping(v) for k, v in obj.items()}
     return obj
+
+
+# ------------------------------------------------------------------ YAML files
+@functools.lru_cache(maxsize=1)
+def _unique_key_loader() -> type:
+    """A PyYAML ``SafeLoader`` that rejects a mapping key given twice (PyYAML keeps the last
+    silently), naming the key and both lines."""
+    import yaml
+
+    class UniqueKeyLoader(yaml.SafeLoader):
+        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+            if isinstance(node, yaml.MappingNode):
+                seen: dict[Any, int] = {}
+                for key_node, _ in node.value:
+                    if key_node.tag == "tag:yaml.org,2002:merge":
+                        continue
+                    key = self.construct_object(key_node, deep=True)
+                    try:
+                        first = seen.get(key)
+                    except TypeError:  # an unhashable key: PyYAML reports it itself
+                        continue
+                    line = key_node.start_mark.line + 1
+                    if first is not None:
+                        raise yaml.constructor.ConstructorError(
+                            None, None, f"duplicate key {key!r} at line {line} (first at line "
+                            f"{first})", key_node.start_mark)
+                    seen[key] = line
+            return super().construct_mapping(node, deep=deep)
+
+    return UniqueKeyLoader
+
+
+def _yaml_problem(err: Exception) -> str:
+    """One line for a PyYAML error: the problem and where it is."""
+    import yaml
+
+    problem = getattr(err, "problem", None)
+    mark = getattr(err, "problem_mark", None)
+    if isinstance(err, yaml.constructor.ConstructorError) and problem and \
+            problem.startswith("duplicate key"):
+        return problem
+    where = f"line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    text = problem or str(err).splitlines()[0]
+    return f"syntax error at {where}: {text}" if where else f"syntax error: {text}"
+
+
+def read_yaml(path: str | os.PathLike[str], what: str = "file") -> Any:
+    """Read one YAML file; the single reader of config, curve and scenario files.
+
+    Args:
+        path: the file.
+        what: the option or field the file was given for (``"--config"``,
+            ``"scenario"``, ``"curves"``); every message starts with it.
+
+    Returns:
+        The parsed document (``None`` for an empty file).
+
+    Raises:
+        ConfigFileNotFoundError: no such file (``"{what}: file not found: {path}"``); also a
+            ``FileNotFoundError``.
+        ConfigError: one line naming the file: it is a directory, it cannot be read
+            (permission denied), it is not UTF-8 text (the first bad byte and its offset), or
+            it is not valid YAML (syntax error with line and column, or a mapping key given
+            twice with both lines: PyYAML would keep the last one silently).
+    """
+    path = Path(path)
+    where = f"{what}: {path}"
+    if path.is_dir():
+        raise ConfigError(f"{where} is a directory, not a YAML file")
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigFileNotFoundError(f"{what}: file not found: {path}") from None
+    except PermissionError:
+        raise ConfigError(f"{where}: permission denied (cannot read the file)") from None
+    except NotADirectoryError:
+        raise ConfigFileNotFoundError(f"{what}: file not found: {path} (a parent is a file, "
+                                      "not a folder)") from None
+    except OSError as err:
+        raise ConfigError(f"{where}: cannot read: {err.strerror or err}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{where} is not UTF-8 text (byte 0x{data[err.start]:02x} at offset "
+                          f"{err.start}); expected a YAML file") from None
+    if "\x00" in text:
+        raise ConfigError(f"{where} is not text (it contains NUL bytes); expected a YAML file")
+    return parse_yaml(text, where)
+
+
+def parse_yaml(text: str, where: str = "YAML") -> Any:
+    """Parse YAML text the way :func:`read_yaml` reads a file (PyYAML's safe loader, duplicate
+    mapping keys rejected).
+
+    Raises:
+        ConfigError: ``"{where}: not valid YAML: syntax error at line L, column C: ..."`` or
+            ``"{where}: not valid YAML: duplicate key 'k' at line L (first at line F)"``.
+    """
+    import yaml
+
+    try:
+        return yaml.load(text, Loader=_unique_key_loader())  # a SafeLoader subclass
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{where}: not valid YAML: {_yaml_problem(err)}") from None

@@ -1,9 +1,9 @@
-"""Scenarios: what the world builds for an episode (issue #3, SPEC §2.1).
+"""Scenarios: what the world builds for an episode (SPEC §2.1).
 
 * :mod:`~follow_env.scenarios.spec` -- the frozen dataclasses (:class:`Scenario`,
   :class:`PersonSpec`, :class:`Pedestrian`, circle / box / wall obstacles);
-* :mod:`~follow_env.scenarios.io` -- YAML files in the format of issue #3, errors naming the
-  entry and the field;
+* :mod:`~follow_env.scenarios.io` -- YAML scenario files, errors naming the entry and the
+  field, infeasible files refused unless allowed;
 * :mod:`~follow_env.scenarios.trajectory` -- :class:`PersonTrajectory`, the walk with its
   speed profile (pauses, slowing at turns, speed changes);
 * :mod:`~follow_env.scenarios.feasibility` -- :func:`check_feasible`;
@@ -17,6 +17,10 @@ Pure numpy and PyYAML: no pymunk, no gymnasium.
 from follow_env.scenarios.families import FAMILIES, GenerationError, Layout, generate
 from follow_env.scenarios.feasibility import FeasibilityReport, check_feasible
 from follow_env.scenarios.io import (
+    ALLOW_INFEASIBLE_ENV,
+    InfeasibleScenarioError,
+    allowing_infeasible,
+    infeasible_allowed,
     load_scenario,
     save_scenario,
     scenario_from_dict,
@@ -25,6 +29,7 @@ from follow_env.scenarios.io import (
     scenario_to_yaml,
 )
 from follow_env.scenarios.spec import (
+    MAX_DURATION,
     MIN_WALL_THICKNESS,
     OBSTACLE_TYPES,
     SCHEMA_VERSION,
@@ -40,7 +45,9 @@ from follow_env.scenarios.splits import MIX, SPLITS, sample, seeds_for, split_of
 from follow_env.scenarios.trajectory import PersonTrajectory
 
 __all__ = [
+    "ALLOW_INFEASIBLE_ENV",
     "FAMILIES",
+    "MAX_DURATION",
     "MIN_WALL_THICKNESS",
     "MIX",
     "OBSTACLE_TYPES",
@@ -50,6 +57,7 @@ __all__ = [
     "CircleObstacle",
     "FeasibilityReport",
     "GenerationError",
+    "InfeasibleScenarioError",
     "Layout",
     "Obstacle",
     "Pedestrian",
@@ -57,8 +65,10 @@ __all__ = [
     "PersonTrajectory",
     "Scenario",
     "WallObstacle",
+    "allowing_infeasible",
     "check_feasible",
     "generate",
+    "infeasible_allowed",
     "load_scenario",
     "sample",
     "save_scenario",

@@ -1,4 +1,4 @@
-"""Scenario files: YAML in the format of issue #3, checked entry by entry.
+"""Scenario files: YAML in the scenario format, checked entry by entry, then for feasibility.
 
 World frame, metres, seconds, radians::
 
@@ -19,22 +19,46 @@ and the person's and pedestrians' other keys (see :class:`PersonSpec`, :class:`P
 Pedestrians are listed among the obstacles (``type: pedestrian``) and land in
 ``Scenario.pedestrians``. A bad file raises :class:`ConfigError` naming the entry and the
 field -- ``"obstacles[2].radius: must be > 0, got -1"`` -- and unknown keys and unknown
-obstacle types name the allowed ones. Feasibility is *not* checked on load (see
-:func:`~follow_env.scenarios.check_feasible`): a hand-written file is taken as written.
+obstacle types name the allowed ones. ``duration`` is at most
+:data:`~follow_env.scenarios.spec.MAX_DURATION` (an hour).
+
+The file is read by :func:`follow_env.controller.schema.read_yaml`: a missing file, a
+directory, a binary file, a YAML syntax error or a key given twice is one line naming the file.
+
+**Feasibility.** :func:`load_scenario` also runs :func:`~follow_env.scenarios.check_feasible`
+(default robot footprint :data:`~follow_env.scenarios.feasibility.ROBOT_RADIUS` and
+:data:`~follow_env.scenarios.feasibility.MARGIN`) and refuses an infeasible file with its
+first problem, e.g. ``"door.yaml: infeasible: the person's path passes 0 m from obstacles[1]
+near (5.00, 0.00); needs >= 0.35 m"``: a person walking through a wall scores 0 for every
+controller and says nothing about them. To run such a file on purpose (a test of what a
+controller does when the person is unreachable) pass ``check=False``, give ``follow-eval``
+``--allow-infeasible``, or set the environment variable :data:`ALLOW_INFEASIBLE_ENV` to ``1``
+(what ``--allow-infeasible`` does, so its worker processes and the env's own loads of the file
+inherit it). :func:`scenario_from_dict` and :func:`scenario_from_yaml` never check: a
+programmatic scenario is taken as built.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
-from collections.abc import Iterable, Mapping
+import os
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
 
-from follow_env.controller.schema import ConfigError, choice, from_mapping, to_mapping
+from follow_env.controller.schema import (
+    ConfigError,
+    choice,
+    from_mapping,
+    parse_yaml,
+    read_yaml,
+    to_mapping,
+)
 from follow_env.scenarios.spec import (
     OBSTACLE_TYPES,
     Pedestrian,
@@ -43,7 +67,11 @@ from follow_env.scenarios.spec import (
 )
 
 __all__ = [
+    "ALLOW_INFEASIBLE_ENV",
     "ENTRY_TYPES",
+    "InfeasibleScenarioError",
+    "allowing_infeasible",
+    "infeasible_allowed",
     "load_scenario",
     "save_scenario",
     "scenario_from_dict",
@@ -60,7 +88,7 @@ ENTRY_TYPES: dict[str, type] = {**OBSTACLE_TYPES, Pedestrian.kind: Pedestrian}
 TOP_KEYS = ("version", "name", "duration", "robot", "person", "obstacles", "family", "seed",
             "difficulty")
 
-# keys always written, as in the issue's example; the other keys only when not the default
+# keys always written, as in the module docstring's example; the others only when not default
 _ALWAYS = {
     PersonSpec: ("waypoints", "speed", "height"),
     Pedestrian: ("waypoints", "speed", "radius"),
@@ -172,7 +200,8 @@ class _FlowMap(dict):
 
 
 class _Dumper(yaml.SafeDumper):
-    """SafeDumper that writes points and obstacle entries on one line, as in issue #3."""
+    """SafeDumper that writes points and obstacle entries on one line, as in the example of
+    the module docstring."""
 
 
 _Dumper.add_representer(_Flow, lambda d, v: d.represent_sequence(
@@ -227,28 +256,99 @@ def scenario_to_yaml(scenario: Scenario) -> str:
 
 
 def scenario_from_yaml(text: str) -> Scenario:
-    """Parse scenario YAML text."""
+    """Parse scenario YAML text (a key given twice is an error; feasibility is not checked)."""
+    return scenario_from_dict(parse_yaml(text, "scenario file"))
+
+
+ALLOW_INFEASIBLE_ENV = "FOLLOW_ENV_ALLOW_INFEASIBLE"
+"""Environment variable: ``1`` makes :func:`load_scenario` (with ``check=None``) accept
+infeasible files."""
+
+
+class InfeasibleScenarioError(ConfigError):
+    """A scenario file fails :func:`~follow_env.scenarios.check_feasible`; the message names
+    the file, the first problem (with the entry) and how to run it anyway."""
+
+
+def infeasible_allowed() -> bool:
+    """Whether :data:`ALLOW_INFEASIBLE_ENV` is set to ``1`` in this process."""
+    return os.environ.get(ALLOW_INFEASIBLE_ENV, "") == "1"
+
+
+@contextlib.contextmanager
+def allowing_infeasible(allow: bool = True) -> Iterator[None]:
+    """Set :data:`ALLOW_INFEASIBLE_ENV` while inside (processes started inside inherit it);
+    the previous value is restored on exit. ``allow=False`` does nothing."""
+    if not allow:
+        yield
+        return
+    before = os.environ.get(ALLOW_INFEASIBLE_ENV)
+    os.environ[ALLOW_INFEASIBLE_ENV] = "1"
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise ConfigError(f"scenario file is not valid YAML: {err}") from None
-    return scenario_from_dict(data)
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(ALLOW_INFEASIBLE_ENV, None)
+        else:
+            os.environ[ALLOW_INFEASIBLE_ENV] = before
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario file.
+_FEASIBLE: dict[tuple[str, int, int], tuple[str, ...]] = {}  # file identity -> problems
+
+
+def _problems(path: Path, scenario: Scenario) -> tuple[str, ...]:
+    """check_feasible's problems, cached per file version (the env may load a file often)."""
+    from follow_env.scenarios.feasibility import check_feasible
+
+    try:
+        stat = path.stat()
+        key: tuple[str, int, int] | None = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    except OSError:
+        key = None
+    if key is not None and key in _FEASIBLE:
+        return _FEASIBLE[key]
+    problems = check_feasible(scenario).problems
+    if key is not None:
+        if len(_FEASIBLE) > 256:
+            _FEASIBLE.clear()
+        _FEASIBLE[key] = problems
+    return problems
+
+
+def load_scenario(path: str | Path, check: bool | None = None) -> Scenario:
+    """Read a scenario file and check that it is feasible.
+
+    Args:
+        path: the YAML file.
+        check: run :func:`~follow_env.scenarios.check_feasible` and refuse an infeasible
+            file; ``None`` (default) checks unless :data:`ALLOW_INFEASIBLE_ENV` is ``1``,
+            ``False`` takes the file as written (see the module docstring).
 
     Raises:
-        FileNotFoundError: no such file.
-        ConfigError: ``"<path>: obstacles[2].radius: must be > 0, got -1"``.
+        ConfigFileNotFoundError: no such file (a :class:`ConfigError` and a
+            ``FileNotFoundError``).
+        ConfigError: the file is a directory, not UTF-8, not valid YAML or has a key twice
+            (one line naming it, see :func:`~follow_env.controller.schema.read_yaml`), or an
+            entry is bad: ``"<path>: obstacles[2].radius: must be > 0, got -1"``.
+        InfeasibleScenarioError: ``check`` and the scenario is infeasible:
+            ``"<path>: infeasible: <first problem> ...; ..."``.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"scenario file not found: {path}")
+    data = read_yaml(path, "scenario")
     try:
-        return scenario_from_yaml(path.read_text())
+        scenario = scenario_from_dict(data)
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from None
+    if check is None:
+        check = not infeasible_allowed()
+    if check:
+        problems = _problems(path, scenario)
+        if problems:
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise InfeasibleScenarioError(
+                f"{path}: infeasible: {problems[0]}{more}; fix the file, or run it on purpose "
+                "with load_scenario(path, check=False) or follow-eval --allow-infeasible")
+    return scenario
 
 
 def save_scenario(scenario: Scenario, path: str | Path) -> None:

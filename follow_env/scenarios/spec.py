@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from follow_env.controller.schema import ConfigError, require
+from follow_env.controller.schema import ConfigError, number_text_hint, require
 
 if TYPE_CHECKING:
     from follow_env.geometry import StaticGeometry
@@ -39,6 +39,12 @@ TORSO_HEIGHT_RATIO = 0.55
 of mass (about 0.55 of stature in standard anthropometric tables), close to the centre of a
 person detector's bounding box."""
 
+MAX_DURATION = 3600.0
+"""Longest episode a scenario may ask for [s] (one hour). The world retries a blocked
+person's respawn once per 0.1 s of episode, and the env runs ``duration / dt`` steps: a
+``duration`` of ``1e9`` would make either loop run practically for ever. The generated
+families stay far below (see :data:`follow_env.scenarios.families.DURATION`)."""
+
 MIN_WAYPOINT_SPACING = 1e-3
 """Consecutive waypoints closer than this [m] are rejected (they define no direction)."""
 
@@ -53,7 +59,9 @@ def fmt(value: float) -> str:
 def _real(value: Any, field: str) -> float:
     """``value`` as a finite float, else a ConfigError naming ``field``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ConfigError(f"{field}: expected a number, got {value!r}")
+        hint = number_text_hint(value)
+        shown = f"the text {value!r}{hint}" if hint else repr(value)
+        raise ConfigError(f"{field}: expected a number, got {shown}")
     out = float(value)
     require(math.isfinite(out), field, f"must be finite, got {value!r}")
     return out
@@ -322,7 +330,7 @@ class Scenario:
     Attributes:
         version: file format version (SCHEMA_VERSION).
         name: a label, e.g. ``"pillars_42"``.
-        duration: episode length [s], > 0.
+        duration: episode length [s], in (0, :data:`MAX_DURATION`].
         robot_pose: robot start (x [m], y [m], yaw [rad]).
         person: the followed person.
         obstacles: static circles, boxes and walls.
@@ -350,6 +358,9 @@ class Scenario:
         require(isinstance(self.name, str) and self.name != "", "name",
                 f"expected a non-empty string, got {self.name!r}")
         _set(self, "duration", _positive(self.duration, "duration", " [s]"))
+        require(self.duration <= MAX_DURATION, "duration",
+                f"must be <= {fmt(MAX_DURATION)} [s] (the longest episode), got "
+                f"{fmt(self.duration)}")
         _set(self, "robot_pose", _vector(self.robot_pose, "robot_pose", 3))
         require(isinstance(self.person, PersonSpec), "person",
                 f"expected a PersonSpec, got {type(self.person).__name__}")
