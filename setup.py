@@ -1,7 +1,9 @@
-"""Declares the optional C extension ``follow_env._geometry``; all metadata is in pyproject.toml.
+"""Declares the optional C extensions; all metadata is in pyproject.toml.
 
-The extension is optional: without a working C compiler the install still succeeds and
-``follow_env.geometry`` uses its numpy implementation (``follow_env.geometry.NATIVE`` is False).
+``follow_env._geometry`` (the geometry kernels) and ``follow_env.world._physics`` (the period
+loop of the world). Both are optional: without a working C compiler the install still
+succeeds, ``follow_env.geometry`` uses its numpy implementation and ``follow_env.world`` its
+Python loop (``follow_env.geometry.NATIVE`` and ``follow_env.world.physics.NATIVE`` are False).
 """
 
 from setuptools import Extension, setup
@@ -22,7 +24,11 @@ class BuildExt(build_ext):
 
 
 setup(
-    ext_modules=[Extension("follow_env._geometry", ["follow_env/_geometry.c"], optional=True,
-                           extra_compile_args=["-O2"])],
+    ext_modules=[
+        Extension("follow_env._geometry", ["follow_env/_geometry.c"], optional=True,
+                  extra_compile_args=["-O2"]),
+        Extension("follow_env.world._physics", ["follow_env/world/_physics.c"], optional=True,
+                  extra_compile_args=["-O2"]),
+    ],
     cmdclass={"build_ext": BuildExt},
 )

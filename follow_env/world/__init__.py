@@ -8,8 +8,10 @@ stepping code (``docs/batching.md``). The robot is driven through its wheels
 (:mod:`~follow_env.world.drive`, the simulated drive modules of patent [0096]) with
 traction-limited joints (:mod:`~follow_env.world.robot_body`), the person and the pedestrians
 walk their trajectories as kinematic bodies (:mod:`~follow_env.world.agents`), the obstacles
-are static shapes (:mod:`~follow_env.world.obstacles`). Nothing here imports gymnasium or the
-env.
+are static shapes (:mod:`~follow_env.world.obstacles`). The physics steps of a period run as
+a Python loop or, when built, as one compiled call per batch (:mod:`~follow_env.world.physics`,
+bit-identical; ``FOLLOW_ENV_NATIVE=0`` forces the Python loop). Nothing here imports gymnasium
+or the env.
 """
 
 from follow_env.world.agents import KinematicAgent

@@ -129,7 +129,7 @@ class KinematicAgent:
         point, which becomes the current point. ``(x1, y1)`` must be finite.
         """
         dx, dy = x1 - self.x, y1 - self.y
-        step = math.hypot(dx, dy)
+        step = math.sqrt(dx * dx + dy * dy)  # not math.hypot: the compiled loop's formula
         scale = 1.0 / dt
         if step * scale > self.max_speed:
             scale = self.max_speed / step

@@ -23,7 +23,8 @@ The per-physics-step accessors (:meth:`steer`, :meth:`clamp_speed`, :meth:`posit
 Chipmunk through pymunk's own cffi ``lib`` (``pymunk._chipmunk_cffi``) instead of the
 ``Body`` properties: the same C functions the properties call, without the Python wrappers
 (a third of the cost of a physics step). ``tests/test_world.py`` checks them against the
-properties.
+properties. They are the reference of the compiled period loop (``follow_env/world/_physics.c``),
+which repeats their arithmetic in C (lengths as ``sqrt(x * x + y * y)`` in both).
 """
 
 from __future__ import annotations
@@ -229,7 +230,7 @@ class RobotBody:
         body = self._body
         v = _cp.cpBodyGetVelocity(body)
         vx, vy = v.x, v.y
-        speed = math.hypot(vx, vy)
+        speed = math.sqrt(vx * vx + vy * vy)  # not math.hypot: the compiled loop's formula
         if speed > max_speed:
             scale = max_speed / speed
             vx, vy = vx * scale, vy * scale

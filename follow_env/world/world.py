@@ -22,6 +22,15 @@ One period:
 Each world has its own pymunk space, so a world's motion and contacts are bit-identical
 whatever batch it is stepped in, and the same as the world stepped alone.
 
+The physics steps of step 2 are the Python loop :meth:`World._advance` (the reference) or,
+when the extension is built and enabled (:mod:`follow_env.world.physics`), one call of the
+compiled loop ``follow_env.world._physics`` for all the worlds of the batch: the same
+arithmetic in the same order on the same Chipmunk functions, so the two are bit-identical
+(``tests/test_world_native.py``). That call also saves each world's start state for the
+rollback of a fault and moves the control body onto the base; the clock, the key table and
+the rollback itself stay in Python. A space with pymunk work pending (bodies just added, whose
+masses ``Space.step`` checks first) steps in Python for that period.
+
 Contacts are counted by pymunk collision callbacks: ``collisions`` counts the begin events
 of the robot with obstacles and pedestrians, ``person_collisions`` those with the person. A
 begin within ``contact_debounce`` of the same pair parting is the same contact resumed (a
@@ -47,11 +56,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk import ffi as _ffi
 
 from follow_env.controller.robot import RobotConfig
 from follow_env.controller.schema import ConfigError, require
 from follow_env.scenarios import Scenario
 from follow_env.sensors.snapshot import WorldSnapshot
+from follow_env.world import physics
 from follow_env.world.agents import KinematicAgent
 from follow_env.world.config import CollisionType, WorldConfig
 from follow_env.world.drive import WheelDrive
@@ -131,6 +142,22 @@ class Slot:
         return cls.of(robot, drive, np.zeros((1, 2)), 0, forward)
 
 
+@dataclass(frozen=True, eq=False)
+class _Handles:
+    """A world's Chipmunk pointers: ``bodies`` = (space, robot body, control body) and the
+    bodies of its walkers (``World._agents`` order); ``limits`` = (max robot speed [m/s], max
+    robot spin [rad/s]) of its config."""
+
+    bodies: tuple[int, int, int]
+    agents: tuple[int, ...]
+    limits: tuple[float, float]
+
+
+def _address(pointer) -> int:
+    """The address of a cffi pointer (pymunk's ``Space._space``, ``Body._body``)."""
+    return int(_ffi.cast("uintptr_t", pointer))
+
+
 @dataclass
 class _Saved:
     """State at the start of a control period, restored when the period faults (the wheel
@@ -150,6 +177,8 @@ class _KeyTable:
     Period ``p`` starts at world time ``starts[p]`` [s] (the float sums ``t0 + duration + ...``
     the world clock makes); ``points[p][j][a]`` is agent ``a``'s ``[x, y]`` [m] at the
     period's key ``j``; ``bad[p][j]`` is the first agent whose point is not finite (-1: none).
+    ``array`` holds the same points as a float64 array ``(periods, keys, agents, 2)`` [m] (what
+    the compiled loop reads).
     """
 
     duration: float
@@ -157,6 +186,7 @@ class _KeyTable:
     starts: list[float]
     points: list[list[list[list[float]]]]
     bad: list[list[int]]
+    array: np.ndarray
     next: int = 0
 
 
@@ -228,7 +258,25 @@ class World:
         self.n_substeps = self._substeps(circles, boxes, walls)
         self._schedule_cache: dict[float, tuple[int, float, tuple[int, ...]]] = {}
         self._keys: _KeyTable | None = None
+        self._handles: _Handles | None = None
         self._reset_state()
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_handles"] = None  # Chipmunk pointers: taken again from the unpickled space
+        return state
+
+    def _native_handles(self) -> _Handles:
+        """The Chipmunk pointers of this world's space and bodies (for the compiled loop)."""
+        handles = self._handles
+        if handles is None:
+            robot = self.robot_body
+            handles = self._handles = _Handles(
+                (_address(self.space._space), _address(robot.body._body),
+                 _address(robot.control._body)),
+                tuple(_address(agent.body._body) for agent in self._agents),
+                (self.config.max_robot_speed, self.config.max_robot_spin))
+        return handles
 
     def _add_walkers(self) -> None:
         """The person and the pedestrians as kinematic agents on their trajectories."""
@@ -457,14 +505,19 @@ class World:
         it is rebuilt when the period's duration changes, the clock is not at the next
         period's start, or an agent's trajectory was replaced.
         """
-        t0 = self.t
+        table = self._current_keys(duration)
+        index = table.next
+        return table.points[index], table.bad[index]
+
+    def _current_keys(self, duration: float) -> _KeyTable:
+        """The key table whose period ``next`` starts now (rebuilt when stale, see
+        :meth:`_key_points`)."""
         revision = sum(agent.revision for agent in self._agents)
         table = self._keys
         if (table is None or table.duration != duration or table.revision != revision
-                or table.next >= len(table.starts) or table.starts[table.next] != t0):
+                or table.next >= len(table.starts) or table.starts[table.next] != self.t):
             table = self._keys = self._key_table(duration, revision)
-        index = table.next
-        return table.points[index], table.bad[index]
+        return table
 
     def _key_table(self, duration: float, revision: int) -> _KeyTable:
         """Key points of the next ``_KEY_PERIODS`` periods from the current time on."""
@@ -479,9 +532,9 @@ class World:
         finite = np.isfinite(points).all(axis=2)  # (a, m)
         first_bad = np.where(finite.all(axis=0), -1, np.argmin(finite, axis=0))
         shape = (n_periods, len(keys))
-        return _KeyTable(duration, revision, starts,
-                         points.transpose(1, 0, 2).reshape(*shape, -1, 2).tolist(),
-                         first_bad.reshape(shape).tolist())
+        array = np.ascontiguousarray(points.transpose(1, 0, 2).reshape(*shape, -1, 2))
+        return _KeyTable(duration, revision, starts, array.tolist(),
+                         first_bad.reshape(shape).tolist(), array)
 
     def _advance(self, twists: list, keys: tuple[int, ...], points: list, bad: list[int],
                  t0: float, h: float) -> str | None:
@@ -500,8 +553,7 @@ class World:
         start = 0
         for key, key_points, first_bad in zip(keys, points, bad):
             if first_bad >= 0:
-                kind = CollisionType(agents[first_bad].shape.collision_type).name.lower()
-                return f"t={t0 + key * h:.4f} s: trajectory of the {kind} not finite"
+                return _trajectory_fault(agents[first_bad], t0 + key * h)
             chord = (key - start) * h
             for agent, (x1, y1) in zip(agents, key_points):
                 agent.move_to(x1, y1, chord)
@@ -510,14 +562,15 @@ class World:
                 self._t_physics = t_end  # the clock the contact callbacks read
                 vx, vy, wz = twists[k]
                 if not math.isfinite(vx + vy + wz):
-                    return f"t={t_end:.4f} s: wheel speeds not finite {self.wheel_speeds.tolist()}"
+                    return _wheel_fault(self, t_end)
                 robot.steer(vx, vy, wz, h)
                 space.step(h)
                 bvx, bvy, bw = robot.clamp_speed(max_speed, max_spin)
                 x, y, angle = robot.position()
                 if not math.isfinite(x + y + angle + bvx + bvy + bw):
-                    return f"t={t_end:.4f} s: robot body state not finite"
-                self.robot_path_length += math.hypot(x - self._x, y - self._y)
+                    return _state_fault(t_end)
+                dx, dy = x - self._x, y - self._y
+                self.robot_path_length += math.sqrt(dx * dx + dy * dy)  # as the compiled loop
                 self._x, self._y = x, y
             start = key
         return None
@@ -550,6 +603,22 @@ class World:
         self.collisions, self.person_collisions, self._touching, self.robot_path_length = (
             saved.counters)
         self._x, self._y = saved.robot[0]
+
+
+def _trajectory_fault(agent: KinematicAgent, t: float) -> str:
+    """The fault of a walker whose key point at world time ``t`` [s] is not finite."""
+    kind = CollisionType(agent.shape.collision_type).name.lower()
+    return f"t={t:.4f} s: trajectory of the {kind} not finite"
+
+
+def _wheel_fault(world: World, t: float) -> str:
+    """The fault of a step ending at ``t`` [s] whose wheel twist is not finite."""
+    return f"t={t:.4f} s: wheel speeds not finite {world.wheel_speeds.tolist()}"
+
+
+def _state_fault(t: float) -> str:
+    """The fault of a step ending at ``t`` [s] after which the robot's state is not finite."""
+    return f"t={t:.4f} s: robot body state not finite"
 
 
 def _input_faults(worlds: Sequence[World], rows: list[int], setpoints: np.ndarray,
@@ -621,7 +690,9 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     per distinct physics schedule, their forward kinematics in one array operation, then each
     world's physics steps run (a tight loop per world) and the heads move in one array
     operation. A world whose input or state is not finite gets a fault and is rolled back to
-    the start of the period; the others go on.
+    the start of the period; the others go on. The physics steps of all those worlds run in
+    one call of the compiled loop when it is enabled (:mod:`follow_env.world.physics`),
+    bit-identical to the Python loop.
 
     Args:
         worlds: the batch's worlds, row order.
@@ -649,17 +720,34 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     groups: dict[tuple[int, float, tuple[int, ...]], list[int]] = {}
     for i in good:
         groups.setdefault(worlds[i]._schedule(duration), []).append(i)
-    done = []
+    kernel = physics._kernel
+    done: list[int] = []
     for (n_steps, h, keys), members in groups.items():
-        saved = [worlds[i]._save() for i in members]
+        if kernel is None:
+            slow, fast = members, []
+        else:  # a space with pending pymunk work (bodies just added, ...) steps in Python
+            pending = [_pending(worlds[i].space) for i in members]
+            slow = [i for i, p in zip(members, pending) if p]
+            fast = [i for i, p in zip(members, pending) if not p] if slow else members
+        saved = [worlds[i]._save() for i in slow]
+        wheels = (drive.wheel_speeds, drive.integral)  # step_many replaces, never writes them
         if len(members) == n:
             speeds = drive.step_many(setpoints, h, n_steps)  # (n_steps, N, n_wheels)
         else:
             mask = np.zeros(n, dtype=bool)
             mask[members] = True
             speeds = drive.step_many(setpoints, h, n_steps, mask)[:, members]
-        twists = body_twists(speeds, forward).transpose(1, 0, 2).tolist()
-        for i, twist, state in zip(members, twists, saved):
+        twists = body_twists(speeds, forward)  # (n_steps, M, 3)
+        if fast:
+            fast_twists = twists if not slow else twists[:, [k for k, p in enumerate(pending)
+                                                              if not p]]
+            _advance_native(kernel, worlds, fast, np.ascontiguousarray(
+                fast_twists.transpose(1, 0, 2)), keys, h, duration, wheels, done)
+        if not slow:
+            continue
+        if fast:
+            twists = twists[:, [k for k, p in enumerate(pending) if p]]
+        for i, twist, state in zip(slow, twists.transpose(1, 0, 2).tolist(), saved):
             world = worlds[i]
             t0 = world.t
             points, bad = world._key_points(duration)
@@ -675,3 +763,117 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     if done:
         done.sort()
         _move_heads(worlds, heads, done, targets, duration)
+
+
+def _pending(space: pymunk.Space) -> bool:
+    """True if ``Space.step`` would do more than ``cpSpaceStep`` for ``space`` (bodies to
+    check, additions, removals or post-step callbacks queued, a threaded space)."""
+    return bool(space._bodies_to_check or space._add_later or space._remove_later
+                or space._post_step_callbacks or space._removed_shapes or space.threaded)
+
+
+@dataclass(eq=False)
+class _Pack:
+    """The arguments of the compiled loop that stay the same from period to period for one
+    list of worlds (rebuilt when a world or its space changes).
+
+    Attributes:
+        key: the worlds' ``_Handles`` (compared by identity; they hold no world).
+        handles: (M, 3) uint64 (space, robot body, control body) pointers.
+        agent_handles: (A,) uint64 walker body pointers; world ``i``'s are
+            ``offsets[i]:offsets[i + 1]`` ((M + 1,) int64).
+        limits: (M, 2) (max robot speed [m/s], max robot spin [rad/s]).
+    """
+
+    key: tuple[_Handles, ...]
+    handles: np.ndarray
+    agent_handles: np.ndarray
+    offsets: np.ndarray
+    limits: np.ndarray
+
+
+_PACKS: dict[tuple[int, tuple[int, ...]], _Pack] = {}
+"""Packs by (id of the batch's drive, member rows); an entry is used only if its ``key``
+is the worlds' current handles."""
+_KEY_ARRAYS: dict[tuple[int, ...], np.ndarray] = {}
+
+
+def _pack(worlds: list[World], drive: WheelDrive, rows: list[int]) -> _Pack:
+    """The cached :class:`_Pack` of ``worlds`` (rows ``rows`` of the batch of ``drive``)."""
+    key = tuple(world._handles or world._native_handles() for world in worlds)
+    name = (id(drive), tuple(rows))
+    pack = _PACKS.get(name)
+    if pack is not None and pack.key == key:
+        return pack
+    m = len(worlds)
+    agents = [h.agents for h in key]
+    offsets = np.zeros(m + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum([len(a) for a in agents])
+    pack = _Pack(
+        key, np.array([h.bodies for h in key], dtype=np.uint64).reshape(m, 3),
+        np.array([p for a in agents for p in a], dtype=np.uint64), offsets,
+        np.array([h.limits for h in key], dtype=float).reshape(m, 2))
+    if len(_PACKS) >= 16:
+        _PACKS.clear()
+    _PACKS[name] = pack
+    return pack
+
+
+def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np.ndarray,
+                    keys: tuple[int, ...], h: float, duration: float,
+                    wheels: tuple[np.ndarray, np.ndarray], done: list[int]) -> None:
+    """The physics steps of one period of the worlds in ``rows`` in one call of the compiled
+    loop (``World._advance`` for each, then ``sync_control``), with the reference's
+    bookkeeping: clock and key table moved on, or the fault set and the world rolled back.
+
+    Args:
+        kernel: the extension ``follow_env.world._physics``.
+        worlds: the batch's worlds; ``rows``: those to step.
+        twists: (M, n_steps, 3) robot-frame body twists ``(vx, vy, wz)`` of every step.
+        keys: the step counts at which the walkers reach their next key point.
+        h: step length [s]; ``duration``: the period [s].
+        wheels: the batch's wheel speed and integral arrays of before the period.
+        done: the rows that completed the period are appended to it.
+    """
+    members = [worlds[i] for i in rows]
+    drive = members[0].slot.drive
+    pack = _pack(members, drive, rows)
+    tables, index, starts = [], [], []
+    for world in members:
+        table = world._current_keys(duration)
+        tables.append(table.array)
+        index.append(table.next)
+        starts.append(world.t)
+    keys_array = _KEY_ARRAYS.get(keys)
+    if keys_array is None:
+        keys_array = _KEY_ARRAYS[keys] = np.array(keys, dtype=np.int64)
+    m = len(members)
+    saved = np.empty((m, kernel.SAVED_ROBOT))
+    agent_saved = np.empty((pack.agent_handles.shape[0], kernel.SAVED_AGENT))
+    status = np.zeros((m, 3), dtype=np.int64)
+    kernel.advance(members, pack.handles, pack.agent_handles, pack.offsets, twists,
+                   keys_array, tables, np.array(index, dtype=np.int64), np.array(starts), h,
+                   pack.limits, saved, agent_saved, status)
+    codes = status[:, 0].tolist()
+    for row, (i, world, code, t0) in enumerate(zip(rows, members, codes, starts)):
+        if code == 0:
+            world.t = t0 + duration
+            world._keys.next += 1
+            done.append(i)
+            continue
+        _, step, agent = status[row].tolist()
+        if code == 1:
+            message = _trajectory_fault(world._agents[agent], t0 + keys[step] * h)
+        elif code == 2:
+            message = _wheel_fault(world, t0 + (step + 1) * h)
+        else:
+            message = _state_fault(t0 + (step + 1) * h)
+        r = saved[row].tolist()
+        lo, hi = pack.offsets[row:row + 2].tolist()
+        world._restore(_Saved(
+            robot=((r[0], r[1]), r[2], (r[3], r[4]), r[5]),
+            wheel_speeds=wheels[0], wheel_integral=wheels[1],
+            agents=[(a[0], a[1], a[2], (a[3], a[4]), (a[5], a[6]))
+                    for a in agent_saved[lo:hi].tolist()],
+            counters=(int(r[7]), int(r[8]), int(r[9]), r[6])))
+        world.fault = message

@@ -1,0 +1,646 @@
+/* Compiled period loop of follow_env.world: the physics steps of one control period of every
+ * world of a batch in one call (docs/batching.md), the same arithmetic in the same order as
+ * the Python reference World._advance (with KinematicAgent.move_to, RobotBody.steer,
+ * RobotBody.clamp_speed, RobotBody.position and RobotBody.sync_control), so the results are
+ * bit-identical.
+ *
+ * Chipmunk is called directly, through the addresses of the functions of pymunk's own cffi
+ * module (pymunk._chipmunk), handed over once by init(); the spaces and bodies are the
+ * Chipmunk pointers of the pymunk objects (Space._space, Body._body). No Chipmunk header and
+ * no link against Chipmunk: cpVect is struct {double x, y;} passed by value and cpFloat is
+ * double (follow_env.world.physics checks both sizes before calling init).
+ *
+ * The contact callbacks of the worlds are Python functions Chipmunk calls from inside
+ * cpSpaceStep: the loop holds the GIL throughout and sets World._t_physics (the clock the
+ * callbacks read) before every step, as the reference does.
+ *
+ * Plain CPython C API (METH_FASTCALL) and the buffer protocol, no numpy headers. Strict IEEE
+ * double arithmetic: no fast-math, no contraction into fused multiply-adds (the pragmas below
+ * and -ffp-contract=off from setup.py for gcc). Lengths are sqrt(dx * dx + dy * dy), which
+ * the Python reference computes in the same order (not math.hypot, whose algorithm differs
+ * from C's hypot).
+ */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#elif defined(_MSC_VER)
+#pragma fp_contract(off)
+#endif
+
+#define ABI 1 /* bump together with follow_env.world.physics._ABI when the call changes */
+#define SAVED_ROBOT 10 /* x, y, angle, vx, vy, w, path length, collisions, person, touching */
+#define SAVED_AGENT 7  /* x, y, path length, body x, body y, body vx, body vy */
+
+enum { OK = 0, BAD_TRAJECTORY = 1, BAD_WHEELS = 2, BAD_STATE = 3 };
+
+/* ------------------------------------------------------------------------- Chipmunk */
+
+typedef struct {
+    double x, y;
+} cpVect;
+
+typedef void (*SpaceStepFn)(void *, double);
+typedef double (*GetDoubleFn)(void *);
+typedef void (*SetDoubleFn)(void *, double);
+typedef cpVect (*GetVectFn)(void *);
+typedef void (*SetVectFn)(void *, cpVect);
+
+static struct {
+    SpaceStepFn space_step;
+    GetDoubleFn get_angle;
+    SetDoubleFn set_angle;
+    GetVectFn get_position;
+    SetVectFn set_position;
+    GetVectFn get_velocity;
+    SetVectFn set_velocity;
+    GetDoubleFn get_angular_velocity;
+    SetDoubleFn set_angular_velocity;
+    int ready;
+} cp;
+
+#define N_FUNCTIONS 9
+static const char *const function_names[N_FUNCTIONS] = {
+    "cpSpaceStep",         "cpBodyGetAngle",    "cpBodySetAngle",
+    "cpBodyGetPosition",   "cpBodySetPosition", "cpBodyGetVelocity",
+    "cpBodySetVelocity",   "cpBodyGetAngularVelocity", "cpBodySetAngularVelocity",
+};
+
+/* ------------------------------------------------------------------------- buffers */
+
+typedef struct {
+    Py_buffer view;
+    int held;
+} Buf;
+
+static void buf_release(Buf *b)
+{
+    if (b->held) {
+        PyBuffer_Release(&b->view);
+        b->held = 0;
+    }
+}
+
+/* The format character of a native-size, native-order buffer format ("l", "=q", ...). */
+static char format_char(const char *fmt)
+{
+    if (fmt == NULL) {
+        return 'B';
+    }
+    if (*fmt == '@' || *fmt == '=') {
+        fmt++;
+    }
+    else if (*fmt == '<' || *fmt == '>') {
+        const uint16_t one = 1;
+        const int little = *(const unsigned char *)&one == 1;
+        if ((*fmt == '<') != little) {
+            return '\0';
+        }
+        fmt++;
+    }
+    return fmt[0] != '\0' && fmt[1] == '\0' ? fmt[0] : '\0';
+}
+
+/* A C-contiguous, aligned 8-byte buffer of kind 'd' (float64), 'u' (uint64) or 'i' (int64)
+ * with ndim dimensions; shape[k] >= 0 must match, -1 is anything. TypeError for the wrong
+ * type or dtype, ValueError for the wrong shape. */
+static int buf_get(PyObject *obj, Buf *b, char kind, int writable, int ndim,
+                   const Py_ssize_t *shape, const char *name)
+{
+    static const char *const kinds[] = {"float64", "uint64", "int64"};
+    const char *kind_name = kinds[kind == 'd' ? 0 : (kind == 'u' ? 1 : 2)];
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    b->held = 0;
+    if (PyObject_GetBuffer(obj, &b->view, flags) < 0) {
+        if (!(PyErr_ExceptionMatches(PyExc_TypeError) ||
+              PyErr_ExceptionMatches(PyExc_BufferError) ||
+              PyErr_ExceptionMatches(PyExc_ValueError))) {
+            return -1; /* MemoryError, KeyboardInterrupt, ...: keep it */
+        }
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "%s: expected a C-contiguous%s %s array, got %.100s", name,
+                     writable ? " writable" : "", kind_name, Py_TYPE(obj)->tp_name);
+        return -1;
+    }
+    b->held = 1;
+    char f = format_char(b->view.format);
+    int format_ok = kind == 'd' ? f == 'd' : (kind == 'u' ? (f == 'L' || f == 'Q')
+                                                          : (f == 'l' || f == 'q'));
+    if (b->view.itemsize != 8 || !format_ok || ((uintptr_t)b->view.buf & 7u) != 0) {
+        buf_release(b);
+        PyErr_Format(PyExc_TypeError, "%s: expected an aligned %s array", name, kind_name);
+        return -1;
+    }
+    int shape_ok = b->view.ndim == ndim;
+    for (int k = 0; shape_ok && k < ndim; k++) {
+        shape_ok = shape[k] < 0 || b->view.shape[k] == shape[k];
+    }
+    if (!shape_ok) {
+        buf_release(b);
+        PyErr_Format(PyExc_ValueError, "%s: wrong shape (ndim %d expected)", name, ndim);
+        return -1;
+    }
+    return 0;
+}
+
+/* ------------------------------------------------------------------------- attributes */
+
+static PyObject *s_t_physics, *s_x, *s_y, *s_path_length, *s_robot_path_length, *s_rx, *s_ry,
+    *s_collisions, *s_person_collisions, *s_touching, *s_agents, *s_max_speed;
+
+static int get_float_attr(PyObject *obj, PyObject *name, double *out)
+{
+    PyObject *value = PyObject_GetAttr(obj, name);
+    if (value == NULL) {
+        return -1;
+    }
+    *out = PyFloat_AsDouble(value);
+    Py_DECREF(value);
+    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+}
+
+static int set_float_attr(PyObject *obj, PyObject *name, double x)
+{
+    PyObject *value = PyFloat_FromDouble(x);
+    if (value == NULL) {
+        return -1;
+    }
+    int rc = PyObject_SetAttr(obj, name, value);
+    Py_DECREF(value);
+    return rc;
+}
+
+/* ------------------------------------------------------------------------- init */
+
+PyDoc_STRVAR(init_doc,
+"init(addresses) -> None\n\n"
+"The addresses (ints) of the Chipmunk functions named in FUNCTIONS, in that order, taken from\n"
+"pymunk's cffi module; advance raises RuntimeError until this was called.");
+
+static PyObject *py_init(PyObject *self, PyObject *arg)
+{
+    (void)self;
+    PyObject *seq = PySequence_Fast(arg, "init: expected a sequence of addresses");
+    if (seq == NULL) {
+        return NULL;
+    }
+    if (PySequence_Fast_GET_SIZE(seq) != N_FUNCTIONS) {
+        Py_DECREF(seq);
+        PyErr_Format(PyExc_ValueError, "init: expected %d addresses", N_FUNCTIONS);
+        return NULL;
+    }
+    void *address[N_FUNCTIONS];
+    for (int k = 0; k < N_FUNCTIONS; k++) {
+        unsigned long long a = PyLong_AsUnsignedLongLong(PySequence_Fast_GET_ITEM(seq, k));
+        if (a == (unsigned long long)-1 && PyErr_Occurred()) {
+            Py_DECREF(seq);
+            return NULL;
+        }
+        if (a == 0) {
+            Py_DECREF(seq);
+            PyErr_Format(PyExc_ValueError, "init: null address for %s", function_names[k]);
+            return NULL;
+        }
+        address[k] = (void *)(uintptr_t)a;
+    }
+    Py_DECREF(seq);
+    cp.space_step = (SpaceStepFn)address[0];
+    cp.get_angle = (GetDoubleFn)address[1];
+    cp.set_angle = (SetDoubleFn)address[2];
+    cp.get_position = (GetVectFn)address[3];
+    cp.set_position = (SetVectFn)address[4];
+    cp.get_velocity = (GetVectFn)address[5];
+    cp.set_velocity = (SetVectFn)address[6];
+    cp.get_angular_velocity = (GetDoubleFn)address[7];
+    cp.set_angular_velocity = (SetDoubleFn)address[8];
+    cp.ready = 1;
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------------- the period */
+
+/* One world's period. Returns -1 with a Python error set (an attribute could not be read or
+ * written), else 0 with status[0..2] = (code, index, agent). */
+static int run_world(PyObject *world, PyObject *agents, void *space, void *body, void *control,
+                     void *const *agent_bodies, Py_ssize_t n_agents, const double *twists,
+                     const int64_t *keys, Py_ssize_t n_keys, const double *points, double t0,
+                     double h, double max_speed, double max_spin, double *saved,
+                     double *agent_saved, double *scratch, int64_t *status)
+{
+    PyObject *const *items = PySequence_Fast_ITEMS(agents);
+    /* saved state of the start of the period (World._save) */
+    cpVect p = cp.get_position(body), v = cp.get_velocity(body);
+    double rx = p.x, ry = p.y, length;
+    saved[0] = p.x;
+    saved[1] = p.y;
+    saved[2] = cp.get_angle(body);
+    saved[3] = v.x;
+    saved[4] = v.y;
+    saved[5] = cp.get_angular_velocity(body);
+    if (get_float_attr(world, s_robot_path_length, &length) < 0 ||
+        get_float_attr(world, s_rx, &rx) < 0 || get_float_attr(world, s_ry, &ry) < 0 ||
+        get_float_attr(world, s_collisions, saved + 7) < 0 ||
+        get_float_attr(world, s_person_collisions, saved + 8) < 0 ||
+        get_float_attr(world, s_touching, saved + 9) < 0) {
+        return -1;
+    }
+    saved[6] = length;
+    /* scratch per agent: x, y, path length, max speed */
+    for (Py_ssize_t a = 0; a < n_agents; a++) {
+        double *s = scratch + 4 * a, *out = agent_saved + SAVED_AGENT * a;
+        if (get_float_attr(items[a], s_x, s) < 0 || get_float_attr(items[a], s_y, s + 1) < 0 ||
+            get_float_attr(items[a], s_path_length, s + 2) < 0 ||
+            get_float_attr(items[a], s_max_speed, s + 3) < 0) {
+            return -1;
+        }
+        cpVect q = cp.get_position(agent_bodies[a]), u = cp.get_velocity(agent_bodies[a]);
+        out[0] = s[0];
+        out[1] = s[1];
+        out[2] = s[2];
+        out[3] = q.x;
+        out[4] = q.y;
+        out[5] = u.x;
+        out[6] = u.y;
+    }
+    status[0] = OK;
+    status[1] = 0;
+    status[2] = 0;
+    int64_t start = 0;
+    for (Py_ssize_t j = 0; j < n_keys; j++) {
+        int64_t key = keys[j];
+        const double *pts = points + 2 * n_agents * j;
+        for (Py_ssize_t a = 0; a < n_agents; a++) {
+            if (!(isfinite(pts[2 * a]) && isfinite(pts[2 * a + 1]))) {
+                status[0] = BAD_TRAJECTORY;
+                status[1] = j;
+                status[2] = a;
+                return 0;
+            }
+        }
+        /* KinematicAgent.move_to(x1, y1, chord) */
+        double chord = (double)(key - start) * h;
+        for (Py_ssize_t a = 0; a < n_agents; a++) {
+            double *s = scratch + 4 * a;
+            double x1 = pts[2 * a], y1 = pts[2 * a + 1];
+            double dx = x1 - s[0], dy = y1 - s[1];
+            double step = sqrt(dx * dx + dy * dy);
+            double scale = 1.0 / chord;
+            if (step * scale > s[3]) {
+                scale = s[3] / step;
+            }
+            cpVect at = {s[0], s[1]}, vel = {dx * scale, dy * scale};
+            cp.set_position(agent_bodies[a], at);
+            cp.set_velocity(agent_bodies[a], vel);
+            s[2] += step;
+            s[0] = x1;
+            s[1] = y1;
+        }
+        for (int64_t k = start; k < key; k++) {
+            double t_end = t0 + (double)(k + 1) * h;
+            if (set_float_attr(world, s_t_physics, t_end) < 0) {
+                return -1;
+            }
+            const double *tw = twists + 3 * k;
+            double vx = tw[0], vy = tw[1], wz = tw[2];
+            if (!isfinite(vx + vy + wz)) {
+                status[0] = BAD_WHEELS;
+                status[1] = k;
+                return 0;
+            }
+            /* RobotBody.steer */
+            double heading = cp.get_angle(body) + 0.5 * wz * h;
+            double c = cos(heading), s = sin(heading);
+            cpVect cv = {c * vx - s * vy, s * vx + c * vy};
+            cp.set_velocity(control, cv);
+            cp.set_angular_velocity(control, wz);
+            cp.space_step(space, h);
+            /* RobotBody.clamp_speed */
+            cpVect bv = cp.get_velocity(body);
+            double bvx = bv.x, bvy = bv.y;
+            double speed = sqrt(bvx * bvx + bvy * bvy);
+            if (speed > max_speed) {
+                double scale = max_speed / speed;
+                bvx = bvx * scale;
+                bvy = bvy * scale;
+                cpVect clamped = {bvx, bvy};
+                cp.set_velocity(body, clamped);
+            }
+            double bw = cp.get_angular_velocity(body);
+            if (fabs(bw) > max_spin) {
+                bw = copysign(max_spin, bw);
+                cp.set_angular_velocity(body, bw);
+            }
+            /* RobotBody.position and the path length */
+            cpVect bp = cp.get_position(body);
+            double x = bp.x, y = bp.y, angle = cp.get_angle(body);
+            if (!isfinite(x + y + angle + bvx + bvy + bw)) {
+                status[0] = BAD_STATE;
+                status[1] = k;
+                return 0;
+            }
+            double ex = x - rx, ey = y - ry;
+            length += sqrt(ex * ex + ey * ey);
+            rx = x;
+            ry = y;
+        }
+        start = key;
+    }
+    /* the period is done: write the state back, RobotBody.sync_control */
+    for (Py_ssize_t a = 0; a < n_agents; a++) {
+        const double *s = scratch + 4 * a;
+        if (set_float_attr(items[a], s_x, s[0]) < 0 || set_float_attr(items[a], s_y, s[1]) < 0 ||
+            set_float_attr(items[a], s_path_length, s[2]) < 0) {
+            return -1;
+        }
+    }
+    if (set_float_attr(world, s_robot_path_length, length) < 0 ||
+        set_float_attr(world, s_rx, rx) < 0 || set_float_attr(world, s_ry, ry) < 0) {
+        return -1;
+    }
+    cp.set_position(control, cp.get_position(body));
+    cp.set_angle(control, cp.get_angle(body));
+    return 0;
+}
+
+PyDoc_STRVAR(advance_doc,
+"advance(worlds, handles, agent_handles, agent_offsets, twists, keys, tables, table_index,\n"
+"        t0, h, limits, saved, agent_saved, status) -> None\n\n"
+"One control period of M worlds (World._advance, then RobotBody.sync_control on success).\n"
+"worlds: list of M World objects; handles (M, 3) uint64 (space, robot body, control body);\n"
+"agent_handles (A,) uint64, the bodies of the worlds' _agents, world i's in\n"
+"agent_offsets[i]:agent_offsets[i + 1] ((M + 1,) int64); twists (M, n_steps, 3) float64\n"
+"robot-frame twists [m/s, m/s, rad/s]; keys (n_keys,) int64 ascending step counts ending at\n"
+"n_steps; tables: M float64 arrays (n_periods, n_keys, a_i, 2) of key points [m], period\n"
+"table_index[i] ((M,) int64) of world i; t0 (M,) float64 [s]; h the step [s]; limits (M, 2)\n"
+"float64 (max speed [m/s], max spin [rad/s]). Out: saved (M, 10) and agent_saved (A, 7)\n"
+"float64, the state at the start of the period; status (M, 3) int64 (code, index, agent):\n"
+"0 done, 1 key point index of agent not finite, 2 twist of step index not finite, 3 robot\n"
+"state after step index not finite (a faulted world stops, nothing of it is written back).");
+
+static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 14) {
+        PyErr_SetString(PyExc_TypeError, "advance expects 14 arguments");
+        return NULL;
+    }
+    if (!cp.ready) {
+        PyErr_SetString(PyExc_RuntimeError, "advance: init() has not been called");
+        return NULL;
+    }
+    PyObject *worlds = NULL, *result = NULL;
+    Buf handles = {0}, agent_handles = {0}, offsets = {0}, twists = {0}, keys = {0};
+    Buf index = {0}, t0 = {0}, limits = {0}, saved = {0}, agent_saved = {0}, status = {0};
+    Buf *tables = NULL;
+    PyObject **agent_lists = NULL;
+    double *scratch = NULL;
+    Py_ssize_t m = 0, n_tables = 0, n_lists = 0;
+
+    if (!PyList_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "worlds: expected a list of World objects");
+        return NULL;
+    }
+    worlds = args[0];
+    m = PyList_GET_SIZE(worlds);
+    double h = PyFloat_AsDouble(args[9]);
+    if (h == -1.0 && PyErr_Occurred()) {
+        return NULL;
+    }
+    if (!(h > 0.0 && isfinite(h))) {
+        PyErr_SetString(PyExc_ValueError, "h: must be finite and > 0");
+        return NULL;
+    }
+    const Py_ssize_t s_handles[2] = {m, 3}, s_any[1] = {-1}, s_m1[1] = {m + 1};
+    const Py_ssize_t s_twists[3] = {m, -1, 3}, s_m[1] = {m}, s_m2[2] = {m, 2};
+    const Py_ssize_t s_saved[2] = {m, SAVED_ROBOT}, s_status[2] = {m, 3};
+    if (buf_get(args[1], &handles, 'u', 0, 2, s_handles, "handles") < 0 ||
+        buf_get(args[2], &agent_handles, 'u', 0, 1, s_any, "agent_handles") < 0 ||
+        buf_get(args[3], &offsets, 'i', 0, 1, s_m1, "agent_offsets") < 0 ||
+        buf_get(args[4], &twists, 'd', 0, 3, s_twists, "twists") < 0 ||
+        buf_get(args[5], &keys, 'i', 0, 1, s_any, "keys") < 0 ||
+        buf_get(args[7], &index, 'i', 0, 1, s_m, "table_index") < 0 ||
+        buf_get(args[8], &t0, 'd', 0, 1, s_m, "t0") < 0 ||
+        buf_get(args[10], &limits, 'd', 0, 2, s_m2, "limits") < 0 ||
+        buf_get(args[11], &saved, 'd', 1, 2, s_saved, "saved") < 0 ||
+        buf_get(args[13], &status, 'i', 1, 2, s_status, "status") < 0) {
+        goto done;
+    }
+    Py_ssize_t n_agents_total = agent_handles.view.shape[0];
+    const Py_ssize_t s_agent_saved[2] = {n_agents_total, SAVED_AGENT};
+    if (buf_get(args[12], &agent_saved, 'd', 1, 2, s_agent_saved, "agent_saved") < 0) {
+        goto done;
+    }
+    const int64_t *off = (const int64_t *)offsets.view.buf;
+    if (off[0] != 0 || off[m] != (int64_t)n_agents_total) {
+        PyErr_Format(PyExc_ValueError, "agent_offsets: must start at 0 and end at %zd",
+                     n_agents_total);
+        goto done;
+    }
+    Py_ssize_t max_agents = 0;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        if (off[i + 1] < off[i]) {
+            PyErr_SetString(PyExc_ValueError, "agent_offsets: must not decrease");
+            goto done;
+        }
+        if (off[i + 1] - off[i] > max_agents) {
+            max_agents = (Py_ssize_t)(off[i + 1] - off[i]);
+        }
+    }
+    Py_ssize_t n_steps = twists.view.shape[1], n_keys = keys.view.shape[0];
+    const int64_t *key = (const int64_t *)keys.view.buf;
+    if (n_keys < 1 || key[n_keys - 1] != (int64_t)n_steps) {
+        PyErr_SetString(PyExc_ValueError, "keys: must be non-empty and end at n_steps");
+        goto done;
+    }
+    for (Py_ssize_t j = 0; j < n_keys; j++) {
+        if (key[j] <= (j ? key[j - 1] : 0)) {
+            PyErr_SetString(PyExc_ValueError, "keys: must be positive and increasing");
+            goto done;
+        }
+    }
+    const uint64_t *hd = (const uint64_t *)handles.view.buf;
+    const uint64_t *ah = (const uint64_t *)agent_handles.view.buf;
+    for (Py_ssize_t k = 0; k < 3 * m; k++) {
+        if (hd[k] == 0) {
+            PyErr_SetString(PyExc_ValueError, "handles: null pointer");
+            goto done;
+        }
+    }
+    for (Py_ssize_t k = 0; k < n_agents_total; k++) {
+        if (ah[k] == 0) {
+            PyErr_SetString(PyExc_ValueError, "agent_handles: null pointer");
+            goto done;
+        }
+    }
+    if (!PyList_Check(args[6]) || PyList_GET_SIZE(args[6]) != m) {
+        PyErr_Format(PyExc_TypeError, "tables: expected a list of %zd arrays", m);
+        goto done;
+    }
+    tables = PyMem_Calloc((size_t)(m > 0 ? m : 1), sizeof(Buf));
+    agent_lists = PyMem_Calloc((size_t)(m > 0 ? m : 1), sizeof(PyObject *));
+    scratch = PyMem_Malloc(sizeof(double) * 4 * (size_t)(max_agents > 0 ? max_agents : 1));
+    if (tables == NULL || agent_lists == NULL || scratch == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    const int64_t *idx = (const int64_t *)index.view.buf;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        Py_ssize_t n_agents = (Py_ssize_t)(off[i + 1] - off[i]);
+        const Py_ssize_t s_table[4] = {-1, n_keys, n_agents, 2};
+        if (buf_get(PyList_GET_ITEM(args[6], i), &tables[i], 'd', 0, 4, s_table, "tables[i]") <
+            0) {
+            goto done;
+        }
+        n_tables = i + 1;
+        if (idx[i] < 0 || idx[i] >= (int64_t)tables[i].view.shape[0]) {
+            PyErr_SetString(PyExc_ValueError, "table_index: out of the table");
+            goto done;
+        }
+        PyObject *list = PyObject_GetAttr(PyList_GET_ITEM(worlds, i), s_agents);
+        if (list == NULL) {
+            goto done;
+        }
+        agent_lists[i] = PySequence_Fast(list, "World._agents: expected a list");
+        Py_DECREF(list);
+        if (agent_lists[i] == NULL) {
+            goto done;
+        }
+        n_lists = i + 1;
+        if (PySequence_Fast_GET_SIZE(agent_lists[i]) != n_agents) {
+            PyErr_SetString(PyExc_ValueError,
+                            "agent_offsets: a world's count differs from its _agents");
+            goto done;
+        }
+    }
+    const double *tw = (const double *)twists.view.buf, *t0s = (const double *)t0.view.buf;
+    const double *lim = (const double *)limits.view.buf;
+    double *sv = (double *)saved.view.buf, *asv = (double *)agent_saved.view.buf;
+    int64_t *st = (int64_t *)status.view.buf;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        Py_ssize_t n_agents = (Py_ssize_t)(off[i + 1] - off[i]);
+        void *agent_bodies[64], **bodies = agent_bodies;
+        if (n_agents > 64) {
+            bodies = PyMem_Malloc(sizeof(void *) * (size_t)n_agents);
+            if (bodies == NULL) {
+                PyErr_NoMemory();
+                goto done;
+            }
+        }
+        for (Py_ssize_t a = 0; a < n_agents; a++) {
+            bodies[a] = (void *)(uintptr_t)ah[off[i] + a];
+        }
+        const double *points =
+            (const double *)tables[i].view.buf + (Py_ssize_t)idx[i] * n_keys * n_agents * 2;
+        int rc = run_world(PyList_GET_ITEM(worlds, i), agent_lists[i],
+                           (void *)(uintptr_t)hd[3 * i], (void *)(uintptr_t)hd[3 * i + 1],
+                           (void *)(uintptr_t)hd[3 * i + 2], bodies, n_agents,
+                           tw + 3 * n_steps * i, key, n_keys, points, t0s[i], h, lim[2 * i],
+                           lim[2 * i + 1], sv + SAVED_ROBOT * i, asv + SAVED_AGENT * off[i],
+                           scratch, st + 3 * i);
+        if (bodies != agent_bodies) {
+            PyMem_Free(bodies);
+        }
+        if (rc < 0) {
+            goto done;
+        }
+    }
+    result = Py_NewRef(Py_None);
+done:
+    for (Py_ssize_t i = 0; i < n_tables; i++) {
+        buf_release(&tables[i]);
+    }
+    for (Py_ssize_t i = 0; i < n_lists; i++) {
+        Py_DECREF(agent_lists[i]);
+    }
+    PyMem_Free(tables);
+    PyMem_Free(agent_lists);
+    PyMem_Free(scratch);
+    buf_release(&handles);
+    buf_release(&agent_handles);
+    buf_release(&offsets);
+    buf_release(&twists);
+    buf_release(&keys);
+    buf_release(&index);
+    buf_release(&t0);
+    buf_release(&limits);
+    buf_release(&saved);
+    buf_release(&agent_saved);
+    buf_release(&status);
+    return result;
+}
+
+/* ----------------------------------------------------------------------- module */
+
+static PyMethodDef methods[] = {
+    {"init", (PyCFunction)py_init, METH_O, init_doc},
+    {"advance", (PyCFunction)(void (*)(void))py_advance, METH_FASTCALL, advance_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT,
+    "follow_env.world._physics",
+    "Compiled period loop of follow_env.world (see follow_env.world.physics; the Python loop "
+    "World._advance is the reference).",
+    -1,
+    methods,
+    NULL,
+    NULL,
+    NULL,
+    NULL,
+};
+
+static int intern(PyObject **slot, const char *name)
+{
+    *slot = PyUnicode_InternFromString(name);
+    return *slot == NULL ? -1 : 0;
+}
+
+PyMODINIT_FUNC PyInit__physics(void)
+{
+    if (intern(&s_t_physics, "_t_physics") < 0 || intern(&s_x, "x") < 0 ||
+        intern(&s_y, "y") < 0 || intern(&s_path_length, "path_length") < 0 ||
+        intern(&s_robot_path_length, "robot_path_length") < 0 || intern(&s_rx, "_x") < 0 ||
+        intern(&s_ry, "_y") < 0 || intern(&s_collisions, "collisions") < 0 ||
+        intern(&s_person_collisions, "person_collisions") < 0 ||
+        intern(&s_touching, "_touching") < 0 || intern(&s_agents, "_agents") < 0 ||
+        intern(&s_max_speed, "max_speed") < 0) {
+        return NULL;
+    }
+    PyObject *mod = PyModule_Create(&module);
+    if (mod == NULL) {
+        return NULL;
+    }
+    PyObject *names = PyTuple_New(N_FUNCTIONS);
+    if (names == NULL) {
+        Py_DECREF(mod);
+        return NULL;
+    }
+    for (int k = 0; k < N_FUNCTIONS; k++) {
+        PyObject *s = PyUnicode_FromString(function_names[k]);
+        if (s == NULL) {
+            Py_DECREF(names);
+            Py_DECREF(mod);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(names, k, s);
+    }
+    if (PyModule_AddObject(mod, "FUNCTIONS", names) < 0) {
+        Py_DECREF(names);
+        Py_DECREF(mod);
+        return NULL;
+    }
+    if (PyModule_AddIntConstant(mod, "ABI", ABI) < 0 ||
+        PyModule_AddIntConstant(mod, "SAVED_ROBOT", SAVED_ROBOT) < 0 ||
+        PyModule_AddIntConstant(mod, "SAVED_AGENT", SAVED_AGENT) < 0) {
+        Py_DECREF(mod);
+        return NULL;
+    }
+    return mod;
+}

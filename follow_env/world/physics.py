@@ -1,0 +1,97 @@
+"""The compiled period loop of :func:`~follow_env.world.world.step_worlds` (optional).
+
+The physics steps of one control period (walkers aimed at their key points, the control
+body steered, the space stepped, the base's speed clamped, its path length summed) are the
+Python loop ``World._advance``, the reference. The extension ``follow_env.world._physics``
+(``follow_env/world/_physics.c``, built by ``setup.py`` when a C compiler is available) runs
+the same arithmetic in the same order for every world of a batch in one call, calling
+Chipmunk directly through the addresses of pymunk's own cffi functions, so a world's state
+after a period is bit-identical whichever loop ran it (``tests/test_world_native.py``).
+
+``step_worlds`` uses the compiled loop when it is loaded (:data:`NATIVE`) and enabled.
+``FOLLOW_ENV_NATIVE=0`` in the environment forces the reference at import (as for
+``follow_env.geometry``), ``FOLLOW_ENV_NATIVE=1`` makes a missing or stale extension an
+ImportError; :func:`use_native` switches inside a block (tests and benchmarks).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+__all__ = ["NATIVE", "enabled", "kernel", "use_native"]
+
+_ABI = 1
+"""Version of the ``advance`` call; the extension must report the same (``ABI``)."""
+
+
+def _load_extension():
+    """The compiled loop, initialised with pymunk's Chipmunk functions, or None (not built,
+    stale, or ``FOLLOW_ENV_NATIVE=0``)."""
+    setting = os.environ.get("FOLLOW_ENV_NATIVE", "").strip().lower()
+    if setting in ("0", "false", "no", "off"):
+        return None
+    required = setting in ("1", "true", "yes", "on")
+    try:
+        from follow_env.world import _physics
+    except ImportError:
+        if required:
+            raise
+        return None
+    message = None
+    if getattr(_physics, "ABI", None) != _ABI:
+        message = (f"follow_env.world._physics is stale (ABI {getattr(_physics, 'ABI', None)}, "
+                   f"need {_ABI}); rebuild it with pip install -e .")
+    else:
+        from pymunk._chipmunk import ffi, lib
+
+        # the C side declares cpFloat as double and cpVect as {double x, y}
+        if ffi.sizeof("cpFloat") != 8 or ffi.sizeof("cpVect") != 16:
+            message = "follow_env.world._physics: pymunk's cpFloat is not a double"
+        else:
+            _physics.init(tuple(int(ffi.cast("uintptr_t", ffi.addressof(lib, name)))
+                                for name in _physics.FUNCTIONS))
+    if message is not None:
+        if required:
+            raise ImportError(message)
+        warnings.warn(message + "; using the Python loop", RuntimeWarning, stacklevel=2)
+        return None
+    return _physics
+
+
+_EXTENSION = _load_extension()
+NATIVE: bool = _EXTENSION is not None
+"""True when the compiled loop ``follow_env.world._physics`` loaded (and is used by default)."""
+
+_kernel = _EXTENSION  # what step_worlds calls; None: the Python reference
+
+
+def kernel():
+    """The compiled loop in use, or None when ``step_worlds`` runs the Python reference."""
+    return _kernel
+
+
+def enabled() -> bool:
+    """True when ``step_worlds`` runs the compiled loop."""
+    return _kernel is not None
+
+
+@contextmanager
+def use_native(enabled: bool = True) -> Iterator[None]:
+    """Run the compiled loop (``True``) or the Python reference (``False``) inside the block.
+
+    Raises:
+        RuntimeError: ``enabled`` is True but the extension is not loaded (:data:`NATIVE`).
+    """
+    global _kernel
+    if enabled and _EXTENSION is None:
+        raise RuntimeError("follow_env.world._physics is not loaded (not built, or "
+                           "FOLLOW_ENV_NATIVE=0)")
+    previous = _kernel
+    _kernel = _EXTENSION if enabled else None
+    try:
+        yield
+    finally:
+        _kernel = previous

@@ -1,0 +1,393 @@
+"""The compiled period loop (``follow_env.world._physics``) against the Python reference.
+
+``step_worlds`` runs the physics steps of a period either as the Python loop
+``World._advance`` (the reference) or as one call of the compiled loop for all the batch's
+worlds (``follow_env.world.physics``). Both do the same arithmetic in the same order, so every
+number a world's state holds (poses, velocities, wheel states, contact counts, path lengths,
+walker positions, the contact clock) and every fault message must agree bit for bit, period
+by period, for every scenario family, alone and in a batch, through collisions, faults
+(rolled back in both) and pickling. The compiled loop validates its arrays (TypeError for a
+wrong dtype or type, ValueError for a wrong shape or a null pointer) before touching
+anything, and releases them on every path.
+
+Every native-vs-reference test is skipped when the extension is not built (CI builds it).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from follow_env.controller.robot import HeadConfig, RobotConfig
+from follow_env.scenarios import FAMILIES, generate
+from follow_env.world import World, WorldBatch, WorldConfig, physics
+
+requires_native = pytest.mark.skipif(
+    not physics.NATIVE,
+    reason="follow_env.world._physics is not built (pip install -e . needs a C compiler) or "
+           "FOLLOW_ENV_NATIVE=0: only the Python loop is available")
+
+DT = 0.05  # control period [s]
+PERIODS = 200
+ROBOT = RobotConfig(head=HeadConfig(dof=2))
+CONFIG = WorldConfig()
+NAMES = sorted(FAMILIES)
+
+
+def scenario(j: int):
+    """World j's scenario: the families in turn, seed j // 8, difficulty 0.5."""
+    return generate(NAMES[j % len(NAMES)], j // len(NAMES), 0.5)
+
+
+def inputs(j: int, periods: int = PERIODS) -> tuple[np.ndarray, np.ndarray]:
+    """World j's random wheel set-points (P, 2) [rad/s], mostly forward so robots hit
+    things, and head targets (P, 2) [rad]."""
+    rng = np.random.default_rng(1000 + j)
+    return (rng.uniform(-8.0, 25.0, size=(periods, 2)),
+            rng.uniform(-1.5, 1.5, size=(periods, 2)))
+
+
+def state(world: World) -> tuple:
+    """Everything a period changes (floats compared exactly, the fault as text)."""
+    body, control = world.robot_body.body, world.robot_body.control
+    numbers = np.concatenate([
+        [world.t, world.collisions, world.person_collisions, world._touching,
+         world.robot_path_length, world._x, world._y, world._t_physics],
+        tuple(body.position), [body.angle], tuple(body.velocity), [body.angular_velocity],
+        tuple(control.position), [control.angle], tuple(control.velocity),
+        [control.angular_velocity], world.wheel_speeds, world.wheel_integral,
+        world.head_angles,
+        [v for agent in world._agents
+         for v in (agent.x, agent.y, agent.path_length, *agent.body.position,
+                   *agent.body.velocity)],
+        sorted(world._separated_at.values()),
+    ])
+    return numbers, world.fault
+
+
+def assert_same(a: World, b: World, context: str) -> None:
+    (x, fault_x), (y, fault_y) = state(a), state(b)
+    assert fault_x == fault_y, context
+    np.testing.assert_array_equal(x, y, err_msg=context)
+
+
+class Broken:
+    """A trajectory that leaves the floor (a non-finite point)."""
+
+    def state(self, t):
+        return np.array([math.nan, 0.0]), np.zeros(2)
+
+
+def run(indices: list[int], native: bool, periods: int = PERIODS,
+        inject: bool = False) -> list[list[tuple]]:
+    """States of the worlds ``indices`` stepped as one batch, after every period.
+
+    With ``inject``: world 1 gets a non-finite trajectory at period 50, world 3 a non-finite
+    robot velocity at period 80, world 5 a non-finite wheel speed at period 110 (finite
+    inputs, non-finite twists), world 6 a non-finite input at period 150.
+    """
+    with physics.use_native(native):
+        batch = WorldBatch(ROBOT, CONFIG, len(indices))
+        for i, j in enumerate(indices):
+            batch.reset(i, scenario(j))
+        own = [inputs(j, periods) for j in indices]
+        wheels = np.stack([w for w, _ in own], axis=1)
+        heads = np.stack([h for _, h in own], axis=1)
+        rows = []
+        for k in range(periods):
+            w = wheels[k].copy()
+            if inject:
+                if k == 50:
+                    batch.worlds[1].person.trajectory = Broken()
+                if k == 80:
+                    batch.worlds[3].robot_body.body.velocity = (math.nan, 0.0)
+                if k == 110:
+                    batch.drive.wheel_speeds[5, 0] = math.inf
+                if k == 150:
+                    w[6] = (math.inf, 0.0)
+            batch.step(w, heads[k], DT)
+            rows.append([state(world) for world in batch.worlds])
+        return rows
+
+
+def compare(indices: list[int], periods: int = PERIODS, inject: bool = False) -> list:
+    reference = run(indices, False, periods, inject)
+    compiled = run(indices, True, periods, inject)
+    for k, (ref_row, fast_row) in enumerate(zip(reference, compiled)):
+        for i, ((x, fault_x), (y, fault_y)) in enumerate(zip(ref_row, fast_row)):
+            context = f"period {k}, world {i} ({NAMES[indices[i] % len(NAMES)]})"
+            assert fault_x == fault_y, context
+            np.testing.assert_array_equal(x, y, err_msg=context)
+    return reference
+
+
+@requires_native
+@pytest.mark.parametrize("family", range(len(NAMES)), ids=NAMES)
+def test_one_world_of_every_family_matches_the_reference(family):
+    compare([family])
+
+
+@requires_native
+def test_a_batch_of_seven_matches_the_reference_with_collisions():
+    rows = compare(list(range(1, 8)))
+    final = [x for x, _ in rows[-1]]
+    assert sum(int(x[1] + x[2] > 0) for x in final) >= 2  # contacts happened
+
+
+@requires_native
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+def test_faults_match_the_reference_and_roll_back():
+    rows = compare(list(range(7)), inject=True)
+    faults = [fault for _, fault in rows[-1]]
+    assert "trajectory of the person not finite" in faults[1]
+    assert "robot body state not finite" in faults[3]
+    assert "wheel speeds not finite" in faults[5]
+    assert "wheel_setpoints not finite" in faults[6]
+    assert [i for i, f in enumerate(faults) if f is not None] == [1, 3, 5, 6]
+    for i, k in ((1, 50), (6, 150)):  # rolled back: the state before the period
+        np.testing.assert_array_equal(rows[k][i][0], rows[k - 1][i][0])
+        assert rows[k - 1][i][1] is None
+
+
+@requires_native
+def test_inactive_and_reset_worlds_match_the_reference():
+    def go(native: bool) -> list:
+        with physics.use_native(native):
+            batch = WorldBatch(ROBOT, CONFIG, 4)
+            for i in range(4):
+                batch.reset(i, scenario(i + 2))
+            rng = np.random.default_rng(5)
+            out = []
+            for k in range(120):
+                if k == 40:
+                    batch.reset(2, scenario(30))  # new spaces: the packed pointers change
+                if k == 70:
+                    batch.worlds[0].reset()  # rebuilt in place
+                active = rng.uniform(size=4) < 0.7
+                batch.step(rng.uniform(-5.0, 25.0, size=(4, 2)),
+                           rng.uniform(-1.0, 1.0, size=(4, 2)), DT, active=active)
+                out.append([state(w) for w in batch.worlds])
+            return out
+
+    for k, (a, b) in enumerate(zip(go(False), go(True))):
+        for i, ((x, fx), (y, fy)) in enumerate(zip(a, b)):
+            assert fx == fy
+            np.testing.assert_array_equal(x, y, err_msg=f"period {k}, world {i}")
+
+
+@requires_native
+def test_a_pickled_world_continues_identically_with_the_compiled_loop():
+    world = World(scenario(6), ROBOT, CONFIG)
+    wheels, heads = inputs(6, 60)
+    for k in range(30):
+        world.step(wheels[k], heads[k], DT)
+    assert world._handles is not None
+    restored = pickle.loads(pickle.dumps(world))
+    assert restored._handles is None  # pointers are taken again from the new space
+    reference = pickle.loads(pickle.dumps(world))
+    for k in range(30, 60):
+        world.step(wheels[k], heads[k], DT)
+        restored.step(wheels[k], heads[k], DT)
+        with physics.use_native(False):
+            reference.step(wheels[k], heads[k], DT)
+        assert_same(world, restored, f"period {k}")
+        assert_same(world, reference, f"period {k}")
+
+
+@requires_native
+def test_a_space_with_pending_pymunk_work_steps_in_python():
+    world = World(scenario(0), ROBOT, CONFIG)
+    from follow_env.world.world import _pending
+    assert _pending(world.space)  # bodies just added: pymunk's step checks their masses
+    world.step(np.full(2, 5.0), np.zeros(2), DT)
+    assert not _pending(world.space)
+    assert world._handles is None  # that period did not use the compiled loop
+    world.step(np.full(2, 5.0), np.zeros(2), DT)
+    assert world._handles is not None
+
+
+def test_chipmunk_functions_and_pymunk_properties_agree():
+    """The compiled loop reads and writes bodies with the functions the properties call."""
+    from pymunk._chipmunk import lib
+
+    world = World(scenario(2), ROBOT, CONFIG)
+    for _ in range(5):
+        world.step(np.array([12.0, 9.0]), np.zeros(2), DT)
+    for body in (world.robot_body.body, world.robot_body.control, world.person.body):
+        p, v = lib.cpBodyGetPosition(body._body), lib.cpBodyGetVelocity(body._body)
+        assert (p.x, p.y) == tuple(body.position) and (v.x, v.y) == tuple(body.velocity)
+        assert lib.cpBodyGetAngle(body._body) == body.angle
+        assert lib.cpBodyGetAngularVelocity(body._body) == body.angular_velocity
+        value = (0.1 + 1e-17 * 3, -2.0 / 3.0)
+        lib.cpBodySetVelocity(body._body, value)
+        assert tuple(body.velocity) == value
+        body.velocity = (math.pi, math.e)
+        v = lib.cpBodyGetVelocity(body._body)
+        assert (v.x, v.y) == (math.pi, math.e)
+
+
+def test_lengths_use_the_formula_the_compiled_loop_uses():
+    """``math.hypot`` (CPython's own algorithm) can differ from C's ``hypot`` in the last
+    bit, so the reference's lengths are ``sqrt(x * x + y * y)``, as in the C loop."""
+    world = World(scenario(2), ROBOT, CONFIG)
+    agent = world.person
+    x0, y0, length0 = agent.x, agent.y, agent.path_length
+    x1, y1 = x0 + 0.1, y0 + 0.3
+    agent.move_to(x1, y1, 0.05)
+    dx, dy = x1 - x0, y1 - y0
+    assert agent.path_length == length0 + math.sqrt(dx * dx + dy * dy)
+    vx, vy = 3.0, 4.0 + 1e-15
+    world.robot_body.body.velocity = (vx, vy)
+    world.robot_body.clamp_speed(1.0, 10.0)
+    scale = 1.0 / math.sqrt(vx * vx + vy * vy)
+    assert tuple(world.robot_body.body.velocity) == (vx * scale, vy * scale)
+
+
+def test_reference_fallback_without_the_extension():
+    script = ("import numpy as np; from follow_env.world import World, physics; "
+              "from follow_env.scenarios import generate; "
+              "from follow_env.controller.robot import RobotConfig; "
+              "from follow_env.world import WorldConfig; "
+              "w = World(generate('open', 0, 0.5), RobotConfig(), WorldConfig()); "
+              "[w.step(np.full(2, 8.0), np.zeros(2), 0.05) for _ in range(3)]; "
+              "print(physics.NATIVE, physics.enabled(), w.fault, round(w.t, 6))")
+    env = dict(os.environ, FOLLOW_ENV_NATIVE="0")
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.strip() == "False False None 0.15"
+    # the extension missing altogether (an import that fails): the Python loop, silently
+    absent = "import sys; sys.modules['follow_env.world._physics'] = None; " + script
+    env.pop("FOLLOW_ENV_NATIVE")
+    out = subprocess.run([sys.executable, "-c", absent], env=env, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.strip() == "False False None 0.15"
+    # ... unless FOLLOW_ENV_NATIVE=1 requires it
+    env["FOLLOW_ENV_NATIVE"] = "1"
+    out = subprocess.run([sys.executable, "-c", absent], env=env, capture_output=True,
+                         text=True)
+    assert out.returncode != 0 and "follow_env.world._physics" in out.stderr
+    env.pop("FOLLOW_ENV_NATIVE")
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                         text=True, check=True)
+    built = importlib.util.find_spec("follow_env.world._physics") is not None
+    assert out.stdout.strip() == f"{built} {built} None 0.15"  # used when built
+    if not physics.NATIVE:
+        with pytest.raises(RuntimeError, match="not loaded"), physics.use_native(True):
+            pass
+
+
+@requires_native
+def test_use_native_restores():
+    with physics.use_native(False):
+        assert physics.kernel() is None and not physics.enabled()
+        with physics.use_native(True):
+            assert physics.kernel() is physics._EXTENSION
+        assert physics.kernel() is None
+    assert physics.kernel() is physics._EXTENSION
+
+
+# ------------------------------------------------------------------------ bad arguments
+
+
+def _arguments(world: World) -> list:
+    """A valid argument list of ``advance`` for ``world`` alone (one period of 5 steps)."""
+    from follow_env.world.world import _address
+
+    world.step(np.zeros(2), np.zeros(2), DT)  # pymunk's first step done
+    n_steps, h, keys = world._schedule(DT)
+    table = world._current_keys(DT)
+    n_agents = len(world._agents)
+    robot = world.robot_body
+    return [
+        [world],
+        np.array([[_address(world.space._space), _address(robot.body._body),
+                   _address(robot.control._body)]], dtype=np.uint64),
+        np.array([_address(a.body._body) for a in world._agents], dtype=np.uint64),
+        np.array([0, n_agents], dtype=np.int64),
+        np.zeros((1, n_steps, 3)),
+        np.array(keys, dtype=np.int64),
+        [table.array],
+        np.array([table.next], dtype=np.int64),
+        np.array([world.t]),
+        h,
+        np.array([[CONFIG.max_robot_speed, CONFIG.max_robot_spin]]),
+        np.empty((1, 10)),
+        np.empty((n_agents, 7)),
+        np.zeros((1, 3), dtype=np.int64),
+    ]
+
+
+@requires_native
+def test_bad_arguments_raise_and_change_nothing():
+    kernel = physics._EXTENSION
+    world = World(scenario(2), ROBOT, CONFIG)  # crossing: the person and pedestrians
+    good = _arguments(world)
+    before = state(world)
+    bad = {
+        1: [np.zeros((1, 3), dtype=np.int64), np.zeros((1, 2), dtype=np.uint64),
+            np.zeros((2, 3), dtype=np.uint64), np.zeros((1, 3), dtype=np.uint64),
+            np.zeros(3, dtype=np.uint64), "pointers", None, np.zeros((3, 1), np.uint64).T],
+        2: [good[2].astype(np.float64), good[2][:1], np.zeros_like(good[2])],
+        3: [np.array([0, 5], dtype=np.int64), np.array([0], dtype=np.int64),
+            good[3].astype(np.int32), np.array([1, len(world._agents)], dtype=np.int64)],
+        4: [np.zeros((1, 5, 2)), np.zeros((2, 5, 3)), np.zeros((1, 5, 3), dtype=np.float32),
+            np.zeros((1, 3, 5)).transpose(0, 2, 1), np.zeros(15)],
+        5: [np.array([1, 2, 3], dtype=np.int64), np.array([], dtype=np.int64),
+            np.array([5, 5], dtype=np.int64), np.array([0, 5], dtype=np.int64)],
+        6: [[], [good[6][0][:, :, :1]], [good[6][0].astype(np.float32)], good[6][0], [None],
+            [good[6][0][..., :1]]],
+        7: [np.array([-1], dtype=np.int64), np.array([10 ** 6], dtype=np.int64),
+            np.array([0, 0], dtype=np.int64)],
+        8: [np.zeros(2), np.zeros(1, dtype=np.int64)],
+        9: [0.0, -1.0, math.nan, math.inf, "h"],
+        10: [np.zeros((1, 3)), np.zeros(2)],
+        11: [np.empty((1, 9)), np.empty((1, 10)).T, np.empty((1, 10))[:, ::1].copy().astype(
+            np.float32)],
+        12: [np.empty((len(world._agents) + 1, 7)), np.empty((len(world._agents), 6))],
+        13: [np.zeros((1, 3), dtype=np.float64), np.zeros((1, 2), dtype=np.int64)],
+    }
+    read_only = good[11].copy()
+    read_only.setflags(write=False)
+    bad[11].append(read_only)
+    for position, values in bad.items():
+        for value in values:
+            args = list(good)
+            args[position] = value
+            held = [a for a in args if isinstance(a, np.ndarray)]
+            counts = [sys.getrefcount(a) for a in held]
+            with pytest.raises((TypeError, ValueError)):
+                kernel.advance(*args)
+            # every buffer taken was released (a held buffer keeps a reference)
+            assert [sys.getrefcount(a) for a in held] == counts, (position, value)
+    with pytest.raises(TypeError):
+        kernel.advance(*good[:-1])
+    with pytest.raises(TypeError):
+        kernel.advance(tuple(good[0]), *good[1:])
+    args = list(good)
+    args[0] = [object()]
+    with pytest.raises(AttributeError):
+        kernel.advance(*args)
+    numbers, fault = state(world)
+    np.testing.assert_array_equal(numbers, before[0])
+    assert fault == before[1] is None
+    # the good arguments run the period (and the world is still consistent with the reference)
+    kernel.advance(*good)
+    assert good[13].tolist() == [[0, 0, 0]]
+
+
+@requires_native
+def test_init_rejects_bad_addresses():
+    kernel = physics._EXTENSION
+    with pytest.raises(ValueError):
+        kernel.init((1, 2, 3))
+    with pytest.raises(ValueError, match="null"):
+        kernel.init((0,) * len(kernel.FUNCTIONS))
+    with pytest.raises(TypeError):
+        kernel.init(5)
