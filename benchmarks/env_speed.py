@@ -2,26 +2,34 @@
 
 The machines are shared and noisy, so absolute numbers mean little: each figure is measured
 in the same process as ``CartPole-v1`` and ``BipedalWalker-v3`` and printed as a ratio to them.
-Targets (issue 2): the default id at >= 2x BipedalWalker-v3's steps/s, and
-``gymnasium.make_vec(..., vectorization_mode="async")`` with 2 workers >= 1.6x one env.
 
-The async figure is printed against one env stepped in this process and against the same
-async vector env with 1 worker, and next to the *ceiling*: the ratio that a stand-in env
-whose step is plain Python work of the same cost (calibrated here, empty ``info``) reaches
-through the same ``make_vec`` call. The ceiling is what inter-process round trips and the
-worker wake-ups cost on this machine, whatever the env does.
+What it prints:
+
+* the single env of every id (``gym.make``: the batch of one);
+* the native vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``) of the
+  first id for N = 1, 8, 64, 256 sub-envs: aggregate steps/s (summed over sub-envs, autoresets
+  included) and the resident memory each sub-env adds (measured in fresh subprocesses);
+* ``--breakdown``: where the time of one batched step goes (N = 64), measured by wrapping the
+  parts of the real step in this process;
+* ``--async``: ``make_vec(..., "async")`` with 1 and 2 workers against one env, next to the
+  ceiling a stand-in env of the same step cost reaches (``--ceiling-curve``: by step cost).
+
+Targets: the native vector env at N = 64 >= 8x BipedalWalker-v3's steps/s on one core; at
+N = 1 no slower than the single env.
 
 Usage::
 
-    python benchmarks/env_speed.py            # ~1.5 minutes
-    python benchmarks/env_speed.py --seconds 5 --ids FollowEnv/PersonFollow-v0
-    python benchmarks/env_speed.py --breakdown --ceiling-curve   # + where a step's time goes
+    python benchmarks/env_speed.py            # ~2 minutes
+    python benchmarks/env_speed.py --seconds 5 --ids FollowEnv/PersonFollow-v0 --breakdown
+    python benchmarks/env_speed.py --async --ceiling-curve
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
 import time
 
 import gymnasium as gym
@@ -87,18 +95,44 @@ def vector_steps_per_second(env_id: str, seconds: float, n_envs: int, mode: str,
     return n / elapsed
 
 
-def step_breakdown(env_id: str, n_steps: int) -> tuple[float, dict[str, float]]:
-    """Mean wall time of one env step [us] and of its parts [us], random actions.
+def native_steps_per_second(env_id: str, seconds: float, n_envs: int, **kwargs) -> float:
+    """Aggregate env steps/s of the native vector env with ``n_envs`` sub-envs."""
+    return vector_steps_per_second(env_id, seconds, n_envs, "vector_entry_point", **kwargs)
 
-    The parts are timed by wrapping the env's world, sensors, controller and oracle calls in
-    this process (each wrapper adds well under a microsecond).
+
+RSS_PROBE = """
+import gymnasium as gym, numpy as np, follow_env, sys
+n = int(sys.argv[1])
+envs = gym.make_vec(sys.argv[2], num_envs=n, vectorization_mode="vector_entry_point")
+envs.reset(seed=0)
+for _ in range(50):
+    envs.step(envs.action_space.sample())
+for line in open("/proc/self/status"):
+    if line.startswith("VmRSS:"):
+        print(int(line.split()[1]))
+"""
+
+
+def rss_kib(env_id: str, n_envs: int) -> int:
+    """Resident memory [KiB] of a fresh process holding a native vector env of ``n_envs``."""
+    out = subprocess.run([sys.executable, "-c", RSS_PROBE, str(n_envs), env_id],
+                         capture_output=True, text=True, check=True)
+    return int(out.stdout.split()[-1])
+
+
+def step_breakdown(env_id: str, n_envs: int, n_steps: int) -> tuple[float, dict[str, float]]:
+    """Mean wall time of one batched step [us] and of its parts [us], random actions.
+
+    The parts are the real step's calls, each wrapped in a timer in this process (a wrapper
+    adds well under a microsecond per call, paid once per batch).
     """
-    import follow_env.envs.person_follow as person_follow
+    import follow_env.envs.core as core_module
 
-    env = gym.make(env_id).unwrapped
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    actions = [env.action_space.sample() for _ in range(256)]
+    envs = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point")
+    envs.reset(seed=0)
+    envs.action_space.seed(0)
+    actions = [envs.action_space.sample() for _ in range(64)]
+    core = envs.unwrapped.episodes
     totals: dict[str, float] = {}
 
     def timed(name, function):
@@ -109,29 +143,26 @@ def step_breakdown(env_id: str, n_steps: int) -> tuple[float, dict[str, float]]:
             return result
         return wrapper
 
-    controller, template = env.controller, env.template
+    controller, template = core.controller, core.template
     controller.perceive = timed("controller: perceive (1001, 1002)", controller.perceive)
     controller.act = timed("controller: act (1003-1005)", controller.act)
-    env.sensors.read = timed("sensors: lidar, camera, odometry", env.sensors.read)
-    object.__setattr__(template, "from_vector",  # GainCurves is frozen
-                       timed("action -> curves (from_vector)", template.from_vector))
-    env._observe = timed("observation vector", env._observe)
-    oracle = person_follow.oracle
-    person_follow.oracle = timed("oracle clearance (reward, metrics)", oracle)
+    core.sensors.read = timed("sensors: lidar, camera, odometry", core.sensors.read)
+    object.__setattr__(template, "params_from_vectors",  # GainCurves is frozen
+                       timed("actions -> curve parameters", template.params_from_vectors))
+    core._observe = timed("observation vectors", core._observe)
+    core.world.step = timed("world: wheel loops, pymunk steps", core.world.step)
+    core.world.snapshot = timed("world: snapshot", core.world.snapshot)
+    core.begin = timed("episode starts (new worlds)", core.begin)
+    oracle = core_module.oracle
+    core_module.oracle = timed("oracle clearance (reward, metrics)", oracle)
     try:
-        world = None
         start = time.perf_counter()
-        for n in range(n_steps):
-            if env.world is not world:  # a new world every episode
-                world = env.world
-                world.step = timed("world: pymunk steps, wheel loops", world.step)
-                world.snapshot = timed("world: snapshot", world.snapshot)
-            _, _, terminated, truncated, _ = env.step(actions[n % 256])
-            if terminated or truncated:
-                env.reset()
+        for k in range(n_steps):
+            envs.step(actions[k % 64])
         total = time.perf_counter() - start
     finally:
-        person_follow.oracle = oracle
+        core_module.oracle = oracle
+        envs.close()
     parts = {name: seconds / n_steps * 1e6 for name, seconds in totals.items()}
     return total / n_steps * 1e6, parts
 
@@ -151,10 +182,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="Wall time per measurement [s] (default: 4).")
     parser.add_argument("--ids", nargs="*", default=list(follow_env.ENV_IDS),
                         help="Env ids to measure (default: every registered follow-env id).")
-    parser.add_argument("--no-vector", action="store_true",
-                        help="Skip the make_vec async measurement.")
+    parser.add_argument("--sizes", nargs="*", type=int, default=[1, 8, 64, 256],
+                        help="Native vector env sizes (default: 1 8 64 256).")
+    parser.add_argument("--no-memory", action="store_true",
+                        help="Skip the per-sub-env memory probe.")
     parser.add_argument("--breakdown", action="store_true",
-                        help="Also print where the time of one step of the first id goes.")
+                        help="Also print where the time of one batched step (N = 64) goes.")
+    parser.add_argument("--async", dest="async_", action="store_true",
+                        help="Also measure make_vec(vectorization_mode='async').")
     parser.add_argument("--ceiling-curve", action="store_true",
                         help="Also print the 2-worker async ratio of stand-in envs whose step "
                              "costs 60 us to 4 ms (what this machine allows any env).")
@@ -164,26 +199,50 @@ def main(argv: list[str] | None = None) -> int:
 
     cartpole = steps_per_second("CartPole-v1", args.seconds)
     walker = steps_per_second("BipedalWalker-v3", args.seconds)
-    print(f"{'env':34s} {'steps/s':>10s} {'/CartPole':>10s} {'/BipedalWalker':>15s}")
-    print(f"{'CartPole-v1':34s} {cartpole:10.0f} {1.0:10.3f} {cartpole / walker:15.2f}")
-    print(f"{'BipedalWalker-v3':34s} {walker:10.0f} {walker / cartpole:10.3f} {1.0:15.2f}")
-    results = {}
+    print(f"{'env':40s} {'steps/s':>10s} {'/CartPole':>10s} {'/BipedalWalker':>15s}")
+    print(f"{'CartPole-v1':40s} {cartpole:10.0f} {1.0:10.3f} {cartpole / walker:15.2f}")
+    print(f"{'BipedalWalker-v3':40s} {walker:10.0f} {walker / cartpole:10.3f} {1.0:15.2f}")
+    single = {}
     for env_id in args.ids:
         sps = steps_per_second(env_id, args.seconds)
-        results[env_id] = sps
-        print(f"{env_id:34s} {sps:10.0f} {sps / cartpole:10.3f} {sps / walker:15.2f}")
-    if not args.no_vector:
-        env_id = args.ids[0]
-        single = steps_per_second(env_id, args.seconds)
+        single[env_id] = sps
+        print(f"{env_id:40s} {sps:10.0f} {sps / cartpole:10.3f} {sps / walker:15.2f}")
+
+    env_id = args.ids[0]
+    print(f"\nnative vector env of {env_id} (one process, one core):")
+    print(f"  {'N':>5s} {'steps/s':>10s} {'/BipedalWalker':>15s} {'/single env':>12s} "
+          f"{'us/step/sub-env':>16s}")
+    for n in args.sizes:
+        sps = native_steps_per_second(env_id, args.seconds, n)
+        print(f"  {n:5d} {sps:10.0f} {sps / walker:15.2f} {sps / single[env_id]:12.2f} "
+              f"{1e6 / sps:16.1f}")
+    if not args.no_memory and len(args.sizes) > 1:
+        lo, hi = min(args.sizes), max(args.sizes)
+        small, large = rss_kib(env_id, lo), rss_kib(env_id, hi)
+        print(f"  resident memory: {small / 1024:.0f} MiB with N = {lo}, {large / 1024:.0f} MiB "
+              f"with N = {hi}: {(large - small) / (hi - lo):.0f} KiB per sub-env")
+
+    if args.breakdown:
+        total, parts = step_breakdown(env_id, 64, max(100, int(100 * args.seconds)))
+        print(f"\none step of the native vector env, N = 64: {total:.0f} us "
+              f"({total / 64:.1f} us per sub-env)")
+        for name, micros in sorted(parts.items(), key=lambda item: -item[1]):
+            print(f"  {name:40s} {micros:8.1f} us  {micros / total:5.1%}")
+        rest = total - sum(parts.values())
+        print(f"  {'env bookkeeping (reward, info, log)':40s} {rest:8.1f} us  "
+              f"{rest / total:5.1%}")
+
+    if args.async_:
+        one_env = single[env_id]
         one = vector_steps_per_second(env_id, args.seconds, 1, "async")
         two = vector_steps_per_second(env_id, args.seconds, 2, "async")
-        work = calibrate_busy(single, args.seconds)
+        work = calibrate_busy(one_env, args.seconds)
         busy_single = steps_per_second(BUSY_ID, args.seconds, work=work)
         busy_two = vector_steps_per_second(BUSY_ID, args.seconds, 2, "async", work=work)
         print(f"\nmake_vec(vectorization_mode='async') of {env_id}:")
-        print(f"  one env in this process {single:8.0f} steps/s")
+        print(f"  one env in this process {one_env:8.0f} steps/s")
         print(f"  async, 1 worker         {one:8.0f} steps/s")
-        print(f"  async, 2 workers        {two:8.0f} steps/s   {two / single:.2f}x one env, "
+        print(f"  async, 2 workers        {two:8.0f} steps/s   {two / one_env:.2f}x one env, "
               f"{two / one:.2f}x 1 worker")
         print(f"  ceiling: a plain-Python env of the same step cost ({busy_single:.0f} "
               f"steps/s) reaches {busy_two / busy_single:.2f}x one env with 2 async workers")
@@ -191,16 +250,9 @@ def main(argv: list[str] | None = None) -> int:
         print("\nstand-in env, plain-Python step of a given cost, make_vec async 2 workers:")
         for micros in (60, 225, 500, 1000, 2000, 4000):
             work = calibrate_busy(1e6 / micros, args.seconds)
-            single = steps_per_second(BUSY_ID, args.seconds, work=work)
+            one_env = steps_per_second(BUSY_ID, args.seconds, work=work)
             two = vector_steps_per_second(BUSY_ID, args.seconds, 2, "async", work=work)
-            print(f"  step {1e6 / single:6.0f} us: {two / single:.2f}x one env")
-    if args.breakdown:
-        total, parts = step_breakdown(args.ids[0], max(2000, int(2000 * args.seconds)))
-        print(f"\none step of {args.ids[0]}: {total:.0f} us")
-        for name, micros in sorted(parts.items(), key=lambda item: -item[1]):
-            print(f"  {name:40s} {micros:6.1f} us  {micros / total:5.1%}")
-        rest = total - sum(parts.values())
-        print(f"  {'env bookkeeping (reward, info, log)':40s} {rest:6.1f} us  {rest / total:5.1%}")
+            print(f"  step {1e6 / one_env:6.0f} us: {two / one_env:.2f}x one env")
     print(f"\ncores: {os.cpu_count()}")
     return 0
 

@@ -4,7 +4,7 @@ Importing the package registers the env ids (the env module itself is imported l
 ``gym.make``, so ``import follow_env.controller`` never pulls in pymunk):
 
 =================================  ==================================================
-id                                  configuration (SPEC §1.4)
+id                                  configuration (patent [0099]-[0116])
 =================================  ==================================================
 ``FollowEnv/PersonFollow-v0``       default: differential base, yaw head, lidar, mix
 ``FollowEnv/OmniFixedHead-v0``      1. fixed head + mecanum base, avoid in (X, Y)

@@ -22,8 +22,8 @@ with one line naming the choices); a :class:`Controller` then builds its env and
 Every kind runs the same patent controller stack (odometry, follow path, obstacle detection on
 the same sensors, synthesis, position and wheel loops); only the avoidance offset ``p2``
 differs. The curve controllers set the env's curve template (the action reproduces it exactly)
-and hold it with :class:`~follow_env.evaluation.ConstantPolicy`. The APF controller replaces
-the env's :class:`PatentController` by :class:`KhatibController`, which computes ``p2`` from
+and hold it with :class:`~follow_env.evaluation.ConstantPolicy`. The APF controller is
+configuration: ``controller.avoidance.law = "khatib"`` makes module 1003 compute ``p2`` from
 Khatib's repulsive gradient instead of the ``k(d)`` curves (the env's curves are all zero with
 ``d0 = rho0``, so the renderer's ``d0`` circle is the APF's influence distance).
 """
@@ -37,13 +37,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
-import numpy as np
-
-from follow_env.controller.apf import KhatibConfig, khatib_offset
-from follow_env.controller.controller import PatentController
+from follow_env.controller.apf import KhatibConfig
 from follow_env.controller.curves import GainCurves, default_curves
-from follow_env.controller.obstacle import ObstacleReading
-from follow_env.controller.readings import Observation
 from follow_env.controller.schema import ConfigError, merge
 from follow_env.evaluation import ConstantPolicy, Policy
 
@@ -99,6 +94,20 @@ class Controller(ABC):
         """Plain-data description for result files."""
         return {"kind": self.kind, "label": self.label, "spec": self.text}
 
+    def make_envs(self, env_id: str = DEFAULT_ENV_ID,
+                  env_kwargs: Mapping[str, Any] | None = None, num_envs: int = 1) -> Any:
+        """The native vector env of ``num_envs`` sub-envs for this controller, autoreset
+        disabled (what :func:`follow_env.evaluation.run_episodes` refills from its queue)."""
+        import gymnasium as gym
+
+        import follow_env  # noqa: F401  (registers the ids)
+
+        envs = gym.make_vec(self.env_id(env_id), num_envs=num_envs,
+                            vectorization_mode="vector_entry_point", autoreset_mode="Disabled",
+                            **self.env_kwargs(env_kwargs))
+        self.prepare(envs)
+        return envs
+
     def make_env(self, env_id: str = DEFAULT_ENV_ID, env_kwargs: Mapping[str, Any] | None = None,
                  render_mode: str | None = None) -> Any:
         """``gym.make`` the env for this controller (``env_kwargs`` deep-merged, then ours)."""
@@ -147,32 +156,6 @@ class CurvesController(Controller):
         return super().describe() | {"curves": self._curves.to_dict()}
 
 
-class KhatibController(PatentController):
-    """The patent controller with Khatib's repulsive field in place of module 1003.
-
-    Everything else (odometry, follow path ``p1``, obstacle detection with the person gate,
-    synthesis ``p12 = p1 + p2``, position and wheel loops, head) is the patent controller's,
-    so the comparison isolates the avoidance law. ``p2`` is
-    :func:`follow_env.controller.apf.khatib_offset` of the nearest obstacle reading.
-
-    Args:
-        config: the controller configuration (as the env built it).
-        curves: the env's curve template (all zero; unused by the field).
-        apf: the Khatib gains.
-    """
-
-    def __init__(self, config: Any, curves: GainCurves, apf: KhatibConfig) -> None:
-        self.apf = apf
-        super().__init__(config, curves)
-
-    def avoidance_offset(self, obs: Observation, reading: ObstacleReading,
-                         person: np.ndarray | None) -> np.ndarray:
-        cfg = self.config
-        if not cfg.avoidance.enabled:
-            return np.zeros(2)
-        return khatib_offset(reading.d, reading.theta, person, self.apf, cfg.dofs, cfg.follow.Ds)
-
-
 class APFController(Controller):
     """Khatib's attractive/repulsive potential field on the patent controller's sensor input.
 
@@ -195,18 +178,15 @@ class APFController(Controller):
                                    vanish_width=width)
 
     def env_kwargs(self, base: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        kwargs = merge(dict(base or {}), {})
+        """The env with the controller's avoidance law set to ``khatib`` (configuration: the
+        rest of the patent controller is untouched) and all-zero curves as its template."""
+        kwargs = merge(dict(base or {}), {"controller": {"avoidance": {
+            "law": "khatib", "khatib": dataclasses.asdict(self.apf)}}})
         kwargs["curves"] = self.zero_curves().to_dict()
         return kwargs
 
-    def prepare(self, env: Any) -> None:
-        inner = env.unwrapped
-        inner.controller = KhatibController(inner.controller_config, inner.template, self.apf)
-
     def policy(self, env: Any) -> Policy:
         inner = env.unwrapped
-        if not isinstance(inner.controller, KhatibController):
-            self.prepare(env)
         return ConstantPolicy(inner.template.to_vector(inner.active_curves))
 
     def describe(self) -> dict[str, Any]:
@@ -373,7 +353,6 @@ __all__ = [
     "APFController",
     "Controller",
     "CurvesController",
-    "KhatibController",
     "load_curve_file",
     "make_controller",
     "make_controllers",

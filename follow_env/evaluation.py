@@ -157,6 +157,95 @@ def run_episode(env: Any, policy: Policy, spec: EpisodeSpec, seed: int = 0,
     return metrics
 
 
+def run_episodes(envs: Any, policy: Policy, specs: Sequence[EpisodeSpec], seed: int = 0,
+                 on_episode: Callable[[int, dict[str, Any]], None] | None = None
+                 ) -> list[dict[str, Any]]:
+    """Roll ``policy`` out on every spec, many at a time on a vector env; one row per spec.
+
+    The specs are a queue: the N sub-envs of ``envs`` (a ``PersonFollowVectorEnv`` made with
+    ``autoreset_mode="Disabled"``) start on the first N; whenever an episode ends its slot is
+    refilled with the next spec (episodes are of unequal length). Spec ``k`` is played with
+    env seed :func:`env_seed` ``(spec, seed)``, and a sub-env plays exactly what a single env
+    plays with that seed, so each row equals :func:`run_episode`'s for the same spec and seed,
+    whatever N and whatever the order.
+
+    Args:
+        envs: the vector env (Disabled autoreset).
+        policy: SB3-style predictor; it gets the (N, n_obs) observations and returns (N, n)
+            actions (rows of idle slots are ignored).
+        specs: the episodes to play.
+        seed: base of the env seeds.
+        on_episode: called with ``(spec index, row)`` as each episode ends.
+
+    Returns:
+        The rows of :func:`run_episode`, in ``specs`` order.
+    """
+    n = envs.num_envs
+    mode = getattr(envs, "autoreset_mode", None)
+    if mode is None or getattr(mode, "value", mode) != "Disabled":
+        raise ValueError("run_episodes: the vector env must be made with "
+                         "autoreset_mode='Disabled' (slots are refilled from the queue)")
+    queue = list(enumerate(specs))[::-1]
+    slots: list[tuple[int, EpisodeSpec] | None] = [None] * n
+    rows: list[dict[str, Any] | None] = [None] * len(specs)
+    returns = np.zeros(n)
+    steps = np.zeros(n, dtype=np.int64)
+    starts = np.ones(n, dtype=bool)
+
+    def refill(free: np.ndarray) -> np.ndarray | None:
+        mask = np.zeros(n, dtype=bool)
+        seeds: list[int | None] = [None] * n
+        options: list[dict[str, Any] | None] = [None] * n
+        for i in np.flatnonzero(free):
+            if not queue:
+                slots[i] = None
+                continue
+            slots[i] = queue.pop()
+            spec = slots[i][1]
+            mask[i] = True
+            seeds[i] = env_seed(spec, seed)
+            options[i] = spec.options()
+        if not mask.any():
+            return None
+        obs, _ = envs.reset(seed=seeds, options={"reset_mask": mask, "episodes": options})
+        returns[mask] = 0.0
+        steps[mask] = 0
+        starts[mask] = True
+        return obs
+
+    obs = refill(np.ones(n, dtype=bool))
+    state = None
+    while obs is not None and any(slot is not None for slot in slots):
+        action, state = policy.predict(obs, state=state, episode_start=starts.copy(),
+                                       deterministic=True)
+        starts[:] = False
+        obs, reward, terminated, truncated, info = envs.step(action)
+        active = np.array([slot is not None for slot in slots])
+        returns += np.where(active, reward, 0.0)
+        steps += active
+        ended = active & (terminated | truncated)
+        if not ended.any():
+            continue
+        metrics = info.get("episode_metrics", {})
+        faults = info.get("sim_fault")
+        fault_mask = info.get("_sim_fault")
+        for i in np.flatnonzero(ended):
+            index, spec = slots[i]
+            row = {name: float(values[i]) for name, values in metrics.items()
+                   if not name.startswith("_")}
+            row.update(asdict(spec))
+            row["return"] = float(returns[i])
+            row["steps"] = int(steps[i])
+            row["sim_fault"] = faults[i] if fault_mask is not None and fault_mask[i] else None
+            rows[index] = row
+            if on_episode is not None:
+                on_episode(index, row)
+        new_obs = refill(ended)
+        if new_obs is not None:
+            obs = new_obs
+    return [row for row in rows if row is not None]
+
+
 RATES = ("success", "success_rate", "collision_rate")
 """Metrics that are proportions of episodes (Wilson interval)."""
 

@@ -1,4 +1,4 @@
-"""Episode metrics (SPEC §2.2): one definition used by the env, the tuner and the evaluator.
+"""Episode metrics: one definition used by the env, the tuner and the evaluator.
 
 An :class:`EpisodeLog` records one row per control step; :func:`episode_metrics` turns it into
 the metrics below. Units are SI; world frame unless noted.
@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -53,7 +54,10 @@ METRIC_NAMES = (
 
 @dataclass
 class EpisodeLog:
-    """Per-step record of one episode (plain lists; appended once per control step).
+    """Per-step record of one episode (one row per control step).
+
+    The columns are appended with :meth:`record` (plain lists) or handed over whole as arrays
+    (:meth:`EpisodeBatchLog.episode` does this); :func:`episode_metrics` reads either.
 
     Attributes:
         dt: control period [s].
@@ -66,13 +70,13 @@ class EpisodeLog:
     Ds: float
     allowed_gap: float
     rz_dof: bool = False
-    robot_xy: list[tuple[float, float]] = field(default_factory=list)
-    person_xy: list[tuple[float, float]] = field(default_factory=list)
-    velocity_xy: list[tuple[float, float]] = field(default_factory=list)
-    clearance: list[float] = field(default_factory=list)
-    seen: list[bool] = field(default_factory=list)
-    p12: list[tuple[float, float]] = field(default_factory=list)
-    p2_lateral: list[float] = field(default_factory=list)
+    robot_xy: Any = field(default_factory=list)
+    person_xy: Any = field(default_factory=list)
+    velocity_xy: Any = field(default_factory=list)
+    clearance: Any = field(default_factory=list)
+    seen: Any = field(default_factory=list)
+    p12: Any = field(default_factory=list)
+    p2_lateral: Any = field(default_factory=list)
     collisions: int = 0
     terminated: bool = False
     truncated: bool = False
@@ -90,6 +94,76 @@ class EpisodeLog:
 
     def __len__(self) -> int:
         return len(self.robot_xy)
+
+
+class EpisodeBatchLog:
+    """The per-step records of N episodes played in lockstep, as preallocated arrays.
+
+    Row ``i`` is the episode running in slot ``i``; :meth:`start` begins a new one there,
+    :meth:`record` appends one control step to every slot in a mask (one numpy write per
+    column, whatever N), :meth:`episode` hands slot ``i``'s rows to :func:`episode_metrics`.
+    Capacity grows (doubling) when an episode outlasts it.
+
+    Args:
+        n: number of slots.
+        dt, Ds, allowed_gap, rz_dof: as :class:`EpisodeLog`.
+        capacity: steps preallocated per slot.
+    """
+
+    _COLUMNS = {"robot_xy": 2, "person_xy": 2, "velocity_xy": 2, "clearance": 0, "seen": 0,
+                "p12": 2, "p2_lateral": 0}
+
+    def __init__(self, n: int, dt: float, Ds: float, allowed_gap: float, rz_dof: bool = False,
+                 capacity: int = 256) -> None:
+        self.n, self.dt, self.Ds, self.allowed_gap, self.rz_dof = n, dt, Ds, allowed_gap, rz_dof
+        self.length = np.zeros(n, dtype=np.intp)
+        self._columns = {name: self._empty(capacity, width)
+                         for name, width in self._COLUMNS.items()}
+
+    def _empty(self, capacity: int, width: int) -> np.ndarray:
+        """A float column (``seen`` is stored as 0 / 1)."""
+        shape = (self.n, capacity) if width == 0 else (self.n, capacity, width)
+        return np.zeros(shape)
+
+    @property
+    def capacity(self) -> int:
+        """Steps each slot can hold before the arrays grow."""
+        return self._columns["clearance"].shape[1]
+
+    def start(self, mask: np.ndarray) -> None:
+        """Begin a new, empty episode in every slot of ``mask`` ((N,) bool)."""
+        self.length[mask] = 0
+
+    def record(self, mask: np.ndarray, robot_xy: np.ndarray, person_xy: np.ndarray,
+               velocity_xy: np.ndarray, clearance: np.ndarray, seen: np.ndarray,
+               p12: np.ndarray, p2_lateral: np.ndarray) -> None:
+        """Append one control step to the slots of ``mask``; arguments are (N, ...) arrays."""
+        rows = np.flatnonzero(mask)
+        if rows.size == 0:
+            return
+        at = self.length[rows]
+        if int(at.max()) >= self.capacity:
+            self._grow()
+        values = {"robot_xy": robot_xy, "person_xy": person_xy, "velocity_xy": velocity_xy,
+                  "clearance": clearance, "seen": seen, "p12": p12, "p2_lateral": p2_lateral}
+        for name, value in values.items():
+            self._columns[name][rows, at] = np.asarray(value)[rows]
+        self.length[rows] = at + 1
+
+    def _grow(self) -> None:
+        for name, column in self._columns.items():
+            pad = np.zeros_like(column)
+            self._columns[name] = np.concatenate((column, pad), axis=1)
+
+    def episode(self, i: int, collisions: int, terminated: bool,
+                truncated: bool) -> EpisodeLog:
+        """Slot ``i``'s episode so far as an :class:`EpisodeLog` (views of the arrays)."""
+        n = int(self.length[i])
+        columns = {name: column[i, :n] for name, column in self._columns.items()}
+        columns["seen"] = columns["seen"] > 0.5
+        return EpisodeLog(dt=self.dt, Ds=self.Ds, allowed_gap=self.allowed_gap,
+                          rz_dof=self.rz_dof, collisions=int(collisions),
+                          terminated=bool(terminated), truncated=bool(truncated), **columns)
 
 
 def _path_length(xy: np.ndarray) -> float:
@@ -119,7 +193,7 @@ def sign_changes(values: np.ndarray, eps: float = 1e-6) -> int:
 
 
 def episode_metrics(log: EpisodeLog) -> dict[str, float]:
-    """The SPEC §2.2 metrics of one episode (see the module docstring for definitions)."""
+    """The metrics of one episode (see the module docstring for definitions)."""
     n = len(log)
     if n == 0:
         return {name: math.nan for name in METRIC_NAMES} | {"success": 0.0, "collisions": 0.0}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 ENTRY_POINT = "follow_env.envs.person_follow:PersonFollowEnv"
+VECTOR_ENTRY_POINT = "follow_env.envs.vector:PersonFollowVectorEnv"
 
 ENV_IDS: dict[str, str] = {
     "FollowEnv/PersonFollow-v0": "diff_yaw_head",
@@ -21,5 +22,6 @@ def register_envs() -> None:
     for env_id, preset_name in ENV_IDS.items():
         if env_id in gym.registry:
             continue
-        gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs={"preset": preset_name},
+        gym.register(id=env_id, entry_point=ENTRY_POINT,
+                     vector_entry_point=VECTOR_ENTRY_POINT, kwargs={"preset": preset_name},
                      disable_env_checker=False)

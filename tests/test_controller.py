@@ -36,13 +36,8 @@ def observe(cfg: ControllerConfig, person_xy, t: float = 0.0, lidar_point=None,
                        lidar=lidar)
 
 
-_STALE_FILES = pytest.mark.xfail(
-    raises=ConfigError, strict=False,
-    reason="configs/controller/*.yaml still carry the removed motion.wheel_loop key; "
-           "regenerate them with presets.write_preset_files")
 
 
-@_STALE_FILES
 @pytest.mark.parametrize("name", sorted(PRESETS))
 def test_config_files_equal_the_presets(name):
     """configs/controller/<name>.yaml is the full preset (users edit copies of it)."""
@@ -144,7 +139,6 @@ def test_pitch_head_tracks_the_person_height():
     assert ctrl.step(obs).head_targets[1] < 0.0
 
 
-@_STALE_FILES
 def test_from_yaml_with_curve_file():
     ctrl = PatentController.from_yaml(REPO / "configs/controller/omni_fixed_head.yaml",
                                       REPO / "configs/curves/default.yaml")

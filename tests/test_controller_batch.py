@@ -146,7 +146,7 @@ def test_stack_unstack_round_trip():
 
 def test_reset_mask_forgets_only_the_masked_robots():
     """reset(mask, pose): the masked robots start over at ``pose`` (odometry, person, loops),
-    the others carry on; the last perception is forgotten."""
+    the others carry on (their last perception is kept); a full reset forgets it."""
     cfg = preset("omni_fixed_head")
     ctrl = PatentController(cfg, n_robots=3)
     rng = np.random.default_rng(0)
@@ -160,7 +160,33 @@ def test_reset_mask_forgets_only_the_masked_robots():
     assert ctrl.pid_x.integral[0] == 0.0
     np.testing.assert_array_equal(ctrl.pid_x.integral[1:], integral[1:])
     np.testing.assert_array_equal(ctrl.follow.visible, [False, True, True])
+    assert ctrl.last_perception is not None
+    ctrl.reset()
     assert ctrl.last_perception is None
+
+
+def test_perceive_mask_advances_only_the_masked_robots():
+    """perceive(obs, mask): the robots outside the mask keep their estimators and their last
+    perception rows; the masked ones perceive as if alone."""
+    cfg = preset("diff_yaw_head")
+    ctrl = PatentController(cfg, n_robots=3)
+    alone = PatentController(cfg, n_robots=3)
+    rng = np.random.default_rng(1)
+    for k in range(5):
+        obs = stack([_observation(cfg, rng, 0.05 * k, i, np.zeros(2)) for i in range(3)])
+        ctrl.step(obs)
+        alone.step(obs)
+    last = ctrl.last_perception
+    pose = ctrl.odometry.pose.copy()
+    obs = stack([_observation(cfg, rng, 0.3, i, np.zeros(2)) for i in range(3)])
+    mask = np.array([False, True, False])
+    got = ctrl.perceive(obs, mask)
+    want = alone.perceive(obs)
+    np.testing.assert_array_equal(got.pose[1], want.pose[1])
+    np.testing.assert_array_equal(got.pose[[0, 2]], last.pose[[0, 2]])
+    np.testing.assert_array_equal(ctrl.odometry.pose[[0, 2]], pose[[0, 2]])
+    np.testing.assert_array_equal(got.obstacle.d[[0, 2]], last.obstacle.d[[0, 2]])
+    assert got.obstacle.d[1] == want.obstacle.d[1] or np.isnan(want.obstacle.d[1])
 
 
 # ------------------------------------------------------------------------ patent details

@@ -62,7 +62,7 @@ def test_action_changes_the_curves_in_the_controller():
     env = make()
     env.reset(seed=0)
     env.step(np.array([-1.0, 1.0, 1.0], dtype=np.float32))
-    curves = env.unwrapped.controller.curves
+    curves = env.unwrapped.curves  # the curves in use this step
     assert curves.k_x.value == pytest.approx(-2.0)  # bounds of k_x: [-2, 2]
     assert curves.k_rz.a == pytest.approx(2.0)  # bounds of k_rz.a: [0, 2]
 
@@ -184,7 +184,7 @@ def test_no_nan_observation_and_fault_truncates():
     env.reset(seed=0)
     u = env.unwrapped
     env.step(np.zeros(3, dtype=np.float32))
-    u.world.robot_body.body.velocity = (float("nan"), 0.0)  # a physics fault
+    u.episodes.world.worlds[0].robot_body.body.velocity = (float("nan"), 0.0)  # a fault
     obs, _, _, truncated, info = env.step(np.zeros(3, dtype=np.float32))
     assert truncated and info["sim_fault"]
     assert np.all(np.isfinite(obs))

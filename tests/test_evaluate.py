@@ -22,7 +22,6 @@ from PIL import Image
 from follow_env.baselines import (
     APFController,
     CurvesController,
-    KhatibController,
     make_controller,
     make_controllers,
     split_list,
@@ -198,14 +197,15 @@ def test_apf_controller_replaces_module_1003():
     assert isinstance(ctrl, APFController) and ctrl.apf == KhatibConfig(eta=0.05, rho0=1.0)
     env = ctrl.make_env(env_kwargs={"scenario": "pillars"})
     inner = env.unwrapped
-    assert isinstance(inner.controller, KhatibController)
+    avoidance = inner.controller_config.avoidance  # configuration, not a swapped object
+    assert avoidance.law == "khatib" and avoidance.khatib == KhatibConfig(eta=0.05, rho0=1.0)
     assert inner.template.d0 == 1.0  # the renderer's d0 circle is rho0
     assert not inner.template.evaluate(np.linspace(0.0, 1.0, 11)).any()  # no patent field
     env.close()
 
 
 def test_ppo_spec_reads_its_run_config_and_fails_in_one_line(tmp_path, capsys):
-    """A follow-train run folder pins the env it was trained on (issue 5, item 3)."""
+    """A follow-train run folder pins the env it was trained on."""
     run = tmp_path / "run"
     (run / "best").mkdir(parents=True)
     (run / "config.yaml").write_text("env_id: FollowEnv/DiffFixedHead-v0\n"
@@ -397,10 +397,10 @@ def test_play_moves_the_person_headless(monkeypatch):
     args = play.build_parser().parse_args(["--controller", "apf", "--scenario", "open"])
     session = play.Session(args)
     monkeypatch.setattr(session, "velocity", lambda _pg: np.array([1.0, 0.0]))
-    start = session.env.unwrapped.world.snapshot().person_position.copy()
+    start = session.env.unwrapped.render_frame().snapshot.person_position.copy()
     for _ in range(10):
         session.tick(pygame)
-    moved = session.env.unwrapped.world.snapshot().person_position - start
+    moved = session.env.unwrapped.render_frame().snapshot.person_position - start
     session.close()
     # 10 steps of 0.05 s at 1 m/s along +x
     np.testing.assert_allclose(moved, [0.5, 0.0], atol=1e-6)

@@ -427,6 +427,19 @@ def _chunks(n: int, parts: int) -> list[list[int]]:
     return [list(c) for c in np.array_split(np.arange(n), max(1, min(parts, n))) if len(c)]
 
 
+def _robot_kwargs(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` without what a controller itself is made of (its curves and its
+    avoidance law, ``controller.avoidance``): what must be equal for a fair comparison."""
+    out = {k: v for k, v in kwargs.items() if k != "curves"}
+    controller = dict(out.get("controller") or {})
+    controller.pop("avoidance", None)
+    if controller:
+        out["controller"] = controller
+    else:
+        out.pop("controller", None)
+    return out
+
+
 def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpec],
              env_id: str = DEFAULT_ENV_ID, env_kwargs: Mapping[str, Any] | None = None,
              seed: int = 0, workers: int = 1, progress: bool = False,
@@ -462,8 +475,8 @@ def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpe
             raise ConfigError(f"controllers: {ctrl.label!r} plays on {ctrl.env_id(env_id)}, "
                               f"not {env_id}; one table compares controllers on one env "
                               "(see resolve_env)")
-        own = {k: v for k, v in ctrl.env_kwargs(kwargs).items() if k != "curves"}
-        if own != {k: v for k, v in kwargs.items() if k != "curves"}:
+        own = _robot_kwargs(ctrl.env_kwargs(kwargs))
+        if own != _robot_kwargs(kwargs):
             raise ConfigError(f"controllers: {ctrl.label!r} plays with other env_kwargs "
                               f"({_first_difference(kwargs, own)}); one table compares "
                               "controllers on one env (see resolve_env)")

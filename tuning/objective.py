@@ -40,7 +40,13 @@ import optuna
 
 from follow_env.controller.curves import GainCurves
 from follow_env.controller.schema import require
-from follow_env.evaluation import ConstantPolicy, EpisodeSpec, episode_specs, run_episode, summarize
+from follow_env.evaluation import (
+    ConstantPolicy,
+    EpisodeSpec,
+    episode_specs,
+    run_episodes,
+    summarize,
+)
 from tuning.search_space import SearchSpace, sample_curve_params
 
 MULTI_OBJECTIVES = ("collision_rate", "tracking_error_m", "rms_jerk")
@@ -116,15 +122,11 @@ def batch_specs(split: str, families: Sequence[str], episodes: int, batch: int,
                                     difficulty=difficulty))
 
 
-def env_seed(spec: EpisodeSpec, seed: int) -> int:
-    """Env seed (sensor noise) of an episode: identical for every controller scored on it."""
-    return int(seed) + int(spec.seed)
-
-
-def make_env(env_id: str, env_kwargs: Mapping[str, Any], curves: GainCurves,
-             active: Sequence[str] | None) -> Any:
-    """``gym.make(env_id)`` whose action template is ``curves`` with ``active`` curves
-    (``None``: the env's own choice, those of its DOFs)."""
+def make_envs(env_id: str, env_kwargs: Mapping[str, Any], curves: GainCurves,
+              active: Sequence[str] | None, num_envs: int) -> Any:
+    """The native vector env of ``env_id`` (``num_envs`` sub-envs, slots refilled by
+    :func:`~follow_env.evaluation.run_episodes`) whose action template is ``curves`` with
+    ``active`` curves (``None``: the env's own choice, those of its DOFs)."""
     import gymnasium as gym
 
     import follow_env  # noqa: F401  (registers the ids)
@@ -132,32 +134,32 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any], curves: GainCurves,
     kwargs = dict(env_kwargs, curves=curves.to_dict())
     if active is not None:
         kwargs["active_curves"] = list(active)
-    return gym.make(env_id, **kwargs)
+    return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                        autoreset_mode="Disabled", **kwargs)
 
 
-def play(env: Any, action: np.ndarray, specs: Sequence[EpisodeSpec], seed: int,
+def play(envs: Any, action: np.ndarray, specs: Sequence[EpisodeSpec], seed: int,
          on_episode: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Run the constant ``action`` on every spec; one metrics row per episode."""
-    policy = ConstantPolicy(action)
-    rows = []
-    for spec in specs:
-        rows.append(run_episode(env, policy, spec, seed=env_seed(spec, seed)))
+    """Run the constant ``action`` on every spec, as batches on ``envs``; one metrics row per
+    episode, in ``specs`` order (env seeds by :func:`~follow_env.evaluation.env_seed`)."""
+    def report(index: int, row: dict[str, Any]) -> None:
         if on_episode is not None:
-            on_episode(rows[-1])
-    return rows
+            on_episode(row)
+
+    return run_episodes(envs, ConstantPolicy(action), specs, seed, on_episode=report)
 
 
 def evaluate_curves(env_id: str, env_kwargs: Mapping[str, Any], curves: GainCurves,
                     active: Sequence[str], specs: Sequence[EpisodeSpec], seed: int,
-                    on_episode: Callable[[dict[str, Any]], None] | None = None
-                    ) -> list[dict[str, Any]]:
+                    on_episode: Callable[[dict[str, Any]], None] | None = None,
+                    num_envs: int = 32) -> list[dict[str, Any]]:
     """Metrics rows of ``curves`` held fixed on ``specs`` (an env built with them as template,
-    so the action reproduces them exactly)."""
-    env = make_env(env_id, env_kwargs, curves, active)
+    so the action reproduces them exactly), up to ``num_envs`` episodes at a time."""
+    envs = make_envs(env_id, env_kwargs, curves, active, max(1, min(num_envs, len(specs))))
     try:
-        return play(env, curves.to_vector(active), specs, seed, on_episode)
+        return play(envs, curves.to_vector(active), specs, seed, on_episode)
     finally:
-        env.close()
+        envs.close()
 
 
 def evaluate_job(job: tuple) -> list[dict[str, Any]]:
@@ -187,7 +189,8 @@ class CurveObjective:
     """The Optuna objective: curves of the trial -> score (or the three objectives).
 
     Args:
-        env: a PersonFollowEnv whose template is ``space.template``.
+        envs: a native vector env (Disabled autoreset) whose template is ``space.template``;
+            each chunk of a trial's episodes is played on it as one batch.
         space: the search space.
         split: scenario split of the batches (``train``).
         families: scenario families of a batch.
@@ -201,11 +204,11 @@ class CurveObjective:
         batches: distinct batches the trials cycle through; None = one per trial.
     """
 
-    def __init__(self, env: Any, space: SearchSpace, split: str, families: Sequence[str],
+    def __init__(self, envs: Any, space: SearchSpace, split: str, families: Sequence[str],
                  episodes: int, chunk: int, difficulty: float | None, seed: int,
                  weights: ScoreConfig, multi_objective: bool,
                  batches: int | None = None) -> None:
-        self.env = env
+        self.envs = envs
         self.space = space
         self.split = split
         self.families = tuple(families)
@@ -229,7 +232,7 @@ class CurveObjective:
                             self.difficulty)
         rows: list[dict[str, Any]] = []
         for start in range(0, len(specs), self.chunk):
-            rows += play(self.env, action, specs[start:start + self.chunk], self.seed)
+            rows += play(self.envs, action, specs[start:start + self.chunk], self.seed)
             summary = train_summary(rows)
             if self.multi_objective:
                 continue

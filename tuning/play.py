@@ -51,6 +51,9 @@ class HandTrajectory:
         t0: trajectory time of ``start`` [s].
     """
 
+    live = True
+    """Steered as the episode runs: the world reads it one control period ahead only."""
+
     def __init__(self, start: Sequence[float], t0: float = 0.0) -> None:
         self.anchor = np.asarray(start, dtype=float).reshape(2).copy()
         self.t_anchor = float(t0)
@@ -173,12 +176,12 @@ class Session:
         self.reset()
 
     def reset(self) -> None:
-        """Start (again): reset the env and hand the person to the user."""
-        inner = self.env.unwrapped
-        self.obs, _ = self.env.reset(seed=self.args.seed, options={"scenario": self.scenario})
-        person = inner.world.person
-        self.hand = HandTrajectory((person.x, person.y), inner.world.t + person.time_offset)
-        person.trajectory = self.hand
+        """Start (again): reset the env with the person under the user's hand."""
+        start = np.asarray(self.scenario.person.waypoints[0], dtype=float)
+        self.hand = HandTrajectory(start, 0.0)
+        self.obs, _ = self.env.reset(seed=self.args.seed, options={
+            "scenario": self.scenario, "person_trajectory": self.hand})
+        self.t = 0.0  # the hand trajectory's time: the episode's (no spawn shift by hand)
         self.state = None
         self.start = True
 
@@ -192,7 +195,7 @@ class Session:
                          keys[pygame.K_RIGHT] or keys[pygame.K_d], speed)
         if pygame.mouse.get_pressed()[0]:
             inner = self.env.unwrapped
-            snap = inner.world.snapshot()
+            snap = inner.render_frame().snapshot
             centre = snap.pose[:2] if inner.config.render.follow_robot else np.zeros(2)
             target = pixel_to_world(*pygame.mouse.get_pos(), centre, inner.config.render)
             v = toward(snap.person_position, target, speed, inner.controller_config.dt)
@@ -201,19 +204,19 @@ class Session:
     def tick(self, pygame: Any) -> None:
         """One control step: steer the person, run the controller, render."""
         inner = self.env.unwrapped
-        world = inner.world
         dt = inner.controller_config.dt
-        t = world.t + world.person.time_offset
+        snap = inner.render_frame().snapshot
         v = self.velocity(pygame)
-        here, _ = self.hand.state(t)
-        if blocked(world.snapshot().static, here + v * dt, world.person.radius):
+        here, _ = self.hand.state(self.t)
+        if blocked(snap.static, here + v * dt, float(snap.person_radius)):
             v = np.zeros(2)
-        self.hand.steer(t, v)
+        self.hand.steer(self.t, v)
         action, self.state = self.policy.predict(self.obs, state=self.state,
                                                  episode_start=np.array([self.start]),
                                                  deterministic=True)
         self.start = False
         self.obs, _, terminated, truncated, info = self.env.step(action)
+        self.t += dt
         if terminated or truncated:
             m = info.get("episode_metrics", {})
             print(f"episode over after {m.get('episode_length_s', float('nan')):.1f} s: "

@@ -75,10 +75,10 @@ class TrajectoryRecorder:
 
     def __call__(self, env: Any, info: Mapping[str, Any]) -> None:
         inner = env.unwrapped
-        snap = inner.world.snapshot()
-        xy = (float(snap.pose[0]), float(snap.pose[1]))
+        pose, person = info["robot_pose"], info["person_position"]  # the full info's poses
+        xy = (float(pose[0]), float(pose[1]))
         self.robot.append(xy)
-        self.person.append((float(snap.person_position[0]), float(snap.person_position[1])))
+        self.person.append((float(person[0]), float(person[1])))
         contacts = int(info.get("collisions", 0))
         if contacts > self._contacts:
             self.collisions.append(xy)
@@ -102,7 +102,7 @@ def outcome(row: Mapping[str, Any]) -> str:
         return "fault"
     if row.get("collisions", 0) > 0:
         return "collision"
-    return "lost"  # the only other way to fail (SPEC §2.2): the person unseen too long
+    return "lost"  # the only other way to fail: the person unseen too long
 
 
 @dataclass

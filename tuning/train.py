@@ -69,7 +69,13 @@ from follow_env.controller.schema import (
     require_fraction_or_none,
     to_mapping,
 )
-from follow_env.evaluation import ConstantPolicy, EpisodeSpec, episode_specs, run_episode, summarize
+from follow_env.evaluation import (
+    ConstantPolicy,
+    EpisodeSpec,
+    episode_specs,
+    run_episodes,
+    summarize,
+)
 from follow_env.registration import ENTRY_POINT
 from follow_env.scenarios import FAMILIES
 from tuning.cli import (
@@ -274,8 +280,9 @@ class TrainConfig:
             (-20) returns more than one that follows the person to the end (about -250 over
             600 steps with the default curves) and the agent learns to crash.
         n_envs: environment copies stepped together.
-        vec_env: ``subproc`` (one process per env), ``dummy`` (all in this process) or
-            ``auto`` (dummy for one env, subproc otherwise).
+        vec_env: ``native`` (the vector env: every sub-env in this process, stepped in
+            lockstep), ``subproc`` (one single env per process), ``dummy`` (single envs in
+            this process) or ``auto`` (native).
         total_timesteps: environment steps of the whole run (a resumed run counts on).
         seed: seeds torch, numpy, the action space and the envs (env i gets seed + i).
         policy: SB3 policy name.
@@ -302,7 +309,7 @@ class TrainConfig:
     env_id: str = "FollowEnv/PersonFollow-v0"
     env_kwargs: dict[str, Any] = field(default_factory=lambda: {"reward": {"alive": 1.0}})
     n_envs: int = 2
-    vec_env: Literal["auto", "subproc", "dummy"] = "auto"
+    vec_env: Literal["auto", "native", "subproc", "dummy"] = "auto"
     total_timesteps: int = 200_000
     seed: int = 0
     policy: str = "MlpPolicy"
@@ -344,10 +351,9 @@ class TrainConfig:
 
     @property
     def vec_env_kind(self) -> str:
-        """``subproc`` or ``dummy`` (what ``auto`` resolves to)."""
-        if self.vec_env == "auto":
-            return "dummy" if self.n_envs == 1 else "subproc"
-        return self.vec_env
+        """``native``, ``subproc`` or ``dummy`` (``auto`` is ``native``: every sub-env in
+        this process, stepped in lockstep by the vector env)."""
+        return "native" if self.vec_env == "auto" else self.vec_env
 
 
 MERGED_KEYS = ("env_kwargs", "ppo", "sac")
@@ -522,12 +528,22 @@ class SpecCycle(gym.Wrapper):
 
 
 def build_train_env(cfg: TrainConfig) -> Any:
-    """The training VecEnv (not yet normalised), seeded: env i gets ``seed + i``."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    """The training VecEnv (not yet normalised), seeded: env i gets ``seed + i``.
 
-    factory = partial(make_env, cfg.env_id, dict(cfg.env_kwargs))
-    fns = [factory] * cfg.n_envs
-    venv = DummyVecEnv(fns) if cfg.vec_env_kind == "dummy" else SubprocVecEnv(fns)
+    ``native``: the vector env, every sub-env in this process (:class:`tuning.vec_env.
+    FollowVecEnv` under SB3's ``VecMonitor``); ``subproc`` / ``dummy``: one single env per
+    sub-env, each under ``Monitor``, in processes or here.
+    """
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    from tuning.vec_env import FollowVecEnv
+
+    if cfg.vec_env_kind == "native":
+        venv = VecMonitor(FollowVecEnv(cfg.env_id, cfg.n_envs, dict(cfg.env_kwargs)))
+    else:
+        factory = partial(make_env, cfg.env_id, dict(cfg.env_kwargs))
+        fns = [factory] * cfg.n_envs
+        venv = DummyVecEnv(fns) if cfg.vec_env_kind == "dummy" else SubprocVecEnv(fns)
     venv.seed(cfg.seed)
     return venv
 
@@ -953,7 +969,8 @@ TABLE_COLUMNS = ("success_rate", "collision_rate", "tracking_error_m", "min_clea
 def final_evaluation(cfg: TrainConfig, run: Path, policies: Mapping[str, TrainedPolicy]
                      ) -> dict[str, Any]:
     """Play the trained policies, the template curves and ``compare_curves`` on the same
-    validation scenarios and env seeds; write ``evaluation.json`` and ``evaluation.csv``."""
+    validation scenarios and env seeds (:func:`follow_env.evaluation.run_episodes`, the seeding
+    rule of ``follow-eval``); write ``evaluation.json`` and ``evaluation.csv``."""
     f = cfg.final_eval
     specs = episode_specs(f.split, f.families, f.episodes, start=f.start, difficulty=f.difficulty)
     kwargs = eval_kwargs(cfg, f.split)
@@ -965,10 +982,15 @@ def final_evaluation(cfg: TrainConfig, run: Path, policies: Mapping[str, Trained
                 for path in f.compare_curves]
     results: dict[str, Any] = {}
     for name, env_kwargs, policy in players:
-        env = make_env(cfg.env_id, env_kwargs)
-        player = policy if policy is not None else ConstantPolicy(template_action(env))
-        rows = [run_episode(env, player, spec, seed=cfg.seed + i) for i, spec in enumerate(specs)]
-        env.close()
+        # the evaluator's path and seeding rule (follow-eval scores the same noise)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            envs = gym.make_vec(cfg.env_id, num_envs=min(32, len(specs)),
+                                vectorization_mode="vector_entry_point",
+                                autoreset_mode="Disabled", **env_kwargs)
+        player = policy if policy is not None else ConstantPolicy(template_action(envs))
+        rows = run_episodes(envs, player, specs, seed=cfg.seed)
+        envs.close()
         results[name] = {"summary": summarize(rows), "episodes": rows}
     report = {"split": f.split, "env_id": cfg.env_id, "env_kwargs": kwargs,
               "specs": [dataclasses.asdict(s) for s in specs], "results": results}

@@ -14,6 +14,7 @@ robot:
     pitch_limits: [-0.6, 0.6]
     max_rate: 2.5
     fixed_pitch: 0.0
+    pitch_rule: elevation
 follow: {Ds: 1.0, smoothing: 0.5, hold_timeout: 1.0, stop_inside_Ds: true}
 avoidance:
   enabled: true
@@ -24,6 +25,8 @@ avoidance:
   multi_obstacle: false
   cluster_gap: 0.3
   person_gate: 0.5
+  law: patent
+  khatib: {eta: 0.05, rho0: 0.8, d_min: 0.05, max_offset: 1.5}
 motion:
   pid_x: {kp: 1.2, ki: 0.05, kd: 0.1, out_limit: 1.5, i_limit: 0.15000000000000002,
     d_filter_tau: 0.05}
@@ -33,7 +36,6 @@ motion:
   a_max: [1.5, 1.5, 5.0]
   heading_gate: true
   face_person: true
-  wheel_loop: {kp: 0.8, ki: 12.0, u_limit: 1.0, motor_tau: null}
   odometry: {imu_weight: 0.98}
   head_kp: 4.0
 control_rate: 20.0

@@ -11,8 +11,8 @@ env_kwargs:                         # gym.make kwargs, deep-merged into the env 
     alive: 1.0          # every other reward term is a penalty: without a bonus for staying
                         # in the episode, crashing early (-20) beats following to the end
                         # (about -250 with the default curves) and PPO learns to crash
-n_envs: 2               # env copies; SubprocVecEnv (one process each), DummyVecEnv for 1
-vec_env: auto           # auto, subproc or dummy
+n_envs: 2               # sub-envs stepped together
+vec_env: auto           # auto (= native: one process, lockstep), native, subproc or dummy
 total_timesteps: 200000 # environment steps of the whole run (20 Hz control: 10 000 s)
 seed: 0                 # torch, numpy, action space; env i gets seed + i
 policy: MlpPolicy

@@ -122,6 +122,20 @@ class Perception:
             points=self.points[i], points_d=self.points_d[i],
             observation=self.observation if observation is None else observation)
 
+    def merged(self, other: Perception, keep: np.ndarray) -> Perception:
+        """This batched perception with the rows of ``keep`` ((N,) bool) taken from ``other``
+        (the readings stay this one's)."""
+        def pick(a: Any, b: Any) -> Any:
+            a, b = np.asarray(a), np.asarray(b)
+            return np.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
+
+        values = {f.name: pick(getattr(self, f.name), getattr(other, f.name))
+                  for f in fields(self) if f.name not in ("obstacle", "observation")}
+        ob, old = self.obstacle, other.obstacle
+        reading = ObstacleReading(d=pick(ob.d, old.d), theta=pick(ob.theta, old.theta),
+                                  r=pick(ob.r, old.r), point=pick(ob.point, old.point))
+        return Perception(obstacle=reading, observation=self.observation, **values)
+
     def batched(self) -> Perception:
         """This single-robot perception as a batch of one (the inverse of ``row(0)``)."""
         ob = self.obstacle
@@ -332,10 +346,11 @@ class PatentController:
             self._twist = np.where(keep[:, None], self._twist, 0.0)
             self._t_last = np.where(keep, self._t_last, np.nan)
             self._person_z = np.where(keep, self._person_z, np.nan)
-        self.last_command: Command | None = None
-        self.last_perception: Perception | None = None
-        self.last_obstacle: ObstacleReading | None = None
-        self._batch_perception: Perception | None = None
+        if mask is None:  # a partial reset keeps the other robots' last perception
+            self.last_command: Command | None = None
+            self.last_perception: Perception | None = None
+            self.last_obstacle: ObstacleReading | None = None
+            self._batch_perception: Perception | None = None
 
     def start(self, mask: np.ndarray | None = None) -> None:
         """Start following ([0060] function 1) for the robots in ``mask`` (``None`` = all)."""
@@ -360,7 +375,7 @@ class PatentController:
         """
         return self.act(self.perceive(obs))
 
-    def perceive(self, obs: Observation) -> Perception:
+    def perceive(self, obs: Observation, mask: np.ndarray | None = None) -> Perception:
         """First half of a tick: what the readings say, independent of the curves and loops.
 
         Advances the clock (``dt`` from ``obs.t``) and the odometry (1005 feedback), carries
@@ -370,11 +385,18 @@ class PatentController:
 
         Args:
             obs: the sensor readings of this tick (unbatched in single-robot mode).
+            mask: (N,) bool, batch mode only: only these robots perceive (a simulator that
+                restarts some episodes mid-batch); the others' estimators are left as they
+                were and their rows of the result are their last perception. ``None`` = all.
 
         Returns:
             The :class:`Perception` (unbatched in single-robot mode); also kept as
             ``last_perception`` (what ``act()`` uses).
         """
+        if mask is not None:
+            keep = ~np.asarray(mask, dtype=bool).reshape(self.n)
+            if keep.any():
+                return self._perceive_some(obs, keep)
         batch = self._as_batch(obs)
         cfg = self.config
         t = np.asarray(batch.t, dtype=float)
@@ -412,6 +434,32 @@ class PatentController:
         if self.single:
             perception = perception.row(0, observation=obs)
         self.last_perception = perception
+        self.last_obstacle = perception.obstacle
+        return perception
+
+    def _estimators(self) -> list[tuple[Any, str]]:
+        """The per-robot state that :meth:`perceive` advances: ``(owner, attribute)``."""
+        return [(self, "_t_last"), (self, "_person_z"), (self.odometry, "pose"),
+                (self.odometry, "twist"), (self.odometry, "_imu_offset"),
+                *((self.follow, name) for name in ("_xd", "_yd", "_seen", "_t_seen",
+                                                    "_t_now"))]
+
+    def _perceive_some(self, obs: Observation, keep: np.ndarray) -> Perception:
+        """:meth:`perceive` of the robots outside ``keep``; the robots of ``keep`` keep their
+        estimator state and their last perception."""
+        if self.single:
+            raise ValueError("perceive(mask=...): batch mode only (n_robots=N)")
+        before = [(owner, name, np.copy(getattr(owner, name)))
+                  for owner, name in self._estimators()]
+        previous = self._batch_perception
+        perception = self.perceive(obs)
+        for owner, name, old in before:
+            new = getattr(owner, name)
+            setattr(owner, name, np.where(keep.reshape((-1,) + (1,) * (new.ndim - 1)), old,
+                                          new))
+        if previous is not None:
+            perception = perception.merged(previous, keep)
+        self._batch_perception = self.last_perception = perception
         self.last_obstacle = perception.obstacle
         return perception
 

@@ -50,60 +50,50 @@ def observation_space(n_sectors: int, n_action: int) -> spaces.Box:
 
 
 def build_observation(
-    person: np.ndarray | None,
-    fresh: bool,
-    d: float,
-    theta: float,
+    person: np.ndarray,
+    fresh: np.ndarray,
+    d: np.ndarray,
+    theta: np.ndarray,
     twist: np.ndarray,
     v_max: np.ndarray,
     head_angles: np.ndarray,
     sectors: np.ndarray,
     previous_action: np.ndarray,
 ) -> np.ndarray:
-    """Assemble the observation vector (see the module docstring), float32, finite.
+    """Assemble the observation vectors of N robots (see the module docstring), float32, finite.
 
     Args:
-        person: (2,) person position in the robot frame [m], or None if unknown.
-        fresh: the camera detected the person this step.
-        d: nearest obstacle distance [m] (inf = none).
-        theta: angle of ``r`` [rad] (nan = none).
-        twist: (3,) body twist estimate (vx, vy, wz).
+        person: (N, 2) person position in the robot frame [m]; a ``nan`` row = unknown.
+        fresh: (N,) the camera detected the person this step.
+        d: (N,) nearest obstacle distance [m] (``inf`` = none).
+        theta: (N,) angle of ``r`` [rad] (``nan`` = none).
+        twist: (N, 3) body twist estimate (vx, vy, wz).
         v_max: (3,) speed limits used to normalise the twist.
-        head_angles: (2,) head yaw and pitch [rad].
-        sectors: (n_sectors,) minimum range per sector [m].
-        previous_action: (n_action,) the last action.
+        head_angles: (N, 2) head yaw and pitch [rad].
+        sectors: (N, n_sectors) minimum range per sector [m].
+        previous_action: (N, n_action) the last actions.
+
+    Returns:
+        (N, 11 + n_sectors + n_action) float32.
     """
-    px = py = known = 0.0
-    if person is not None:
-        px = _unit(float(person[0]) / PERSON_RANGE)
-        py = _unit(float(person[1]) / PERSON_RANGE)
-        known = 1.0 if fresh else 0.5
-    if math.isfinite(d) and math.isfinite(theta):
-        distance, cos_t, sin_t = max(min(d, OBSTACLE_RANGE), 0.0) / OBSTACLE_RANGE, \
-            math.cos(theta), math.sin(theta)
-    else:
-        distance, cos_t, sin_t = 1.0, 0.0, 0.0
-    n_sectors = sectors.shape[0]
-    out = np.empty(N_FIXED + n_sectors + previous_action.shape[0], dtype=np.float32)
-    out[:N_FIXED] = (px, py, known, distance, cos_t, sin_t,
-                     _unit(float(twist[0]) / float(v_max[0])),
-                     _unit(float(twist[1]) / float(v_max[1])),
-                     _unit(float(twist[2]) / float(v_max[2])),
-                     _unit(float(head_angles[0]) / math.pi),
-                     _unit(float(head_angles[1]) / (0.5 * math.pi)))
+    n_sectors = sectors.shape[1]
+    out = np.empty((d.shape[0], N_FIXED + n_sectors + previous_action.shape[1]))
+    known = np.isfinite(person).all(axis=1)
+    out[:, 0:2] = np.where(known[:, None], person / PERSON_RANGE, 0.0)
+    out[:, 2] = np.where(known, np.where(fresh, 1.0, 0.5), 0.0)
+    obstacle = np.isfinite(d) & np.isfinite(theta)
+    out[:, 3] = np.where(obstacle, np.clip(d, 0.0, OBSTACLE_RANGE) / OBSTACLE_RANGE, 1.0)
+    angle = np.where(obstacle, theta, 0.0)
+    out[:, 4] = np.where(obstacle, np.cos(angle), 0.0)
+    out[:, 5] = np.where(obstacle, np.sin(angle), 0.0)
+    out[:, 6:9] = twist / v_max
+    out[:, 9] = head_angles[:, 0] / math.pi
+    out[:, 10] = head_angles[:, 1] / (0.5 * math.pi)
     end = N_FIXED + n_sectors
     # sector minima are >= 0 and finite; cap at the normalisation range
-    np.divide(np.minimum(sectors, OBSTACLE_RANGE), OBSTACLE_RANGE, out=out[N_FIXED:end],
-              casting="same_kind")
-    out[end:] = previous_action
-    if not np.isfinite(out).all():  # never a NaN or inf out (defensive: inputs are finite)
-        np.nan_to_num(out, copy=False, nan=0.0, posinf=1.0, neginf=-1.0)
-        np.clip(out, -1.0, 1.0, out=out)
-    return out
-
-
-def _unit(value: float) -> float:
-    """``value`` clipped into [-1, 1]; NaN -> 0."""
-    if value != value:
-        return 0.0
-    return -1.0 if value < -1.0 else (1.0 if value > 1.0 else value)
+    out[:, N_FIXED:end] = np.minimum(sectors, OBSTACLE_RANGE) / OBSTACLE_RANGE
+    out[:, end:] = previous_action
+    # never a NaN or inf out (a NaN input, e.g. a missing twist, reads as 0)
+    np.nan_to_num(out, copy=False, nan=0.0, posinf=1.0, neginf=-1.0)
+    np.clip(out, -1.0, 1.0, out=out)
+    return out.astype(np.float32)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+import numpy as np
 
 from follow_env.envs.config import RewardConfig
 
@@ -11,34 +11,39 @@ TERMS = ("tracking", "lost", "clearance", "smoothness", "collision", "alive")
 
 def reward_terms(
     config: RewardConfig,
-    distance_to_person: float,
+    distance_to_person: np.ndarray,
     Ds: float,
-    seen: bool,
-    clearance: float,
-    accel: float,
+    seen: np.ndarray,
+    clearance: np.ndarray,
+    accel: np.ndarray,
     a_max: float,
-    new_collisions: int,
-) -> dict[str, float]:
-    """The weighted terms of one control step (see :class:`RewardConfig`); sum = reward.
+    new_collisions: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """The weighted terms of one control step of N robots (see :class:`RewardConfig`);
+    their sum is the reward.
 
     Args:
         config: the weights.
-        distance_to_person: true robot-person centre distance [m].
+        distance_to_person: (N,) true robot-person centre distance [m].
         Ds: safety distance [m].
-        seen: the camera detected the person this step.
-        clearance: exact outline distance to the nearest obstacle [m].
-        accel: magnitude of the body's linear acceleration this step [m/s^2].
+        seen: (N,) the camera detected the person this step.
+        clearance: (N,) exact outline distance to the nearest obstacle [m] (``inf`` = none).
+        accel: (N,) magnitude of the body's linear acceleration this step [m/s^2].
         a_max: the acceleration limit used to normalise it [m/s^2].
-        new_collisions: contact begin events this step.
+        new_collisions: (N,) contact begin events this step.
+
+    Returns:
+        term name -> (N,) weighted values.
     """
-    tracking_error = min(abs(distance_to_person - Ds), 2.0)
-    intrusion = max(0.0, 1.0 - clearance / config.clearance_margin) if math.isfinite(
-        clearance) else 0.0
+    tracking_error = np.minimum(np.abs(distance_to_person - Ds), 2.0)
+    intrusion = np.where(np.isfinite(clearance),
+                         np.maximum(0.0, 1.0 - clearance / config.clearance_margin), 0.0)
+    n = tracking_error.shape[0]
     return {
         "tracking": -config.tracking * tracking_error,
-        "lost": -config.lost * (0.0 if seen else 1.0),
+        "lost": -config.lost * np.where(seen, 0.0, 1.0),
         "clearance": -config.clearance * intrusion,
-        "smoothness": -config.smoothness * min(accel / a_max, 4.0),
-        "collision": -config.collision * float(new_collisions),
-        "alive": config.alive,
+        "smoothness": -config.smoothness * np.minimum(accel / a_max, 4.0),
+        "collision": -config.collision * np.asarray(new_collisions, dtype=float),
+        "alive": np.full(n, config.alive),
     }

@@ -11,6 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from follow_env.render.frame import RenderFrame
+
+__all__ = ["COLOURS", "RenderFrame", "Renderer"]
+
 COLOURS = {
     "floor": (245, 245, 240),
     "grid": (228, 228, 222),
@@ -32,7 +36,7 @@ COLOURS = {
 
 
 class Renderer:
-    """Draws a :class:`~follow_env.envs.person_follow.PersonFollowEnv` state.
+    """Draws a :class:`~follow_env.render.frame.RenderFrame` (the env's ``render_frame()``).
 
     Args:
         config: the env's ``RenderConfig`` (size, scale, camera follows the robot).
@@ -55,13 +59,12 @@ class Renderer:
         py = c.height / 2 - (xy[..., 1] - centre[1]) * c.pixels_per_metre
         return np.stack([px, py], axis=-1)
 
-    def draw(self, env: Any) -> np.ndarray | None:
-        """Render the env's current state; returns an (H, W, 3) uint8 image in rgb_array mode."""
+    def draw(self, frame: RenderFrame) -> np.ndarray | None:
+        """Draw ``frame``; returns an (H, W, 3) uint8 image in rgb_array mode."""
         from PIL import Image, ImageDraw
 
         c = self.config
-        world = env.world
-        snap = world.snapshot()
+        snap = frame.snapshot
         pose = np.asarray(snap.pose, dtype=float)
         centre = pose[:2] if c.follow_robot else np.zeros(2)
         img = Image.new("RGB", (c.width, c.height), COLOURS["floor"])
@@ -69,19 +72,19 @@ class Renderer:
         s = c.pixels_per_metre
 
         self._grid(draw, centre)
-        self._person_path(draw, env, centre)
+        self._person_path(draw, frame, centre)
         self._obstacles(draw, snap, centre)
-        self._lidar(draw, env, pose, centre)
-        self._fov(draw, env, snap, pose, centre)
-        self._robot(draw, env, snap, pose, centre, s)
-        self._setpoints(draw, env, pose, centre)
+        self._lidar(draw, frame, pose, centre)
+        self._fov(draw, frame, snap, pose, centre)
+        self._robot(draw, frame, snap, pose, centre, s)
+        self._setpoints(draw, frame, pose, centre)
         self._person(draw, snap, centre, s)
 
-        frame = np.asarray(img, dtype=np.uint8)
+        image = np.asarray(img, dtype=np.uint8)
         if self.mode == "human":
-            self._show(frame)
+            self._show(image)
             return None
-        return frame
+        return image
 
     def _grid(self, draw, centre) -> None:
         c = self.config
@@ -109,45 +112,44 @@ class Renderer:
         for cx, cy, r in np.asarray(snap.dynamic_circles).reshape(-1, 3):
             self._circle(draw, (cx, cy), r, centre, fill=COLOURS["pedestrian"])
 
-    def _person_path(self, draw, env, centre) -> None:
-        waypoints = np.asarray(env.scenario.person.waypoints, dtype=float)
+    def _person_path(self, draw, frame, centre) -> None:
+        waypoints = np.asarray(frame.person_waypoints, dtype=float)
         if len(waypoints) > 1:
             pts = [tuple(p) for p in self._to_px(waypoints, centre)]
             draw.line(pts, fill=COLOURS["path"], width=2)
 
-    def _lidar(self, draw, env, pose, centre) -> None:
-        scan = env._reading.lidar
-        if scan is None:
+    def _lidar(self, draw, frame, pose, centre) -> None:
+        if frame.lidar_angles is None:
             return
         cos_y, sin_y = math.cos(pose[2]), math.sin(pose[2])
-        origin_r = np.asarray(scan.origin, dtype=float)
+        origin_r = np.asarray(frame.lidar_origin, dtype=float)
         origin = pose[:2] + np.array([cos_y * origin_r[0] - sin_y * origin_r[1],
                                       sin_y * origin_r[0] + cos_y * origin_r[1]])
         o = tuple(self._to_px(origin, centre))
-        for angle, rng in zip(scan.angles, scan.ranges):
+        for angle, rng in zip(frame.lidar_angles, frame.lidar_ranges):
             if not math.isfinite(rng):
                 continue
             a = pose[2] + angle
             end = origin + rng * np.array([math.cos(a), math.sin(a)])
             draw.line([o, tuple(self._to_px(end, centre))], fill=COLOURS["lidar"])
 
-    def _fov(self, draw, env, snap, pose, centre) -> None:
-        cam = env.sensor_config.camera
+    def _fov(self, draw, frame, snap, pose, centre) -> None:
+        hfov = frame.camera_hfov
         heading = pose[2] + float(snap.head_angles[0])
-        length = min(cam.range_max, 3.0)
+        length = min(frame.camera_range, 3.0)
         origin = pose[:2]
         pts = [origin]
         for k in range(9):
-            a = heading - cam.hfov / 2 + cam.hfov * k / 8
+            a = heading - hfov / 2 + hfov * k / 8
             pts.append(origin + length * np.array([math.cos(a), math.sin(a)]))
         draw.line([tuple(p) for p in self._to_px(np.asarray([*pts, origin]), centre)],
                   fill=COLOURS["fov"], width=1)
 
-    def _robot(self, draw, env, snap, pose, centre, s) -> None:
+    def _robot(self, draw, frame, snap, pose, centre, s) -> None:
         from follow_env.geometry import robot_outline_polygon
 
-        outline = env.controller_config.robot.outline
-        d0 = env.curves.d0
+        outline = frame.outline
+        d0 = frame.d0
         self._circle(draw, pose[:2], outline.circumradius + d0, centre, outline=COLOURS["d0"])
         poly = robot_outline_polygon(outline, pose)
         draw.polygon([tuple(p) for p in self._to_px(np.asarray(poly), centre)],
@@ -159,34 +161,32 @@ class Renderer:
         tip = pose[:2] + 0.6 * outline.circumradius * np.array([math.cos(head), math.sin(head)])
         draw.line([tuple(self._to_px(pose[:2], centre)), tuple(self._to_px(tip, centre))],
                   fill=COLOURS["head"], width=2)
-        reading = env.controller.last_obstacle
-        if math.isfinite(reading.d):
+        q = np.asarray(frame.obstacle_point, dtype=float)
+        if np.isfinite(q).all():
             cos_y, sin_y = math.cos(pose[2]), math.sin(pose[2])
-            q = np.asarray(reading.point, dtype=float)
             start = pose[:2] + np.array([cos_y * q[0] - sin_y * q[1], sin_y * q[0] + cos_y * q[1]])
-            r = np.asarray(reading.r, dtype=float)
+            r = np.asarray(frame.obstacle_r, dtype=float)
             end = start + np.array([cos_y * r[0] - sin_y * r[1], sin_y * r[0] + cos_y * r[1]])
             draw.line([tuple(self._to_px(start, centre)), tuple(self._to_px(end, centre))],
                       fill=COLOURS["r"], width=2)
 
-    def _setpoint_world(self, env, pose, p) -> np.ndarray:
+    def _setpoint_world(self, frame, pose, p) -> np.ndarray:
         """A set-point in the base DOFs -> a world point (differential: X along Rz)."""
-        if env.controller_config.robot.base.omnidirectional:
+        if frame.omnidirectional:
             x, y = float(p[0]), float(p[1])
         else:
             x, y = float(p[0]) * math.cos(p[1]), float(p[0]) * math.sin(p[1])
         cos_y, sin_y = math.cos(pose[2]), math.sin(pose[2])
         return pose[:2] + np.array([cos_y * x - sin_y * y, sin_y * x + cos_y * y])
 
-    def _setpoints(self, draw, env, pose, centre) -> None:
-        command = env.controller.last_command
-        if command is None:
+    def _setpoints(self, draw, frame, pose, centre) -> None:
+        if frame.p1 is None:
             return
-        p1 = self._setpoint_world(env, pose, command.p1)
-        p12 = self._setpoint_world(env, pose, command.p12)
+        p1 = self._setpoint_world(frame, pose, frame.p1)
+        p12 = self._setpoint_world(frame, pose, frame.p12)
         self._circle(draw, p1, 0.06, centre, outline=COLOURS["p1"], width=2)
         self._circle(draw, p12, 0.06, centre, fill=COLOURS["p12"])
-        if np.any(command.p2 != 0.0):
+        if np.any(frame.p2 != 0.0):
             draw.line([tuple(self._to_px(p1, centre)), tuple(self._to_px(p12, centre))],
                       fill=COLOURS["p2"], width=2)
 

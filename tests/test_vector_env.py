@@ -1,0 +1,244 @@
+"""The native vector env: sub-env i of a batch is the single env, bit for bit.
+
+The reference is Gymnasium's own ``SyncVectorEnv`` over single ``PersonFollowEnv``s
+(``vectorization_mode="sync"``): with the same seeds and actions every observation, reward,
+termination, truncation and ``info`` entry (masks included) must be identical, through
+autoresets, for every id.
+"""
+
+from __future__ import annotations
+
+import pickle
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import follow_env
+from follow_env.envs.vector import PersonFollowVectorEnv
+from follow_env.evaluation import ConstantPolicy, env_seed, episode_specs, run_episode, run_episodes
+
+IDS = sorted(follow_env.ENV_IDS)
+
+
+def make_native(env_id: str, n: int, **kwargs):
+    return gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+
+
+def make_sync(env_id: str, n: int, autoreset_mode: AutoresetMode = AutoresetMode.NEXT_STEP,
+              **kwargs):
+    return gym.make_vec(env_id, num_envs=n, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": autoreset_mode}, **kwargs)
+
+
+def assert_info_equal(a: dict, b: dict, where: str) -> None:
+    assert set(a) == set(b), f"{where}: keys {sorted(set(a) ^ set(b))}"
+    for key in a:
+        x, y = a[key], b[key]
+        if isinstance(x, dict):
+            assert_info_equal(x, y, f"{where}.{key}")
+        elif key in ("final_obs",):
+            for u, v in zip(x, y):
+                assert (u is None and v is None) or np.array_equal(u, v), f"{where}.{key}"
+        else:
+            x, y = np.asarray(x), np.asarray(y)
+            if x.dtype == object or y.dtype == object:
+                assert list(x) == list(y), f"{where}.{key}"
+            else:
+                assert np.array_equal(x, y, equal_nan=True), f"{where}.{key}: {x} != {y}"
+
+
+def play_both(env_id: str, n: int, steps: int, seed: int, autoreset: AutoresetMode, **kwargs):
+    native = make_native(env_id, n, autoreset_mode=autoreset, **kwargs)
+    sync = make_sync(env_id, n, autoreset_mode=autoreset, **kwargs)
+    try:
+        a_obs, a_info = native.reset(seed=seed)
+        b_obs, b_info = sync.reset(seed=seed)
+        assert np.array_equal(a_obs, b_obs)
+        assert_info_equal(a_info, b_info, "reset")
+        rng = np.random.default_rng(seed)
+        ends = 0
+        for t in range(steps):
+            action = rng.uniform(-1.0, 1.0, native.action_space.shape).astype(np.float32)
+            a = native.step(action)
+            b = sync.step(action)
+            for k, name in enumerate(("obs", "reward", "terminated", "truncated")):
+                assert np.array_equal(a[k], b[k]), f"step {t}: {name} differs"
+            assert_info_equal(a[4], b[4], f"step {t}")
+            ends += int(np.sum(a[2] | a[3]))
+        return ends
+    finally:
+        native.close()
+        sync.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_native_equals_sync_every_id(env_id: str) -> None:
+    """7 sub-envs on the scenario mix (every family in turn), through autoresets."""
+    ends = play_both(env_id, 7, 400, seed=3, autoreset=AutoresetMode.NEXT_STEP,
+                     scenario="mix", difficulty=0.8)
+    assert ends > 0  # the run went through at least one autoreset
+
+
+@pytest.mark.parametrize("family", sorted(follow_env.scenarios.FAMILIES))
+def test_native_equals_sync_every_family(family: str) -> None:
+    play_both("FollowEnv/PersonFollow-v0", 7, 150, seed=11, autoreset=AutoresetMode.NEXT_STEP,
+              scenario=family)
+
+
+def test_native_equals_sync_same_step_autoreset() -> None:
+    ends = play_both("FollowEnv/PersonFollow-v0", 7, 400, seed=5,
+                     autoreset=AutoresetMode.SAME_STEP, scenario="crossing", difficulty=1.0)
+    assert ends > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [1, 64])
+def test_native_equals_sync_batch_sizes(n: int) -> None:
+    play_both("FollowEnv/DiffYawPitchHead-v0", n, 120, seed=17,
+              autoreset=AutoresetMode.NEXT_STEP, scenario="mix")
+
+
+def test_row_i_of_a_batch_is_the_single_env() -> None:
+    """Sub-env 4 of a batch of 7 replays the single env seeded ``seed + 4``."""
+    envs = make_native("FollowEnv/OmniFixedHead-v0", 7, scenario="clutter")
+    env = gym.make("FollowEnv/OmniFixedHead-v0", scenario="clutter")
+    obs, _ = envs.reset(seed=40)
+    single, _ = env.reset(seed=44)
+    assert np.array_equal(obs[4], single)
+    rng = np.random.default_rng(0)
+    for _ in range(120):
+        action = rng.uniform(-1, 1, envs.action_space.shape).astype(np.float32)
+        obs, reward, term, trunc, info = envs.step(action)
+        single, r, t1, t2, i1 = env.step(action[4])
+        assert np.array_equal(obs[4], single) and reward[4] == r
+        assert (term[4], trunc[4]) == (t1, t2)
+        assert info["d"][4] == i1["d"] and np.array_equal(info["p12"][4], i1["p12"])
+        if t1 or t2:
+            assert info["episode_metrics"]["success"][4] == i1["episode_metrics"]["success"]
+            break
+
+
+def test_disabled_autoreset_freezes_and_reset_mask_restarts() -> None:
+    envs = make_native("FollowEnv/PersonFollow-v0", 3, autoreset_mode="Disabled",
+                       scenario="open", terminate_on_collision=True)
+    envs.reset(seed=0)
+    action = np.tile(envs.unwrapped.template.to_vector(envs.unwrapped.active_curves), (3, 1))
+    ended = np.zeros(3, dtype=bool)
+    for _ in range(2000):
+        obs, reward, term, trunc, info = envs.step(action)
+        assert not np.any(reward[ended]), "a frozen sub-env earns nothing"
+        assert not np.any((term | trunc) & ended), "a frozen sub-env does not end again"
+        ended |= term | trunc
+        if ended.all():
+            break
+    assert ended.all()
+    frozen = obs.copy()
+    obs2, *_ = envs.step(action)
+    assert np.array_equal(obs2, frozen)
+    mask = np.array([False, True, False])
+    obs3, info = envs.reset(seed=[None, 9, None], options={"reset_mask": mask})
+    assert list(info["_scenario"]) == [False, True, False]
+    assert np.array_equal(obs3[0], frozen[0]) and not np.array_equal(obs3[1], frozen[1])
+
+
+def test_bad_actions_name_the_row() -> None:
+    envs = make_native("FollowEnv/PersonFollow-v0", 4)
+    envs.reset(seed=0)
+    action = np.zeros(envs.action_space.shape, dtype=np.float32)
+    action[2, 1] = np.nan
+    with pytest.raises(ValueError, match=r"actions\[2\]"):
+        envs.step(action)
+    with pytest.raises(ValueError, match=r"shape"):
+        envs.step(np.zeros((3, 5)))
+    complex_action = np.zeros(envs.action_space.shape, dtype=complex)
+    complex_action[1, 0] = 1j
+    with pytest.raises(ValueError, match=r"actions\[1\].*complex"):
+        envs.step(complex_action)
+
+
+def test_bad_constructor_and_reset_arguments() -> None:
+    with pytest.raises(ValueError, match="num_envs"):
+        PersonFollowVectorEnv(num_envs=0)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        PersonFollowVectorEnv(num_envs=2, autoreset_mode="sometimes")
+    envs = PersonFollowVectorEnv(num_envs=2)
+    with pytest.raises(ValueError, match="seed"):
+        envs.reset(seed=[1, 2, 3])
+    with pytest.raises(ValueError, match="unknown key"):
+        envs.reset(options={"famly": "open"})
+    with pytest.raises(ValueError, match="episodes"):
+        envs.reset(options={"episodes": [{}]})
+    with pytest.raises(RuntimeError, match="reset"):
+        PersonFollowVectorEnv(num_envs=2).step(np.zeros((2, 3)))
+
+
+def test_per_env_options_and_spaces() -> None:
+    envs = make_native("FollowEnv/PersonFollow-v0", 2)
+    assert envs.single_observation_space == gym.make("FollowEnv/PersonFollow-v0").observation_space
+    assert envs.observation_space.shape == (2, *envs.single_observation_space.shape)
+    obs, info = envs.reset(seed=1, options={"episodes": [
+        {"family": "u_trap", "scenario_seed": 2}, {"family": "doorway"}]})
+    assert list(info["family"]) == ["u_trap", "doorway"]
+    assert obs.dtype == np.float32 and envs.observation_space.contains(obs)
+
+
+def test_pickling_mid_episode_continues_identically() -> None:
+    envs = make_native("FollowEnv/DiffYawHead-v0", 3, scenario="pillars")
+    envs.reset(seed=2)
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        envs.step(rng.uniform(-1, 1, envs.action_space.shape).astype(np.float32))
+    copy = pickle.loads(pickle.dumps(envs))
+    for _ in range(30):
+        action = rng.uniform(-1, 1, envs.action_space.shape).astype(np.float32)
+        a, b = envs.step(action), copy.step(action)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+def test_sync_and_async_vector_modes_still_work() -> None:
+    for mode in ("sync", "async"):
+        envs = gym.make_vec("FollowEnv/PersonFollow-v0", num_envs=2, vectorization_mode=mode,
+                            scenario="open", info="minimal")
+        envs.reset(seed=0)
+        envs.step(envs.action_space.sample())
+        assert envs.call("config_dict")[0]["scenario"] == "open"
+        envs.close()
+
+
+def test_run_episodes_equals_run_episode_per_spec() -> None:
+    """The batched evaluator refills slots from a queue; every row is the single env's."""
+    specs = episode_specs("validation", ["open", "pillars", "crossing"], 2)
+    envs = make_native("FollowEnv/PersonFollow-v0", 4, autoreset_mode="Disabled")
+    policy = ConstantPolicy(envs.unwrapped.template.to_vector(envs.unwrapped.active_curves))
+    rows = run_episodes(envs, policy, specs, seed=5)
+    env = gym.make("FollowEnv/PersonFollow-v0")
+    for spec, row in zip(specs, rows):
+        alone = run_episode(env, policy, spec, seed=env_seed(spec, 5))
+        assert row == alone
+
+
+def test_render_rgb_array_of_sub_env_0() -> None:
+    envs = make_native("FollowEnv/PersonFollow-v0", 2, render_mode="rgb_array")
+    envs.reset(seed=0)
+    frame = envs.render()
+    assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8
+
+
+def test_determinism_across_processes() -> None:
+    code = (
+        "import gymnasium as gym, numpy as np, hashlib, follow_env\n"
+        "e = gym.make_vec('FollowEnv/PersonFollow-v0', num_envs=5, "
+        "vectorization_mode='vector_entry_point')\n"
+        "o, _ = e.reset(seed=123); h = hashlib.sha256(o.tobytes())\n"
+        "r = np.random.default_rng(0)\n"
+        "for _ in range(150):\n"
+        "    o, rew, *_ = e.step(r.uniform(-1, 1, e.action_space.shape).astype('float32'))\n"
+        "    h.update(o.tobytes()); h.update(rew.tobytes())\n"
+        "print(h.hexdigest())\n")
+    digests = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              check=True).stdout for _ in range(2)}
+    assert len(digests) == 1
