@@ -23,7 +23,7 @@ from follow_env.sensors.snapshot import SnapshotBatch
 from follow_env.world.config import WorldConfig
 from follow_env.world.drive import WheelDrive
 from follow_env.world.robot_body import forward_matrix
-from follow_env.world.world import Slot, World, step_worlds
+from follow_env.world.world import BatchState, Slot, World, step_worlds
 
 __all__ = ["WorldBatch"]
 
@@ -53,6 +53,7 @@ class WorldBatch:
         self.drive = WheelDrive(n, self.n_wheels, robot.base, config.wheel_loop)
         self.head_angles = np.zeros((n, 2))
         self.worlds: list[World | None] = [None] * n
+        self._shared = BatchState(n)
 
     def __len__(self) -> int:
         return self.n
@@ -65,7 +66,7 @@ class WorldBatch:
             ConfigError: a bad obstacle, or no free spawn for the person or the robot.
         """
         require(0 <= i < self.n, "i", f"must be in [0, {self.n}), got {i}")
-        slot = Slot.of(self.robot, self.drive, self.head_angles, i, self._forward)
+        slot = Slot.of(self.robot, self.drive, self.head_angles, i, self._forward, self._shared)
         world = World(scenario, self.robot, self.config, slot)
         self.worlds[i] = world
         return world

@@ -69,7 +69,7 @@ from follow_env.world.drive import WheelDrive
 from follow_env.world.obstacles import add_static_obstacles, smallest_feature
 from follow_env.world.robot_body import RobotBody, body_twists, forward_matrix
 
-__all__ = ["Slot", "World", "step_worlds", "substep_count"]
+__all__ = ["BatchState", "Slot", "World", "step_worlds", "substep_count"]
 
 _CONTACT_TYPES = (CollisionType.OBSTACLE, CollisionType.PEDESTRIAN, CollisionType.PERSON)
 _NO_CIRCLES = np.zeros((0, 3))
@@ -105,6 +105,22 @@ def substep_count(dt: float, robot_speed: float, robot_radius: float, agent_spee
     return max(1, *(math.ceil(d / (0.5 * size) - 1e-9) for d, size in travel))
 
 
+class BatchState:
+    """State shared by the worlds of one batch (one per ``WorldBatch``, or per lone world).
+
+    Args:
+        n: number of worlds ``N``.
+
+    Attributes:
+        packs: the compiled loop's constant arguments (``_Pack``) by member rows; emptied when
+            a world of the batch is rebuilt.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.packs: dict[tuple[int, ...], _Pack] = {}
+
+
 @dataclass(frozen=True, eq=False)
 class Slot:
     """Where a world's batched state lives: row ``row`` of a batch's arrays.
@@ -116,6 +132,7 @@ class Slot:
             (:func:`~follow_env.world.robot_body.forward_matrix`).
         head_limits: (2, 2) ``(yaw_limits, pitch_limits)`` of the head [rad].
         row: the world's row.
+        shared: the batch's :class:`BatchState`.
     """
 
     drive: WheelDrive
@@ -123,16 +140,20 @@ class Slot:
     forward: np.ndarray
     head_limits: np.ndarray
     row: int
+    shared: BatchState
 
     @classmethod
     def of(cls, robot: RobotConfig, drive: WheelDrive, heads: np.ndarray, row: int,
-           forward: np.ndarray | None = None) -> Slot:
-        """Row ``row`` of a batch's ``drive`` and ``heads`` (N, 2) for worlds of ``robot``
-        (``forward``: the batch's :func:`forward_matrix`, computed here when not given)."""
+           forward: np.ndarray | None = None, shared: BatchState | None = None) -> Slot:
+        """Row ``row`` of a batch's ``drive``, ``heads`` (N, 2) and ``shared`` state for worlds
+        of ``robot`` (``forward``: the batch's :func:`forward_matrix`, computed here when not
+        given; ``shared``: a new :class:`BatchState` when not given)."""
         limits = np.array((robot.head.yaw_limits, robot.head.pitch_limits), dtype=float)
         if forward is None:
             forward = forward_matrix(robot.base)
-        return cls(drive, heads, forward, limits, row)
+        if shared is None:
+            shared = BatchState(drive.n_worlds)
+        return cls(drive, heads, forward, limits, row, shared)
 
     @classmethod
     def alone(cls, robot: RobotConfig, config: WorldConfig) -> Slot:
@@ -256,9 +277,11 @@ class World:
         self.robot_start = self._respawn_robot(pose)
         self._setup_contacts()
         self.n_substeps = self._substeps(circles, boxes, walls)
-        self._schedule_cache: dict[float, tuple[int, float, tuple[int, ...]]] = {}
+        self._schedule_cache: dict[float, tuple[tuple[int, float, tuple[int, ...]],
+                                                np.ndarray]] = {}
         self._keys: _KeyTable | None = None
         self._handles: _Handles | None = None
+        self.slot.shared.packs.clear()  # held this world's old handles
         self._reset_state()
 
     def __getstate__(self) -> dict:
@@ -486,15 +509,29 @@ class World:
         """
         cached = self._schedule_cache.get(duration)
         if cached is None:
-            config = self.config
-            n_physics = max(1, math.ceil(duration * config.physics_rate - 1e-9))
-            n_steps = n_physics * self.n_substeps
-            h = duration / n_steps
-            stride = max(1, math.floor(config.agent_key_dt / h + 1e-9))
-            keys = (*range(stride, n_steps, stride), n_steps)
-            cached = (n_steps, h, keys)
-            self._schedule_cache[duration] = cached
-        return cached
+            cached = self._schedule_cache[duration] = self._new_schedule(duration)
+        return cached[0]
+
+    def _schedule_keys(self, duration: float) -> np.ndarray:
+        """The ``keys`` of :meth:`_schedule` as a read-only (n_keys,) int64 array (what the
+        compiled loop reads), computed with the schedule and kept with it."""
+        cached = self._schedule_cache.get(duration)
+        if cached is None:
+            cached = self._schedule_cache[duration] = self._new_schedule(duration)
+        return cached[1]
+
+    def _new_schedule(self, duration: float) -> tuple[tuple[int, float, tuple[int, ...]],
+                                                      np.ndarray]:
+        """:meth:`_schedule` of ``duration`` [s] and its keys as an int64 array."""
+        config = self.config
+        n_physics = max(1, math.ceil(duration * config.physics_rate - 1e-9))
+        n_steps = n_physics * self.n_substeps
+        h = duration / n_steps
+        stride = max(1, math.floor(config.agent_key_dt / h + 1e-9))
+        keys = (*range(stride, n_steps, stride), n_steps)
+        array = np.array(keys, dtype=np.int64)
+        array.setflags(write=False)
+        return (n_steps, h, keys), array
 
     def _key_points(self, duration: float) -> tuple[list[list[list[float]]], list[int]]:
         """The walkers' points at this period's keys (from the key table) and the first bad
@@ -792,17 +829,14 @@ class _Pack:
     limits: np.ndarray
 
 
-_PACKS: dict[tuple[int, tuple[int, ...]], _Pack] = {}
-"""Packs by (id of the batch's drive, member rows); an entry is used only if its ``key``
-is the worlds' current handles."""
-_KEY_ARRAYS: dict[tuple[int, ...], np.ndarray] = {}
-
-
-def _pack(worlds: list[World], drive: WheelDrive, rows: list[int]) -> _Pack:
-    """The cached :class:`_Pack` of ``worlds`` (rows ``rows`` of the batch of ``drive``)."""
+def _pack(worlds: list[World], rows: list[int]) -> _Pack:
+    """The :class:`_Pack` of ``worlds`` (rows ``rows`` of their batch), kept in the batch's
+    :attr:`BatchState.packs` by member rows and used again while its ``key`` is the worlds' current
+    handles (a rebuilt world has new handles and empties the batch's packs)."""
     key = tuple(world._handles or world._native_handles() for world in worlds)
-    name = (id(drive), tuple(rows))
-    pack = _PACKS.get(name)
+    packs = worlds[0].slot.shared.packs
+    name = tuple(rows)
+    pack = packs.get(name)
     if pack is not None and pack.key == key:
         return pack
     m = len(worlds)
@@ -813,9 +847,9 @@ def _pack(worlds: list[World], drive: WheelDrive, rows: list[int]) -> _Pack:
         key, np.array([h.bodies for h in key], dtype=np.uint64).reshape(m, 3),
         np.array([p for a in agents for p in a], dtype=np.uint64), offsets,
         np.array([h.limits for h in key], dtype=float).reshape(m, 2))
-    if len(_PACKS) >= 16:
-        _PACKS.clear()
-    _PACKS[name] = pack
+    if len(packs) >= 16:
+        packs.clear()
+    packs[name] = pack
     return pack
 
 
@@ -836,17 +870,14 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
         done: the rows that completed the period are appended to it.
     """
     members = [worlds[i] for i in rows]
-    drive = members[0].slot.drive
-    pack = _pack(members, drive, rows)
+    pack = _pack(members, rows)
     tables, index, starts = [], [], []
     for world in members:
         table = world._current_keys(duration)
         tables.append(table.array)
         index.append(table.next)
         starts.append(world.t)
-    keys_array = _KEY_ARRAYS.get(keys)
-    if keys_array is None:
-        keys_array = _KEY_ARRAYS[keys] = np.array(keys, dtype=np.int64)
+    keys_array = members[0]._schedule_keys(duration)
     m = len(members)
     saved = np.empty((m, kernel.SAVED_ROBOT))
     agent_saved = np.empty((pack.agent_handles.shape[0], kernel.SAVED_AGENT))
