@@ -18,7 +18,7 @@ from follow_env.controller.robot import HeadConfig, RobotConfig
 from follow_env.controller.schema import ConfigError
 from follow_env.scenarios import FAMILIES, generate
 from follow_env.sensors.snapshot import SnapshotBatch
-from follow_env.world import World, WorldBatch, WorldConfig
+from follow_env.world import World, WorldBatch, WorldConfig, physics
 
 DT = 0.05  # control period [s]
 PERIODS = 200  # 10 s of 20 Hz control
@@ -124,6 +124,64 @@ def test_snapshot_batch_carries_every_worlds_true_state():
     assert snap.robot is ROBOT
     np.testing.assert_allclose(batch.t, [0.5, 0.5, 0.5], rtol=1e-12)
     assert batch.robot_start.shape == (3, 3) and batch.fault == [None, None, None]
+
+
+def assert_snapshot_is_the_worlds(batch: WorldBatch) -> None:
+    """The batch's snapshot and array properties hold exactly each world's own values."""
+    snap = batch.snapshot()
+    for i, world in enumerate(batch.worlds):
+        one = world.snapshot()
+        context = f"world {i}"
+        for name in ("t", "pose", "twist_world", "wheel_speeds", "head_angles",
+                     "person_position", "person_height", "person_radius"):
+            np.testing.assert_array_equal(getattr(snap, name)[i], getattr(one, name),
+                                          err_msg=f"{context}: {name}")
+        np.testing.assert_array_equal(snap.dynamic_circles[i], one.dynamic_circles,
+                                      err_msg=context)
+        assert snap.dynamic_circles[i].shape == one.dynamic_circles.shape, context
+        assert snap.statics[i] is one.static, context
+    worlds = batch.worlds
+    np.testing.assert_array_equal(batch.t, [w.t for w in worlds])
+    np.testing.assert_array_equal(batch.pose, [w.robot_body.position() for w in worlds])
+    np.testing.assert_array_equal(batch.collisions, [w.collisions for w in worlds])
+    np.testing.assert_array_equal(batch.person_collisions,
+                                  [w.person_collisions for w in worlds])
+    np.testing.assert_array_equal(batch.robot_path_length,
+                                  [w.robot_path_length for w in worlds])
+    np.testing.assert_array_equal(batch.person_path_length,
+                                  [w.person_path_length for w in worlds])
+    np.testing.assert_array_equal(batch.in_contact, [w.in_contact for w in worlds])
+    np.testing.assert_array_equal(batch.robot_start, [w.robot_start for w in worlds])
+    assert batch.fault == [w.fault for w in worlds]
+    assert batch.collisions.dtype == batch.person_collisions.dtype == np.int64
+
+
+@pytest.mark.parametrize("native", [False, True], ids=["python", "compiled"])
+def test_batch_snapshot_is_exactly_every_worlds_own_snapshot(native):
+    if native and not physics.NATIVE:
+        pytest.skip("follow_env.world._physics is not built or FOLLOW_ENV_NATIVE=0")
+    n = 16
+    with physics.use_native(native):
+        batch = WorldBatch(ROBOT, CONFIG, n)
+        for i in range(n):
+            batch.reset(i, scenario(i))
+        assert_snapshot_is_the_worlds(batch)
+        own = [inputs(j, 150) for j in range(n)]
+        wheels = np.stack([w for w, _ in own], axis=1)
+        heads = np.stack([h for _, h in own], axis=1)
+        rng = np.random.default_rng(4)
+        for k in range(150):
+            w = wheels[k].copy()
+            if k == 30:
+                w[2] = (math.nan, 0.0)  # an input fault: world 2 stops
+            if k == 50:
+                batch.worlds[6].robot_body.body.velocity = (math.nan, 0.0)  # rolled back
+            if k == 70:
+                batch.reset(9, scenario(40))
+            batch.step(w, heads[k], DT, active=rng.uniform(size=n) < 0.9)
+            assert_snapshot_is_the_worlds(batch)
+        assert batch.fault[2] is not None and batch.fault[6] is not None
+        assert batch.collisions.sum() + batch.person_collisions.sum() > 0
 
 
 def test_faults_stop_one_world_and_leave_the_others_untouched(alone):

@@ -321,6 +321,8 @@ def _arguments(world: World) -> list:
         np.empty((1, 10)),
         np.empty((n_agents, 7)),
         np.zeros((1, 3), dtype=np.int64),
+        np.array([0], dtype=np.int64),
+        world.slot.shared.kinematics,
     ]
 
 
@@ -352,10 +354,17 @@ def test_bad_arguments_raise_and_change_nothing():
             np.float32)],
         12: [np.empty((len(world._agents) + 1, 7)), np.empty((len(world._agents), 6))],
         13: [np.zeros((1, 3), dtype=np.float64), np.zeros((1, 2), dtype=np.int64)],
+        14: [np.array([1], dtype=np.int64), np.array([-1], dtype=np.int64),
+             np.array([0, 0], dtype=np.int64), np.zeros(1)],
+        15: [np.zeros((1, 7)), np.zeros((0, 8)), np.zeros((1, 8), dtype=np.float32),
+             np.zeros((1, 16))[:, ::2]],
     }
     read_only = good[11].copy()
     read_only.setflags(write=False)
     bad[11].append(read_only)
+    read_only = good[15].copy()
+    read_only.setflags(write=False)
+    bad[15].append(read_only)
     for position, values in bad.items():
         for value in values:
             args = list(good)

@@ -34,9 +34,10 @@
 #pragma fp_contract(off)
 #endif
 
-#define ABI 1 /* bump together with follow_env.world.physics._ABI when the call changes */
+#define ABI 2 /* bump together with follow_env.world.physics._ABI when the call changes */
 #define SAVED_ROBOT 10 /* x, y, angle, vx, vy, w, path length, collisions, person, touching */
 #define SAVED_AGENT 7  /* x, y, path length, body x, body y, body vx, body vy */
+#define STATE_COLUMNS 8 /* x, y, angle, vx, vy, w of the base, x, y of the person */
 
 enum { OK = 0, BAD_TRAJECTORY = 1, BAD_WHEELS = 2, BAD_STATE = 3 };
 
@@ -231,7 +232,7 @@ static int run_world(PyObject *world, PyObject *agents, void *space, void *body,
                      void *const *agent_bodies, Py_ssize_t n_agents, const double *twists,
                      const int64_t *keys, Py_ssize_t n_keys, const double *points, double t0,
                      double h, double max_speed, double max_spin, double *saved,
-                     double *agent_saved, double *scratch, int64_t *status)
+                     double *agent_saved, double *scratch, int64_t *status, double *state)
 {
     PyObject *const *items = PySequence_Fast_ITEMS(agents);
     /* saved state of the start of the period (World._save) */
@@ -363,14 +364,28 @@ static int run_world(PyObject *world, PyObject *agents, void *space, void *body,
         set_float_attr(world, s_rx, rx) < 0 || set_float_attr(world, s_ry, ry) < 0) {
         return -1;
     }
-    cp.set_position(control, cp.get_position(body));
-    cp.set_angle(control, cp.get_angle(body));
+    /* the world's row of the batch's state: RobotBody.position, RobotBody.velocity and the
+     * person's (x, y) (agent 0) */
+    cpVect bp = cp.get_position(body), bv = cp.get_velocity(body);
+    double angle = cp.get_angle(body);
+    state[0] = bp.x;
+    state[1] = bp.y;
+    state[2] = angle;
+    state[3] = bv.x;
+    state[4] = bv.y;
+    state[5] = cp.get_angular_velocity(body);
+    if (n_agents > 0) {
+        state[6] = scratch[0];
+        state[7] = scratch[1];
+    }
+    cp.set_position(control, bp);
+    cp.set_angle(control, angle);
     return 0;
 }
 
 PyDoc_STRVAR(advance_doc,
 "advance(worlds, handles, agent_handles, agent_offsets, twists, keys, tables, table_index,\n"
-"        t0, h, limits, saved, agent_saved, status) -> None\n\n"
+"        t0, h, limits, saved, agent_saved, status, rows, state) -> None\n\n"
 "One control period of M worlds (World._advance, then RobotBody.sync_control on success).\n"
 "worlds: list of M World objects; handles (M, 3) uint64 (space, robot body, control body);\n"
 "agent_handles (A,) uint64, the bodies of the worlds' _agents, world i's in\n"
@@ -381,13 +396,16 @@ PyDoc_STRVAR(advance_doc,
 "float64 (max speed [m/s], max spin [rad/s]). Out: saved (M, 10) and agent_saved (A, 7)\n"
 "float64, the state at the start of the period; status (M, 3) int64 (code, index, agent):\n"
 "0 done, 1 key point index of agent not finite, 2 twist of step index not finite, 3 robot\n"
-"state after step index not finite (a faulted world stops, nothing of it is written back).");
+"state after step index not finite (a faulted world stops, nothing of it is written back).\n"
+"rows (M,) int64: world i's row of state (N, 8) float64, which a world that completed the\n"
+"period has set to (x, y, angle, vx, vy, w) of its base [m, m, rad, m/s, m/s, rad/s] and its\n"
+"person's (x, y) [m] (a faulted world's row is left alone).");
 
 static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 14) {
-        PyErr_SetString(PyExc_TypeError, "advance expects 14 arguments");
+    if (nargs != 16) {
+        PyErr_SetString(PyExc_TypeError, "advance expects 16 arguments");
         return NULL;
     }
     if (!cp.ready) {
@@ -397,6 +415,7 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
     PyObject *worlds = NULL, *result = NULL;
     Buf handles = {0}, agent_handles = {0}, offsets = {0}, twists = {0}, keys = {0};
     Buf index = {0}, t0 = {0}, limits = {0}, saved = {0}, agent_saved = {0}, status = {0};
+    Buf rows = {0}, state = {0};
     Buf *tables = NULL;
     PyObject **agent_lists = NULL;
     double *scratch = NULL;
@@ -428,8 +447,20 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
         buf_get(args[8], &t0, 'd', 0, 1, s_m, "t0") < 0 ||
         buf_get(args[10], &limits, 'd', 0, 2, s_m2, "limits") < 0 ||
         buf_get(args[11], &saved, 'd', 1, 2, s_saved, "saved") < 0 ||
-        buf_get(args[13], &status, 'i', 1, 2, s_status, "status") < 0) {
+        buf_get(args[13], &status, 'i', 1, 2, s_status, "status") < 0 ||
+        buf_get(args[14], &rows, 'i', 0, 1, s_m, "rows") < 0) {
         goto done;
+    }
+    const Py_ssize_t s_state[2] = {-1, STATE_COLUMNS};
+    if (buf_get(args[15], &state, 'd', 1, 2, s_state, "state") < 0) {
+        goto done;
+    }
+    const int64_t *row = (const int64_t *)rows.view.buf;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        if (row[i] < 0 || row[i] >= (int64_t)state.view.shape[0]) {
+            PyErr_SetString(PyExc_ValueError, "rows: out of the state array");
+            goto done;
+        }
     }
     Py_ssize_t n_agents_total = agent_handles.view.shape[0];
     const Py_ssize_t s_agent_saved[2] = {n_agents_total, SAVED_AGENT};
@@ -542,7 +573,8 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
                            (void *)(uintptr_t)hd[3 * i + 2], bodies, n_agents,
                            tw + 3 * n_steps * i, key, n_keys, points, t0s[i], h, lim[2 * i],
                            lim[2 * i + 1], sv + SAVED_ROBOT * i, asv + SAVED_AGENT * off[i],
-                           scratch, st + 3 * i);
+                           scratch, st + 3 * i,
+                           (double *)state.view.buf + STATE_COLUMNS * (Py_ssize_t)row[i]);
         if (bodies != agent_bodies) {
             PyMem_Free(bodies);
         }
@@ -572,6 +604,8 @@ done:
     buf_release(&saved);
     buf_release(&agent_saved);
     buf_release(&status);
+    buf_release(&rows);
+    buf_release(&state);
     return result;
 }
 
@@ -638,7 +672,8 @@ PyMODINIT_FUNC PyInit__physics(void)
     }
     if (PyModule_AddIntConstant(mod, "ABI", ABI) < 0 ||
         PyModule_AddIntConstant(mod, "SAVED_ROBOT", SAVED_ROBOT) < 0 ||
-        PyModule_AddIntConstant(mod, "SAVED_AGENT", SAVED_AGENT) < 0) {
+        PyModule_AddIntConstant(mod, "SAVED_AGENT", SAVED_AGENT) < 0 ||
+        PyModule_AddIntConstant(mod, "STATE_COLUMNS", STATE_COLUMNS) < 0) {
         Py_DECREF(mod);
         return NULL;
     }

@@ -12,8 +12,6 @@ the physics steps world by world (:func:`~follow_env.world.world.step_worlds`, t
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from follow_env.controller.robot import RobotConfig
@@ -71,11 +69,6 @@ class WorldBatch:
         self.worlds[i] = world
         return world
 
-    def _built(self) -> list[World]:
-        missing = [i for i, world in enumerate(self.worlds) if world is None]
-        require(not missing, "worlds", f"worlds {missing} have not been reset yet")
-        return self.worlds  # type: ignore[return-value]
-
     def step(self, wheel_setpoints: np.ndarray, head_targets: np.ndarray, duration: float,
              active: np.ndarray | None = None) -> None:
         """Advance every active world by one control period (:func:`step_worlds`).
@@ -114,53 +107,63 @@ class WorldBatch:
     # state
     # ---------------------------------------------------------------------------------------
 
-    def _gather(self, name: str, dtype: type = float) -> np.ndarray:
-        return np.array([getattr(world, name) for world in self._built()], dtype=dtype)
+    # per-world state: copies of the rows of the batch's BatchState, which the worlds keep
+    # up to date (built, stepped, rolled back)
+
+    def _built(self) -> list[World]:
+        if None in self.worlds:
+            missing = [i for i, world in enumerate(self.worlds) if world is None]
+            require(False, "worlds", f"worlds {missing} have not been reset yet")
+        return self.worlds  # type: ignore[return-value]
+
+    def _state(self) -> BatchState:
+        self._built()
+        return self._shared
 
     @property
     def t(self) -> np.ndarray:
         """(N,) world times [s]."""
-        return self._gather("t")
+        return self._state().t.copy()
 
     @property
     def collisions(self) -> np.ndarray:
-        """(N,) contact begins of each robot with obstacles and pedestrians."""
-        return self._gather("collisions", int)
+        """(N,) int64 contact begins of each robot with obstacles and pedestrians."""
+        return self._state().collisions.copy()
 
     @property
     def person_collisions(self) -> np.ndarray:
-        """(N,) contact begins of each robot with its person."""
-        return self._gather("person_collisions", int)
+        """(N,) int64 contact begins of each robot with its person."""
+        return self._state().person_collisions.copy()
 
     @property
     def robot_path_length(self) -> np.ndarray:
         """(N,) distance travelled by each robot centre [m]."""
-        return self._gather("robot_path_length")
+        return self._state().robot_path_length.copy()
 
     @property
     def person_path_length(self) -> np.ndarray:
         """(N,) distance walked by each person [m]."""
-        return self._gather("person_path_length")
+        return self._state().person_path_length.copy()
 
     @property
     def in_contact(self) -> np.ndarray:
         """(N,) bool, robots touching an obstacle, a pedestrian or their person."""
-        return self._gather("in_contact", bool)
+        return self._state().touching > 0
 
     @property
     def fault(self) -> list[str | None]:
         """Per world ``None``, or why it stopped."""
-        return [world.fault for world in self._built()]
+        return list(self._state().fault)
 
     @property
     def robot_start(self) -> np.ndarray:
         """(N, 3) robot start poses after spawn re-sampling [m, m, rad], world frame."""
-        return np.array([world.robot_start for world in self._built()], dtype=float)
+        return self._state().robot_start.copy()
 
     @property
     def pose(self) -> np.ndarray:
         """(N, 3) true robot poses (x [m], y [m], yaw [rad]), world frame."""
-        return np.array([world.robot_body.position() for world in self._built()])
+        return self._state().kinematics[:, :3].copy()
 
     @property
     def wheel_speeds(self) -> np.ndarray:
@@ -168,19 +171,20 @@ class WorldBatch:
         return self.drive.wheel_speeds.copy()
 
     def snapshot(self) -> SnapshotBatch:
-        """The true state of every world for the sensors and the metrics (world frame)."""
-        worlds: Sequence[World] = self._built()
-        persons = [world.person for world in worlds]
-        return SnapshotBatch(
-            t=np.array([world.t for world in worlds]),
-            pose=np.array([world.robot_body.position() for world in worlds]),
-            twist_world=np.array([world.robot_body.velocity() for world in worlds]),
-            wheel_speeds=self.drive.wheel_speeds,  # SnapshotBatch copies its arrays
+        """The true state of every world for the sensors and the metrics (world frame): the
+        same values as each world's :meth:`World.snapshot`, from the batch's arrays."""
+        shared = self._state()
+        kinematics = shared.kinematics
+        return SnapshotBatch(  # SnapshotBatch copies its arrays
+            t=shared.t,
+            pose=kinematics[:, 0:3],
+            twist_world=kinematics[:, 3:6],
+            wheel_speeds=self.drive.wheel_speeds,
             head_angles=self.head_angles,
-            person_position=np.array([(person.x, person.y) for person in persons]),
-            person_height=np.array([world.person_height for world in worlds]),
-            person_radius=np.array([person.radius for person in persons]),
-            statics=tuple(world.static for world in worlds),
-            dynamic_circles=tuple(world.pedestrian_circles() for world in worlds),
+            person_position=kinematics[:, 6:8],
+            person_height=shared.person_height,
+            person_radius=shared.person_radius,
+            statics=tuple(shared.statics),
+            dynamic_circles=tuple(shared.circles),
             robot=self.robot,
         )

@@ -23,7 +23,7 @@ from contextlib import contextmanager
 
 __all__ = ["NATIVE", "enabled", "kernel", "use_native"]
 
-_ABI = 1
+_ABI = 2
 """Version of the ``advance`` call; the extension must report the same (``ABI``)."""
 
 

@@ -105,19 +105,55 @@ def substep_count(dt: float, robot_speed: float, robot_radius: float, agent_spee
     return max(1, *(math.ceil(d / (0.5 * size) - 1e-9) for d, size in travel))
 
 
+STATE_COLUMNS = 8
+"""Columns of :attr:`BatchState.kinematics`: x [m], y [m], yaw [rad], vx [m/s], vy [m/s],
+wz [rad/s] of the base (world frame), x [m], y [m] of the person."""
+
+
 class BatchState:
-    """State shared by the worlds of one batch (one per ``WorldBatch``, or per lone world).
+    """State shared by the worlds of one batch (one per ``WorldBatch``, or per lone world):
+    the per-world quantities of the snapshot and the counters as arrays, row ``i`` = world
+    ``i`` (``docs/batching.md``), so the batch reads them with a few array copies.
+
+    A world writes its row when it is built, after each control period it completes (the
+    compiled loop writes the kinematics row itself) and when a fault rolls it back; its
+    counters write their row whenever they change. State changed behind the world's back
+    (a pymunk body moved by hand) shows in the row after the next period.
 
     Args:
         n: number of worlds ``N``.
 
     Attributes:
+        kinematics: (N, 8) base pose, base world velocity and person position
+            (:data:`STATE_COLUMNS`).
+        t: (N,) world times [s].
+        robot_path_length, person_path_length: (N,) distances travelled [m].
+        collisions, person_collisions, touching: (N,) int64 contact counters (``touching``:
+            contacts open now).
+        person_height, person_radius: (N,) [m]; robot_start: (N, 3) [m, m, rad].
+        fault: per world ``None`` or why it stopped.
+        statics: per world its ``StaticGeometry``; circles: per world its pedestrians'
+            ``(m_i, 3)`` circles ``(cx, cy, radius)`` [m] (read-only arrays, replaced, never
+            written into).
         packs: the compiled loop's constant arguments (``_Pack``) by member rows; emptied when
             a world of the batch is rebuilt.
     """
 
     def __init__(self, n: int) -> None:
         self.n = n
+        self.kinematics = np.zeros((n, STATE_COLUMNS))
+        self.t = np.zeros(n)
+        self.robot_path_length = np.zeros(n)
+        self.person_path_length = np.zeros(n)
+        self.collisions = np.zeros(n, dtype=np.int64)
+        self.person_collisions = np.zeros(n, dtype=np.int64)
+        self.touching = np.zeros(n, dtype=np.int64)
+        self.person_height = np.zeros(n)
+        self.person_radius = np.zeros(n)
+        self.robot_start = np.zeros((n, 3))
+        self.fault: list[str | None] = [None] * n
+        self.statics: list = [None] * n
+        self.circles: list[np.ndarray] = [_NO_CIRCLES] * n
         self.packs: dict[tuple[int, ...], _Pack] = {}
 
 
@@ -199,7 +235,8 @@ class _KeyTable:
     the world clock makes); ``points[p][j][a]`` is agent ``a``'s ``[x, y]`` [m] at the
     period's key ``j``; ``bad[p][j]`` is the first agent whose point is not finite (-1: none).
     ``array`` holds the same points as a float64 array ``(periods, keys, agents, 2)`` [m] (what
-    the compiled loop reads).
+    the compiled loop reads); ``circles[p]`` is the pedestrians' ``(m, 3)`` circles ``(cx, cy,
+    radius)`` [m] at the end of period ``p`` (read-only; ``None`` without pedestrians).
     """
 
     duration: float
@@ -208,6 +245,7 @@ class _KeyTable:
     points: list[list[list[list[float]]]]
     bad: list[list[int]]
     array: np.ndarray
+    circles: np.ndarray | None
     next: int = 0
 
 
@@ -250,6 +288,7 @@ class World:
         self.robot = robot
         self.config = config
         self.slot = slot if slot is not None else Slot.alone(robot, config)
+        self._shared, self._row = self.slot.shared, self.slot.row
         self._build()
 
     # ---------------------------------------------------------------------------------------
@@ -283,6 +322,24 @@ class World:
         self._handles: _Handles | None = None
         self.slot.shared.packs.clear()  # held this world's old handles
         self._reset_state()
+        shared, row = self._shared, self._row
+        shared.statics[row] = self.static
+        shared.person_height[row] = self.person_height
+        shared.person_radius[row] = self.person.radius
+        shared.robot_start[row] = self.robot_start
+        self._sync_shared()
+
+    def _sync_shared(self) -> None:
+        """Write this world's kinematics, person path length and pedestrian circles into its
+        row of the batch's :class:`BatchState` from the bodies and walkers."""
+        shared, row = self._shared, self._row
+        person = self.person
+        shared.kinematics[row] = (*self.robot_body.position(), *self.robot_body.velocity(),
+                                  person.x, person.y)
+        shared.person_path_length[row] = person.path_length
+        circles = self.pedestrian_circles()
+        circles.setflags(write=False)
+        shared.circles[row] = circles
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -328,7 +385,7 @@ class World:
         mask[slot.row] = True
         slot.drive.reset(mask)
         self.t = 0.0
-        self.fault: str | None = None
+        self.fault = None
         self.robot_path_length = 0.0
         self._x, self._y = (float(v) for v in self.robot_start[:2])
 
@@ -405,6 +462,69 @@ class World:
     # ---------------------------------------------------------------------------------------
     # state
     # ---------------------------------------------------------------------------------------
+
+    # the clock, the fault and the counters: the world's own values, mirrored into its row
+    # of the batch's BatchState on every change
+
+    @property
+    def t(self) -> float:
+        """World time [s]."""
+        return self._t
+
+    @t.setter
+    def t(self, value: float) -> None:
+        self._t = value
+        self._shared.t[self._row] = value
+
+    @property
+    def fault(self) -> str | None:
+        """``None``, or why the world stopped (a non-finite input or state)."""
+        return self._fault
+
+    @fault.setter
+    def fault(self, value: str | None) -> None:
+        self._fault = value
+        self._shared.fault[self._row] = value
+
+    @property
+    def collisions(self) -> int:
+        """Contact begins of the robot with an obstacle or a pedestrian."""
+        return self._collisions
+
+    @collisions.setter
+    def collisions(self, value: int) -> None:
+        self._collisions = value
+        self._shared.collisions[self._row] = value
+
+    @property
+    def person_collisions(self) -> int:
+        """Contact begins of the robot with the person."""
+        return self._person_collisions
+
+    @person_collisions.setter
+    def person_collisions(self, value: int) -> None:
+        self._person_collisions = value
+        self._shared.person_collisions[self._row] = value
+
+    @property
+    def _touching(self) -> int:
+        """Contacts of the robot open now."""
+        return self._open_contacts
+
+    @_touching.setter
+    def _touching(self, value: int) -> None:
+        self._open_contacts = value
+        self._shared.touching[self._row] = value
+
+    @property
+    def robot_path_length(self) -> float:
+        """Distance travelled by the robot centre [m]."""
+        return self._robot_path_length
+
+    @robot_path_length.setter
+    def robot_path_length(self, value: float) -> None:
+        self._robot_path_length = value
+        self._shared.robot_path_length[self._row] = value
 
     @property
     def in_contact(self) -> bool:
@@ -570,8 +690,14 @@ class World:
         first_bad = np.where(finite.all(axis=0), -1, np.argmin(finite, axis=0))
         shape = (n_periods, len(keys))
         array = np.ascontiguousarray(points.transpose(1, 0, 2).reshape(*shape, -1, 2))
+        circles = None
+        if self.pedestrians:  # where the pedestrians stand after each period
+            circles = np.empty((n_periods, len(self.pedestrians), 3))
+            circles[:, :, :2] = array[:, -1, 1:]
+            circles[:, :, 2] = [agent.radius for agent in self.pedestrians]
+            circles.setflags(write=False)
         return _KeyTable(duration, revision, starts, array.tolist(),
-                         first_bad.reshape(shape).tolist(), array)
+                         first_bad.reshape(shape).tolist(), array, circles)
 
     def _advance(self, twists: list, keys: tuple[int, ...], points: list, bad: list[int],
                  t0: float, h: float) -> str | None:
@@ -587,6 +713,7 @@ class World:
         """
         robot, space, agents = self.robot_body, self.space, self._agents
         max_speed, max_spin = self.config.max_robot_speed, self.config.max_robot_spin
+        length, rx, ry = self.robot_path_length, self._x, self._y
         start = 0
         for key, key_points, first_bad in zip(keys, points, bad):
             if first_bad >= 0:
@@ -606,10 +733,11 @@ class World:
                 x, y, angle = robot.position()
                 if not math.isfinite(x + y + angle + bvx + bvy + bw):
                     return _state_fault(t_end)
-                dx, dy = x - self._x, y - self._y
-                self.robot_path_length += math.sqrt(dx * dx + dy * dy)  # as the compiled loop
-                self._x, self._y = x, y
+                dx, dy = x - rx, y - ry
+                length += math.sqrt(dx * dx + dy * dy)  # as the compiled loop
+                rx, ry = x, y
             start = key
+        self.robot_path_length, self._x, self._y = length, rx, ry
         return None
 
     def _save(self) -> _Saved:
@@ -640,6 +768,7 @@ class World:
         self.collisions, self.person_collisions, self._touching, self.robot_path_length = (
             saved.counters)
         self._x, self._y = saved.robot[0]
+        self._sync_shared()
 
 
 def _trajectory_fault(agent: KinematicAgent, t: float) -> str:
@@ -796,6 +925,7 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
             world.t = t0 + duration
             world._keys.next += 1
             world.robot_body.sync_control()
+            world._sync_shared()
             done.append(i)
     if done:
         done.sort()
@@ -820,6 +950,7 @@ class _Pack:
         agent_handles: (A,) uint64 walker body pointers; world ``i``'s are
             ``offsets[i]:offsets[i + 1]`` ((M + 1,) int64).
         limits: (M, 2) (max robot speed [m/s], max robot spin [rad/s]).
+        rows: (M,) int64 the member rows (of the batch's ``BatchState.kinematics``).
     """
 
     key: tuple[_Handles, ...]
@@ -827,6 +958,7 @@ class _Pack:
     agent_handles: np.ndarray
     offsets: np.ndarray
     limits: np.ndarray
+    rows: np.ndarray
 
 
 def _pack(worlds: list[World], rows: list[int]) -> _Pack:
@@ -846,7 +978,8 @@ def _pack(worlds: list[World], rows: list[int]) -> _Pack:
     pack = _Pack(
         key, np.array([h.bodies for h in key], dtype=np.uint64).reshape(m, 3),
         np.array([p for a in agents for p in a], dtype=np.uint64), offsets,
-        np.array([h.limits for h in key], dtype=float).reshape(m, 2))
+        np.array([h.limits for h in key], dtype=float).reshape(m, 2),
+        np.array(rows, dtype=np.int64))
     if len(packs) >= 16:
         packs.clear()
     packs[name] = pack
@@ -882,14 +1015,20 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
     saved = np.empty((m, kernel.SAVED_ROBOT))
     agent_saved = np.empty((pack.agent_handles.shape[0], kernel.SAVED_AGENT))
     status = np.zeros((m, 3), dtype=np.int64)
+    shared = members[0]._shared
     kernel.advance(members, pack.handles, pack.agent_handles, pack.offsets, twists,
                    keys_array, tables, np.array(index, dtype=np.int64), np.array(starts), h,
-                   pack.limits, saved, agent_saved, status)
+                   pack.limits, saved, agent_saved, status, pack.rows, shared.kinematics)
     codes = status[:, 0].tolist()
+    circles, person_lengths = shared.circles, shared.person_path_length
     for row, (i, world, code, t0) in enumerate(zip(rows, members, codes, starts)):
         if code == 0:
             world.t = t0 + duration
-            world._keys.next += 1
+            table = world._keys
+            if table.circles is not None:
+                circles[i] = table.circles[table.next]
+            table.next += 1
+            person_lengths[i] = world.person.path_length
             done.append(i)
             continue
         _, step, agent = status[row].tolist()
