@@ -336,6 +336,67 @@ def test_pedestrian_ping_pong_and_loop_by_hand():
                                [2.5 + 0.5 * math.sqrt(0.5)] * 2, atol=1e-9)
 
 
+def _state_by_hand(tr: PersonTrajectory, t: float) -> tuple[float, float, float, float]:
+    """``(x, y, vx, vy)`` of ``tr`` at world time ``t`` [s] point by point in plain floats:
+    the walk's phase by bisection, the trapezoid's closed form, then the line or arc."""
+    import bisect
+
+    from follow_env.scenarios.trajectory import _Arc
+
+    walk = tr._walk
+    tau = t
+    if tr.cyclic:
+        tau = t - tr.spec.delay
+        tau = 0.0 if tau <= 0.0 else math.fmod(tau, tr.walk_time)
+    tl = walk.timeline
+    last = walk.pieces[-1]
+    if tau >= tl.end:
+        k, local, v = len(walk.pieces) - 1, last.length, 0.0
+    else:
+        i = max(bisect.bisect_right(tl.t0, tau) - 1, 0)
+        dt = min(max(tau - tl.t0[i], 0.0), tl.dur[i])
+        v = max(tl.v0[i] + tl.acc[i] * dt, 0.0)
+        s = tl.s0[i] + tl.v0[i] * dt + 0.5 * tl.acc[i] * dt * dt
+        k = tl.piece[i]
+        local = min(max(s - walk.piece_s0[k], 0.0), walk.pieces[k].length)
+    piece = walk.pieces[k]
+    if isinstance(piece, _Arc):
+        alpha = piece.alpha0 + piece.sign * local / piece.radius
+        c, sn = math.cos(alpha), math.sin(alpha)
+        x, y = piece.cx + piece.radius * c, piece.cy + piece.radius * sn
+        tx, ty = -piece.sign * sn, piece.sign * c
+    else:
+        x, y, tx, ty = piece.x0 + piece.ux * local, piece.y0 + piece.uy * local, piece.ux, piece.uy
+    return x, y, v * tx, v * ty
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_vectorised_positions_are_the_per_point_values(family):
+    """For the person and every pedestrian of each family (two seeds), over the whole
+    scenario and beyond: ``positions`` / ``states`` give exactly ``point`` / ``state`` of each
+    time, and agree with the plain-float formulas to 1e-12 m (m/s)."""
+    for seed in (0, 1):
+        sc = generate(family, seed, 0.5)
+        for tr in (sc.person_trajectory(), *sc.pedestrian_trajectories()):
+            times = np.concatenate([np.linspace(-0.5, sc.duration + 2.0, 1501),
+                                    [0.0, tr.walk_time, tr.walk_time + 1e-9, 1e-300]])
+            positions = tr.positions(times)
+            pos, vel = tr.states(times)
+            assert positions.shape == (times.size, 2)
+            np.testing.assert_array_equal(positions, pos)
+            np.testing.assert_array_equal(positions, [tr.point(t) for t in times])
+            for t, p, v in zip(times[::11], pos[::11], vel[::11]):
+                one = tr.state(t)
+                assert one[0].tolist() == p.tolist() and one[1].tolist() == v.tolist()
+            hand = np.array([_state_by_hand(tr, float(t)) for t in times])
+            np.testing.assert_allclose(pos, hand[:, :2], rtol=0.0, atol=1e-12)
+            np.testing.assert_allclose(vel, hand[:, 2:], rtol=0.0, atol=1e-12)
+            path = tr.path(0.1)  # the vectorised point_at
+            s = np.linspace(0.0, tr.length, len(path))
+            np.testing.assert_array_equal(path, [tr.point_at(v)[0] for v in s])
+    assert tr.positions(np.zeros(0)).shape == (0, 2)
+
+
 points = st.lists(st.tuples(st.floats(-8, 8), st.floats(-8, 8)), min_size=2, max_size=6)
 
 
@@ -357,9 +418,10 @@ def test_trajectory_position_and_velocity_are_continuous(pts, speed, turn_radius
     tr = PersonTrajectory(spec)
     h = 1e-3
     ts = np.arange(0.0, tr.walk_time + 0.5, h)
-    states = [tr.state(t) for t in ts]
-    pos = np.array([s[0] for s in states])
-    vel = np.array([s[1] for s in states])
+    pos, vel = tr.states(ts)
+    for t, p, v in zip(ts[::97], pos[::97], vel[::97]):  # the same values one by one
+        one = tr.state(t)
+        assert one[0].tolist() == p.tolist() and one[1].tolist() == v.tolist()
     a_max = math.hypot(accel, lateral)
     assert np.linalg.norm(np.diff(vel, axis=0), axis=1).max() <= a_max * h * (1 + 1e-6) + 1e-9
     mid_v = 0.5 * (vel[1:] + vel[:-1])

@@ -19,7 +19,6 @@ Time. The person walks once and then stands at the last waypoint. A pedestrian w
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Sequence
 
@@ -49,10 +48,6 @@ class _Line:
         self.ux, self.uy = u
         self.length = length
 
-    def at(self, s: float) -> tuple[float, float, float, float]:
-        """Point and unit tangent ``(x, y, tx, ty)`` at arc length ``s`` into the piece."""
-        return self.x0 + self.ux * s, self.y0 + self.uy * s, self.ux, self.uy
-
 
 class _Arc:
     """A circular piece around (cx, cy); ``sign`` +1 turns left (counter-clockwise)."""
@@ -67,12 +62,49 @@ class _Arc:
         self.alpha0 = math.atan2(start[1] - self.cy, start[0] - self.cx)
         self.length = radius * abs(phi)
 
-    def at(self, s: float) -> tuple[float, float, float, float]:
-        """Point and unit tangent ``(x, y, tx, ty)`` at arc length ``s`` into the piece."""
-        alpha = self.alpha0 + self.sign * s / self.radius
-        c, sn = math.cos(alpha), math.sin(alpha)
-        return (self.cx + self.radius * c, self.cy + self.radius * sn,
-                -self.sign * sn, self.sign * c)
+
+class _PieceArrays:
+    """The pieces of a path as arrays (one entry per piece), evaluated for many points at once.
+
+    A line starts at ``(px, py)`` and runs along ``(ux, uy)``; an arc (``arc``) has its centre
+    at ``(px, py)``, start angle ``alpha0`` [rad], ``radius`` [m] and turns left when ``sign``
+    is +1. ``length``: piece lengths [m].
+    """
+
+    def __init__(self, pieces: Sequence[_Line | _Arc]) -> None:
+        def column(line, arc) -> np.ndarray:
+            return np.array([line(p) if isinstance(p, _Line) else arc(p) for p in pieces],
+                            dtype=float)
+
+        self.arc = np.array([isinstance(p, _Arc) for p in pieces], dtype=bool)
+        self.px = column(lambda p: p.x0, lambda p: p.cx)
+        self.py = column(lambda p: p.y0, lambda p: p.cy)
+        self.ux = column(lambda p: p.ux, lambda p: 0.0)
+        self.uy = column(lambda p: p.uy, lambda p: 0.0)
+        self.alpha0 = column(lambda p: 0.0, lambda p: p.alpha0)
+        self.sign = column(lambda p: 0.0, lambda p: p.sign)
+        self.radius = column(lambda p: 1.0, lambda p: p.radius)
+        self.length = column(lambda p: p.length, lambda p: p.length)
+
+    def at(self, k: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Points and unit tangents ``(x, y, tx, ty)`` (each (n,)) at arc lengths ``s`` (n,)
+        [m] into the pieces ``k`` (n,) int: ``(px + ux s, py + uy s)`` on a line, ``(px + R
+        cos a, py + R sin a)`` with ``a = alpha0 + sign s / R`` and tangent ``sign (-sin a,
+        cos a)`` on an arc."""
+        x = self.px[k] + self.ux[k] * s
+        y = self.py[k] + self.uy[k] * s
+        tx, ty = self.ux[k], self.uy[k]
+        arc = self.arc[k]
+        if arc.any():
+            ka, sa = k[arc], s[arc]
+            sign, radius = self.sign[ka], self.radius[ka]
+            alpha = self.alpha0[ka] + sign * sa / radius
+            c, sn = np.cos(alpha), np.sin(alpha)
+            x[arc] = self.px[ka] + radius * c
+            y[arc] = self.py[ka] + radius * sn
+            tx[arc] = -sign * sn
+            ty[arc] = sign * c
+        return x, y, tx, ty
 
 
 def _turn(u_in: Point, u_out: Point) -> float:
@@ -204,27 +236,55 @@ class _Walk:
                                    caps[k], accel, k)
         timeline.add(stops.get(len(lengths), 0.0), self.length, 0.0, 0.0, len(lengths) - 1)
         self.timeline = timeline
-        self.end_point = self.pieces[-1].at(self.pieces[-1].length)[:2]
+        self.arrays = _PieceArrays(self.pieces)
+        self._s0 = np.array(self.piece_s0)
+        self._phases = tuple(np.array(v, dtype=float) for v in (
+            timeline.t0, timeline.dur, timeline.s0, timeline.v0, timeline.acc))
+        self._phase_piece = np.array(timeline.piece, dtype=np.intp)
+        last = np.array([len(self.pieces) - 1])
+        x, y, _, _ = self.arrays.at(last, self.arrays.length[last])
+        self.end_point = (float(x[0]), float(y[0]))
+
+    def points_at(self, s: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(x, y, tx, ty)``, each (n,), at arc lengths ``s`` (n,) [m] (clamped to the path)."""
+        s = np.minimum(np.maximum(np.asarray(s, dtype=float), 0.0), self.length)
+        k = np.minimum(np.searchsorted(self._s0, s, side="right") - 1, len(self.pieces) - 1)
+        return self.arrays.at(k, s - self._s0[k])
 
     def point_at(self, s: float) -> tuple[float, float, float, float]:
-        """``(x, y, tx, ty)`` at arc length ``s`` [m] (clamped to the path)."""
-        s = min(max(s, 0.0), self.length)
-        k = min(bisect.bisect_right(self.piece_s0, s) - 1, len(self.pieces) - 1)
-        return self.pieces[k].at(s - self.piece_s0[k])
+        """``(x, y, tx, ty)`` at arc length ``s`` [m] (clamped to the path): :meth:`points_at`
+        of one point."""
+        return tuple(float(v[0]) for v in self.points_at(np.array([s], dtype=float)))
 
-    def state(self, tau: float) -> tuple[float, float, float, float]:
-        """``(x, y, vx, vy)`` at time ``tau`` [s] into the walk (at rest outside it)."""
-        tl = self.timeline
-        if tau >= tl.end:
-            return self.end_point[0], self.end_point[1], 0.0, 0.0
-        i = max(bisect.bisect_right(tl.t0, tau) - 1, 0)
-        dt = min(max(tau - tl.t0[i], 0.0), tl.dur[i])
-        v = max(tl.v0[i] + tl.acc[i] * dt, 0.0)
-        s = tl.s0[i] + tl.v0[i] * dt + 0.5 * tl.acc[i] * dt * dt
-        k = tl.piece[i]
-        piece = self.pieces[k]
-        x, y, tx, ty = piece.at(min(max(s - self.piece_s0[k], 0.0), piece.length))
-        return x, y, v * tx, v * ty
+    def states(self, tau: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(x, y, vx, vy)``, each (n,) [m, m, m/s, m/s], at times ``tau`` (n,) [s] into the
+        walk (at rest at the end point from the walk's end on).
+
+        The phase of each time is found by binary search over the phase start times; within
+        phase ``i`` (start ``t0``, start arc length ``s0``, start speed ``v0``, acceleration
+        ``a``) at ``dt = clip(tau - t0, 0, dur)``: speed ``max(v0 + a dt, 0)``, arc length
+        ``s0 + v0 dt + a dt^2 / 2`` (clipped to the phase's piece), then the point and tangent
+        on the piece (:meth:`_PieceArrays.at`)."""
+        tau = np.asarray(tau, dtype=float)
+        t0, dur, s0, v0, acc = self._phases
+        if t0.size == 0:
+            zero = np.zeros_like(tau)
+            return zero + self.end_point[0], zero + self.end_point[1], zero, zero.copy()
+        i = np.maximum(np.searchsorted(t0, tau, side="right") - 1, 0)
+        v0, acc = v0[i], acc[i]
+        dt = np.minimum(np.maximum(tau - t0[i], 0.0), dur[i])
+        v = np.maximum(v0 + acc * dt, 0.0)
+        s = s0[i] + v0 * dt + 0.5 * acc * dt * dt
+        k = self._phase_piece[i]
+        x, y, tx, ty = self.arrays.at(
+            k, np.minimum(np.maximum(s - self._s0[k], 0.0), self.arrays.length[k]))
+        vx, vy = v * tx, v * ty
+        done = tau >= self.timeline.end
+        if done.any():
+            x[done], y[done] = self.end_point
+            vx[done] = 0.0
+            vy[done] = 0.0
+        return x, y, vx, vy
 
     def time_at(self, s: float) -> float:
         """First time [s] the walker has covered arc length ``s`` [m] (clamped to the path)."""
@@ -285,22 +345,26 @@ class PersonTrajectory:
             return points
         return [*points, points[0]]
 
-    def _tau(self, t: float) -> float:
-        """Time into the walk at world time ``t`` [s]."""
-        if not self.cyclic:
-            return t
-        tau = t - self._delay
-        return 0.0 if tau <= 0.0 else math.fmod(tau, self.walk_time)
+    def _states(self, times: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(x, y, vx, vy)``, each (n,) [m, m, m/s, m/s], at world times ``times`` (n,) [s]:
+        the walk's state at the time into the walk (a pedestrian: ``0`` until ``delay``, then
+        ``fmod(t - delay, walk_time)``). Every query of the trajectory goes through here."""
+        tau = np.asarray(times, dtype=float).reshape(-1)
+        if self.cyclic:
+            tau = tau - self._delay
+            with np.errstate(invalid="ignore"):  # fmod(inf, T) is nan, a walker's fault
+                tau = np.where(tau <= 0.0, 0.0, np.fmod(tau, self.walk_time))
+        return self._walk.states(tau)
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Position (2,) [m] and velocity (2,) [m/s] at time ``t`` [s], world frame."""
-        x, y, vx, vy = self._walk.state(self._tau(float(t)))
-        return np.array([x, y]), np.array([vx, vy])
+        x, y, vx, vy = self._states(np.array([t], dtype=float))
+        return np.concatenate((x, y)), np.concatenate((vx, vy))
 
     def point(self, t: float) -> tuple[float, float]:
-        """Position ``(x, y)`` [m] at time ``t`` [s] as two floats (the world's per-step query)."""
-        x, y, _, _ = self._walk.state(self._tau(float(t)))
-        return x, y
+        """Position ``(x, y)`` [m] at time ``t`` [s] as two floats."""
+        x, y, _, _ = self._states(np.array([t], dtype=float))
+        return float(x[0]), float(y[0])
 
     def position(self, t: float) -> np.ndarray:
         """Position (2,) [m] at time ``t`` [s]."""
@@ -311,9 +375,16 @@ class PersonTrajectory:
         return self.state(t)[1]
 
     def positions(self, times: Sequence[float] | np.ndarray) -> np.ndarray:
-        """Positions (n, 2) [m] at the given (n,) times [s]."""
-        return np.array([self._walk.state(self._tau(float(t)))[:2] for t in times]
-                        ).reshape(-1, 2)
+        """Positions (n, 2) [m] at the given (n,) times [s] (the values of :meth:`point`, in
+        one vectorised evaluation)."""
+        x, y, _, _ = self._states(times)
+        return np.stack((x, y), axis=1)
+
+    def states(self, times: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, 2) [m] and velocities (n, 2) [m/s] at the given (n,) times [s] (the
+        values of :meth:`state`, in one vectorised evaluation)."""
+        x, y, vx, vy = self._states(times)
+        return np.stack((x, y), axis=1), np.stack((vx, vy), axis=1)
 
     def point_at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """Point (2,) [m] and unit tangent (2,) at arc length ``s`` [m] along the path."""
@@ -328,4 +399,5 @@ class PersonTrajectory:
     def path(self, spacing: float = 0.05) -> np.ndarray:
         """Points (k, 2) [m] along the path (arcs included), at most ``spacing`` [m] apart."""
         n = max(2, math.ceil(self.length / spacing) + 1)
-        return np.array([self._walk.point_at(s)[:2] for s in np.linspace(0.0, self.length, n)])
+        x, y, _, _ = self._walk.points_at(np.linspace(0.0, self.length, n))
+        return np.stack((x, y), axis=1)
