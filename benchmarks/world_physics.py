@@ -8,6 +8,11 @@ the same machine load; the time is CPU time of this thread (the machines are sha
 time includes waiting for a core) and only the ratio compiled / reference means much. The
 two batches are checked to end in bit-identical states.
 
+Then ``WorldBatch.snapshot()`` (from the batch's arrays) against the same ``SnapshotBatch``
+gathered world by world from the bodies and walkers (what each ``World.snapshot`` reads), in
+alternating blocks, checked equal; and the construction of the ``SnapshotBatch`` alone from
+ready arrays (the part of a snapshot the world does not control).
+
 Usage::
 
     python benchmarks/world_physics.py                 # N = 1, 8, 64; ~30 s
@@ -23,6 +28,7 @@ import numpy as np
 
 from follow_env.controller.robot import HeadConfig, RobotConfig
 from follow_env.scenarios import FAMILIES, generate
+from follow_env.sensors.snapshot import SnapshotBatch
 from follow_env.world import WorldBatch, WorldConfig, physics
 
 DT = 0.05  # control period [s] (20 Hz)
@@ -76,6 +82,54 @@ def measure(n: int, periods: int, block: int) -> tuple[float, float]:
     return spent[False] * scale, spent[True] * scale
 
 
+def snapshot_from_worlds(batch: WorldBatch) -> SnapshotBatch:
+    """The batch's snapshot gathered world by world from the bodies and walkers."""
+    worlds = batch.worlds
+    persons = [world.person for world in worlds]
+    return SnapshotBatch(
+        t=np.array([world.t for world in worlds]),
+        pose=np.array([world.robot_body.position() for world in worlds]),
+        twist_world=np.array([world.robot_body.velocity() for world in worlds]),
+        wheel_speeds=batch.drive.wheel_speeds,
+        head_angles=batch.head_angles,
+        person_position=np.array([(person.x, person.y) for person in persons]),
+        person_height=np.array([world.person_height for world in worlds]),
+        person_radius=np.array([person.radius for person in persons]),
+        statics=tuple(world.static for world in worlds),
+        dynamic_circles=tuple(world.pedestrian_circles() for world in worlds),
+        robot=batch.robot,
+    )
+
+
+def measure_snapshot(n: int, calls: int = 400, block: int = 50) -> tuple[float, float, float]:
+    """(arrays, world by world, SnapshotBatch construction alone) CPU time per snapshot [us]
+    for a batch of ``n`` after 20 periods."""
+    batch = make_batch(n)
+    wheels, heads = make_inputs(n, 20)
+    for k in range(20):
+        batch.step(wheels[k], heads[k], DT)
+    a, b = batch.snapshot(), snapshot_from_worlds(batch)
+    for name in ("t", "pose", "twist_world", "person_position", "person_height",
+                 "person_radius"):
+        if not np.array_equal(getattr(a, name), getattr(b, name)):
+            raise AssertionError(f"N={n}: snapshot {name} differs from the worlds'")
+    if not all(np.array_equal(x, y) for x, y in zip(a.dynamic_circles, b.dynamic_circles)):
+        raise AssertionError(f"N={n}: snapshot pedestrians differ from the worlds'")
+    fields = {name: getattr(a, name) for name in (
+        "t", "pose", "twist_world", "wheel_speeds", "head_angles", "person_position",
+        "person_height", "person_radius", "statics", "dynamic_circles", "robot")}
+    ways = (batch.snapshot, lambda: snapshot_from_worlds(batch),
+            lambda: SnapshotBatch(**fields))
+    spent = [0.0] * len(ways)
+    for _ in range(0, calls, block):
+        for j, way in enumerate(ways):
+            t = time.thread_time()
+            for _ in range(block):
+                way()
+            spent[j] += time.thread_time() - t
+    return tuple(1e6 * x / calls for x in spent)  # type: ignore[return-value]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, nargs="*", default=[1, 8, 64], help="batch sizes")
@@ -91,6 +145,12 @@ def main(argv: list[str] | None = None) -> int:
     for n in args.n:
         ref, fast = measure(n, args.periods, args.block)
         print(f"{n:>4} {ref:>10.1f} {fast:>10.1f} {fast / ref:>19.3f}")
+    print("\nWorldBatch.snapshot(), CPU time per call [us]")
+    print(f"{'N':>4} {'arrays':>8} {'per world':>10} {'arrays/per world':>17} "
+          f"{'SnapshotBatch alone':>20}")
+    for n in args.n:
+        fast, slow, floor = measure_snapshot(n)
+        print(f"{n:>4} {fast:>8.1f} {slow:>10.1f} {fast / slow:>17.3f} {floor:>20.1f}")
     return 0
 
 
