@@ -267,20 +267,27 @@ def test_render_rgb_array():
 
 @pytest.mark.slow
 def test_soak_1e5_steps_flat_memory():
-    """1e5 steps: resident memory after warm-up does not keep growing."""
+    """1e5 sub-env steps (a native vector env of 32, autoresets included) and 1e4 steps of
+    the single env: resident memory after warm-up does not keep growing."""
     import resource
 
+    envs = gym.make_vec(DEFAULT_ID, num_envs=32, vectorization_mode="vector_entry_point")
+    envs.reset(seed=0)
+    actions = np.zeros(envs.action_space.shape, dtype=np.float32)
+    marks = []
+    for i in range(100_000 // 32):
+        envs.step(actions)
+        if i % 625 == 624:
+            marks.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
     env = make()
     env.reset(seed=0)
     a = np.zeros(3, dtype=np.float32)
-    marks = []
-    for i in range(100_000):
+    for _ in range(10_000):
         _, _, te, tr, _ = env.step(a)
         if te or tr:
             env.reset()
-        if i % 20_000 == 19_999:
-            marks.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
-    # ru_maxrss is in KiB on Linux; allow 20 MiB of drift after the first 20k steps
+    marks.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    # ru_maxrss is in KiB on Linux; allow 20 MiB of drift after the first 20k sub-env steps
     assert marks[-1] - marks[0] < 20 * 1024, marks
 
 

@@ -405,3 +405,23 @@ def test_play_moves_the_person_headless(monkeypatch):
     # 10 steps of 0.05 s at 1 m/s along +x
     np.testing.assert_allclose(moved, [0.5, 0.0], atol=1e-6)
     assert os.environ["SDL_VIDEODRIVER"] == "dummy"
+
+
+def test_play_steering_takes_effect_at_once(monkeypatch):
+    """The hand trajectory is live: a turn of the keys moves the person the next step (the
+    world reads it one period ahead only, not the scripted walk's look-ahead)."""
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
+    pygame = pytest.importorskip("pygame")
+    session = play.Session(play.build_parser().parse_args(["--scenario", "open"]))
+    velocity = {"v": np.array([1.0, 0.0])}
+    monkeypatch.setattr(session, "velocity", lambda _pg: velocity["v"])
+    for _ in range(4):
+        session.tick(pygame)
+    velocity["v"] = np.array([0.0, 1.0])
+    before = session.env.unwrapped.render_frame().snapshot.person_position.copy()
+    for _ in range(4):
+        session.tick(pygame)
+    moved = session.env.unwrapped.render_frame().snapshot.person_position - before
+    session.close()
+    np.testing.assert_allclose(moved, [0.0, 0.2], atol=1e-6)

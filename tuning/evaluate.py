@@ -441,7 +441,7 @@ def _robot_kwargs(kwargs: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpec],
-             env_id: str = DEFAULT_ENV_ID, env_kwargs: Mapping[str, Any] | None = None,
+             env_id: str | None = None, env_kwargs: Mapping[str, Any] | None = None,
              seed: int = 0, workers: int = 1, progress: bool = False,
              record: Sequence[int] = (), video: Sequence[int] = (),
              video_dir: str | Path | None = None, video_format: str = "gif") -> EvalResult:
@@ -450,8 +450,10 @@ def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpe
     Args:
         controllers: :class:`Controller` objects or spec texts (``"apf"``, ``"curves:PATH"``).
         specs: the episodes (e.g. :func:`follow_env.evaluation.episode_specs`).
-        env_id: Gymnasium id (a PPO model may pin its own).
-        env_kwargs: ``gym.make`` kwargs for every controller (deep-merged under theirs).
+        env_id: Gymnasium id; ``None``: a PPO model's training env, else the default id
+            (:func:`resolve_env`).
+        env_kwargs: ``gym.make`` kwargs for every controller (deep-merged under theirs; on
+            top of a PPO model's training kwargs).
         seed: env-seed offset; episode ``spec`` runs with ``seed + spec.seed``.
         workers: processes; 1 runs here. Results do not depend on it.
         progress: show a progress bar (stderr).
@@ -469,7 +471,7 @@ def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpe
     labels = [c.label for c in ctrls]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"controllers: labels must be unique, got {labels}")
-    kwargs = dict(env_kwargs or {})
+    env_id, kwargs = resolve_env(ctrls, env_id, dict(env_kwargs or {}))
     for ctrl in ctrls:  # one env per table (see resolve_env)
         if ctrl.env_id(env_id) != env_id:
             raise ConfigError(f"controllers: {ctrl.label!r} plays on {ctrl.env_id(env_id)}, "

@@ -29,7 +29,9 @@ class Trajectory(Protocol):
 
     Optional, used instead of ``state`` when present (``PersonTrajectory`` has both):
     ``point(t) -> (x, y)`` of floats, and ``positions(times (n,)) -> (n, 2)``, which the world
-    calls once per episode for every key time (:meth:`KinematicAgent.positions_at`).
+    calls for the key times of many periods ahead (:meth:`KinematicAgent.positions_at`); a
+    trajectory with a true ``live`` attribute (changed while the episode runs) is read one
+    control period ahead only.
     """
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]: ...

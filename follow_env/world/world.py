@@ -677,9 +677,12 @@ class World:
         return table
 
     def _key_table(self, duration: float, revision: int) -> _KeyTable:
-        """Key points of the next ``_KEY_PERIODS`` periods from the current time on."""
+        """Key points of the next ``_KEY_PERIODS`` periods from the current time on (of the
+        next period only when a walker's trajectory is ``live``: steered as the episode runs,
+        as ``follow-play``'s hand-walked person)."""
         _, h, keys = self._schedule(duration)
-        n_periods = _KEY_PERIODS
+        live = any(getattr(agent.trajectory, "live", False) for agent in self._agents)
+        n_periods = 1 if live else _KEY_PERIODS
         starts = [self.t]
         for _ in range(n_periods - 1):
             starts.append(starts[-1] + duration)  # the clock's own float sums
