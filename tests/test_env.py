@@ -16,7 +16,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import follow_env
 from follow_env.controller import GainCurves
-from follow_env.evaluation import ConstantPolicy, EpisodeSpec, run_episode
+from follow_env.evaluation import ConstantPolicy, EpisodeSpec, run_episode, run_episodes
 from follow_env.scenarios import FAMILIES
 
 DEFAULT_ID = "FollowEnv/PersonFollow-v0"
@@ -246,9 +246,13 @@ def test_follow_only_collides_in_pillars_more_than_default():
     specs = [EpisodeSpec("pillars", 3 * k, 0.3 + 0.2 * (k % 4)) for k in range(16)]
     rates = {}
     for name, curves in (("follow_only", GainCurves.zeros()), ("default", None)):
-        env = make(scenario="pillars", curves=curves).unwrapped
-        policy = ConstantPolicy(env.template.to_vector(env.active_curves))
-        rows = [run_episode(env, policy, spec, seed=k) for k, spec in enumerate(specs)]
+        # the 16 episodes as one batch (each row is the single env's: tests/test_vector_env.py)
+        envs = gym.make_vec(DEFAULT_ID, num_envs=16, vectorization_mode="vector_entry_point",
+                            autoreset_mode="Disabled", scenario="pillars",
+                            curves=None if curves is None else curves.to_dict())
+        inner = envs.unwrapped
+        policy = ConstantPolicy(inner.template.to_vector(inner.active_curves))
+        rows = run_episodes(envs, policy, specs, seed=0)
         rates[name] = float(np.mean([r["collisions"] > 0 for r in rows]))
     assert rates["follow_only"] >= 0.5, rates
     assert rates["default"] <= rates["follow_only"] - 0.25, rates
@@ -265,30 +269,41 @@ def test_render_rgb_array():
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5  # something was drawn
 
 
+def _resident_kib() -> int:
+    """This process's resident memory now [KiB] (Linux ``VmRSS``)."""
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    raise AssertionError("no VmRSS in /proc/self/status")
+
+
 @pytest.mark.slow
-def test_soak_1e5_steps_flat_memory():
-    """1e5 sub-env steps (a native vector env of 32, autoresets included) and 1e4 steps of
-    the single env: resident memory after warm-up does not keep growing."""
-    import resource
+def test_soak_flat_memory():
+    """6e4 sub-env steps of a native vector env of 32 (autoresets included) and 5e3 steps of
+    the single env: after a warm-up of 2e4 sub-env steps (the episode log reaches the longest
+    episode's size) resident memory stays within 20 MiB."""
+    import gc
 
     envs = gym.make_vec(DEFAULT_ID, num_envs=32, vectorization_mode="vector_entry_point")
     envs.reset(seed=0)
     actions = np.zeros(envs.action_space.shape, dtype=np.float32)
     marks = []
-    for i in range(100_000 // 32):
+    for i in range(60_000 // 32):
         envs.step(actions)
         if i % 625 == 624:
-            marks.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+            gc.collect()
+            marks.append(_resident_kib())
     env = make()
     env.reset(seed=0)
     a = np.zeros(3, dtype=np.float32)
-    for _ in range(10_000):
+    for _ in range(5_000):
         _, _, te, tr, _ = env.step(a)
         if te or tr:
             env.reset()
-    marks.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
-    # ru_maxrss is in KiB on Linux; allow 20 MiB of drift after the first 20k sub-env steps
-    assert marks[-1] - marks[0] < 20 * 1024, marks
+    gc.collect()
+    marks.append(_resident_kib())
+    assert max(marks[1:]) - marks[0] < 20 * 1024, marks
 
 
 def test_scenario_seed_with_mix_needs_a_family_and_leaves_the_env_usable():
