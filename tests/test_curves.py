@@ -166,7 +166,7 @@ def test_bad_files_name_the_field(mutate, message):
 
 
 def test_missing_file_is_a_clear_error(tmp_path):
-    with pytest.raises(FileNotFoundError, match="curve file not found"):
+    with pytest.raises(FileNotFoundError, match="curve file: file not found"):
         GainCurves.from_yaml(tmp_path / "nope.yaml")
 
 
@@ -231,3 +231,17 @@ def test_from_params_real_units():
     assert (new.k_rz.a, new.k_rz.b) == pytest.approx((2.0, 0.5))
     np.testing.assert_allclose(new.params(["k_x", "k_rz"]), [-1.5, 2.0, 0.5])
     assert c.param_bounds(["k_x"]) == [(-2.0, 2.0)]
+
+
+def test_a_curve_file_without_version_names_the_missing_key():
+    with pytest.raises(ConfigError, match=r"version: missing key"):
+        GainCurves.from_dict({"d0": 0.8})
+
+
+def test_binary_and_duplicate_key_curve_files_are_one_line(tmp_path):
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ConfigError, match=r"curve file: .*binary\.yaml"):
+        GainCurves.from_yaml(binary)
+    with pytest.raises(ConfigError, match=r"duplicate key 'd0'"):
+        GainCurves.from_yaml("version: 1\nd0: 0.8\nd0: 0.7\ncurves: {}\n")

@@ -335,11 +335,12 @@ def test_evaluate_refuses_a_controller_on_another_env(tmp_path: Path) -> None:
 
     run = _run_folder(tmp_path, "run", "FollowEnv/DiffFixedHead-v0")
     spec = EpisodeSpec("open", 1, 0.5)
-    with pytest.raises(ConfigError, match="plays on FollowEnv/DiffFixedHead-v0, not "
+    with pytest.raises(ConfigError, match="was trained on FollowEnv/DiffFixedHead-v0, not "
                                           "FollowEnv/OmniFixedHead-v0"):
         ev.evaluate(make_controllers(f"ppo:{run},default"), [spec], "FollowEnv/OmniFixedHead-v0")
-    with pytest.raises(ConfigError, match="plays with other env_kwargs"):
-        ev.evaluate(make_controllers(f"ppo:{run},default"), [spec], "FollowEnv/DiffFixedHead-v0")
+    # without --env-id every controller plays the model's env and training kwargs
+    env_id, _ = ev.resolve_env(make_controllers(f"ppo:{run},default"), None, {})
+    assert env_id == "FollowEnv/DiffFixedHead-v0"
 
 
 # ============================================================== messages

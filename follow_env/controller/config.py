@@ -33,7 +33,7 @@ from follow_env.controller.follow_path import FollowConfig
 from follow_env.controller.motion import OdometryConfig, PIDConfig
 from follow_env.controller.obstacle import OBSTACLE_SENSORS
 from follow_env.controller.robot import RobotConfig
-from follow_env.controller.schema import ConfigError, choice, from_mapping, require
+from follow_env.controller.schema import ConfigError, choice, from_mapping, read_yaml, require
 
 AVOIDANCE_LAW_NAMES = ("patent", "khatib")
 """The avoidance laws ``avoidance.law`` may name (``controller.AVOIDANCE_LAWS`` implements
@@ -184,14 +184,6 @@ class ControllerConfig:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> ControllerConfig:
-        """Read a controller YAML file (see ``configs/controller/``)."""
-        import yaml
-
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"controller config not found: {path}")
-        try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as err:
-            raise ConfigError(f"{path}: not valid YAML: {err}") from None
-        return cls.from_dict(data)
+        """Read a controller YAML file (see ``configs/controller/``) with the project's one
+        YAML reader (``schema.read_yaml``: errors are one line naming the file)."""
+        return cls.from_dict(read_yaml(path, "controller config"))

@@ -45,7 +45,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from follow_env.controller.schema import ConfigError, choice, require
+from follow_env.controller.schema import ConfigError, choice, parse_yaml, read_yaml, require
 
 SCHEMA_VERSION = 1
 CURVE_NAMES = ("k_x", "k_y", "k_rz")
@@ -713,7 +713,9 @@ class GainCurves:
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ConfigError(f"{unknown[0]}: unknown key; allowed keys are {sorted(allowed)}")
-        version = data.get("version")
+        require("version" in data, "version",
+                f"missing key (a curve file starts with version: {SCHEMA_VERSION})")
+        version = data["version"]
         require(version == SCHEMA_VERSION, "version",
                 f"unsupported curve-file version {version!r}; this library reads {SCHEMA_VERSION}")
         raw = data.get("curves")
@@ -755,20 +757,13 @@ class GainCurves:
 
     @classmethod
     def from_yaml(cls, source: str | Path) -> GainCurves:
-        """Read a curve file (a path, or YAML text containing a newline)."""
-        import yaml
-
+        """Read a curve file (a path, or YAML text containing a newline) with the project's
+        one YAML reader (``schema.read_yaml``: a missing file, a directory, a binary file, a
+        syntax error or a duplicate key is one ``ConfigError`` naming the file)."""
         if isinstance(source, Path) or "\n" not in str(source):
-            path = Path(source)
-            if not path.is_file():
-                raise FileNotFoundError(f"curve file not found: {path}")
-            text = path.read_text()
+            data = read_yaml(source, "curve file")
         else:
-            text = str(source)
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as err:
-            raise ConfigError(f"curve file is not valid YAML: {err}") from None
+            data = parse_yaml(str(source), "curve file")
         return cls.from_dict(data)
 
     @classmethod
