@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import pickle
 import subprocess
@@ -313,4 +314,38 @@ def test_scenario_seed_with_mix_needs_a_family_and_leaves_the_env_usable():
         env.reset(seed=0, options={"scenario_seed": 3})
     env.reset(seed=0, options={"scenario_seed": 3, "family": "pillars"})
     assert env.unwrapped.scenario.family == "pillars"
+    env.step(np.zeros(3, dtype=np.float32))
+
+
+def test_reset_options_family_alone_unknown_keys_and_bad_seeds():
+    """A family alone is honoured (seed from the env's generator); unknown keys, non-integer
+    seeds and unknown families are refused with the allowed values."""
+    env = make()  # scenario="mix"
+    _, info = env.reset(seed=0, options={"family": "pillars"})
+    assert info["family"] == "pillars"
+    _, again = env.reset(seed=0, options={"family": "pillars"})
+    assert again["scenario"] == info["scenario"]  # same seed, same draw
+    with pytest.raises(ValueError, match=r"unknown key.*'famly'.*allowed"):
+        env.reset(seed=0, options={"famly": "pillars"})
+    with pytest.raises(ValueError, match=r"scenario_seed.*integer"):
+        env.reset(seed=0, options={"family": "pillars", "scenario_seed": 1.5})
+    with pytest.raises(ValueError, match=r"family.*unknown value 'pilars'"):
+        env.reset(seed=0, options={"family": "pilars"})
+
+
+def test_stepping_after_the_end_raises_until_reset():
+    env = make(scenario="open", terminate_on_collision=True).unwrapped
+    env.reset(seed=0, options={"scenario": dataclasses.replace(
+        env.episodes.pick_scenario({"family": "open", "scenario_seed": 1},
+                                   np.random.default_rng(0)), duration=0.2)})
+    done = False
+    for _ in range(10):
+        *_, terminated, truncated, info = env.step(np.zeros(3, dtype=np.float32))
+        if terminated or truncated:
+            done = True
+            break
+    assert done and "episode_metrics" in info
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(3, dtype=np.float32))
+    env.reset(seed=1)
     env.step(np.zeros(3, dtype=np.float32))
