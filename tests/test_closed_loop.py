@@ -1,4 +1,4 @@
-"""PatentController in closed loop with ideal point models, no simulator (issue 1, done-when).
+"""PatentController in closed loop with ideal point models, no simulator.
 
 A unicycle (differential base) and an omni point (mecanum base) follow a person who walks past
 a circular pillar standing between them; the controller sees the pillar with an analytic

@@ -1,4 +1,4 @@
-"""PatentController composition and its configuration (SPEC §1.4), one robot and batches
+"""PatentController composition and its configuration (docs/design.md §5), one robot and batches
 (``docs/batching.md``)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The Gymnasium env: checkers, determinism, bad actions, rollouts, rendering (issue 2)."""
+"""The Gymnasium env: checkers, determinism, bad actions, rollouts, rendering."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """follow-eval: the baselines (Khatib APF, curve controllers), statistics, tables, files, plots,
 videos and follow-play.
 
-SPEC §2.2 (metrics), §2.1 (evaluation: follow-only, default curves, Khatib baseline, tuned
+docs/design.md §7 (metrics); the evaluation (follow-only, default curves, Khatib baseline, tuned
 curves, PPO on one split with identical seeds). The patent's field (CN 113485362 A [0072]-[0086])
 is compared against Khatib's (IJRR 1986); its hand-set curves replace the trial and error of
 [0082].

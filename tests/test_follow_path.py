@@ -1,4 +1,4 @@
-"""Tests of module 1001, follow-path generation (patent [0057]-[0063], SPEC §1.1-1.2)."""
+"""Tests of module 1001, follow-path generation (patent [0057]-[0063], docs/design.md §2-3)."""
 
 from __future__ import annotations
 
@@ -251,7 +251,7 @@ def test_unknown_person_gives_zero_setpoint():
 
 # ------------------------------------------------------------- hold through gaps, timeout
 def test_hold_through_gap_then_time_out():
-    """SPEC §1.2: hold the last estimate through short gaps, up to hold_timeout = 1 s.
+    """docs/design.md §3: hold the last estimate through short gaps, up to hold_timeout = 1 s.
 
     Seen at t = 0 at (3, 0); misses at t = 0.5 and 1.0 (age 1.0 <= 1.0: held), t = 1.01
     (age 1.01 > 1.0: timed out).
@@ -296,7 +296,7 @@ def test_new_detection_after_timeout_is_not_smoothed():
 
 # -------------------------------------------------------- smoothing in the odometry frame
 def test_smoothing_is_an_ema_of_detections():
-    """SPEC §1.2 "plan a smooth follow path": EMA with weight 0.5 on a new detection.
+    """docs/design.md §3 "plan a smooth follow path": EMA with weight 0.5 on a new detection.
 
     (2, 0) -> pd = (2, 0); (4, 0) -> 2 + 0.5*(4 - 2) = 3; (4, 2) -> (3 + 0.5*(4 - 3),
     0 + 0.5*(2 - 0)) = (3.5, 1.0).

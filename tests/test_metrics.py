@@ -1,4 +1,4 @@
-"""Episode metrics (SPEC §2.2) against hand-computed values."""
+"""Episode metrics (docs/design.md §7) against hand-computed values."""
 
 from __future__ import annotations
 

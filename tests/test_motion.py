@@ -164,7 +164,7 @@ def test_pid_bounds_and_no_windup_property(errors: list[float], kp: float, ki: f
 
 
 def test_limit_twist_hand_values() -> None:
-    """SPEC §1.4 / [0096]: body velocity saturated in acceleration, then speed, per axis."""
+    """docs/design.md §5 / [0096]: body velocity saturated in acceleration, then speed, per axis."""
     v = limit_twist(np.array([1.0, -1.0, 2.0]), np.zeros(3), np.array([0.5, 0.5, 0.3]),
                     np.array([2.0, 2.0, 4.0]), 0.1)
     # steps a*dt = (0.2, 0.2, 0.4) -> (0.2, -0.2, 0.4); speed limit -> (0.2, -0.2, 0.3)

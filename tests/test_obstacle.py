@@ -1,4 +1,4 @@
-"""Tests of module 1002, obstacle detection (patent [0064]-[0071], SPEC §1.1)."""
+"""Tests of module 1002, obstacle detection (patent [0064]-[0071], docs/design.md §2)."""
 
 from __future__ import annotations
 

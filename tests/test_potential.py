@@ -46,7 +46,8 @@ def test_f_x_patent_form_is_even_in_cos_theta():
 
 
 def test_f_x_directional_form_pushes_along_r():
-    """SPEC §1.3 'directional': k_x sgn(cos θ)(d0 - |d cos θ|), positive k_x pushes along r."""
+    """docs/design.md §4 'directional': k_x sgn(cos θ)(d0 - |d cos θ|); positive k_x pushes
+    along r."""
     c = flat(kx=1.0)
     # ahead: θ = π, sgn(cos) = -1 -> f_x = 1 * -1 * (0.8 - 0.3) = -0.5 (back away)
     assert potential_field(0.3, math.pi, c, dofs="xy", form="directional")[0] == pytest.approx(-0.5)

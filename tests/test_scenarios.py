@@ -1,4 +1,4 @@
-"""Scenarios (issue #3 item 3, SPEC §2.1): dataclasses, YAML files, the person's walk,
+"""Scenarios: dataclasses, YAML files, the person's walk,
 feasibility, the eight seeded families and the train / validation / test splits.
 
 The person's walk is the stream of person positions ``p`` that module 1001 turns into the

@@ -1,4 +1,4 @@
-"""Storages of the tuner (issue "3 · follow-tune", part 3): URLs, journal repair, dead workers.
+"""Storages of the tuner: URLs, journal repair, dead workers.
 
 The patent ([0082]) leaves the gain curves to trial and error on the robot; the tuner's studies
 must survive killed workers and crashes, which these tests pin down without running the env.

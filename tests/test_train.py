@@ -76,7 +76,7 @@ def run_main(argv: list[str], capsys) -> tuple[int, str, str]:
 
 # ----------------------------------------------------------------- config files
 def test_ppo_yaml_is_the_built_in_default():
-    """configs/train/ppo.yaml writes out TrainConfig() exactly (SPEC §2.1 RL training scripts)."""
+    """configs/train/ppo.yaml writes out TrainConfig() exactly."""
     data = yaml.safe_load((ROOT / "configs/train/ppo.yaml").read_text())
     assert train.config_from_mapping(data) == train.TrainConfig()
 

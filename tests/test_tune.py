@@ -1,4 +1,4 @@
-"""``follow-tune`` (issue "3 · follow-tune"): search space, score, config, CLI, workers, faults.
+"""``follow-tune``: search space, score, config, CLI, workers, faults.
 
 The patent ([0082]) says k_x(d), k_y(d), k_rz(d) "must be found by debugging on the real
 robot"; the tuner finds them by search. Fast tests pin the formulas and the option checks;

@@ -1,4 +1,4 @@
-"""Tests of the simulated world (SPEC §2.1; the drive of patent [0092]-[0098], [0103]-[0107]).
+"""Tests of the simulated world (the drive of patent [0092]-[0098], [0103]-[0107]).
 
 The robot is a pymunk body pulled by its wheels through traction-limited joints (pymunk's
 ``tank.py`` pattern), the person and pedestrians are kinematic bodies on their trajectories.

@@ -1,4 +1,4 @@
-"""``follow-eval``: run controllers on identical scenarios and print every SPEC §2.2 metric.
+"""``follow-eval``: run controllers on identical scenarios and print every docs/design.md §7 metric.
 
 Every controller (see :mod:`follow_env.baselines`: ``follow-only``, ``default``, ``apf``,
 ``curves:PATH``, ``ppo:PATH``) plays the same episodes: the same scenario (family, seed,
@@ -198,7 +198,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("setpoint_jump", "p12 jump", False, 2),
     Column("oscillation_per_m", "osc [1/m]", False, 2),
 )
-"""The SPEC §2.2 metrics in the printed table (``p12 jump``: m for X, rad for Rz)."""
+"""The docs/design.md §7 metrics in the printed table (``p12 jump``: m for X, rad for Rz)."""
 
 
 def cell(summary: Mapping[str, float], column: Column) -> str:

@@ -14,7 +14,7 @@ and the env seed (sensor noise) of each episode is ``seed + spec.seed``. The epi
 interleaved by family and played in chunks; after every chunk the running score is reported to
 Optuna (step = episodes played) so a pruner can stop a hopeless trial.
 
-Single-objective score (maximised), from the SPEC §2.2 means over the trial's episodes::
+Single-objective score (maximised), from the docs/design.md §7 means over the trial's episodes::
 
     score = success_rate
             - w_tracking   * min(tracking_error_m / tracking_ref, 1)     tracking_ref [m]

@@ -1,8 +1,8 @@
 """``follow-train``: learn gain scheduling with stable-baselines3 (PPO, or SAC with ``--algo``).
 
-The env's action is the set of gain curves ``k_x(d), k_y(d), k_rz(d)`` (SPEC §2); a policy that
-changes it at every control step schedules the patent's potential-field gains with the
-situation, where the Optuna tuner finds one fixed set. Run ``follow-train --help`` for every
+The env's action is the set of gain curves ``k_x(d), k_y(d), k_rz(d)`` (docs/design.md
+§4.5); a policy that changes it at every control step schedules the patent's potential-field
+gains with the situation, where the Optuna tuner finds one fixed set. Run ``follow-train --help`` for every
 option and its default. A run:
 
 1. reads the YAML config (``--config``, merged over the defaults of :class:`TrainConfig`, the
@@ -738,7 +738,7 @@ EVAL_COLUMNS = ("timesteps", "mean_return", "std_return", "success_rate", "colli
 
 
 class ValidationEvalCallback(EvalCallback):
-    """``EvalCallback`` on fixed validation scenarios, logging the SPEC §2.2 metrics too.
+    """``EvalCallback`` on fixed validation scenarios, logging the docs/design.md §7 metrics too.
 
     Before each evaluation the scenario cycle restarts, so every evaluation plays the same
     scenarios with the same env seeds; an evaluation also runs before the first step of a

@@ -7,7 +7,7 @@ The goal attracts, every obstacle closer than the influence distance ``rho0`` re
     U_rep(x) = 1/2 eta (1/rho - 1/rho0)^2  (rho <= rho0)
     F_rep    = -grad U_rep = eta (1/rho - 1/rho0) / rho^2 * grad(rho)
 
-Here the inputs are those of the patent controller (SPEC §1.1): ``rho = d`` is the shortest
+Here the inputs are those of the patent controller (docs/design.md §2): ``rho = d`` is the shortest
 outline-to-outline distance [m] from module 1002 and ``grad(rho)`` is the unit vector of ``r``
 (pointing **from the obstacle to the robot**), ``(cos theta, sin theta)`` in the robot frame.
 The attractive term is the follow set-point ``p1`` of module 1001 driven by the position loops

@@ -1,6 +1,6 @@
 """The controller's configuration: one validated, frozen tree built from YAML.
 
-``configs/controller/*.yaml`` hold one file per patent configuration (SPEC §1.4):
+``configs/controller/*.yaml`` hold one file per patent configuration (docs/design.md §5):
 
 ==================  ===============  ==========  ========================  =========
 file                 base             head DOF    avoidance DOFs (2-D)      patent
@@ -47,7 +47,7 @@ class AvoidanceConfig:
     Attributes:
         enabled: False gives the follow-only controller (``p2 = 0``).
         mode: ``"2d"`` (patent [0073]-[0079]) or ``"1d"`` ([0083]-[0086]).
-        form: ``"patent"`` (literal ``f_x``) or ``"directional"`` (SPEC §1.3 sign note).
+        form: ``"patent"`` (literal ``f_x``) or ``"directional"`` (docs/design.md §4 sign note).
         preferred_side: 1-D side when the obstacle is dead ahead: +1 left, -1 right.
         sensors: which fitted obstacle sensors feed the detection (their points are pooled).
         multi_obstacle: extension, not in the patent: sum the field over obstacle clusters

@@ -1,6 +1,7 @@
 """``PatentController``: the patent's five modules composed, one tick for N robots at once.
 
-Data flow (patent Fig. 3, claim 11, SPEC §1), every step on arrays with a leading robot axis
+Data flow (patent Fig. 3, claim 11, docs/design.md §1), every step on arrays with a leading
+robot axis
 (``docs/batching.md``):
 
 * 1005 feedback, "kinematic synthesis" [0097]-[0098]: encoder wheel speeds + IMU yaw ->

@@ -19,7 +19,8 @@ monotone        piecewise linear, ``|k|`` non-increasing v0 (value at the first 
                 in ``d``, one sign throughout            then ratios ``v[i+1]/v[i]`` in [0, 1]
 ============== ======================================= ==============================
 
-Continuity (SPEC §1.3): ``f_x``, ``f_y`` and ``f_rz`` jump at ``d = d0`` unless ``k(d0) = 0``.
+Continuity (docs/design.md §4): ``f_x``, ``f_y`` and ``f_rz`` jump at ``d = d0`` unless
+``k(d0) = 0``.
 With ``vanish_at_d0`` (default on) every curve is multiplied by a smoothstep taper that is 1
 up to ``d0 - vanish_width`` and falls to exactly 0 at ``d0``, so the offset is continuous.
 
@@ -878,7 +879,7 @@ def default_curves() -> GainCurves:
     A small negative ``k_x``: in the literal ``patent`` form it pulls the X set-point back by
     up to ``0.1 * d0`` near an obstacle. ``k_y`` (omni) falls with distance; ``k_rz``
     (differential) is a steep power law, strong only close in. The bounds are the search
-    space the tuner and the env's action use: ``k_x`` may take either sign (SPEC §1.3),
+    space the tuner and the env's action use: ``k_x`` may take either sign (docs/design.md §4),
     ``k_y`` and ``k_rz`` push away from the obstacle.
     """
     return GainCurves(

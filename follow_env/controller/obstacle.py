@@ -1,5 +1,5 @@
 """Module 1002, obstacle detection: range readings -> ``r``, ``d``, ``theta`` (patent
-[0064]-[0071], SPEC §1.1).
+[0064]-[0071], docs/design.md §2).
 
 The sensors ([0065]: a 2D lidar, a ring of IR sensors, a ring of ultrasonic sensors) give
 obstacle points in the robot frame (X forward, Y left). The quantity the potential field needs

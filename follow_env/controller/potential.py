@@ -1,8 +1,8 @@
 """Module 1003, "intelligent avoidance": the potential field that gives the offset ``p2``.
 
-Patent [0067]-[0086], SPEC §1.3. Inputs are the shortest outline-to-outline distance ``d`` [m]
-and the angle ``theta`` [rad] of the segment ``r`` (pointing **from the obstacle to the
-robot**) to the robot X axis, so ``rx = d cos(theta)``, ``ry = d sin(theta)`` [0071].
+Patent [0067]-[0086], docs/design.md §4. Inputs are the shortest outline-to-outline distance
+``d`` [m] and the angle ``theta`` [rad] of the segment ``r`` (pointing **from the obstacle to
+the robot**) to the robot X axis, so ``rx = d cos(theta)``, ``ry = d sin(theta)`` [0071].
 
 The field is on for ``d <= d0`` and off for ``d > d0`` [0081]; ``d`` below ``d_min`` is
 clamped to it (so ``sin(theta) / d`` stays finite), and a ``nan`` / ``inf`` ``d`` (nothing seen)

@@ -1,4 +1,4 @@
-"""The four patent configurations (SPEC §1.4) as controller-config mappings.
+"""The four patent configurations (docs/design.md §5) as controller-config mappings.
 
 ``configs/controller/<name>.yaml`` are copies of these for users to edit (a test keeps them
 equal); :func:`preset` returns the validated :class:`ControllerConfig`.

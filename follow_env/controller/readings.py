@@ -3,7 +3,7 @@
 These are the only types shared between the controller (pure numpy, runs on a real robot)
 and whatever feeds it (the simulated sensors of ``follow_env.sensors`` or real drivers).
 
-Frames (SPEC §1.1, patent [0057], [0071]):
+Frames (docs/design.md §2, patent [0057], [0071]):
     * robot frame: origin at the base centre on the floor, X forward, Y left, Z up [m, rad];
     * camera optical frame: z forward along the optical axis, x right, y down [m];
     * odometry frame: the robot frame at start-up, integrated by odometry (``pr``).

@@ -1,4 +1,4 @@
-"""Scenarios: what the world builds for an episode (SPEC §2.1).
+"""Scenarios: what the world builds for an episode.
 
 * :mod:`~follow_env.scenarios.spec` -- the frozen dataclasses (:class:`Scenario`,
   :class:`PersonSpec`, :class:`Pedestrian`, circle / box / wall obstacles);

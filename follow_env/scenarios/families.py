@@ -524,7 +524,8 @@ FAMILIES: dict[str, Builder] = {
     "crossing": _crossing,
     "slalom": _slalom,
 }
-"""Family name -> builder ``(rng, difficulty) -> Layout``, in the order of issue #3."""
+"""Family name -> builder ``(rng, difficulty) -> Layout``, in the order the families were
+introduced."""
 
 
 # ----------------------------------------------------------------------------- generate

@@ -1,7 +1,7 @@
 """Is a scenario feasible: can the person walk it and the robot follow through it?
 
 :func:`check_feasible` checks, for the robot's footprint radius ``robot_radius`` and a safety
-``margin`` (issue #3: "person path collision-free; every gap the robot must pass wider than its
+``margin`` (the checks: "person path collision-free; every gap the robot must pass wider than its
 footprint plus a margin"):
 
 1. **Person path.** Every point of the person's path (arcs included) keeps at least

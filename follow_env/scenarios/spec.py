@@ -32,7 +32,7 @@ SCHEMA_VERSION = 1
 """Version of the scenario file format (the ``version:`` key)."""
 
 MIN_WALL_THICKNESS = 0.1
-"""Thinnest wall accepted [m] (issue #3: thin walls let bodies tunnel through)."""
+"""Thinnest wall accepted [m] (thin walls would let bodies tunnel through)."""
 
 TORSO_HEIGHT_RATIO = 0.55
 """Height of the person's tracked torso point as a fraction of body height: the body's centre

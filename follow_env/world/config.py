@@ -1,6 +1,6 @@
 """Settings of the simulated world: physics rate, speed clamps, contacts, spawn re-sampling.
 
-The world is a top-down pymunk space without gravity (SPEC §2.1): floor friction is modelled
+The world is a top-down pymunk space without gravity: floor friction is modelled
 by the force limits of the joints that drive the robot (see :mod:`follow_env.world.robot_body`),
 so ``G`` below only turns the base's friction coefficient into a traction force.
 """
@@ -34,7 +34,7 @@ class WorldConfig:
     """Physics and spawn settings of :class:`follow_env.world.World`.
 
     Attributes:
-        physics_rate: physics steps per second [Hz], >= 100 (SPEC §2.1). Each step may be
+        physics_rate: physics steps per second [Hz], >= 100. Each step may be
             split further so that no moving body travels more than half its radius per step.
         max_robot_speed: clamp on the robot's linear speed [m/s], > 0.
         max_robot_spin: clamp on the robot's angular speed [rad/s], > 0.

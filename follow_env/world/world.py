@@ -1,6 +1,6 @@
 """The simulated world: robot, person, pedestrians and static obstacles in a pymunk space.
 
-Top-down, no gravity (SPEC §2.1). :class:`World` is one world: its construction, contacts and
+Top-down, no gravity. :class:`World` is one world: its construction, contacts and
 state (the renderer draws it). :func:`step_worlds` advances any number of worlds by one control
 period in lockstep; :meth:`World.step` is that function for a batch of one, and
 :class:`~follow_env.world.batch.WorldBatch` calls it for its ``N`` worlds (``docs/batching.md``).
