@@ -2,8 +2,8 @@
 
 The env's action is the set of gain curves ``k_x(d), k_y(d), k_rz(d)`` (docs/design.md
 §4.5); a policy that changes it at every control step schedules the patent's potential-field
-gains with the situation, where the Optuna tuner finds one fixed set. Run ``follow-train --help`` for every
-option and its default. A run:
+gains with the situation, where the Optuna tuner finds one fixed set. Run
+``follow-train --help`` for every option and its default. A run:
 
 1. reads the YAML config (``--config``, merged over the defaults of :class:`TrainConfig`, the
    same values as ``configs/train/ppo.yaml``), then the command-line flags and
