@@ -56,7 +56,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
-from pymunk._chipmunk import ffi as _ffi
 
 from follow_env.controller.robot import RobotConfig
 from follow_env.controller.schema import ConfigError, require
@@ -212,7 +211,7 @@ class _Handles:
 
 def _address(pointer) -> int:
     """The address of a cffi pointer (pymunk's ``Space._space``, ``Body._body``)."""
-    return int(_ffi.cast("uintptr_t", pointer))
+    return int(pymunk.ffi.cast("uintptr_t", pointer))
 
 
 @dataclass
