@@ -166,6 +166,7 @@ class FollowEpisodes:
         self.full_info = config.info == "full"
         self.rngs: list[np.random.Generator | None] = [None] * n
         self.scenarios: list[Scenario | None] = [None] * n
+        self.durations = np.full(n, math.inf)  # [s] each slot's scenario duration
         self.started = np.zeros(n, dtype=bool)
         self.params = np.tile(self.template_params, (n, 1))
         self.previous_action = np.tile(self.template_action, (n, 1))
@@ -231,6 +232,7 @@ class FollowEpisodes:
             if person_trajectories is not None and person_trajectories[i] is not None:
                 world.person.trajectory = person_trajectories[i]
             self.scenarios[i] = scenario
+            self.durations[i] = scenario.duration
         self.controller.reset(mask)
         self.sensors.reset(mask)
         self.params[mask] = self.template_params
@@ -317,10 +319,9 @@ class FollowEpisodes:
         faults = self.world.fault
         faulted = np.array([f is not None for f in faults])
         t = self.world.t
-        durations = np.array([s.duration if s is not None else math.inf for s in self.scenarios])
         terminated = stepped & ((cfg.terminate_on_collision & (new_collisions > 0))
                                 | (self.lost_time > cfg.lost_timeout))
-        truncated = stepped & ((t >= durations - 1e-9) | faulted)
+        truncated = stepped & ((t >= self.durations - 1e-9) | faulted)
         bad_reward = stepped & ~np.isfinite(reward)
         reward = np.where(np.isfinite(reward), reward, 0.0)
         truncated |= bad_reward
