@@ -35,7 +35,7 @@ from test_controller_speed import (  # noqa: E402  (the test module owns the rec
     load_cases,
 )
 
-from follow_env.controller.schema import to_mapping  # noqa: E402
+from follow_env.config import to_mapping  # noqa: E402
 
 
 def replay_outputs() -> list[dict[str, np.ndarray]]:

@@ -37,9 +37,9 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
+from follow_env.config import ConfigError, merge
 from follow_env.controller.apf import KhatibConfig
 from follow_env.controller.curves import GainCurves, default_curves
-from follow_env.controller.schema import ConfigError, merge
 from follow_env.evaluation import ConstantPolicy, Policy
 
 DEFAULT_ENV_ID = "FollowEnv/PersonFollow-v0"

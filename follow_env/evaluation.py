@@ -113,7 +113,7 @@ def scenario_file_specs(paths: Iterable[str | Path], n_per_file: int) -> list[Ep
     Raises:
         ConfigError: a file is missing or not a valid scenario (the message names it).
     """
-    from follow_env.controller.schema import ConfigError
+    from follow_env.config import ConfigError
 
     specs = []
     for path in paths:

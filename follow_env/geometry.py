@@ -44,8 +44,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from follow_env.config import ConfigError, require
 from follow_env.controller.robot import OutlineConfig
-from follow_env.controller.schema import ConfigError, require
 
 NO_CIRCLES = np.zeros((0, 3))
 """An empty ``(0, 3)`` circle array: no dynamic obstacles."""

@@ -13,8 +13,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from follow_env.config import ConfigError, from_mapping
 from follow_env.controller.robot import BaseConfig
-from follow_env.controller.schema import ConfigError, from_mapping
 from follow_env.world.drive import FirstOrderMotor, WheelDrive, WheelLoopConfig
 
 

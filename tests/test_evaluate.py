@@ -27,6 +27,7 @@ from follow_env.baselines import (
     split_list,
     split_spec,
 )
+from follow_env.config import ConfigError
 from follow_env.controller.apf import (
     KhatibConfig,
     heading_offset,
@@ -36,7 +37,6 @@ from follow_env.controller.apf import (
     repulsive_potential,
 )
 from follow_env.controller.curves import GainCurves, default_curves
-from follow_env.controller.schema import ConfigError
 from follow_env.evaluation import (
     EpisodeSpec,
     env_seed,

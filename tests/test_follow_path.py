@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from follow_env.config import ConfigError, from_mapping
 from follow_env.controller.follow_path import (
     FollowConfig,
     FollowPath,
@@ -16,7 +17,6 @@ from follow_env.controller.follow_path import (
     robot_to_camera,
 )
 from follow_env.controller.robot import HeadConfig
-from follow_env.controller.schema import ConfigError, from_mapping
 
 BARE_HEAD = HeadConfig(dof=2, pivot=(0.0, 0.0, 0.0), camera_offset=(0.0, 0.0, 0.0))
 HEAD = HeadConfig(dof=2, pivot=(0.1, 0.0, 1.0), camera_offset=(0.05, 0.0, 0.1))

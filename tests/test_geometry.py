@@ -13,8 +13,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from follow_env.config import ConfigError
 from follow_env.controller.robot import OutlineConfig
-from follow_env.controller.schema import ConfigError
 from follow_env.geometry import (
     StaticGeometry,
     box_corners,

@@ -18,7 +18,7 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from follow_env.controller.schema import (
+from follow_env.config import (
     ConfigError,
     ConfigFileNotFoundError,
     field_prefix,
@@ -162,7 +162,7 @@ def test_a_number_read_as_text_says_how_pyyaml_reads_it() -> None:
     assert parse_yaml("x: 1.0e300")["x"] == "1.0e300"
     assert parse_yaml("x: 1e300")["x"] == "1e300"
 
-    from follow_env.controller.schema import _convert
+    from follow_env.config import _convert
 
     with pytest.raises(ConfigError) as err:
         _convert("1.0e300", float, "objective.jerk_ref")

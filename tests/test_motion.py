@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from follow_env.config import ConfigError, from_mapping
 from follow_env.controller.motion import (
     KINEMATICS,
     PID,
@@ -27,7 +28,6 @@ from follow_env.controller.motion import (
     saturate_wheels,
 )
 from follow_env.controller.robot import BASE_KINDS, BaseConfig, HeadConfig
-from follow_env.controller.schema import ConfigError, from_mapping
 
 SQRT3_2 = math.sqrt(3.0) / 2.0
 

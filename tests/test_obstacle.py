@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from follow_env.config import ConfigError
 from follow_env.controller.obstacle import (
     NO_OBSTACLE,
     ObstacleReading,
@@ -22,7 +23,6 @@ from follow_env.controller.obstacle import (
 )
 from follow_env.controller.readings import LidarScan, Observation, RangeRing
 from follow_env.controller.robot import OutlineConfig
-from follow_env.controller.schema import ConfigError
 
 CIRCLE = OutlineConfig(shape="circle", radius=0.25)
 RECT = OutlineConfig(shape="rectangle", length=0.6, width=0.4)  # half extents (0.3, 0.2)

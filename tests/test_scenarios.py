@@ -19,7 +19,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from follow_env.controller.schema import ConfigError
+from follow_env.config import ConfigError
 from follow_env.scenarios import (
     FAMILIES,
     SPLITS,

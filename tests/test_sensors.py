@@ -18,9 +18,9 @@ import math
 import numpy as np
 import pytest
 
+from follow_env.config import ConfigError, from_mapping
 from follow_env.controller.readings import LidarScan, Observation, RangeRing
 from follow_env.controller.robot import HeadConfig, OutlineConfig, RobotConfig
-from follow_env.controller.schema import ConfigError, from_mapping
 from follow_env.geometry import StaticGeometry
 from follow_env.sensors import (
     SENSORS,

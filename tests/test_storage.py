@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from optuna.storages.journal import JournalFileBackend, JournalStorage
 from optuna.trial import TrialState
 
-from follow_env.controller.schema import ConfigError
+from follow_env.config import ConfigError
 from tuning.storage import (
     WORKER_ATTR,
     default_storage_url,

@@ -27,7 +27,7 @@ import torch
 import yaml
 
 import follow_env  # registers the ids
-from follow_env.controller.schema import ConfigError
+from follow_env.config import ConfigError
 from follow_env.evaluation import episode_specs, run_episode, summarize
 from tuning import train
 from tuning.policies import (

@@ -25,6 +25,7 @@ import pytest
 import yaml
 from optuna.trial import TrialState
 
+from follow_env.config import ConfigError
 from follow_env.controller.curves import (
     Constant,
     GainCurves,
@@ -33,7 +34,6 @@ from follow_env.controller.curves import (
     Power,
     default_curves,
 )
-from follow_env.controller.schema import ConfigError
 from follow_env.evaluation import EpisodeSpec, env_seed
 from tuning.objective import (
     ScoreConfig,

@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from follow_env.config import ConfigError, from_mapping
 from follow_env.controller.motion import make_kinematics
 from follow_env.controller.robot import BaseConfig, HeadConfig, OutlineConfig, RobotConfig
-from follow_env.controller.schema import ConfigError, from_mapping
 from follow_env.geometry import StaticGeometry, outline_clearance
 from follow_env.scenarios import (
     BoxObstacle,

@@ -14,8 +14,8 @@ import pickle
 import numpy as np
 import pytest
 
+from follow_env.config import ConfigError
 from follow_env.controller.robot import HeadConfig, RobotConfig
-from follow_env.controller.schema import ConfigError
 from follow_env.scenarios import FAMILIES, generate
 from follow_env.sensors.snapshot import SnapshotBatch
 from follow_env.world import World, WorldBatch, WorldConfig, physics

@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from follow_env.controller.schema import ConfigError, read_yaml
+from follow_env.config import ConfigError, read_yaml
 
 EXIT_CONFIG = 2
 
@@ -32,7 +32,7 @@ class OneLineErrorParser(argparse.ArgumentParser):
 def load_config_file(path: str | Path, what: str = "--config") -> dict[str, Any]:
     """Read a YAML config file: a mapping of settings (an empty file = all defaults).
 
-    Read by :func:`follow_env.controller.schema.read_yaml`, so every unusable file is one line.
+    Read by :func:`follow_env.config.read_yaml`, so every unusable file is one line.
 
     Raises:
         ConfigError: missing file, a directory, not UTF-8 text, invalid YAML (line and column),

@@ -63,7 +63,7 @@ from follow_env.baselines import (
     make_controllers,
     register_controller,
 )
-from follow_env.controller.schema import ConfigError, merge, read_yaml
+from follow_env.config import ConfigError, merge, read_yaml
 from follow_env.evaluation import (
     EpisodeSpec,
     Policy,
@@ -837,7 +837,7 @@ def resolve_env(ctrls: Sequence[Controller], env_id: str | None,
 def build_controllers(texts: Sequence[str]) -> list[Controller]:
     """:func:`~follow_env.baselines.make_controllers`, every error naming its spec.
 
-    A ``curves:PATH`` file is read by :func:`~follow_env.controller.schema.read_yaml` first,
+    A ``curves:PATH`` file is read by :func:`~follow_env.config.read_yaml` first,
     so a directory, a binary file, a YAML error or a duplicate key is one line naming the
     file; a bad curve inside the file is prefixed with the spec, so with several ``curves:``
     controllers the message says which file it is.

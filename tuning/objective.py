@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 import optuna
 
+from follow_env.config import require
 from follow_env.controller.curves import GainCurves
-from follow_env.controller.schema import require
 from follow_env.evaluation import (
     ConstantPolicy,
     EpisodeSpec,

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from follow_env.baselines import DEFAULT_ENV_ID, make_controller
-from follow_env.controller.schema import ConfigError
+from follow_env.config import ConfigError
 
 PROG = "follow-play"
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG = 0, 1, 2

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from follow_env.controller.schema import ConfigError
+from follow_env.config import ConfigError
 
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
            "#17becf", "#7f7f7f", "#bcbd22")

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from follow_env.controller.schema import ConfigError
+from follow_env.config import ConfigError
 
 MODEL_FILE = "model.zip"
 NORMALIZER_FILE = "vecnormalize.pkl"

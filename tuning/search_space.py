@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import optuna
 
+from follow_env.config import ConfigError, choice, require
 from follow_env.controller.curves import (
     CURVE_NAMES,
     FAMILIES,
@@ -43,7 +44,6 @@ from follow_env.controller.curves import (
     Power,
     curve_from_dict,
 )
-from follow_env.controller.schema import ConfigError, choice, require
 
 ACTION_ATTR = "action"
 """User attribute: the normalised action vector (the env's ``Box(-1, 1)``) of a trial."""

@@ -47,7 +47,7 @@ from optuna.storages import BaseStorage, RDBStorage, RetryHeartbeatStaleTrialCal
 from optuna.storages.journal import JournalFileBackend, JournalFileSymlinkLock, JournalStorage
 from optuna.trial import FrozenTrial, TrialState
 
-from follow_env.controller.schema import ConfigError
+from follow_env.config import ConfigError
 from tuning.cli import make_folder
 
 JOURNAL_PREFIX = "journal:"

@@ -61,7 +61,7 @@ from stable_baselines3.common.callbacks import (
 )
 
 import follow_env
-from follow_env.controller.schema import (
+from follow_env.config import (
     ConfigError,
     from_mapping,
     merge,

@@ -37,8 +37,7 @@ from typing import Any, Literal
 
 import yaml
 
-from follow_env.controller.curves import CURVE_NAMES, GainCurves, default_curves
-from follow_env.controller.schema import (
+from follow_env.config import (
     ConfigError,
     choice,
     from_mapping,
@@ -46,6 +45,7 @@ from follow_env.controller.schema import (
     require_fraction_or_none,
     to_mapping,
 )
+from follow_env.controller.curves import CURVE_NAMES, GainCurves, default_curves
 from tuning.cli import (
     OneLineErrorParser,
     config_keys,

@@ -11,6 +11,7 @@ is one robot (unbatched readings, the same code on a batch of one); ``readings.s
 ``unstack`` convert between single readings and a batch.
 """
 
+from follow_env.config import ConfigError
 from follow_env.controller.apf import KhatibConfig
 from follow_env.controller.config import AvoidanceConfig, ControllerConfig, MotionConfig
 from follow_env.controller.controller import AVOIDANCE_LAWS, PatentController, Perception
@@ -38,7 +39,6 @@ from follow_env.controller.readings import (
     unstack,
 )
 from follow_env.controller.robot import BaseConfig, HeadConfig, OutlineConfig, RobotConfig
-from follow_env.controller.schema import ConfigError
 from follow_env.controller.synthesis import synthesize
 
 __all__ = [

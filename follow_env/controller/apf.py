@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from follow_env.controller.schema import require
+from follow_env.config import require
 
 APF_DOFS = ("xy", "xrz", "y", "rz")
 

@@ -28,12 +28,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from follow_env.config import ConfigError, choice, from_mapping, read_yaml, require
 from follow_env.controller.apf import KhatibConfig
 from follow_env.controller.follow_path import FollowConfig
 from follow_env.controller.motion import OdometryConfig, PIDConfig
 from follow_env.controller.obstacle import OBSTACLE_SENSORS
 from follow_env.controller.robot import RobotConfig
-from follow_env.controller.schema import ConfigError, choice, from_mapping, read_yaml, require
 
 AVOIDANCE_LAW_NAMES = ("patent", "khatib")
 """The avoidance laws ``avoidance.law`` may name (``controller.AVOIDANCE_LAWS`` implements
@@ -185,5 +185,5 @@ class ControllerConfig:
     @classmethod
     def from_yaml(cls, path: str | Path) -> ControllerConfig:
         """Read a controller YAML file (see ``configs/controller/``) with the project's one
-        YAML reader (``schema.read_yaml``: errors are one line naming the file)."""
+        YAML reader (``follow_env.config.read_yaml``: errors are one line naming the file)."""
         return cls.from_dict(read_yaml(path, "controller config"))

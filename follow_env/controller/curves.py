@@ -46,7 +46,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from follow_env.controller.schema import ConfigError, choice, parse_yaml, read_yaml, require
+from follow_env.config import ConfigError, choice, parse_yaml, read_yaml, require
 
 SCHEMA_VERSION = 1
 CURVE_NAMES = ("k_x", "k_y", "k_rz")
@@ -759,8 +759,8 @@ class GainCurves:
     @classmethod
     def from_yaml(cls, source: str | Path) -> GainCurves:
         """Read a curve file (a path, or YAML text containing a newline) with the project's
-        one YAML reader (``schema.read_yaml``: a missing file, a directory, a binary file, a
-        syntax error or a duplicate key is one ``ConfigError`` naming the file)."""
+        one YAML reader (:func:`follow_env.config.read_yaml`: a missing file, a directory, a
+        binary file, a syntax error or a duplicate key is one ``ConfigError`` naming the file)."""
         if isinstance(source, Path) or "\n" not in str(source):
             data = read_yaml(source, "curve file")
         else:

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from follow_env.config import require
 from follow_env.controller.robot import HeadConfig
-from follow_env.controller.schema import require
 
 
 def camera_to_robot(

@@ -35,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from follow_env.config import choice, require
 from follow_env.controller.robot import BaseConfig, HeadConfig
-from follow_env.controller.schema import choice, require
 
 __all__ = [
     "KINEMATICS",

@@ -43,9 +43,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from follow_env.config import choice
 from follow_env.controller.readings import LidarScan, Observation, RangeRing
 from follow_env.controller.robot import OutlineConfig
-from follow_env.controller.schema import choice
 
 OBSTACLE_SENSORS = ("lidar", "ir", "ultrasonic")
 

@@ -18,8 +18,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from follow_env.config import choice, merge, to_mapping
 from follow_env.controller.config import ControllerConfig
-from follow_env.controller.schema import choice, merge, to_mapping
 
 DESCRIPTIONS = {
     "omni_fixed_head": "Patent configuration 1 [0099]-[0102]: fixed head + omnidirectional "

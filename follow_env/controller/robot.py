@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from follow_env.controller.schema import choice, require
+from follow_env.config import choice, require
 
 PITCH_RULES = ("elevation", "patent")
 BASE_KINDS = ("differential", "mecanum", "omni3")

@@ -10,9 +10,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from follow_env.config import choice, require, require_fraction_or_none
 from follow_env.controller.curves import CURVE_NAMES
 from follow_env.controller.presets import PRESETS
-from follow_env.controller.schema import choice, require, require_fraction_or_none
 
 SPLITS = ("train", "validation", "test")
 

@@ -30,12 +30,12 @@ from typing import Any
 
 import numpy as np
 
+from follow_env.config import ConfigError, from_mapping
 from follow_env.controller import GainCurves, default_curves
 from follow_env.controller.controller import PatentController
 from follow_env.controller.obstacle import sector_minima
 from follow_env.controller.potential import DOF_CURVES
 from follow_env.controller.presets import preset
-from follow_env.controller.schema import ConfigError, from_mapping
 from follow_env.envs.config import EnvConfig
 from follow_env.envs.observation import build_observation, observation_space
 from follow_env.envs.reward import reward_terms

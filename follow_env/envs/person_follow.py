@@ -8,8 +8,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from follow_env.config import from_mapping, merge, to_mapping
 from follow_env.controller import GainCurves
-from follow_env.controller.schema import from_mapping, merge, to_mapping
 from follow_env.envs.config import EnvConfig
 from follow_env.envs.core import FollowEpisodes, StepResult, check_reset_options
 from follow_env.render.frame import RenderFrame

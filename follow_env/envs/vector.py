@@ -38,7 +38,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from follow_env.controller.schema import from_mapping, merge, to_mapping
+from follow_env.config import from_mapping, merge, to_mapping
 from follow_env.envs.config import EnvConfig
 from follow_env.envs.core import FollowEpisodes, StepResult, check_reset_options
 from follow_env.envs.person_follow import PersonFollowEnv, row_info

@@ -48,7 +48,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from follow_env.controller.schema import choice, require
+from follow_env.config import choice, require
 from follow_env.scenarios.feasibility import (
     MARGIN,
     ROBOT_RADIUS,

@@ -32,7 +32,7 @@ from itertools import combinations
 
 import numpy as np
 
-from follow_env.controller.schema import require
+from follow_env.config import require
 from follow_env.scenarios.spec import (
     CircleObstacle,
     Obstacle,

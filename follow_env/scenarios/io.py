@@ -22,7 +22,7 @@ field -- ``"obstacles[2].radius: must be > 0, got -1"`` -- and unknown keys and 
 obstacle types name the allowed ones. ``duration`` is at most
 :data:`~follow_env.scenarios.spec.MAX_DURATION` (an hour).
 
-The file is read by :func:`follow_env.controller.schema.read_yaml`: a missing file, a
+The file is read by :func:`follow_env.config.read_yaml`: a missing file, a
 directory, a binary file, a YAML syntax error or a key given twice is one line naming the file.
 
 **Feasibility.** :func:`load_scenario` also runs :func:`~follow_env.scenarios.check_feasible`
@@ -51,7 +51,7 @@ from typing import Any, TypeVar
 
 import yaml
 
-from follow_env.controller.schema import (
+from follow_env.config import (
     ConfigError,
     choice,
     from_mapping,
@@ -328,7 +328,7 @@ def load_scenario(path: str | Path, check: bool | None = None) -> Scenario:
         ConfigFileNotFoundError: no such file (a :class:`ConfigError` and a
             ``FileNotFoundError``).
         ConfigError: the file is a directory, not UTF-8, not valid YAML or has a key twice
-            (one line naming it, see :func:`~follow_env.controller.schema.read_yaml`), or an
+            (one line naming it, see :func:`~follow_env.config.read_yaml`), or an
             entry is bad: ``"<path>: obstacles[2].radius: must be > 0, got -1"``.
         InfeasibleScenarioError: ``check`` and the scenario is infeasible:
             ``"<path>: infeasible: <first problem> ...; ..."``.

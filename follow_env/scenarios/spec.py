@@ -3,7 +3,7 @@
 All frozen dataclasses, world frame (x, y on the floor, yaw counter-clockwise from +x), metres,
 seconds and radians. Every ``__post_init__`` checks its fields and normalises points to tuples
 of Python floats (so two scenarios built from lists, tuples or numpy arrays compare equal);
-errors are :class:`~follow_env.controller.schema.ConfigError` naming the field, which the YAML
+errors are :class:`~follow_env.config.ConfigError` naming the field, which the YAML
 loader prefixes with the entry (``"obstacles[2].radius: must be > 0, got -1"``).
 
 Static obstacles are solid: a circle (a pillar), a rotated box, or a thick wall (a box of
@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from follow_env.controller.schema import ConfigError, number_text_hint, require
+from follow_env.config import ConfigError, number_text_hint, require
 
 if TYPE_CHECKING:
     from follow_env.geometry import StaticGeometry

@@ -17,7 +17,7 @@ import numbers
 
 import numpy as np
 
-from follow_env.controller.schema import choice, require
+from follow_env.config import choice, require
 from follow_env.scenarios.families import FAMILIES, generate
 from follow_env.scenarios.spec import Scenario
 

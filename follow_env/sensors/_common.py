@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from follow_env.config import require
 from follow_env.controller.robot import OutlineConfig
-from follow_env.controller.schema import require
 from follow_env.sensors.snapshot import SnapshotBatch
 
 

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from follow_env.config import require
 from follow_env.controller.readings import LidarScan
-from follow_env.controller.schema import require
 from follow_env.geometry import ray_cast_batch
 from follow_env.sensors._common import (
     Device,

@@ -18,8 +18,8 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from follow_env.config import choice, require
 from follow_env.controller.readings import Observation
-from follow_env.controller.schema import choice, require
 from follow_env.sensors._common import check_mask, check_rngs, draw_noise
 from follow_env.sensors.camera import Camera, CameraConfig
 from follow_env.sensors.ir import IRConfig, IRRing

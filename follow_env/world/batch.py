@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from follow_env.config import require
 from follow_env.controller.robot import RobotConfig
-from follow_env.controller.schema import require
 from follow_env.scenarios import Scenario
 from follow_env.sensors.snapshot import SnapshotBatch
 from follow_env.world.config import WorldConfig

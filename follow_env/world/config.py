@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 
-from follow_env.controller.schema import require
+from follow_env.config import require
 from follow_env.world.drive import WheelLoopConfig
 
 __all__ = ["CollisionType", "G", "WorldConfig"]

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from follow_env.config import require
 from follow_env.controller.robot import BaseConfig
-from follow_env.controller.schema import require
 
 __all__ = ["FirstOrderMotor", "WheelDrive", "WheelLoopConfig"]
 

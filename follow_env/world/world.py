@@ -57,8 +57,8 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
+from follow_env.config import ConfigError, require
 from follow_env.controller.robot import RobotConfig
-from follow_env.controller.schema import ConfigError, require
 from follow_env.scenarios import Scenario
 from follow_env.sensors.snapshot import WorldSnapshot
 from follow_env.world import physics
