@@ -14,9 +14,7 @@ from collections.abc import Callable, Container, Sequence
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from follow_env.config import ConfigError, read_yaml
+from follow_env.config import ConfigError, parse_yaml, read_yaml
 
 EXIT_CONFIG = 2
 
@@ -77,8 +75,8 @@ def make_folder(path: str | Path, what: str) -> Path:
 def parse_value(raw: str) -> Any:
     """A command-line value as YAML, with ``3e-4``-style numbers read as floats."""
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError:
+        value = parse_yaml(raw, "value") if raw.strip() else None
+    except ConfigError:
         return raw
     if isinstance(value, str):
         try:

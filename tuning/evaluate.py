@@ -53,7 +53,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from follow_env.baselines import (
     CONTROLLERS,
@@ -63,7 +62,7 @@ from follow_env.baselines import (
     make_controllers,
     register_controller,
 )
-from follow_env.config import ConfigError, merge, read_yaml
+from follow_env.config import ConfigError, merge, parse_yaml, read_yaml
 from follow_env.evaluation import (
     EpisodeSpec,
     Policy,
@@ -764,10 +763,7 @@ def parse_overrides(texts: Sequence[str]) -> dict[str, Any]:
         key, sep, value = text.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"--set: expected KEY=VALUE, got {text!r}")
-        try:
-            parsed = yaml.safe_load(value)
-        except yaml.YAMLError:
-            raise ConfigError(f"--set {key}: value is not valid YAML: {value!r}") from None
+        parsed = parse_yaml(value, f"--set {key}")
         node = out
         parts = key.strip().split(".")
         for part in parts[:-1]:

@@ -65,6 +65,7 @@ from follow_env.config import (
     ConfigError,
     from_mapping,
     merge,
+    read_yaml,
     require,
     require_fraction_or_none,
     to_mapping,
@@ -929,9 +930,9 @@ def locate_checkpoint(path: str) -> tuple[Path, Path]:
 def saved_config(run: Path) -> dict[str, Any]:
     """A run's ``config.yaml`` as a mapping."""
     try:
-        data = yaml.safe_load((run / "config.yaml").read_text())
-    except (OSError, yaml.YAMLError) as err:
-        raise CheckpointError(f"resume: {run / 'config.yaml'} is unreadable ({err})") from None
+        data = read_yaml(run / "config.yaml", "resume")
+    except ConfigError as err:
+        raise CheckpointError(str(err)) from None
     if not isinstance(data, dict):
         raise CheckpointError(f"resume: {run / 'config.yaml'} is not a mapping")
     return data
