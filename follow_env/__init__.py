@@ -1,7 +1,10 @@
 """follow-env: the patent person-following controller, its pymunk world and Gymnasium env.
 
-Importing the package registers the env ids (the env module itself is imported lazily by
-``gym.make``, so ``import follow_env.controller`` never pulls in pymunk):
+``pip install follow-env`` alone gives the controller (numpy and PyYAML only): importing
+``follow_env`` or ``follow_env.controller`` never imports gymnasium or pymunk. The env ids are
+registered with gymnasium when it is imported, before or after ``follow_env`` (see
+:mod:`follow_env.registration`), so ``import follow_env`` then ``gym.make(id)`` works with the
+``sim`` extra installed:
 
 =================================  ==================================================
 id                                  configuration (patent [0099]-[0116])
@@ -14,9 +17,9 @@ id                                  configuration (patent [0099]-[0116])
 =================================  ==================================================
 """
 
-from follow_env.registration import ENV_IDS, register_envs
+from follow_env.registration import ENV_IDS, register_envs, register_when_gymnasium_is_imported
 
 __version__ = "0.1.0"
 __all__ = ["ENV_IDS", "__version__", "register_envs"]
 
-register_envs()
+register_when_gymnasium_is_imported()

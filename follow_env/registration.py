@@ -1,6 +1,30 @@
-"""Gymnasium registration of the env ids (one per patent configuration plus a default)."""
+"""Gymnasium registration of the env ids (one per patent configuration plus a default).
+
+This module imports only the standard library, so ``follow_env/__init__`` can import it on a
+robot that has neither gymnasium nor pymunk installed (the bare ``pip install follow-env``).
+The ids are registered
+
+* at once when ``follow_env`` is imported after gymnasium (``import gymnasium as gym`` then
+  ``import follow_env``, the order the README and an import sorter give);
+* when gymnasium is imported later in a process that imported ``follow_env`` first (for
+  instance ``follow_env.controller``): :func:`register_when_gymnasium_is_imported` puts a
+  finder on ``sys.meta_path`` that runs :func:`register_envs` right after gymnasium's own
+  ``__init__`` has run, and then takes itself off;
+* by ``follow_env.envs`` (which needs gymnasium anyway) when it is imported.
+
+Gymnasium 1.x has no plugin entry-point discovery (the ``gymnasium.envs`` entry-point group
+of gym 0.26 / gymnasium 0.26-0.29 was removed), so a package can only register on import;
+``gym.make("follow_env.envs:FollowEnv/PersonFollow-v0")`` is the other documented way and
+works too.
+"""
 
 from __future__ import annotations
+
+import importlib.abc
+import importlib.machinery
+import sys
+from collections.abc import Sequence
+from types import ModuleType
 
 ENTRY_POINT = "follow_env.envs.person_follow:PersonFollowEnv"
 VECTOR_ENTRY_POINT = "follow_env.envs.vector:PersonFollowVectorEnv"
@@ -16,7 +40,7 @@ ENV_IDS: dict[str, str] = {
 
 
 def register_envs() -> None:
-    """Register every id with Gymnasium (idempotent)."""
+    """Register every id with Gymnasium (idempotent; imports gymnasium)."""
     import gymnasium as gym
 
     for env_id, preset_name in ENV_IDS.items():
@@ -25,3 +49,54 @@ def register_envs() -> None:
         gym.register(id=env_id, entry_point=ENTRY_POINT,
                      vector_entry_point=VECTOR_ENTRY_POINT, kwargs={"preset": preset_name},
                      disable_env_checker=False)
+
+
+class _RegisteringLoader(importlib.abc.Loader):
+    """Runs gymnasium's own loader, then :func:`register_envs`."""
+
+    def __init__(self, loader: importlib.abc.Loader) -> None:
+        self._loader = loader
+
+    def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType | None:
+        return self._loader.create_module(spec)
+
+    def exec_module(self, module: ModuleType) -> None:
+        self._loader.exec_module(module)
+        register_envs()
+
+    def __getattr__(self, name: str) -> object:  # get_source, is_package, ... for inspect
+        return getattr(self._loader, name)
+
+
+class _GymnasiumImportHook(importlib.abc.MetaPathFinder):
+    """A one-shot ``sys.meta_path`` finder for the top-level ``gymnasium`` module."""
+
+    def find_spec(self, fullname: str, path: Sequence[str] | None,
+                  target: ModuleType | None = None) -> importlib.machinery.ModuleSpec | None:
+        if fullname != "gymnasium":
+            return None
+        unhook()
+        for finder in sys.meta_path:
+            find = getattr(finder, "find_spec", None)
+            spec = find(fullname, path, target) if find is not None else None
+            if spec is not None:
+                if spec.loader is not None:
+                    spec.loader = _RegisteringLoader(spec.loader)
+                return spec
+        return None  # not installed: the usual ModuleNotFoundError follows
+
+
+def register_when_gymnasium_is_imported() -> None:
+    """Register the ids now if gymnasium is already imported, else right after its import.
+
+    Never imports gymnasium itself, so importing ``follow_env`` stays free of it.
+    """
+    if "gymnasium" in sys.modules:
+        register_envs()
+    elif not any(isinstance(f, _GymnasiumImportHook) for f in sys.meta_path):
+        sys.meta_path.insert(0, _GymnasiumImportHook())
+
+
+def unhook() -> None:
+    """Take the import hook of :func:`register_when_gymnasium_is_imported` off again."""
+    sys.meta_path[:] = [f for f in sys.meta_path if not isinstance(f, _GymnasiumImportHook)]

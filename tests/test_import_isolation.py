@@ -18,8 +18,35 @@ def test_controller_imports_only_numpy_and_stdlib():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     bad = [m for m in out.stdout.strip().split(",") if m]
-    # gymnasium is allowed only through follow_env/__init__ (env registration)
-    assert [m for m in bad if m != "gymnasium"] == [], out.stdout
+    assert bad == [], out.stdout
+
+
+def test_package_import_registers_the_env_ids_without_importing_gymnasium():
+    """``import follow_env`` (or the controller) first, gymnasium later: the ids are there."""
+    code = (
+        "import sys\n"
+        "import follow_env, follow_env.controller, follow_env.config\n"
+        "assert 'gymnasium' not in sys.modules and 'pymunk' not in sys.modules\n"
+        "assert 'FollowEnv/PersonFollow-v0' in follow_env.ENV_IDS\n"
+        "import gymnasium as gym\n"
+        "assert set(follow_env.ENV_IDS) <= set(gym.registry), sorted(gym.registry)[-8:]\n"
+        "env = gym.make('FollowEnv/DiffFixedHead-v0')\n"
+        "print(type(env.unwrapped).__name__)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "PersonFollowEnv"
+
+
+def test_env_ids_registered_when_gymnasium_comes_first_or_through_follow_env_envs():
+    for code in ("import gymnasium as gym\nimport follow_env\n",
+                 "import follow_env.envs\nimport gymnasium as gym\n",
+                 "import gymnasium as gym\n"):
+        make = ("gym.make('FollowEnv/PersonFollow-v0')" if "follow_env" in code
+                else "gym.make('follow_env.envs:FollowEnv/PersonFollow-v0')")
+        out = subprocess.run([sys.executable, "-c", code + make], capture_output=True,
+                             text=True)
+        assert out.returncode == 0, (code, out.stderr)
 
 
 def test_controller_modules_never_import_gymnasium_themselves():
