@@ -42,7 +42,7 @@ from follow_env.controller.potential import (
     potential_field_sum,
     side_sign,
 )
-from follow_env.controller.readings import LidarScan, Observation, RangeRing
+from follow_env.controller.readings import LidarScan, RangeRing, Readings
 from follow_env.controller.robot import OutlineConfig
 from follow_env.controller.synthesis import synthesize
 
@@ -61,10 +61,10 @@ def _same_reading(batch: ObstacleReading, i: int, single: ObstacleReading) -> bo
             and _same(batch.r[i], single.r) and _same(batch.point[i], single.point))
 
 
-def _observation(n: int | None = None, **sensors: object) -> Observation:
+def _observation(n: int | None = None, **sensors: object) -> Readings:
     if n is None:
-        return Observation(t=0.0, camera=None, wheel_speeds=np.zeros(2), imu_yaw=0.0, **sensors)
-    return Observation(t=np.zeros(n), camera=None, wheel_speeds=np.zeros((n, 2)),
+        return Readings(t=0.0, camera=None, wheel_speeds=np.zeros(2), imu_yaw=0.0, **sensors)
+    return Readings(t=np.zeros(n), camera=None, wheel_speeds=np.zeros((n, 2)),
                        imu_yaw=np.zeros(n), **sensors)
 
 

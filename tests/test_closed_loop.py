@@ -16,7 +16,7 @@ from follow_env.controller import GainCurves, default_curves
 from follow_env.controller.controller import PatentController
 from follow_env.controller.follow_path import robot_to_camera
 from follow_env.controller.presets import preset
-from follow_env.controller.readings import CameraDetection, LidarScan, Observation
+from follow_env.controller.readings import CameraDetection, LidarScan, Readings
 
 PILLAR = np.array([3.0, 0.4])  # 0.3 m clear of the person's path, on the robot's chord
 PILLAR_R = 0.3
@@ -66,7 +66,7 @@ def run(preset_name: str, curves: GainCurves, seconds: float = 14.0):
         p_robot = np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], 1.0])
         cam = CameraDetection(point=robot_to_camera(p_robot, cfg.robot.head, head[0], head[1]),
                               stamp=t)
-        obs = Observation(t=t, camera=cam, wheel_speeds=wheels,
+        obs = Readings(t=t, camera=cam, wheel_speeds=wheels,
                           imu_yaw=float(pose[2]), head_angles=head.copy(),
                           lidar=analytic_lidar(pose))
         cmd = ctrl.step(obs)

@@ -8,34 +8,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import controller_readings
 
 from follow_env.controller import ConfigError, GainCurves, PatentController, default_curves
 from follow_env.controller.config import ControllerConfig
-from follow_env.controller.follow_path import robot_to_camera
 from follow_env.controller.presets import PRESETS, preset
-from follow_env.controller.readings import CameraDetection, LidarScan, Observation
+from follow_env.controller.readings import Readings
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def observe(cfg: ControllerConfig, person_xy, t: float = 0.0, lidar_point=None,
-            head=(0.0, 0.0)) -> Observation:
-    """An observation with the person at ``person_xy`` (robot frame) and one lidar return."""
-    head = np.asarray(head, dtype=float)
-    cam = None
-    if person_xy is not None:
-        p = np.array([person_xy[0], person_xy[1], 1.0])
-        cam = CameraDetection(robot_to_camera(p, cfg.robot.head, head[0], head[1]), t)
-    lidar = None
-    if lidar_point is not None:
-        q = np.asarray(lidar_point, dtype=float)
-        lidar = LidarScan(angles=np.array([math.atan2(q[1], q[0])]),
-                          ranges=np.array([float(np.hypot(*q))]), origin=np.zeros(2))
-    n = cfg.robot.base.n_wheels
-    return Observation(t=t, camera=cam, wheel_speeds=np.zeros(n), imu_yaw=0.0, head_angles=head,
-                       lidar=lidar)
-
-
+            head=(0.0, 0.0)) -> Readings:
+    """An observation with the person at ``person_xy`` (robot frame) and one lidar return
+    (``conftest.controller_readings`` with at most one point)."""
+    points = () if lidar_point is None else [lidar_point]
+    return controller_readings(cfg, person_xy, t, lidar_points=points, head=head)
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))

@@ -19,8 +19,8 @@ from follow_env.controller.presets import PRESETS, preset
 from follow_env.controller.readings import (
     CameraDetection,
     LidarScan,
-    Observation,
     RangeRing,
+    Readings,
     stack,
     unstack,
 )
@@ -32,7 +32,7 @@ IR_DIRECTIONS = BEAMS[::4].copy()
 
 
 def _observation(cfg: ControllerConfig, rng: np.random.Generator, t: float, robot: int,
-                 head: np.ndarray) -> Observation:
+                 head: np.ndarray) -> Readings:
     """Robot ``robot``'s readings at ``t``: a person ahead (sometimes missed), a pillar whose
     lidar returns and IR echoes depend on the robot and the tick, noisy encoders and IMU."""
     cam = None
@@ -45,7 +45,7 @@ def _observation(cfg: ControllerConfig, rng: np.random.Generator, t: float, robo
     ir = rng.uniform(0.05, 1.2, IR_DIRECTIONS.size)
     ir[rng.random(IR_DIRECTIONS.size) < 0.5] = np.nan
     n_w = cfg.robot.base.n_wheels
-    return Observation(
+    return Readings(
         t=t, camera=cam, wheel_speeds=rng.normal(3.0, 2.0, n_w),
         imu_yaw=float(rng.uniform(-0.2, 0.2)) if rng.random() > 0.1 else math.nan,
         head_angles=head.copy(), lidar=LidarScan(BEAMS, ranges, np.zeros(2)),
@@ -190,7 +190,7 @@ def test_perceive_mask_advances_only_the_masked_robots():
 
 
 # ------------------------------------------------------------------------ patent details
-def _obs(cfg, person_xy, t: float = 0.0, lidar_points=(), z: float = 1.0) -> Observation:
+def _obs(cfg, person_xy, t: float = 0.0, lidar_points=(), z: float = 1.0) -> Readings:
     cam = None
     if person_xy is not None:
         p = np.array([person_xy[0], person_xy[1], z])
@@ -199,7 +199,7 @@ def _obs(cfg, person_xy, t: float = 0.0, lidar_points=(), z: float = 1.0) -> Obs
     if len(lidar_points):
         q = np.asarray(lidar_points, dtype=float).reshape(-1, 2)
         lidar = LidarScan(angles=np.arctan2(q[:, 1], q[:, 0]), ranges=np.hypot(q[:, 0], q[:, 1]))
-    return Observation(t=t, camera=cam, wheel_speeds=np.zeros(cfg.robot.base.n_wheels),
+    return Readings(t=t, camera=cam, wheel_speeds=np.zeros(cfg.robot.base.n_wheels),
                        imu_yaw=0.0, lidar=lidar)
 
 

@@ -3,7 +3,7 @@
 ``tests/data/controller_golden.npz`` holds env roll-outs (every registered patent
 configuration plus a few variants: all three obstacle sensors, a rectangle outline, 1-D
 avoidance, the multi-obstacle extension, the directional form, an omni3 base) with fixed
-seeds and random actions: the :class:`Observation` fed to the controller each tick, the action
+seeds and random actions: the :class:`Readings` fed to the controller each tick, the action
 the env turned into ``GainCurves.from_vector`` and whether it changed, and the resulting
 :class:`Command` (plus the obstacle reading and odometry twist). The test replays the recorded
 observations through a fresh single-robot controller (never the env, which changes on its own)
@@ -50,8 +50,8 @@ from follow_env.controller.readings import (
     CameraDetection,
     Command,
     LidarScan,
-    Observation,
     RangeRing,
+    Readings,
 )
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "controller_golden.npz"
@@ -92,7 +92,7 @@ class GoldenCase:
         fixed = self._fixed.get(key)
         return fixed if fixed is not None else self.arrays[key][k].copy()
 
-    def _observation(self, k: int) -> Observation:
+    def _observation(self, k: int) -> Readings:
         a = self.arrays
         camera = None
         if a["camera_mask"][k]:
@@ -113,7 +113,7 @@ class GoldenCase:
                     half_angle=float(a[f"{name}_half_angle"][k]),
                     range_max=float(a[f"{name}_range_max"][k]),
                     kind=str(a[f"{name}_kind"]))
-        return Observation(t=float(a["t"][k]), camera=camera,
+        return Readings(t=float(a["t"][k]), camera=camera,
                            wheel_speeds=a["wheel_speeds"][k].copy(),
                            imu_yaw=float(a["imu_yaw"][k]),
                            head_angles=a["head_angles"][k].copy(), **sensors)

@@ -21,7 +21,7 @@ from follow_env.controller.obstacle import (
     ring_points,
     sector_minima,
 )
-from follow_env.controller.readings import LidarScan, Observation, RangeRing
+from follow_env.controller.readings import LidarScan, RangeRing, Readings
 from follow_env.controller.robot import OutlineConfig
 
 CIRCLE = OutlineConfig(shape="circle", radius=0.25)
@@ -32,8 +32,8 @@ def _one(point: tuple[float, float], outline: OutlineConfig) -> ObstacleReading:
     return nearest_obstacle(np.array([point]), outline)
 
 
-def _observation(**sensors: object) -> Observation:
-    return Observation(t=0.0, camera=None, wheel_speeds=np.zeros(2), imu_yaw=0.0, **sensors)
+def _observation(**sensors: object) -> Readings:
+    return Readings(t=0.0, camera=None, wheel_speeds=np.zeros(2), imu_yaw=0.0, **sensors)
 
 
 # ------------------------------------------------------------- theta sign conventions

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from follow_env.config import ConfigError, from_mapping
-from follow_env.controller.readings import LidarScan, Observation, RangeRing
+from follow_env.controller.readings import LidarScan, RangeRing, Readings
 from follow_env.controller.robot import HeadConfig, OutlineConfig, RobotConfig
 from follow_env.geometry import StaticGeometry
 from follow_env.sensors import (
@@ -403,7 +403,7 @@ def test_suite_reads_the_fitted_sensors():
                        {"obstacle_sensors": ["lidar", "ultrasonic"], "lidar": {"n_rays": 8}},
                        "sensors")
     obs = SensorSuite(cfg).read(snapshot(room(), person=(2.0, 0.0), t=1.5), rng())
-    assert isinstance(obs, Observation) and obs.t.shape == (1,) and obs.t[0] == 1.5
+    assert isinstance(obs, Readings) and obs.t.shape == (1,) and obs.t[0] == 1.5
     assert obs.lidar.ranges.shape == (1, 8) and obs.ultrasonic.ranges.shape == (1, 8)
     assert obs.ir is None
     assert obs.wheel_speeds.shape == (1, 2) and obs.imu_yaw.shape == (1,)
@@ -426,7 +426,7 @@ def test_suite_checks_the_batch():
         suite.read(world(), rng())
 
 
-def _flatten(obs: Observation) -> list:
+def _flatten(obs: Readings) -> list:
     values = [obs.t[0], obs.imu_yaw[0], *obs.wheel_speeds[0], *obs.head_angles[0]]
     values += [math.nan] * 3 if obs.camera is None else list(obs.camera.point[0])
     for ring in (obs.lidar, obs.ir, obs.ultrasonic):

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from follow_env import geometry
-from follow_env.controller.readings import Observation
+from follow_env.controller.readings import Readings
 from follow_env.controller.robot import OutlineConfig, RobotConfig
 from follow_env.geometry import StaticGeometry
 from follow_env.sensors import (
@@ -81,7 +81,7 @@ def generators(n: int) -> list[np.random.Generator]:
     return [np.random.default_rng(1000 + i) for i in range(n)]
 
 
-def rows(obs: Observation, n: int) -> list[dict[str, np.ndarray]]:
+def rows(obs: Readings, n: int) -> list[dict[str, np.ndarray]]:
     """Each robot's readings as flat arrays (camera ``None`` = a ``nan`` row)."""
     camera = np.full((n, 3), np.nan) if obs.camera is None else obs.camera.point
     stamp = np.full(n, np.nan) if obs.camera is None else obs.camera.stamp

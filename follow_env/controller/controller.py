@@ -56,7 +56,7 @@ from follow_env.controller.motion import (
 )
 from follow_env.controller.obstacle import ObstacleReading, clusters, detect_points
 from follow_env.controller.potential import check_dofs, check_form, potential_field
-from follow_env.controller.readings import Command, Observation, is_batch, stack
+from follow_env.controller.readings import Command, Readings, is_batch, stack
 from follow_env.controller.synthesis import synthesize
 
 
@@ -107,9 +107,9 @@ class Perception:
     head_pitch: Any
     points: np.ndarray
     points_d: np.ndarray
-    observation: Observation
+    observation: Readings
 
-    def row(self, i: int, observation: Observation | None = None) -> Perception:
+    def row(self, i: int, observation: Readings | None = None) -> Perception:
         """Robot ``i``'s perception (scalars as Python ``float`` / ``bool``); ``observation``
         replaces the batched readings (single-robot mode passes the robot's own)."""
         ob = self.obstacle
@@ -363,7 +363,7 @@ class PatentController:
         self.following_enabled = np.where(_mask(mask, self.n), False, self.following_enabled)
 
     # ---------------------------------------------------------------- the tick
-    def step(self, obs: Observation) -> Command:
+    def step(self, obs: Readings) -> Command:
         """Run one control tick: ``act(perceive(obs))``.
 
         Args:
@@ -376,7 +376,7 @@ class PatentController:
         """
         return self.act(self.perceive(obs))
 
-    def perceive(self, obs: Observation, mask: np.ndarray | None = None) -> Perception:
+    def perceive(self, obs: Readings, mask: np.ndarray | None = None) -> Perception:
         """First half of a tick: what the readings say, independent of the curves and loops.
 
         Advances the clock (``dt`` from ``obs.t``) and the odometry (1005 feedback), carries
@@ -445,7 +445,7 @@ class PatentController:
                 *((self.follow, name) for name in ("_xd", "_yd", "_seen", "_t_seen",
                                                     "_t_now"))]
 
-    def _perceive_some(self, obs: Observation, keep: np.ndarray) -> Perception:
+    def _perceive_some(self, obs: Readings, keep: np.ndarray) -> Perception:
         """:meth:`perceive` of the robots outside ``keep``; the robots of ``keep`` keep their
         estimator state and their last perception."""
         if self.single:
@@ -605,7 +605,7 @@ class PatentController:
             pitch_target = np.where(has_z, rule, pitch)
         return self.head.step(yaw_target, pitch_target, yaw, pitch, perception.dt)
 
-    def _as_batch(self, obs: Observation) -> Observation:
+    def _as_batch(self, obs: Readings) -> Readings:
         """The readings as a batch of ``n`` robots (single-robot mode stacks one)."""
         if self.single:
             if is_batch(obs):

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from follow_env.config import choice
-from follow_env.controller.readings import LidarScan, Observation, RangeRing
+from follow_env.controller.readings import LidarScan, RangeRing, Readings
 from follow_env.controller.robot import OutlineConfig
 
 OBSTACLE_SENSORS = ("lidar", "ir", "ultrasonic")
@@ -297,7 +297,7 @@ def _check_sensors(sensors: tuple[str, ...]) -> None:
 
 
 def sensor_points(
-    observation: Observation, outline: OutlineConfig, sensors: tuple[str, ...] = OBSTACLE_SENSORS
+    observation: Readings, outline: OutlineConfig, sensors: tuple[str, ...] = OBSTACLE_SENSORS
 ) -> np.ndarray:
     """The pooled robot-frame points of the fitted obstacle sensors named in ``sensors``.
 
@@ -410,7 +410,7 @@ def nearest_obstacle(points: np.ndarray, outline: OutlineConfig) -> ObstacleRead
 
 
 def detect_points(
-    observation: Observation,
+    observation: Readings,
     outline: OutlineConfig,
     sensors: tuple[str, ...] = OBSTACLE_SENSORS,
     person: np.ndarray | None = None,
@@ -443,7 +443,7 @@ def detect_points(
 
 
 def detect(
-    observation: Observation,
+    observation: Readings,
     outline: OutlineConfig,
     sensors: tuple[str, ...] = OBSTACLE_SENSORS,
     person: np.ndarray | None = None,

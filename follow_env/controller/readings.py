@@ -108,7 +108,7 @@ class CameraDetection:
 
 
 @dataclass(frozen=True)
-class Observation:
+class Readings:
     """Everything the controller receives in one control tick (one robot, or N robots with a
     leading robot axis on every per-robot field: see the module table).
 
@@ -185,7 +185,7 @@ class Command:
 
 
 # ------------------------------------------------------------------ batches of readings
-def is_batch(observation: Observation) -> bool:
+def is_batch(observation: Readings) -> bool:
     """True when ``observation`` carries a leading robot axis (``t`` is an array)."""
     return np.ndim(observation.t) == 1
 
@@ -201,7 +201,7 @@ def _shared(items: Sequence, name: str, attr: str):
     return first
 
 
-def stack(observations: Sequence[Observation]) -> Observation:
+def stack(observations: Sequence[Readings]) -> Readings:
     """The batch of N single-robot observations (robot ``i`` = ``observations[i]``).
 
     Missed camera detections become ``nan`` rows (``camera`` is ``None`` only when every
@@ -247,7 +247,7 @@ def stack(observations: Sequence[Observation]) -> Observation:
                 half_angle=_shared(readings, name, "half_angle"),
                 range_max=_shared(readings, name, "range_max"),
                 kind=_shared(readings, name, "kind"))
-    return Observation(
+    return Readings(
         t=np.array([o.t for o in observations], dtype=float), camera=camera,
         wheel_speeds=np.array([o.wheel_speeds for o in observations], dtype=float),
         imu_yaw=np.array([np.nan if o.imu_yaw is None else o.imu_yaw for o in observations],
@@ -255,7 +255,7 @@ def stack(observations: Sequence[Observation]) -> Observation:
         head_angles=np.array([o.head_angles for o in observations], dtype=float), **sensors)
 
 
-def unstack(batch: Observation) -> list[Observation]:
+def unstack(batch: Readings) -> list[Readings]:
     """The N single-robot observations of a batch (the inverse of :func:`stack`; a ``nan``
     camera row becomes ``camera=None``)."""
     if not is_batch(batch):
@@ -274,7 +274,7 @@ def unstack(batch: Observation) -> list[Observation]:
             values = {f.name: getattr(reading, f.name) for f in fields(reading)}
             values["ranges"] = np.array(reading.ranges[i], dtype=float)
             sensors[name] = type(reading)(**values)
-        out.append(Observation(t=float(batch.t[i]), camera=camera,
+        out.append(Readings(t=float(batch.t[i]), camera=camera,
                                wheel_speeds=batch.wheel_speeds[i].copy(),
                                imu_yaw=float(batch.imu_yaw[i]),
                                head_angles=batch.head_angles[i].copy(), **sensors))

@@ -2,7 +2,7 @@
 
 The world (``follow_env.world``) fills a :class:`SnapshotBatch` (N worlds in lockstep, see
 docs/batching.md) once per control tick; the sensors turn it into the controller's batched
-:class:`~follow_env.controller.readings.Observation` and the oracle turns it into the exact
+:class:`~follow_env.controller.readings.Readings` and the oracle turns it into the exact
 clearances for metrics. :class:`WorldSnapshot` is one world of it (``SnapshotBatch.world(i)``,
 ``SnapshotBatch.stack``). Nothing here imports pymunk.
 """

@@ -1,10 +1,10 @@
 """The sensor suite: the fitted obstacle sensors, the camera and the odometry sensors.
 
 Obstacle sensors are chosen by name from the :data:`SENSORS` registry (the names are the
-``Observation`` fields they fill), so a config lists them, e.g.
+``Readings`` fields they fill), so a config lists them, e.g.
 ``obstacle_sensors: [lidar, ultrasonic]``; an unknown name is a ``ConfigError`` that lists
 the choices. :meth:`SensorSuite.read` turns a :class:`SnapshotBatch` of N worlds into the
-controller's batched :class:`Observation` (docs/batching.md); robot ``i`` draws all its noise
+controller's batched :class:`Readings` (docs/batching.md); robot ``i`` draws all its noise
 from its own generator ``rngs[i]``, a fixed amount per tick in a fixed order (obstacle sensors
 in config order, then camera, then odometry), so the same seeds give the same observations
 whatever the batch.
@@ -19,7 +19,7 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 from follow_env.config import choice, require
-from follow_env.controller.readings import Observation
+from follow_env.controller.readings import Readings
 from follow_env.sensors._common import check_mask, check_rngs, draw_noise
 from follow_env.sensors.camera import Camera, CameraConfig
 from follow_env.sensors.ir import IRConfig, IRRing
@@ -57,7 +57,7 @@ SENSORS: dict[str, SensorEntry] = {
     "ir": SensorEntry(IRRing, IRConfig),
     "ultrasonic": SensorEntry(UltrasonicRing, UltrasonicConfig),
 }
-"""Obstacle sensors by name; the name is also the ``Observation`` field the reading goes to."""
+"""Obstacle sensors by name; the name is also the ``Readings`` field the reading goes to."""
 
 
 def make_sensor(name: str, config: Any = None) -> ObstacleSensor:
@@ -104,7 +104,7 @@ class SensorSuiteConfig:
 
 
 class SensorSuite:
-    """Every fitted sensor of N robots; :meth:`read` makes the batched :class:`Observation`.
+    """Every fitted sensor of N robots; :meth:`read` makes the batched :class:`Readings`.
 
     Attributes:
         config: which sensors and their parameters (shared by the N robots).
@@ -153,7 +153,7 @@ class SensorSuite:
         return layout
 
     def read(self, snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator],
-             mask: np.ndarray | None = None) -> Observation:
+             mask: np.ndarray | None = None) -> Readings:
         """Read every fitted sensor of every robot (of ``mask``).
 
         Robot ``i`` draws all its random numbers for the tick from ``rngs[i]``: one
@@ -186,6 +186,6 @@ class SensorSuite:
                for device, (a, b) in zip(self._devices, columns)]
         readings = dict(zip(self.obstacle_sensors, out))
         wheel_speeds, imu_yaw = out[-1]
-        return Observation(t=snapshot.t.copy(), camera=out[-2], wheel_speeds=wheel_speeds,
+        return Readings(t=snapshot.t.copy(), camera=out[-2], wheel_speeds=wheel_speeds,
                            imu_yaw=imu_yaw, head_angles=snapshot.head_angles.copy(),
                            **readings)
