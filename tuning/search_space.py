@@ -34,8 +34,8 @@ import optuna
 
 from follow_env.config import ConfigError, choice, require
 from follow_env.controller.curves import (
+    CURVE_FAMILIES,
     CURVE_NAMES,
-    FAMILIES,
     Constant,
     Curve,
     GainCurves,
@@ -161,12 +161,12 @@ def reparameterise(base: GainCurves, name: str, family_name: str,
     Args:
         base: the template curves (its curve ``name`` gives the starting values).
         name: ``k_x``, ``k_y`` or ``k_rz``.
-        family_name: one of ``follow_env.controller.curves.FAMILIES``.
+        family_name: one of ``follow_env.controller.curves.CURVE_FAMILIES``.
         knots: knot count or distances [m] (knot families only).
         bounds: ``[low, high]`` or a mapping per parameter; None keeps the template's.
         path: config path for error messages.
     """
-    family = FAMILIES[choice(family_name, f"{path}.family", FAMILIES)]
+    family = CURVE_FAMILIES[choice(family_name, f"{path}.family", CURVE_FAMILIES)]
     old = base.curve(name)
     bmap = _bounds_mapping(bounds, family, old, f"{path}.bounds")
     d_lo = base.d_min

@@ -16,8 +16,8 @@ from follow_env.controller.apf import KhatibConfig
 from follow_env.controller.config import AvoidanceConfig, ControllerConfig, MotionConfig
 from follow_env.controller.controller import AVOIDANCE_LAWS, PatentController, Perception
 from follow_env.controller.curves import (
+    CURVE_FAMILIES,
     CURVE_NAMES,
-    FAMILIES,
     Constant,
     Curve,
     CurveBatch,
@@ -43,10 +43,10 @@ from follow_env.controller.synthesis import synthesize
 
 __all__ = [
     "AVOIDANCE_LAWS",
+    "CURVE_FAMILIES",
     "CURVE_NAMES",
     "DOFS",
     "DOF_CURVES",
-    "FAMILIES",
     "FORMS",
     "PRESETS",
     "AvoidanceConfig",

@@ -107,7 +107,8 @@ def _with(obj: Any, **changes: Any) -> Any:
 
 
 class Curve(ABC):
-    """One gain curve ``k(d)``. Subclasses are frozen dataclasses registered in ``FAMILIES``."""
+    """One gain curve ``k(d)``. Subclasses are frozen dataclasses registered in
+    :data:`CURVE_FAMILIES`."""
 
     family: ClassVar[str]
     param_keys: ClassVar[tuple[str, ...]]
@@ -419,18 +420,20 @@ class Power(Curve):
         return cls(a=a, b=b, bounds=bounds)
 
 
-FAMILIES: dict[str, type[Curve]] = {
+CURVE_FAMILIES: dict[str, type[Curve]] = {
     cls.family: cls for cls in (Constant, PiecewiseLinear, Power, Monotone)
 }
+"""Curve family (the ``family:`` key of a curve in a curve file) -> its class. Not to be
+confused with the scenario families, ``follow_env.scenarios.FAMILIES``."""
 
 
 def curve_from_dict(data: Mapping[str, Any], path: str = "curve") -> Curve:
     """Build a curve from its YAML mapping, choosing the class by its ``family`` key."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"{path}: expected a mapping with a 'family' key, got {data!r}")
-    require("family" in data, f"{path}.family", f"missing; choose from {sorted(FAMILIES)}")
-    family = choice(data["family"], f"{path}.family", FAMILIES)
-    return FAMILIES[family].from_dict(data, path)
+    require("family" in data, f"{path}.family", f"missing; choose from {sorted(CURVE_FAMILIES)}")
+    family = choice(data["family"], f"{path}.family", CURVE_FAMILIES)
+    return CURVE_FAMILIES[family].from_dict(data, path)
 
 
 def smoothstep_taper(d: np.ndarray | float, d0: float | np.ndarray,
