@@ -43,6 +43,8 @@ from follow_env.world.obstacles import smallest_feature
 DT = 0.05  # control period [s]
 MAX_WHEEL = 25.0  # BaseConfig default max_wheel_speed [rad/s]
 WALL = WallObstacle(start=(2.0, -3.0), end=(2.0, 3.0), thickness=0.1)  # face at x = 1.95
+SCRIPTED = from_mapping(WorldConfig, {"pedestrians": {"model": "scripted"}})
+"""Pedestrians on their scripted paths (the ORCA crowd has its own tests: test_crowd.py)."""
 
 
 def scenario(obstacles=(), pedestrians=(), robot_pose=(0.0, 0.0, 0.0),
@@ -211,7 +213,7 @@ def test_walking_person_pushes_the_robot_and_counts_as_person_collision():
 
 def test_pedestrian_contact_counts_as_obstacle_collision():
     pedestrian = Pedestrian(waypoints=((2.0, 0.0), (-5.0, 0.0)), speed=1.0, radius=0.25)
-    w = world(pedestrians=[pedestrian])
+    w = world(pedestrians=[pedestrian], config=SCRIPTED)  # walks into the robot
     run(w, [0.0, 0.0], 3.0)
     assert w.collisions == 1 and w.person_collisions == 0
 
@@ -453,7 +455,8 @@ def test_impossible_robot_spawn_raises():
 
 def test_walkers_reach_their_trajectory_point_exactly_at_each_key():
     pedestrian = Pedestrian(waypoints=((3.0, -2.0), (3.0, 2.0), (5.0, 2.0)), speed=0.9)
-    w = world(pedestrians=[pedestrian], person_waypoints=((0.0, 3.0), (4.0, 3.0), (4.0, 7.0)))
+    w = world(pedestrians=[pedestrian], person_waypoints=((0.0, 3.0), (4.0, 3.0), (4.0, 7.0)),
+              config=SCRIPTED)
     for _ in range(60):
         w.step(np.zeros(2), np.zeros(2), DT)
         for agent in w._agents:

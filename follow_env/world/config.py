@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 from follow_env.config import require
+from follow_env.world.crowd import CrowdConfig
 from follow_env.world.drive import WheelLoopConfig
 
 __all__ = ["CollisionType", "G", "WorldConfig"]
@@ -56,6 +57,8 @@ class WorldConfig:
             per re-sample try [s], > 0.
         wheel_loop: the simulated robot's wheel velocity loops (PI loop + first-order motor
             per wheel, :mod:`follow_env.world.drive`).
+        pedestrians: how the pedestrians walk (ORCA crowd or scripted paths,
+            :mod:`follow_env.world.crowd`).
     """
 
     physics_rate: float = 100.0
@@ -72,6 +75,7 @@ class WorldConfig:
     spawn_max_shift: float = 5.0
     person_spawn_step: float = 0.1
     wheel_loop: WheelLoopConfig = field(default_factory=WheelLoopConfig)
+    pedestrians: CrowdConfig = field(default_factory=CrowdConfig)
 
     def __post_init__(self) -> None:
         require(math.isfinite(self.physics_rate) and self.physics_rate >= 100.0, "physics_rate",

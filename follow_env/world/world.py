@@ -35,7 +35,10 @@ Contacts are counted by pymunk collision callbacks: ``collisions`` counts the be
 of the robot with obstacles and pedestrians, ``person_collisions`` those with the person. A
 begin within ``contact_debounce`` of the same pair parting is the same contact resumed (a
 body pushed along by a walker, or scraping a wall, loses and regains contact for single
-steps) and is not counted again.
+steps) and is not counted again. Each counted begin is also attributed: what the robot hit
+(the :class:`CollisionType` of the other shape), the physics time, and whether the robot was
+moving toward it (:data:`TOWARD_SPEED`); :attr:`World.contacts` lists them and the batch's
+:class:`BatchState` holds the first and the last (the failure causes of docs/design.md §7).
 
 Faults: a non-finite input or state sets :attr:`World.fault` to a message and stops that
 world (later steps do nothing) without raising; its state is left as it was at the start of
@@ -64,6 +67,7 @@ from follow_env.sensors.snapshot import WorldSnapshot
 from follow_env.world import physics
 from follow_env.world.agents import KinematicAgent
 from follow_env.world.config import CollisionType, WorldConfig
+from follow_env.world.crowd import Crowd
 from follow_env.world.drive import WheelDrive
 from follow_env.world.obstacles import add_static_obstacles, smallest_feature
 from follow_env.world.robot_body import RobotBody, body_twists, forward_matrix
@@ -72,6 +76,7 @@ __all__ = ["BatchState", "Slot", "World", "step_worlds", "substep_count"]
 
 _CONTACT_TYPES = (CollisionType.OBSTACLE, CollisionType.PEDESTRIAN, CollisionType.PERSON)
 _NO_CIRCLES = np.zeros((0, 3))
+_NO_CONTACT = np.array((0.0, math.nan, 0.0))  # a BatchState contact row before any contact
 _NO_CIRCLES.setflags(write=False)
 _KEY_PERIODS = 64
 """Control periods of walker key points computed per table fill (3.2 s at 20 Hz)."""
@@ -104,6 +109,16 @@ def substep_count(dt: float, robot_speed: float, robot_radius: float, agent_spee
     return max(1, *(math.ceil(d / (0.5 * size) - 1e-9) for d, size in travel))
 
 
+TOWARD_SPEED = 0.05
+"""[m/s] A contact begin counts as the robot moving toward the other body when the robot's
+world velocity projected on the contact normal pointing from the robot to the other shape
+exceeds this (a robot at rest, sliding along, or backing away is below it)."""
+
+CONTACT_COLUMNS = 3
+"""Columns of :attr:`BatchState.first_contact` and ``last_contact``: the other shape's
+:class:`CollisionType` value (0 = no contact yet), the physics time [s] (``nan``), 1.0 if the
+robot was moving toward it (:data:`TOWARD_SPEED`) else 0.0."""
+
 STATE_COLUMNS = 8
 """Columns of :attr:`BatchState.kinematics`: x [m], y [m], yaw [rad], vx [m/s], vy [m/s],
 wz [rad/s] of the base (world frame), x [m], y [m] of the person."""
@@ -129,6 +144,8 @@ class BatchState:
         robot_path_length, person_path_length: (N,) distances travelled [m].
         collisions, person_collisions, touching: (N,) int64 contact counters (``touching``:
             contacts open now).
+        first_contact, last_contact: (N, 3) the first and the latest counted contact begin of
+            each world since it was built (:data:`CONTACT_COLUMNS`).
         person_height, person_radius: (N,) [m]; robot_start: (N, 3) [m, m, rad].
         fault: per world ``None`` or why it stopped.
         statics: per world its ``StaticGeometry``; circles: per world its pedestrians'
@@ -147,6 +164,8 @@ class BatchState:
         self.collisions = np.zeros(n, dtype=np.int64)
         self.person_collisions = np.zeros(n, dtype=np.int64)
         self.touching = np.zeros(n, dtype=np.int64)
+        self.first_contact = np.tile(_NO_CONTACT, (n, 1))
+        self.last_contact = np.tile(_NO_CONTACT, (n, 1))
         self.person_height = np.zeros(n)
         self.person_radius = np.zeros(n)
         self.robot_start = np.zeros((n, 3))
@@ -236,6 +255,8 @@ class _KeyTable:
     ``array`` holds the same points as a float64 array ``(periods, keys, agents, 2)`` [m] (what
     the compiled loop reads); ``circles[p]`` is the pedestrians' ``(m, 3)`` circles ``(cx, cy,
     radius)`` [m] at the end of period ``p`` (read-only; ``None`` without pedestrians).
+    With an ORCA crowd the pedestrians' points of a period are the scripted ones until the
+    crowd walks that period, at its start (:meth:`World._walk_crowd`).
     """
 
     duration: float
@@ -246,6 +267,7 @@ class _KeyTable:
     array: np.ndarray
     circles: np.ndarray | None
     next: int = 0
+    crowd_walked: int = -1  # the period whose pedestrian points the crowd wrote
 
 
 class World:
@@ -266,6 +288,8 @@ class World:
         fault: ``None``, or why the world stopped (a non-finite input or state).
         collisions: number of contact begins of the robot with an obstacle or a pedestrian.
         person_collisions: number of contact begins of the robot with the person.
+        contacts: every counted contact begin since the world was built, in order:
+            ``(CollisionType value of the other shape, physics time [s], moving toward it)``.
         robot_path_length: distance travelled by the robot centre [m].
         person_path_length: distance walked by the person [m].
         robot_start: (3,) the robot's start pose after spawn re-sampling [m, m, rad].
@@ -309,6 +333,8 @@ class World:
                                               config.contact_friction, config.contact_elasticity)
         self._add_walkers()
         self._respawn_person()
+        if self.crowd is not None:
+            self.crowd.place_person(self.person.x, self.person.y)
         pose = np.asarray(scenario.robot_pose, dtype=float)
         self.robot_body = RobotBody(space, self.robot, pose, config.contact_friction,
                                     config.contact_elasticity)
@@ -371,6 +397,10 @@ class World:
                                               scenario.pedestrian_trajectories())
         ]
         self._agents = [self.person, *self.pedestrians]
+        self.crowd: Crowd | None = None
+        if self.pedestrians and self.config.pedestrians.model == "orca":
+            self.crowd = Crowd(scenario, self.config.pedestrians,
+                               self.robot.outline.circumradius, max_speed)
 
     def _reset_state(self) -> None:
         """Clock, fault, path length, wheels and head at their start values."""
@@ -432,6 +462,8 @@ class World:
         self.collisions = 0
         self.person_collisions = 0
         self._touching = 0
+        self.contacts: list[tuple[int, float, bool]] = []
+        self._mirror_contacts()
         self._separated_at: dict[pymunk.Shape, float] = {}
         self._t_physics = 0.0
         robot = CollisionType.ROBOT
@@ -444,9 +476,32 @@ class World:
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, counter: str) -> None:
         """Contact begin: count it unless the pair parted less than ``contact_debounce`` ago."""
         self._touching += 1
-        parted = self._separated_at.get(self._other(arbiter))
+        other = self._other(arbiter)
+        parted = self._separated_at.get(other)
         if parted is None or self._t_physics - parted > self.config.contact_debounce:
             setattr(self, counter, getattr(self, counter) + 1)
+            self._attribute(arbiter, other)
+
+    def _attribute(self, arbiter: pymunk.Arbiter, other: pymunk.Shape) -> None:
+        """Append a counted contact begin to :attr:`contacts` (reads only: changes nothing in
+        the space, so both physics paths stay bit-identical)."""
+        nx, ny = arbiter.normal  # from shapes[0] to shapes[1]
+        if arbiter.shapes[0] is other:
+            nx, ny = -nx, -ny
+        vx, vy = self.robot_body.body.velocity
+        toward = vx * nx + vy * ny > TOWARD_SPEED
+        self.contacts.append((int(other.collision_type), self._t_physics, toward))
+        self._mirror_contacts()
+
+    def _mirror_contacts(self) -> None:
+        """Write the first and last of :attr:`contacts` into this world's BatchState row."""
+        shared, row = self._shared, self._row
+        if not self.contacts:
+            shared.first_contact[row] = shared.last_contact[row] = _NO_CONTACT
+            return
+        for target, (kind, t, toward) in ((shared.first_contact, self.contacts[0]),
+                                          (shared.last_contact, self.contacts[-1])):
+            target[row] = (float(kind), t, 1.0 if toward else 0.0)
 
     def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, counter: str) -> None:
         self._touching -= 1
@@ -673,7 +728,29 @@ class World:
         if (table is None or table.duration != duration or table.revision != revision
                 or table.next >= len(table.starts) or table.starts[table.next] != self.t):
             table = self._keys = self._key_table(duration, revision)
+        if self.crowd is not None and table.crowd_walked != table.next:
+            self._walk_crowd(table, duration)
         return table
+
+    def _walk_crowd(self, table: _KeyTable, duration: float) -> None:
+        """Replace the pedestrians' scripted points of the table's period ``next`` by where
+        the crowd walks them in that period (and the person's too when it gives way)."""
+        _, h, keys = self._schedule(duration)
+        index = table.next
+        intervals = [(key - start) * h for start, key in zip((0, *keys), keys)]
+        x, y, _, vx, vy = self._shared.kinematics[self._row, :5].tolist()
+        walked = self.crowd.advance(self.t, intervals, (x, y, vx, vy), table.array[index, :, 0])
+        table.array[index] = walked
+        table.points[index] = walked.tolist()
+        if not np.isfinite(walked).all():
+            finite = np.isfinite(walked).all(axis=2)  # (keys, agents)
+            table.bad[index] = np.where(finite.all(axis=1), -1,
+                                        np.argmin(finite, axis=1)).tolist()
+        circles = table.circles.copy()  # read-only once handed out
+        circles[index, :, :2] = walked[-1, 1:]
+        circles.setflags(write=False)
+        table.circles = circles
+        table.crowd_walked = index
 
     def _key_table(self, duration: float, revision: int) -> _KeyTable:
         """Key points of the next ``_KEY_PERIODS`` periods from the current time on (of the
@@ -769,6 +846,8 @@ class World:
             agent.body.position, agent.body.velocity = position, velocity
         self.collisions, self.person_collisions, self._touching, self.robot_path_length = (
             saved.counters)
+        del self.contacts[self.collisions + self.person_collisions:]  # begun in the period
+        self._mirror_contacts()
         self._x, self._y = saved.robot[0]
         self._sync_shared()
 

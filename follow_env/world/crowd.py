@@ -1,0 +1,281 @@
+"""The pedestrians as a crowd: ORCA (RVO2, through ``pyrvo``) steers each walker to its goals.
+
+A scripted pedestrian (``pedestrians.model: scripted``) walks its waypoints whatever is in the
+way, so it walks through a robot that has stopped. Here each pedestrian is an ORCA agent
+(van den Berg et al., "Reciprocal n-body collision avoidance", 2011; the RVO2 library that
+CrowdNav uses): at every key time of the world (``WorldConfig.agent_key_dt``) it is given a
+*preferred* velocity toward its current waypoint at its own speed, and ORCA picks the velocity
+closest to it that keeps clear, within ``time_horizon``, of the other pedestrians, the followed
+person, the robot (unless ``see_robot`` is false: CrowdNav's invisible-robot setting) and,
+within ``time_horizon_obst``, of the static obstacles (walls and boxes as their polygons,
+circles as circumscribed polygons). The world then moves the pedestrian's kinematic pymunk body
+along the chord to ORCA's next position (:mod:`follow_env.world.agents`), so contacts with the
+robot are still counted and still push the robot out of the way.
+
+Goals. A pedestrian keeps the scenario's walk (:class:`follow_env.scenarios.spec.Pedestrian`):
+it waits ``delay`` seconds at its first waypoint, then heads for the next waypoint; a waypoint
+counts as reached within ``goal_tolerance`` of it; the walk goes on forever, there and back
+(``loop: false``) or round the loop (``loop: true``). Its preferred speed is ``speed``, slowed
+as ``distance / key interval`` on the last stretch so it does not overshoot.
+
+The robot and the person. Both are agents whose position and velocity are set from the world
+at each key time (their preferred velocity is their actual one); ORCA's answer for them is not
+used: the robot is driven by its controller and the person walks its trajectory. With
+``person_gives_way`` the person is steered by ORCA too, its preferred velocity carrying it to
+its trajectory point of the next key time, so it yields to pedestrians and drifts back onto
+its walk once clear.
+
+Determinism. RVO2 has no random draws and runs in single precision (positions are rounded to
+float32 at every step); the same scenario and the same robot motion give bit-identical walks.
+The simulator holds C++ state that cannot be pickled: :class:`Crowd` pickles the agents' state
+(positions, velocities, goals) and builds an equal simulator from it when unpickled.
+
+Units: metres, seconds, world frame.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pyrvo
+
+from follow_env.config import choice, require
+from follow_env.scenarios.spec import (
+    BoxObstacle,
+    CircleObstacle,
+    Pedestrian,
+    Scenario,
+    WallObstacle,
+)
+
+__all__ = ["CROWD_MODELS", "Crowd", "CrowdConfig"]
+
+CROWD_MODELS = ("orca", "scripted")
+"""``pedestrians.model``: ORCA agents (:class:`Crowd`) or the scenario's scripted walks."""
+
+_CIRCLE_SIDES = 12  # a static circle is the regular polygon of this many sides round it
+
+
+@dataclass(frozen=True)
+class CrowdConfig:
+    """How the pedestrians walk (``world.pedestrians``).
+
+    Attributes:
+        model: ``orca`` (they steer round everything, :class:`Crowd`) or ``scripted`` (they
+            walk their scenario paths exactly, through whatever is in the way).
+        see_robot: the robot is an obstacle to the pedestrians (``false``: they do not see
+            it, CrowdNav's invisible-robot setting).
+        person_gives_way: the followed person is steered by ORCA too (yields to pedestrians);
+            by default it walks its trajectory exactly.
+        neighbor_dist: how far a pedestrian looks for other agents [m], > 0.
+        max_neighbors: how many of the nearest agents it takes into account, >= 1.
+        time_horizon: how far ahead it keeps clear of other agents [s], > 0.
+        time_horizon_obst: how far ahead it keeps clear of static obstacles [s], > 0.
+        safety_margin: added to every agent's radius in ORCA (not in the physics) [m], >= 0,
+            so that ORCA's touching distance is not yet a contact.
+        goal_tolerance: a waypoint counts as reached within this distance [m], > 0.
+    """
+
+    model: str = "orca"
+    see_robot: bool = True
+    person_gives_way: bool = False
+    neighbor_dist: float = 4.0
+    max_neighbors: int = 10
+    time_horizon: float = 2.0
+    time_horizon_obst: float = 1.0
+    safety_margin: float = 0.05
+    goal_tolerance: float = 0.3
+
+    def __post_init__(self) -> None:
+        choice(self.model, "model", CROWD_MODELS)
+        for name in ("see_robot", "person_gives_way"):
+            value = getattr(self, name)
+            require(isinstance(value, bool), name, f"expected true/false, got {value!r}")
+        for name in ("neighbor_dist", "time_horizon", "time_horizon_obst", "goal_tolerance"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value > 0.0, name, f"must be > 0, got {value}")
+        require(math.isfinite(self.safety_margin) and self.safety_margin >= 0.0,
+                "safety_margin", f"must be >= 0 [m], got {self.safety_margin}")
+        require(self.max_neighbors >= 1, "max_neighbors",
+                f"must be >= 1, got {self.max_neighbors}")
+
+
+def obstacle_polygons(scenario: Scenario) -> list[list[tuple[float, float]]]:
+    """The static obstacles as counter-clockwise polygons [m], as RVO2 takes them."""
+    polygons = []
+    for obstacle in scenario.obstacles:
+        if isinstance(obstacle, (BoxObstacle, WallObstacle)):
+            corners = obstacle.corners()
+        elif isinstance(obstacle, CircleObstacle):
+            (cx, cy), r = obstacle.center, obstacle.radius / math.cos(math.pi / _CIRCLE_SIDES)
+            angles = 2.0 * math.pi * np.arange(_CIRCLE_SIDES) / _CIRCLE_SIDES
+            corners = np.column_stack((cx + r * np.cos(angles), cy + r * np.sin(angles)))
+        else:  # pragma: no cover - Scenario accepts only the three kinds
+            raise TypeError(f"unknown obstacle {obstacle!r}")
+        polygons.append([(float(x), float(y)) for x, y in corners])
+    return polygons
+
+
+@dataclass
+class _Walk:
+    """Where a pedestrian is in its walk: the waypoint it heads for and the way it goes."""
+
+    target: int = 1
+    step: int = 1  # +1 forward, -1 on the way back of a ping-pong
+
+    def advance(self, n_waypoints: int, loop: bool) -> None:
+        """Head for the next waypoint of the walk."""
+        if loop:
+            self.target = (self.target + 1) % n_waypoints
+            return
+        if not 0 <= self.target + self.step < n_waypoints:
+            self.step = -self.step
+        self.target += self.step
+
+
+class Crowd:
+    """The ORCA simulator of one world: the pedestrians, the person and the robot.
+
+    Args:
+        scenario: the pedestrians' walks and radii, the static obstacles, the person's radius.
+        config: the crowd settings.
+        robot_radius: the radius of the circle round the robot's outline [m].
+        max_speed: the pedestrians' speed limit (the world's ``max_agent_speed``) [m/s].
+    """
+
+    def __init__(self, scenario: Scenario, config: CrowdConfig, robot_radius: float,
+                 max_speed: float) -> None:
+        self.config = config
+        self.walks = tuple(scenario.pedestrians)
+        self.max_speed = float(max_speed)
+        self._polygons = obstacle_polygons(scenario)
+        self._goals = [_Walk() for _ in self.walks]
+        self._robot_radius = float(robot_radius)
+        self._person_radius = scenario.person.radius
+        rest = ((0.0, 0.0), (0.0, 0.0))
+        self._build([rest] * (1 + int(config.see_robot))
+                    + [(walk.waypoints[0], (0.0, 0.0)) for walk in self.walks])
+
+    def _build(self, agents: list[tuple[tuple[float, float], tuple[float, float]]]) -> None:
+        """A new simulator with the obstacles and the agents (robot if seen, person,
+        pedestrians) at the given ``(position, velocity)``."""
+        config, margin = self.config, self.config.safety_margin
+        sim = self._sim = pyrvo.RVOSimulator()
+        sim.set_agent_defaults(config.neighbor_dist, config.max_neighbors, config.time_horizon,
+                               config.time_horizon_obst, 0.3, self.max_speed, (0.0, 0.0))
+        for polygon in self._polygons:
+            sim.add_obstacle(polygon)
+        sim.process_obstacles()
+        radii = [self._person_radius] + [walk.radius for walk in self.walks]
+        speeds = [self.max_speed] + [min(self.max_speed, 2.0 * w.speed) for w in self.walks]
+        if config.see_robot:
+            radii.insert(0, self._robot_radius)
+            speeds.insert(0, self.max_speed)
+        ids = []
+        for (position, velocity), radius, speed in zip(agents, radii, speeds, strict=True):
+            agent = sim.add_agent(position)
+            sim.set_agent_radius(agent, radius + margin)
+            sim.set_agent_max_speed(agent, speed)
+            sim.set_agent_velocity(agent, velocity)
+            ids.append(agent)
+        self._robot = ids.pop(0) if config.see_robot else None
+        self._person = ids.pop(0)
+        self._pedestrians = ids
+
+    # ------------------------------------------------------------------------------ state
+
+    def positions(self) -> np.ndarray:
+        """(m, 2) the pedestrians' current positions [m]."""
+        sim = self._sim
+        return np.array([sim.get_agent_position(a).to_tuple() for a in self._pedestrians],
+                        dtype=float).reshape(-1, 2)
+
+    def place_person(self, x: float, y: float) -> None:
+        """Put the person agent at ``(x, y)`` [m] at rest (the world's spawn)."""
+        self._sim.set_agent_position(self._person, (x, y))
+        self._sim.set_agent_velocity(self._person, (0.0, 0.0))
+
+    def advance(self, t0: float, intervals: Sequence[float], robot: Sequence[float],
+                person: np.ndarray) -> np.ndarray:
+        """Walk the crowd through one control period.
+
+        Args:
+            t0: world time at the start of the period [s].
+            intervals: the lengths of the period's key intervals [s] (each > 0).
+            robot: ``(x, y, vx, vy)`` of the robot at the start of the period [m, m/s].
+            person: (k, 2) the person's trajectory points at the period's key times [m].
+
+        Returns:
+            (k, 1 + m, 2): at each key time, the person's point (``person`` itself unless the
+            person gives way) and the pedestrians' points [m].
+        """
+        sim, config = self._sim, self.config
+        k = len(intervals)
+        out = np.empty((k, 1 + len(self._pedestrians), 2))
+        if self._robot is not None:
+            x, y, vx, vy = (float(v) for v in robot)
+            sim.set_agent_position(self._robot, (x, y))
+            sim.set_agent_velocity(self._robot, (vx, vy))
+            sim.set_agent_pref_velocity(self._robot, (vx, vy))
+        t = t0
+        for j, dt in enumerate(intervals):
+            px, py = sim.get_agent_position(self._person).to_tuple()
+            goal = (float(person[j, 0]), float(person[j, 1]))
+            person_velocity = ((goal[0] - px) / dt, (goal[1] - py) / dt)
+            if not config.person_gives_way:
+                sim.set_agent_velocity(self._person, person_velocity)
+            sim.set_agent_pref_velocity(self._person, person_velocity)
+            for agent, walk, goal_state in zip(self._pedestrians, self.walks, self._goals):
+                sim.set_agent_pref_velocity(agent, self._preferred(agent, walk, goal_state,
+                                                                   t, dt))
+            sim.set_time_step(dt)
+            sim.do_step()
+            t += dt
+            if config.person_gives_way:
+                out[j, 0] = sim.get_agent_position(self._person).to_tuple()
+            else:
+                out[j, 0] = goal
+                sim.set_agent_position(self._person, goal)
+            out[j, 1:] = self.positions()
+        return out
+
+    def _preferred(self, agent: int, walk: Pedestrian, goal: _Walk, t: float,
+                   dt: float) -> tuple[float, float]:
+        """The velocity a pedestrian would walk at with nothing in its way [m/s]."""
+        if t < walk.delay:
+            return (0.0, 0.0)
+        x, y = self._sim.get_agent_position(agent).to_tuple()
+        gx, gy = walk.waypoints[goal.target]
+        distance = math.hypot(gx - x, gy - y)
+        if distance <= self.config.goal_tolerance:
+            goal.advance(len(walk.waypoints), walk.loop)
+            gx, gy = walk.waypoints[goal.target]
+            distance = math.hypot(gx - x, gy - y)
+        if distance < 1e-9:
+            return (0.0, 0.0)
+        speed = min(walk.speed, distance / dt)
+        return ((gx - x) * speed / distance, (gy - y) * speed / distance)
+
+    # --------------------------------------------------------------------------- pickling
+
+    def __getstate__(self) -> dict:
+        sim = self._sim
+        agents = [a for a in (self._robot, self._person, *self._pedestrians) if a is not None]
+        return {
+            "config": self.config, "walks": self.walks, "max_speed": self.max_speed,
+            "polygons": self._polygons, "goals": [(g.target, g.step) for g in self._goals],
+            "robot_radius": self._robot_radius, "person_radius": self._person_radius,
+            "agents": [(sim.get_agent_position(a).to_tuple(),
+                        sim.get_agent_velocity(a).to_tuple()) for a in agents],
+        }
+
+    def __setstate__(self, state: dict) -> None:
+        self.config = state["config"]
+        self.walks, self.max_speed = state["walks"], state["max_speed"]
+        self._polygons = state["polygons"]
+        self._goals = [_Walk(target, step) for target, step in state["goals"]]
+        self._robot_radius, self._person_radius = state["robot_radius"], state["person_radius"]
+        self._build(state["agents"])

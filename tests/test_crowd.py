@@ -1,0 +1,212 @@
+"""The ORCA crowd (``follow_env.world.crowd``): pedestrians that see the robot and each other.
+
+Scenes are built by hand: a corridor 2.4 m wide along x, the robot standing still in the middle
+of it, pedestrians walking its length. Contacts are the world's own counters (pymunk contact
+begins of the robot), distances between pedestrians are measured on their positions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from follow_env.config import ConfigError, from_mapping
+from follow_env.controller.robot import RobotConfig
+from follow_env.scenarios import Pedestrian, PersonSpec, Scenario, WallObstacle
+from follow_env.world import World, WorldBatch, WorldConfig
+from follow_env.world.crowd import CrowdConfig, obstacle_polygons
+
+DT = 0.05  # control period [s]
+HALF_WIDTH = 1.2  # corridor half width [m] (wall faces at y = +-1.2)
+WALLS = (WallObstacle(start=(-8.0, HALF_WIDTH + 0.05), end=(8.0, HALF_WIDTH + 0.05),
+                      thickness=0.1),
+         WallObstacle(start=(-8.0, -HALF_WIDTH - 0.05), end=(8.0, -HALF_WIDTH - 0.05),
+                      thickness=0.1))
+# the person far away, walking slowly away from the corridor's end
+PERSON = PersonSpec(waypoints=((10.0, 0.0), (14.0, 0.0)), speed=0.3)
+
+
+def corridor(pedestrians: tuple[Pedestrian, ...], duration: float = 12.0) -> Scenario:
+    """The robot at the corridor's centre facing +x, the given pedestrians."""
+    return Scenario(name="corridor", duration=duration, robot_pose=(0.0, 0.0, 0.0),
+                    person=PERSON, obstacles=WALLS, pedestrians=pedestrians)
+
+
+def walker(seed: int) -> Pedestrian:
+    """A pedestrian walking the corridor's length through the robot's place: start and end
+    lateral offsets within +-0.3 m and speed 0.8-1.4 m/s drawn from ``seed``."""
+    rng = np.random.default_rng(seed)
+    y0, y1 = rng.uniform(-0.3, 0.3, size=2)
+    return Pedestrian(waypoints=((-6.0, float(y0)), (6.0, float(y1))),
+                      speed=float(rng.uniform(0.8, 1.4)), radius=0.25)
+
+
+def config(**pedestrians) -> WorldConfig:
+    return from_mapping(WorldConfig, {"pedestrians": pedestrians})
+
+
+def stand_still(batch: WorldBatch, seconds: float) -> None:
+    """Step every world of ``batch`` with the wheels held at rest."""
+    n, n_wheels = len(batch), batch.wheel_speeds.shape[1]
+    for _ in range(round(seconds / DT)):
+        batch.step(np.zeros((n, n_wheels)), np.zeros((n, 2)), DT)
+
+
+def robot_contacts(see_robot: bool, seeds: range) -> np.ndarray:
+    """Contact begins of a standing robot with one pedestrian per seed walking at it."""
+    batch = WorldBatch(RobotConfig(), config(see_robot=see_robot), len(seeds))
+    for i, seed in enumerate(seeds):
+        batch.reset(i, corridor((walker(seed),)))
+    stand_still(batch, 12.0)
+    return batch.collisions
+
+
+def test_pedestrians_walk_round_a_standing_robot_that_they_see():
+    contacts = robot_contacts(True, range(100))
+    assert contacts.tolist() == [0] * 100
+
+
+def test_pedestrians_that_do_not_see_the_robot_walk_into_it():
+    contacts = robot_contacts(False, range(100))
+    assert (contacts > 0).mean() > 0.9  # they aim within 0.3 m of its centre
+
+
+def test_scripted_pedestrians_walk_through_a_standing_robot():
+    batch = WorldBatch(RobotConfig(), config(model="scripted"), 10)
+    for i in range(10):
+        batch.reset(i, corridor((walker(i),)))
+    stand_still(batch, 12.0)
+    assert (batch.collisions > 0).all()
+
+
+def test_a_head_on_pair_passes_without_contact():
+    """Two pedestrians walking at each other on the same line (the robot out of the way)."""
+    pair = (Pedestrian(waypoints=((-6.0, 0.0), (6.0, 0.0)), speed=1.2, radius=0.25),
+            Pedestrian(waypoints=((6.0, 0.0), (-6.0, 0.0)), speed=1.2, radius=0.25))
+    scene = Scenario(name="head_on", duration=12.0, robot_pose=(-7.0, -0.8, 0.0),
+                     person=PERSON, obstacles=WALLS, pedestrians=pair)
+    w = World(scene, RobotConfig(), WorldConfig())
+    closest, passed = math.inf, False
+    for _ in range(round(8.0 / DT)):
+        w.step(np.zeros(2), np.zeros(2), DT)
+        (ax, ay, ra), (bx, by, rb) = w.pedestrian_circles()
+        closest = min(closest, math.hypot(ax - bx, ay - by) - ra - rb)
+        passed = passed or ax > bx + 1.0
+    assert passed, "the pair never passed each other"
+    assert closest > 0.0
+    assert w.collisions == 0
+
+
+def test_pedestrians_keep_out_of_walls():
+    """Walkers aimed at the corridor's walls (goals 0.1 m off the wall faces) never overlap
+    the wall polygons: ORCA keeps them clear of static obstacles."""
+    peds = tuple(Pedestrian(waypoints=((-6.0, 0.0), (6.0, sign * (HALF_WIDTH - 0.1))),
+                            speed=1.2, radius=0.25) for sign in (-1.0, 1.0))
+    w = World(corridor(peds), RobotConfig(), WorldConfig())
+    for _ in range(round(10.0 / DT)):
+        w.step(np.zeros(2), np.zeros(2), DT)
+        circles = w.pedestrian_circles()
+        assert (np.abs(circles[:, 1]) + circles[:, 2] <= HALF_WIDTH + 1e-3).all()
+
+
+def test_pedestrians_keep_their_goals():
+    """A lone pedestrian (nothing in its way) walks there and back between its waypoints."""
+    ped = Pedestrian(waypoints=((-5.0, 0.8), (5.0, 0.8)), speed=1.0, radius=0.25, delay=1.0)
+    w = World(corridor((ped,), duration=40.0), RobotConfig(), WorldConfig())
+    xs = []
+    for _ in range(round(26.0 / DT)):
+        w.step(np.zeros(2), np.zeros(2), DT)
+        xs.append(w.pedestrian_circles()[0, 0])
+    xs = np.array(xs)
+    assert xs[: round(0.9 / DT)].tolist() == [pytest.approx(-5.0)] * round(0.9 / DT)  # delay
+    assert xs.max() > 4.6 and xs[np.argmax(xs):].min() < -4.6  # reached both ends
+    speed = np.abs(np.diff(xs)).max() / DT
+    assert speed <= 1.0 + 1e-3
+
+
+def test_the_person_is_an_obstacle_to_pedestrians():
+    """A pedestrian walking at the standing person steps round it (kinematic bodies do not
+    touch in the physics, so the distance is measured)."""
+    person = PersonSpec(waypoints=((2.0, 0.0), (2.2, 0.0)), speed=0.02)
+    ped = Pedestrian(waypoints=((-6.0, 0.0), (6.0, 0.0)), speed=1.2, radius=0.25)
+    scene = Scenario(name="person", duration=12.0, robot_pose=(-7.0, -0.8, 0.0),
+                     person=person, obstacles=WALLS, pedestrians=(ped,))
+    w = World(scene, RobotConfig(), WorldConfig())
+    closest = math.inf
+    for _ in range(round(10.0 / DT)):
+        w.step(np.zeros(2), np.zeros(2), DT)
+        px, py = w.snapshot().person_position
+        (x, y, r), = w.pedestrian_circles()
+        closest = min(closest, math.hypot(x - px, y - py) - r - w.person.radius)
+    assert closest > 0.0
+
+
+def test_the_person_walks_its_trajectory_unless_it_gives_way():
+    ped = Pedestrian(waypoints=((6.0, 0.0), (-6.0, 0.0)), speed=1.0, radius=0.25)
+    person = PersonSpec(waypoints=((-3.0, 0.0), (6.0, 0.0)), speed=1.0)
+    scene = Scenario(name="give_way", duration=12.0, robot_pose=(-7.0, -0.8, 0.0),
+                     person=person, obstacles=WALLS, pedestrians=(ped,))
+    ys = {}
+    for gives_way in (False, True):
+        w = World(scene, RobotConfig(), config(person_gives_way=gives_way))
+        track = []
+        for _ in range(round(8.0 / DT)):
+            w.step(np.zeros(2), np.zeros(2), DT)
+            track.append(w.snapshot().person_position[1])
+        ys[gives_way] = np.abs(track).max()
+    assert ys[False] == 0.0  # on its straight walk
+    assert ys[True] > 0.05  # stepped aside
+
+
+def test_pickling_mid_episode_continues_bit_identically():
+    scene = corridor(tuple(walker(s) for s in range(3)))
+    w = World(scene, RobotConfig(), WorldConfig())
+    wheels = np.array([3.0, 2.0])
+    for _ in range(60):
+        w.step(wheels, np.zeros(2), DT)
+    copy = pickle.loads(pickle.dumps(w))
+    for _ in range(60):
+        w.step(wheels, np.zeros(2), DT)
+        copy.step(wheels, np.zeros(2), DT)
+    assert w.pedestrian_circles().tobytes() == copy.pedestrian_circles().tobytes()
+    assert w.pose.tobytes() == copy.pose.tobytes()
+
+
+_RUN = """
+import json, numpy as np
+from follow_env.controller.robot import RobotConfig
+from follow_env.world import World, WorldConfig
+import tests.test_crowd as t
+w = World(t.corridor(tuple(t.walker(s) for s in range(4))), RobotConfig(), WorldConfig())
+for _ in range(120):
+    w.step(np.array([4.0, 3.0]), np.zeros(2), t.DT)
+print(json.dumps([w.pedestrian_circles().tobytes().hex(), w.pose.tobytes().hex()]))
+"""
+
+
+def test_same_seed_same_crowd_across_processes():
+    runs = [subprocess.run([sys.executable, "-c", _RUN], capture_output=True, text=True,
+                           check=True).stdout for _ in range(2)]
+    assert json.loads(runs[0]) == json.loads(runs[1])
+
+
+def test_bad_crowd_settings_name_the_field():
+    with pytest.raises(ConfigError, match=r"pedestrians\.model.*orca.*scripted"):
+        config(model="social_force")
+    with pytest.raises(ConfigError, match=r"pedestrians\.time_horizon"):
+        config(time_horizon=0.0)
+
+
+def test_obstacles_become_counter_clockwise_polygons():
+    scene = corridor(())
+    for polygon in obstacle_polygons(scene):
+        xy = np.array(polygon)
+        area = 0.5 * np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+        assert area > 0.0  # counter-clockwise
+    assert CrowdConfig().model == "orca"
