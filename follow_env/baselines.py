@@ -12,7 +12,8 @@ A controller is named by a short text, the same on the command line and in Pytho
     LABEL=SPEC               any of the above under another name, e.g. tuned=curves:best.yaml
 
 :func:`make_controller` parses it (an unknown kind or a missing file raises ``ConfigError``
-with one line naming the choices); a :class:`Controller` then builds its env and its policy::
+with one line naming the choices); an :class:`EvaluatedController` then builds its env and its
+policy::
 
     ctrl = make_controller("apf")
     env = ctrl.make_env("FollowEnv/PersonFollow-v0", {"scenario": "u_trap"})
@@ -44,8 +45,9 @@ from follow_env.evaluation import ConstantPolicy, Policy
 
 DEFAULT_ENV_ID = "FollowEnv/PersonFollow-v0"
 
-ControllerFactory = Callable[[str | None, dict[str, str], str, str], "Controller"]
-"""``factory(argument, params, label, text) -> Controller`` (argument: what follows the colon)."""
+ControllerFactory = Callable[[str | None, dict[str, str], str, str], "EvaluatedController"]
+"""``factory(argument, params, label, text) -> EvaluatedController`` (argument: what follows
+the colon)."""
 
 CONTROLLERS: dict[str, ControllerFactory] = {}
 """Registry: controller kind -> factory (``ppo`` is added by ``tuning.evaluate``)."""
@@ -56,7 +58,7 @@ def register_controller(kind: str, factory: ControllerFactory) -> None:
     CONTROLLERS[kind] = factory
 
 
-class Controller(ABC):
+class EvaluatedController(ABC):
     """One controller to evaluate: how its env is configured and which policy drives it.
 
     Attributes:
@@ -123,13 +125,13 @@ class Controller(ABC):
         return env
 
 
-class CurvesController(Controller):
+class CurvesController(EvaluatedController):
     """Fixed gain curves held for the whole episode (``follow-only``, ``default``, ``curves:``).
 
     Args:
         curves: the curves; they become the env's action template, so the constant action
             ``template.to_vector(active)`` reproduces them exactly.
-        label, text: see :class:`Controller`.
+        label, text: see :class:`EvaluatedController`.
         kind: the registry kind it was made as.
     """
 
@@ -156,12 +158,12 @@ class CurvesController(Controller):
         return super().describe() | {"curves": self._curves.to_dict()}
 
 
-class APFController(Controller):
+class APFController(EvaluatedController):
     """Khatib's attractive/repulsive potential field on the patent controller's sensor input.
 
     Args:
         apf: the gains ``eta``, ``rho0``, ``d_min``, ``max_offset``.
-        label, text: see :class:`Controller`.
+        label, text: see :class:`EvaluatedController`.
     """
 
     kind = "apf"
@@ -201,12 +203,13 @@ def _no_argument(kind: str, argument: str | None, params: dict[str, str]) -> Non
 
 
 def _follow_only(argument: str | None, params: dict[str, str], label: str,
-                 text: str) -> Controller:
+                 text: str) -> EvaluatedController:
     _no_argument("follow-only", argument, params)
     return CurvesController(GainCurves.zeros(default_curves()), label, text, kind="follow-only")
 
 
-def _default(argument: str | None, params: dict[str, str], label: str, text: str) -> Controller:
+def _default(argument: str | None, params: dict[str, str], label: str,
+             text: str) -> EvaluatedController:
     _no_argument("default", argument, params)
     return CurvesController(default_curves(), label, text, kind="default")
 
@@ -219,7 +222,8 @@ def load_curve_file(path: str | Path) -> GainCurves:
     return GainCurves.from_yaml(path)
 
 
-def _curves(argument: str | None, params: dict[str, str], label: str, text: str) -> Controller:
+def _curves(argument: str | None, params: dict[str, str], label: str,
+            text: str) -> EvaluatedController:
     if not argument:
         raise ConfigError("controller 'curves': give the curve file, e.g. curves:best_curves.yaml")
     if params:
@@ -237,7 +241,8 @@ def _float_param(key: str, value: str) -> float:
     return number
 
 
-def _apf(argument: str | None, params: dict[str, str], label: str, text: str) -> Controller:
+def _apf(argument: str | None, params: dict[str, str], label: str,
+         text: str) -> EvaluatedController:
     if argument:
         raise ConfigError(f"controller 'apf': expected KEY=VALUE gains after the colon, got "
                           f"{argument!r}")
@@ -305,7 +310,7 @@ def split_spec(text: str) -> tuple[str, str, str | None, dict[str, str]]:
     return label or _default_label(kind, argument, params), kind, argument, params
 
 
-def make_controller(text: str) -> Controller:
+def make_controller(text: str) -> EvaluatedController:
     """Build the controller named by ``text`` (see the module docstring for the syntax).
 
     Raises:
@@ -333,7 +338,7 @@ def split_list(text: str) -> list[str]:
     return items
 
 
-def make_controllers(texts: str | list[str]) -> list[Controller]:
+def make_controllers(texts: str | list[str]) -> list[EvaluatedController]:
     """Build several controllers; labels must be unique (``LABEL=SPEC`` renames one)."""
     items = split_list(texts if isinstance(texts, str) else ",".join(texts))
     if not items:
@@ -351,8 +356,8 @@ __all__ = [
     "CONTROLLERS",
     "DEFAULT_ENV_ID",
     "APFController",
-    "Controller",
     "CurvesController",
+    "EvaluatedController",
     "load_curve_file",
     "make_controller",
     "make_controllers",

@@ -28,7 +28,18 @@ videos/              with ``--video``: a GIF (or MP4) of each plotted episode pe
 command.txt          the command line
 ==================  ==========================================================================
 
-Exit codes: 0 done, 1 unexpected error, 2 bad option, controller spec or file (one line).
+Exit codes (:class:`tuning.cli.ExitCode`): 0 done, 1 unexpected error, 2 bad option, config
+file, controller spec or file (one line).
+
+**Settings.** ``--config FILE`` is a YAML mapping of the options (``controllers``,
+``split``, ``families``, ``episodes``, ``seed``, ``workers``, ``out``, ...: the option names,
+``-`` or ``_``) plus ``env_kwargs`` (a mapping, what ``--set`` sets); the command line wins
+over the file, and ``--set KEY=VALUE`` over ``env_kwargs``. For example::
+
+    controllers: [follow-only, default, apf]
+    split: validation
+    episodes: 5
+    env_kwargs: {lost_timeout: 3.0}
 
 **One env per table.** Every controller plays on the same env (id and kwargs), printed in the
 first line and recorded in ``results.json``; a trained model plays only on the env it was
@@ -41,12 +52,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import math
 import re
 import shlex
 import sys
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -57,12 +66,12 @@ import numpy as np
 from follow_env.baselines import (
     CONTROLLERS,
     DEFAULT_ENV_ID,
-    Controller,
+    EvaluatedController,
     make_controller,
     make_controllers,
     register_controller,
 )
-from follow_env.config import ConfigError, merge, parse_yaml, read_yaml
+from follow_env.config import ConfigError, merge, read_yaml
 from follow_env.evaluation import (
     EpisodeSpec,
     Policy,
@@ -73,10 +82,21 @@ from follow_env.evaluation import (
     scenario_file_specs,
     summarize,
 )
-from tuning.cli import make_folder, parse_command_line, run_guarded
+from tuning.cli import (
+    EXIT_OK,
+    OneLineErrorParser,
+    add_common_options,
+    apply_assignments,
+    make_folder,
+    options_from_file,
+    parse_command_line,
+    quiet_warnings,
+    run_guarded,
+    split_words,
+    write_json,
+)
 
 PROG = "follow-eval"
-EXIT_OK, EXIT_FAILED, EXIT_CONFIG = 0, 1, 2
 OVERALL = "overall"
 DEFAULT_CONTROLLERS = "follow-only,default,apf"
 MAX_SEED = 2**31 - 1
@@ -84,7 +104,7 @@ MAX_SEED = 2**31 - 1
 
 
 # ------------------------------------------------------------------ PPO kind
-class PPOController(Controller):
+class PPOController(EvaluatedController):
     """A trained policy from ``follow-train`` (``ppo:RUN``, ``ppo:RUN/best``, a checkpoint
     folder or an SB3 ``.zip``), loaded by :func:`tuning.policies.load_policy` (observations
     normalised as in training). The env is built with the run's own ``env_id`` and
@@ -93,7 +113,7 @@ class PPOController(Controller):
 
     Args:
         path: what ``load_policy`` accepts.
-        label, text: see :class:`~follow_env.baselines.Controller`.
+        label, text: see :class:`~follow_env.baselines.EvaluatedController`.
     """
 
     kind = "ppo"
@@ -161,7 +181,8 @@ class PPOController(Controller):
         return super().describe() | {"path": str(self.path)}
 
 
-def _ppo(argument: str | None, params: dict[str, str], label: str, text: str) -> Controller:
+def _ppo(argument: str | None, params: dict[str, str], label: str,
+         text: str) -> EvaluatedController:
     if not argument:
         raise ConfigError("controller 'ppo': give the model folder, e.g. ppo:runs/train/ppo")
     path = Path(argument)
@@ -229,7 +250,7 @@ class EvalResult:
     """Episode rows of every controller on the same specs, plus what was recorded.
 
     Attributes:
-        controllers: label -> :meth:`Controller.describe` data.
+        controllers: label -> :meth:`EvaluatedController.describe` data.
         specs: the episodes, in order.
         rows: label -> metrics rows (``run_episode`` output plus ``env_seed``), spec order.
         trajectories: spec index -> label -> :class:`tuning.plots.Trajectory`.
@@ -340,7 +361,7 @@ def _safe(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "controller"
 
 
-def run_job(job: Job, controller: Controller | None = None,
+def run_job(job: Job, controller: EvaluatedController | None = None,
             on_episode: Callable[[], None] | None = None) -> list[tuple[int, dict, Any, Any]]:
     """Play the job's episodes; ``(spec index, row, trajectory or None, video path or None)``.
 
@@ -380,7 +401,7 @@ BATCH_SIZE = 32
 """Episodes one vector env of ``follow-eval`` plays at a time."""
 
 
-def _play_one(ctrl: Controller, job: Job, index: int, spec: EpisodeSpec
+def _play_one(ctrl: EvaluatedController, job: Job, index: int, spec: EpisodeSpec
               ) -> tuple[dict, Any, str | None]:
     """One episode in a fresh env: (row, trajectory or None, video path or None)."""
     from tuning.plots import FrameRecorder, TrajectoryRecorder, write_video
@@ -413,8 +434,7 @@ def _play_one(ctrl: Controller, job: Job, index: int, spec: EpisodeSpec
 
 
 def _quiet() -> None:
-    warnings.filterwarnings("ignore", category=UserWarning, module="gymnasium")
-    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    quiet_warnings(DeprecationWarning)
 
 
 def _run_job_quiet(job: Job) -> list[tuple[int, dict, Any, Any]]:
@@ -439,7 +459,7 @@ def _robot_kwargs(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpec],
+def evaluate(controllers: Sequence[EvaluatedController | str], specs: Sequence[EpisodeSpec],
              env_id: str | None = None, env_kwargs: Mapping[str, Any] | None = None,
              seed: int = 0, workers: int = 1, progress: bool = False,
              record: Sequence[int] = (), video: Sequence[int] = (),
@@ -447,7 +467,8 @@ def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpe
     """Run every controller on every spec (identical scenarios and env seeds).
 
     Args:
-        controllers: :class:`Controller` objects or spec texts (``"apf"``, ``"curves:PATH"``).
+        controllers: :class:`EvaluatedController` objects or spec texts (``"apf"``,
+            ``"curves:PATH"``).
         specs: the episodes (e.g. :func:`follow_env.evaluation.episode_specs`).
         env_id: Gymnasium id; ``None``: a PPO model's training env, else the default id
             (:func:`resolve_env`).
@@ -486,7 +507,7 @@ def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpe
     # several chunks per controller: the workers stay busy and the progress bar moves
     parts = 1 if workers <= 1 else max(math.ceil(4 * workers / len(ctrls)),
                                        math.ceil(len(items) / 20))
-    jobs: list[tuple[Controller, Job]] = []
+    jobs: list[tuple[EvaluatedController, Job]] = []
     for ctrl in ctrls:
         for chunk in _chunks(len(items), parts):
             jobs.append((ctrl, Job(ctrl.text, env_id, kwargs, tuple(items[i] for i in chunk),
@@ -499,7 +520,7 @@ def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpe
     bar = tqdm(total=len(items) * len(ctrls), desc="episodes", unit="ep", disable=not progress,
                dynamic_ncols=True, file=sys.stderr)
 
-    def collect(ctrl: Controller, results: list[tuple[int, dict, Any, Any]]) -> None:
+    def collect(ctrl: EvaluatedController, results: list[tuple[int, dict, Any, Any]]) -> None:
         for index, row, trajectory, path in results:
             rows[ctrl.label][index] = row
             if trajectory is not None:
@@ -522,8 +543,8 @@ def evaluate(controllers: Sequence[Controller | str], specs: Sequence[EpisodeSpe
                       env_kwargs=kwargs, seed=int(seed))
 
 
-def _run_parallel(jobs: Sequence[tuple[Controller, Job]], workers: int, bar: Any,
-                  collect: Callable[[Controller, list], None]) -> None:
+def _run_parallel(jobs: Sequence[tuple[EvaluatedController, Job]], workers: int, bar: Any,
+                  collect: Callable[[EvaluatedController, list], None]) -> None:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -588,30 +609,6 @@ def scenario_of(spec: EpisodeSpec) -> Any:
 
 
 # ----------------------------------------------------------------- the files
-def clean(value: Any) -> Any:
-    """JSON-safe copy: non-finite floats -> None, numpy scalars -> Python numbers."""
-    if isinstance(value, Mapping):
-        return {str(k): clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [clean(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
-
-
-def write_json(path: Path, data: Any) -> Path:
-    """Indented JSON, written atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(clean(data), indent=2) + "\n")
-    tmp.replace(path)
-    return path
-
-
 def write_csvs(result: EvalResult, out: Path) -> tuple[Path, Path]:
     """``results.csv`` (controller x group summaries) and ``episodes.csv`` (every episode)."""
     summaries = result.summaries()
@@ -649,7 +646,7 @@ def _num(value: float) -> str:
     return f"{value:.6g}" if math.isfinite(value) else ""
 
 
-def active_curves(ctrls: Sequence[Controller], result: EvalResult) -> tuple[str, ...]:
+def active_curves(ctrls: Sequence[EvaluatedController], result: EvalResult) -> tuple[str, ...]:
     """The curves the env's base uses (``k_x, k_rz`` differential, ``k_x, k_y`` omni)."""
     for ctrl in ctrls:
         if ctrl.curves() is not None:
@@ -661,7 +658,7 @@ def active_curves(ctrls: Sequence[Controller], result: EvalResult) -> tuple[str,
     return ("k_x", "k_y", "k_rz")
 
 
-def write_plots(result: EvalResult, ctrls: Sequence[Controller], out: Path) -> list[Path]:
+def write_plots(result: EvalResult, ctrls: Sequence[EvaluatedController], out: Path) -> list[Path]:
     """Trajectory plots of the recorded specs, the ``k(d)`` curves, the success bars."""
     from tuning import plots
 
@@ -686,18 +683,11 @@ def write_plots(result: EvalResult, ctrls: Sequence[Controller], out: Path) -> l
 
 
 # -------------------------------------------------------------------- the CLI
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors and exit code 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(EXIT_CONFIG, f"{self.prog}: error: {message}\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The ``follow-eval`` argument parser."""
     from follow_env.scenarios import FAMILIES
 
-    p = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = OneLineErrorParser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
                 description="Run controllers on identical scenarios (same scenario seeds and "
                             "env seeds) and print every SPEC 2.2 metric with a 95% confidence "
                             "interval, per scenario family and overall.",
@@ -732,9 +722,6 @@ def build_parser() -> argparse.ArgumentParser:
     a("--env-id", default=None,
       help=f"Gymnasium id of every controller's env (default: the env a ppo: model was trained "
            f"on, else {DEFAULT_ENV_ID}); a model trained on another env is refused.")
-    a("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
-      help="Env keyword argument (dotted key, YAML value) for every controller, e.g. "
-           "--set lost_timeout=3 --set sensors.lidar.noise_std=0.02; repeatable.")
     a("--workers", type=int, default=1,
       help="Worker processes; the results do not depend on it (default: 1).")
     a("--out", default="runs/eval", metavar="DIR", help="Output folder (default: runs/eval).")
@@ -747,32 +734,13 @@ def build_parser() -> argparse.ArgumentParser:
       help="Also film each plotted episode for every controller (default: off).")
     a("--video-format", choices=("gif", "mp4"), default="gif",
       help="Video format; mp4 needs imageio[ffmpeg] (default: gif).")
-    a("--no-progress", action="store_true", help="Hide the progress bar (default: shown).")
-    a("--debug", action="store_true", help="Show tracebacks instead of one-line errors.")
+    add_common_options(
+        p, config_help="YAML file of these options (option names as keys, e.g. episodes: 5) "
+                       "and env_kwargs (a mapping of env keyword arguments for every "
+                       "controller); the command line wins over the file (default: none).",
+        set_help="Env keyword argument for every controller, over the file's env_kwargs, e.g. "
+                 "--set lost_timeout=3 --set sensors.lidar.noise_std=0.02")
     return p
-
-
-def _split_words(values: Sequence[str] | None) -> list[str]:
-    return [w for v in values or [] for w in v.split(",") if w.strip()]
-
-
-def parse_overrides(texts: Sequence[str]) -> dict[str, Any]:
-    """``["a.b=1", "c=[1, 2]"]`` -> ``{"a": {"b": 1}, "c": [1, 2]}`` (values read as YAML)."""
-    out: dict[str, Any] = {}
-    for text in texts:
-        key, sep, value = text.partition("=")
-        if not sep or not key.strip():
-            raise ConfigError(f"--set: expected KEY=VALUE, got {text!r}")
-        parsed = parse_yaml(value, f"--set {key}")
-        node = out
-        parts = key.strip().split(".")
-        for part in parts[:-1]:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ConfigError(f"--set {key}: {part} is already set to a value")
-            node = child
-        node[parts[-1]] = parsed
-    return out
 
 
 def _first_difference(a: Any, b: Any, path: str = "") -> str:
@@ -785,7 +753,7 @@ def _first_difference(a: Any, b: Any, path: str = "") -> str:
     return f"{path or 'env_kwargs'}: {a!r} vs {b!r}"
 
 
-def resolve_env(ctrls: Sequence[Controller], env_id: str | None,
+def resolve_env(ctrls: Sequence[EvaluatedController], env_id: str | None,
                 overrides: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:
     """The one env every controller of the table plays on: ``(env_id, env_kwargs)``.
 
@@ -830,7 +798,7 @@ def resolve_env(ctrls: Sequence[Controller], env_id: str | None,
     return first_id, merge(first_kwargs, overrides)
 
 
-def build_controllers(texts: Sequence[str]) -> list[Controller]:
+def build_controllers(texts: Sequence[str]) -> list[EvaluatedController]:
     """:func:`~follow_env.baselines.make_controllers`, every error naming its spec.
 
     A ``curves:PATH`` file is read by :func:`~follow_env.config.read_yaml` first,
@@ -859,7 +827,8 @@ def build_controllers(texts: Sequence[str]) -> list[Controller]:
     return make_controllers(",".join(items)) if items else make_controllers("")
 
 
-def check_envs(ctrls: Sequence[Controller], env_id: str, env_kwargs: Mapping[str, Any]) -> None:
+def check_envs(ctrls: Sequence[EvaluatedController], env_id: str,
+               env_kwargs: Mapping[str, Any]) -> None:
     """Build each controller's env and policy once: bad kwargs or models fail before any
     episode runs."""
     import gymnasium as gym
@@ -888,7 +857,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     if args.families is None:
         families = [] if args.scenarios else list(FAMILIES)
     else:
-        families = _split_words(args.families)
+        families = split_words(args.families)
     if args.difficulty is not None and not 0.0 <= args.difficulty <= 1.0:
         raise ConfigError(f"--difficulty: must be in [0, 1], got {args.difficulty}")
     if args.workers < 1:
@@ -899,14 +868,15 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         return _run(args, argv, ctrls, families, out)
 
 
-def _run(args: argparse.Namespace, argv: Sequence[str], ctrls: Sequence[Controller],
+def _run(args: argparse.Namespace, argv: Sequence[str], ctrls: Sequence[EvaluatedController],
          families: list[str], out: Path) -> int:
     """:func:`run` after the option checks (inside ``--allow-infeasible``'s setting)."""
     specs = build_specs(args.split, families, args.scenarios, args.episodes, args.difficulty,
                         args.start)
     if not specs:
         raise ConfigError("--families/--scenarios: nothing to evaluate")
-    env_id, env_kwargs = resolve_env(ctrls, args.env_id, parse_overrides(args.overrides))
+    overrides = apply_assignments(merge(args.env_kwargs, {}), args.overrides)
+    env_id, env_kwargs = resolve_env(ctrls, args.env_id, overrides)
     check_envs(ctrls, env_id, env_kwargs)
     make_folder(out, "--out")
     if args.json:
@@ -939,13 +909,37 @@ def _run(args: argparse.Namespace, argv: Sequence[str], ctrls: Sequence[Controll
     return EXIT_OK
 
 
+def settings(parser: argparse.ArgumentParser, args: argparse.Namespace,
+             argv: Sequence[str]) -> argparse.Namespace:
+    """The options with ``--config FILE`` applied: the file's values become the defaults and
+    the command line is parsed again over them (so it wins); the file's ``env_kwargs`` are
+    ``args.env_kwargs`` (``{}`` without a file).
+
+    Raises:
+        ConfigError: the file is unreadable, has an unknown key or a value of the wrong kind.
+    """
+    if not args.config:
+        args.env_kwargs = {}
+        return args
+    defaults, extras = options_from_file(parser, args.config, extra=("env_kwargs",))
+    env_kwargs = extras.get("env_kwargs") or {}
+    if not isinstance(env_kwargs, dict):
+        raise ConfigError(f"--config {args.config}: env_kwargs: expected a mapping, got "
+                          f"{env_kwargs!r}")
+    parser.set_defaults(**defaults)
+    merged = parser.parse_args(argv)
+    merged.env_kwargs = env_kwargs
+    return merged
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``follow-eval`` entry point; returns the exit code (see the module docstring)."""
-    args, argv = parse_command_line(build_parser(), argv)
+    parser = build_parser()
+    args, argv = parse_command_line(parser, argv)
     if isinstance(args, int):
         return args
     _quiet()
-    return run_guarded(PROG, args.debug, lambda: run(args, argv),
+    return run_guarded(PROG, args.debug, lambda: run(settings(parser, args, argv), argv),
                        bad_input=(ConfigError, FileNotFoundError))
 
 
