@@ -199,8 +199,12 @@ def from_mapping(cls: type[T], data: Mapping[str, Any] | None, path: str = "") -
         data: the mapping to read; ``None`` means all defaults.
         path: dotted prefix used in error messages.
 
+    A dataclass may declare ``RENAMED_KEYS: ClassVar[dict[str, str]]`` (old key -> new key):
+    an old key is then refused with a message naming the new one.
+
     Raises:
-        ConfigError: unknown key, wrong type, or a range check in ``__post_init__`` failed.
+        ConfigError: unknown key (or a renamed one, naming its new name), wrong type, or a
+            range check in ``__post_init__`` failed.
     """
     if data is None:
         data = {}
@@ -214,6 +218,11 @@ def from_mapping(cls: type[T], data: Mapping[str, Any] | None, path: str = "") -
     unknown = sorted(set(data) - set(fields))
     if unknown:
         where = path or cls.__name__
+        renamed: Mapping[str, str] = getattr(cls, "RENAMED_KEYS", {})
+        for key in unknown:
+            if key in renamed:
+                raise ConfigError(f"{_join(path, key)}: renamed to {renamed[key]!r}; write "
+                                  f"{_join(path, renamed[key])} instead")
         raise ConfigError(
             f"{where}: unknown key {unknown[0]!r}; allowed keys are {sorted(fields)}"
         )

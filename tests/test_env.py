@@ -16,6 +16,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import follow_env
+from follow_env.config import ConfigError
 from follow_env.controller import GainCurves
 from follow_env.evaluation import ConstantPolicy, EpisodeSpec, run_episode, run_episodes
 from follow_env.scenarios import FAMILIES
@@ -189,6 +190,20 @@ def test_no_nan_observation_and_fault_truncates():
     obs, _, _, truncated, info = env.step(np.zeros(3, dtype=np.float32))
     assert truncated and info["sim_fault"]
     assert np.all(np.isfinite(obs))
+
+
+def test_reward_terms_are_named_after_what_they_measure():
+    env = make(scenario="open")
+    env.reset(seed=0)
+    info = env.step(env.unwrapped.template.to_vector(("k_x", "k_rz")))[4]
+    assert set(info["reward_terms"]) == {"tracking", "lost", "clearance", "accel", "collision",
+                                         "alive"}
+
+
+def test_old_reward_smoothness_key_names_accel():
+    with pytest.raises(ConfigError, match=r"reward\.smoothness: renamed to 'accel'; write "
+                                          r"reward\.accel instead"):
+        make(reward={"smoothness": 0.1})
 
 
 def test_info_contents_and_metrics_at_end():

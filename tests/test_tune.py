@@ -234,6 +234,15 @@ def test_default_yaml_is_the_builtin_default() -> None:
     assert config_from_mapping(data) == TuneConfig()
 
 
+def test_old_w_smoothness_key_names_w_jerk(tmp_path: Path) -> None:
+    path = tmp_path / "old.yaml"
+    path.write_text("objective: {w_smoothness: 0.03}\n")
+    args = build_parser().parse_args(["--config", str(path)])
+    with pytest.raises(ConfigError, match=r"objective\.w_smoothness: renamed to 'w_jerk'; "
+                                          r"write objective\.w_jerk instead"):
+        resolve_config(args)
+
+
 def test_multi_objective_yaml_is_valid() -> None:
     data = yaml.safe_load((REPO / "configs/tune/multi_objective.yaml").read_text())
     cfg = config_from_mapping(data)
@@ -248,7 +257,7 @@ def test_precedence_defaults_file_flags_set(tmp_path: Path) -> None:
                                       "--set", "env_kwargs.lost_timeout=3.5"])
     cfg, _ = resolve_config(args)
     assert (cfg.trials, cfg.episodes, cfg.seed) == (9, 3, 11)
-    assert cfg.objective.w_tracking == 0.2 and cfg.objective.w_smoothness == 0.03
+    assert cfg.objective.w_tracking == 0.2 and cfg.objective.w_jerk == 0.03
     assert cfg.families == ("open", "pillars")
     assert cfg.env_kwargs == {"lost_timeout": 3.5}
 

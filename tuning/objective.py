@@ -18,12 +18,12 @@ Single-objective score (maximised), from the docs/design.md §7 means over the t
 
     score = success_rate
             - w_tracking   * min(tracking_error_m / tracking_ref, 1)     tracking_ref [m]
-            - w_smoothness * min(rms_jerk / jerk_ref, 1)                 jerk_ref [m/s^3]
+            - w_jerk       * min(rms_jerk / jerk_ref, 1)                 jerk_ref [m/s^3]
 
-With the defaults (``w_tracking = 0.06``, ``tracking_ref = 2 m``, ``w_smoothness = 0.03``,
+With the defaults (``w_tracking = 0.06``, ``tracking_ref = 2 m``, ``w_jerk = 0.03``,
 ``jerk_ref = 20 m/s^3``) the two tie-breakers together weigh less than 0.09, less than one more
 successful episode in a batch of up to 11 episodes, so success rate comes first, then tracking
-error, then smoothness.
+error, then jerk.
 
 Multi-objective mode minimises ``(collision_rate, tracking_error_m, rms_jerk)``.
 """
@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import optuna
@@ -68,17 +68,20 @@ class ScoreConfig:
     Attributes:
         w_tracking: weight of the tracking-error term.
         tracking_ref: tracking error at which that term saturates [m].
-        w_smoothness: weight of the jerk term.
+        w_jerk: weight of the RMS-jerk term.
         jerk_ref: RMS jerk at which that term saturates [m/s^3].
     """
 
     w_tracking: float = 0.06
     tracking_ref: float = 2.0
-    w_smoothness: float = 0.03
+    w_jerk: float = 0.03
     jerk_ref: float = 20.0
 
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {"w_smoothness": "w_jerk"}
+    """Old key -> new key: ``w_smoothness`` weighed the RMS jerk, hence ``w_jerk``."""
+
     def __post_init__(self) -> None:
-        for name in ("w_tracking", "w_smoothness"):
+        for name in ("w_tracking", "w_jerk"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0.0, name, f"must be >= 0, got {value}")
         for name in ("tracking_ref", "jerk_ref"):
@@ -95,7 +98,7 @@ def score(summary: Mapping[str, float], weights: ScoreConfig) -> float:
     """The single-objective score of a batch summary (see the module docstring)."""
     return (float(summary["success_rate"])
             - weights.w_tracking * _saturated(summary["tracking_error_m"], weights.tracking_ref)
-            - weights.w_smoothness * _saturated(summary["rms_jerk"], weights.jerk_ref))
+            - weights.w_jerk * _saturated(summary["rms_jerk"], weights.jerk_ref))
 
 
 def multi_objective_values(summary: Mapping[str, float]) -> tuple[float, float, float]:

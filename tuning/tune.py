@@ -17,8 +17,9 @@ Run ``follow-tune --help`` for every option and its default. A run:
 4. runs the trials in this process (``--workers 1``) or in N worker processes;
 5. writes the results to ``--out`` and prints the validation table (:mod:`tuning.report`).
 
-Exit codes: 0 done, 1 no trial completed or an unexpected error, 2 bad config or option,
-130 interrupted (the running trials are re-queued; rerun the same command to resume).
+Exit codes (:class:`tuning.cli.ExitCode`): 0 done, 1 no trial completed or an unexpected
+error, 2 bad config or option, 130 interrupted (the running trials are re-queued; rerun
+the same command to resume).
 """
 
 from __future__ import annotations
@@ -47,15 +48,18 @@ from follow_env.config import (
 )
 from follow_env.controller.curves import CURVE_NAMES, GainCurves, default_curves
 from tuning.cli import (
+    EXIT_INTERRUPTED,
+    EXIT_OK,
     OneLineErrorParser,
+    add_common_options,
     config_keys,
-    load_config_file,
+    gather_settings,
     make_folder,
-    parse_assignment,
     parse_command_line,
+    quiet_warnings,
     run_guarded,
-    set_dotted,
     show,
+    split_words,
 )
 from tuning.objective import MULTI_OBJECTIVES, SELECTION_START, ScoreConfig
 from tuning.search_space import SearchSpace
@@ -64,7 +68,6 @@ PROG = "follow-tune"
 SAMPLERS = ("auto", "tpe", "cmaes", "random", "nsga2")
 PRUNERS = ("auto", "median", "halving", "none")
 SPLITS = ("train", "validation", "test")
-EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_SEED = 2**31 - 1
 """Largest ``seed``: the samplers take seeds below 2**32, env seeds add the scenario seed."""
 
@@ -300,10 +303,10 @@ SCORE_HELP = """\
 score (single objective, maximised; means over the trial's episodes, SPEC 2.2 metrics):
   score = success_rate
           - w_tracking   * min(tracking_error_m / tracking_ref, 1)
-          - w_smoothness * min(rms_jerk / jerk_ref, 1)
-  defaults w_tracking=0.06, tracking_ref=2 m, w_smoothness=0.03, jerk_ref=20 m/s^3: the two
+          - w_jerk       * min(rms_jerk / jerk_ref, 1)
+  defaults w_tracking=0.06, tracking_ref=2 m, w_jerk=0.03, jerk_ref=20 m/s^3: the two
   tie-breakers weigh < 0.09 together, less than one more successful episode in a batch of up
-  to 11, so success rate comes first, then tracking error, then smoothness.
+  to 11, so success rate comes first, then tracking error, then jerk.
 multi-objective (--multi-objective): minimise (collision_rate, tracking_error_m, rms_jerk)
   with NSGA-II; the Pareto front is kept (summary.json, plots/pareto_front.png).
 best_curves.yaml: every trial is scored on its own batch of training scenarios, so the
@@ -330,9 +333,6 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineErrorParser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
                 description=description, epilog=epilog)
     a = p.add_argument
-    a("--config", metavar="YAML",
-      help="Tuning config file, merged over the built-in defaults (default: none, i.e. the "
-           "values of configs/tune/default.yaml).")
     a("--trials", type=int, help=f"Total finished trials of the study (default: {d.trials}).")
     a("--timeout", type=float, metavar="SECONDS",
       help="Stop starting new trials after this many seconds; queued trials wait for a rerun "
@@ -365,11 +365,11 @@ def build_parser() -> argparse.ArgumentParser:
     a("--validation-episodes", type=int, metavar="N",
       help="Validation episodes per family for the final best-vs-default table; 0 skips it "
            f"(default: {d.validation.episodes}).")
-    a("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
-      help="Set any config key (dotted, value in YAML), e.g. --set objective.w_tracking=0.1 "
-           "--set env_kwargs.lost_timeout=3; repeatable (default: none).")
-    a("--no-progress", action="store_true", help="Hide the progress bar (default: shown).")
-    a("--debug", action="store_true", help="Show tracebacks instead of one-line errors.")
+    add_common_options(
+        p, config_help="Tuning config file, merged over the built-in defaults (default: none, "
+                       "i.e. the values of configs/tune/default.yaml).",
+        set_help="Set any config key, e.g. --set objective.w_tracking=0.1 "
+                 "--set env_kwargs.lost_timeout=3")
     return p
 
 
@@ -384,20 +384,10 @@ FLAG_KEYS = {
 
 def resolve_config(args: argparse.Namespace) -> tuple[TuneConfig, dict[str, Any]]:
     """Defaults <- config file <- flags <- ``--set``; returns the config and the raw mapping."""
-    raw: dict[str, Any] = load_config_file(args.config) if args.config else {}
-    source = args.config or "config"
-    for dest, key in FLAG_KEYS.items():
-        value = getattr(args, dest)
-        if value is None:
-            continue
-        if dest == "families":
-            value = [f for item in value for f in item.split(",") if f]
-        set_dotted(raw, key, value)
-    for text in args.overrides:
-        set_dotted(raw, *parse_assignment(text))
-    if args.no_progress:
-        raw["progress"] = False
-    return config_from_mapping(raw, source), raw
+    if args.families is not None:
+        args = argparse.Namespace(**{**vars(args), "families": split_words(args.families)})
+    raw = gather_settings(args, FLAG_KEYS)
+    return config_from_mapping(raw, args.config or "config"), raw
 
 
 # ----------------------------------------------------------------------- set-up
@@ -692,8 +682,7 @@ def _quiet() -> None:
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    warnings.filterwarnings("ignore", category=UserWarning, module="gymnasium")
+    quiet_warnings(optuna.exceptions.ExperimentalWarning)
 
 
 def run(cfg: TuneConfig, argv: Sequence[str]) -> int:

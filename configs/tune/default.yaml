@@ -41,11 +41,11 @@ out: runs/tune            # results: best_curves.yaml, summary.json, validation.
 multi_objective: false    # true: minimise (collision_rate, tracking_error_m, rms_jerk)
 
 # score = success_rate - w_tracking * min(tracking_error_m / tracking_ref, 1)
-#                      - w_smoothness * min(rms_jerk / jerk_ref, 1)
+#                      - w_jerk * min(rms_jerk / jerk_ref, 1)
 objective:
   w_tracking: 0.06
   tracking_ref: 2.0       # [m]
-  w_smoothness: 0.03
+  w_jerk: 0.03
   jerk_ref: 20.0          # [m/s^3]
 
 selection:                # choosing best_curves.yaml: re-score the best trials on one

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 from follow_env.config import choice, require, require_fraction_or_none
 from follow_env.controller.curves import CURVE_NAMES
@@ -26,7 +26,7 @@ class RewardConfig:
         tracking   = -tracking   * min(| |p| - Ds |, 2)    |p|: true robot-person distance [m]
         lost       = -lost       * (camera missed the person)
         clearance  = -clearance  * max(0, 1 - d_oracle / clearance_margin)
-        smoothness = -smoothness * |a_body| / a_max               (body acceleration, normalised)
+        accel      = -accel      * min(|a_body| / a_max, 4)   (body acceleration, normalised)
         collision  = -collision  * (new contact events this step)
         alive      = +alive                                   (per step while the episode runs)
 
@@ -38,12 +38,15 @@ class RewardConfig:
     lost: float = 0.5
     clearance: float = 1.0
     clearance_margin: float = 0.25
-    smoothness: float = 0.05
+    accel: float = 0.05
     collision: float = 20.0
     alive: float = 1.0
 
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {"smoothness": "accel"}
+    """Old key -> new key: ``smoothness`` weighed the body acceleration, hence ``accel``."""
+
     def __post_init__(self) -> None:
-        for name in ("tracking", "lost", "clearance", "smoothness", "collision", "alive"):
+        for name in ("tracking", "lost", "clearance", "accel", "collision", "alive"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0.0, name, f"must be >= 0, got {value}")
         require(self.clearance_margin > 0.0, "clearance_margin",

@@ -6,7 +6,7 @@ import numpy as np
 
 from follow_env.envs.config import RewardConfig
 
-TERMS = ("tracking", "lost", "clearance", "smoothness", "collision", "alive")
+TERMS = ("tracking", "lost", "clearance", "accel", "collision", "alive")
 
 
 def reward_terms(
@@ -43,7 +43,7 @@ def reward_terms(
         "tracking": -config.tracking * tracking_error,
         "lost": -config.lost * np.where(seen, 0.0, 1.0),
         "clearance": -config.clearance * intrusion,
-        "smoothness": -config.smoothness * np.minimum(accel / a_max, 4.0),
+        "accel": -config.accel * np.minimum(accel / a_max, 4.0),
         "collision": -config.collision * np.asarray(new_collisions, dtype=float),
         "alive": np.full(n, config.alive),
     }
