@@ -231,8 +231,8 @@ def run_episodes(envs: Any, policy: Policy, specs: Sequence[EpisodeSpec], seed: 
         fault_mask = info.get("_sim_fault")
         for i in np.flatnonzero(ended):
             index, spec = slots[i]
-            row = {name: float(values[i]) for name, values in metrics.items()
-                   if not name.startswith("_")}
+            row = {name: values[i] if values.dtype == object else float(values[i])
+                   for name, values in metrics.items() if not name.startswith("_")}
             row.update(asdict(spec))
             row["return"] = float(returns[i])
             row["steps"] = int(steps[i])

@@ -39,12 +39,19 @@ from follow_env.controller.presets import preset
 from follow_env.envs.config import EnvConfig
 from follow_env.envs.observation import build_observation, observation_space
 from follow_env.envs.reward import reward_terms
+from follow_env.failure import Contact
 from follow_env.metrics import METRIC_NAMES, EpisodeBatchLog, episode_metrics
 from follow_env.render.frame import RenderFrame
 from follow_env.scenarios import FAMILIES, Scenario, generate, load_scenario, sample
 from follow_env.sensors import SensorSuite, SensorSuiteConfig, oracle
 from follow_env.world import WorldConfig
 from follow_env.world.batch import WorldBatch
+from follow_env.world.config import CollisionType
+
+_CONTACT_CODES = {CollisionType.OBSTACLE: Contact.STATIC,
+                  CollisionType.PEDESTRIAN: Contact.PEDESTRIAN,
+                  CollisionType.PERSON: Contact.PERSON}
+"""The world's kind of a contact's other shape -> the episode log's contact code."""
 
 RESET_OPTIONS = ("scenario", "family", "scenario_seed", "difficulty", "person_trajectory")
 """Keys ``reset(options=...)`` accepts for one episode."""
@@ -306,6 +313,7 @@ class FollowEpisodes:
         self.velocity = np.where(mask[:, None], velocity, self.velocity)
         collisions = self.world.collisions + self.world.person_collisions
         new_collisions = np.where(stepped, collisions - self.collisions_seen, 0)
+        contact, toward = self._contacts(new_collisions)
         self.collisions_seen = np.where(mask, collisions, self.collisions_seen)
 
         terms = reward_terms(cfg.reward, distance, self.Ds, seen, clearance, accel, self.a_max,
@@ -314,7 +322,8 @@ class FollowEpisodes:
         command = self.command
         if command is not None:
             self.log.record(stepped, robot_xy, person_xy, velocity, clearance, seen,
-                            command.p12, command.p2[:, 1])
+                            command.p12, command.p2[:, 1], contact, toward,
+                            self.sensors.camera.reason, robot_yaw=snapshot.pose[:, 2])
 
         faults = self.world.fault
         faulted = np.array([f is not None for f in faults])
@@ -338,10 +347,23 @@ class FollowEpisodes:
         for i in np.flatnonzero(terminated | truncated):
             fault = faults[i] or ("non-finite reward" if bad_reward[i] else None)
             log = self.log.episode(int(i), int(collisions[i]), bool(terminated[i]),
-                                   bool(truncated[i]) and fault is None)
+                                   bool(truncated[i]) and fault is None, fault)
             final[int(i)] = (episode_metrics(log), fault)
         return StepResult(mask=mask, observation=self.observation.copy(), reward=reward,
                           terminated=terminated, truncated=truncated, info=info, final=final)
+
+    def _contacts(self, new_collisions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per slot the :class:`~follow_env.failure.Contact` code of the first contact begun
+        this tick (0 = none) and whether the robot moved toward that body: the world's first
+        contact when the episode had none before, else its latest (docs/design.md §7)."""
+        first = self.collisions_seen == 0
+        rows = np.where(first[:, None], self.world.first_contact, self.world.last_contact)
+        kind = rows[:, 0].astype(np.int64)
+        contact = np.zeros(self.n, dtype=np.int64)
+        for world_kind, code in _CONTACT_CODES.items():
+            contact[kind == world_kind] = code
+        contact[new_collisions <= 0] = Contact.NONE
+        return contact, (rows[:, 2] > 0.5) & (contact != Contact.NONE)
 
     # ------------------------------------------------------------ observation, info
     def _observe(self, perception: Any, readings: Any) -> np.ndarray:

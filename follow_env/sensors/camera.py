@@ -14,12 +14,21 @@ inverse of the transform the controller applies, so the only errors are the simu
 * missed detections with probability ``miss_prob``;
 * isotropic Gaussian noise on the point whose standard deviation grows linearly with the
   distance: ``noise_std_per_m * |point|``.
+
+Why a frame has no detection: :attr:`Camera.reason` holds, after each :meth:`Camera.measure`,
+one :class:`Sight` code per robot, the first that applies in the order ``OUT_OF_RANGE``
+(lens distance outside ``[range_min, range_max]``), ``OUT_OF_VIEW`` (behind the lens or outside
+the angular field of view), ``OCCLUDED`` (line of sight blocked), ``MISSED`` (the random
+detector miss); ``SEEN`` when detected. It is computed from the same quantities the detection
+uses and draws nothing, so it changes no random draw and no reading (the failure causes of
+docs/design.md §7 read it).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import IntEnum
 
 import numpy as np
 
@@ -64,13 +73,29 @@ class CameraConfig:
                 f"must be in [0, 1), got {self.miss_prob}")
 
 
+class Sight(IntEnum):
+    """Why the camera did or did not detect the person in one frame (module docstring)."""
+
+    SEEN = 0
+    MISSED = 1
+    OUT_OF_VIEW = 2
+    OUT_OF_RANGE = 3
+    OCCLUDED = 4
+
+
 class Camera(Device):
-    """Detects the person for N robots: a batched :class:`CameraDetection` or ``None``."""
+    """Detects the person for N robots: a batched :class:`CameraDetection` or ``None``.
+
+    Attributes:
+        reason: (N,) int8 :class:`Sight` code of each robot's last frame (empty before the
+            first :meth:`measure`).
+    """
 
     name = "camera"
 
     def __init__(self, config: CameraConfig) -> None:
         self.config = config
+        self.reason = np.zeros(0, dtype=np.int8)
 
     def n_draws(self, snapshot: SnapshotBatch) -> tuple[int, int]:
         """Three noise samples (one per axis) and one miss sample per frame."""
@@ -119,14 +144,22 @@ class Camera(Device):
                                         snapshot.person_height))
         point = robot_to_camera(person_robot, head, yaw, pitch)
         distance = _norm(point)
-        seen = (uniforms[:, 0] >= cfg.miss_prob) & self._in_view(point, distance)
-        if not seen.any():
-            return None
-        lens = camera_to_robot(np.zeros((snapshot.n, 3)), head, yaw, pitch)
-        lens_world = np.column_stack((x + c * lens[:, 0] - s * lens[:, 1],
-                                      y + s * lens[:, 0] + c * lens[:, 1]))
-        seen &= ~segment_blocked_batch(lens_world, snapshot.person_position, snapshot.geometry,
-                                       snapshot.pedestrians)
+        in_view = self._in_view(point, distance)
+        detected = uniforms[:, 0] >= cfg.miss_prob
+        seen = detected & in_view
+        blocked = np.zeros(snapshot.n, dtype=bool)
+        if in_view.any():
+            lens = camera_to_robot(np.zeros((snapshot.n, 3)), head, yaw, pitch)
+            lens_world = np.column_stack((x + c * lens[:, 0] - s * lens[:, 1],
+                                          y + s * lens[:, 0] + c * lens[:, 1]))
+            blocked = segment_blocked_batch(lens_world, snapshot.person_position,
+                                            snapshot.geometry, snapshot.pedestrians)
+            seen &= ~blocked
+        in_range = (distance >= cfg.range_min) & (distance <= cfg.range_max)
+        self.reason = np.select(
+            [seen, ~in_range, ~in_view, blocked],
+            [Sight.SEEN, Sight.OUT_OF_RANGE, Sight.OUT_OF_VIEW, Sight.OCCLUDED],
+            Sight.MISSED).astype(np.int8)
         if not seen.any():
             return None
         measured = point + (cfg.noise_std_per_m * distance)[:, None] * normals

@@ -136,6 +136,18 @@ class WorldBatch:
         return self._state().person_collisions.copy()
 
     @property
+    def first_contact(self) -> np.ndarray:
+        """(N, 3) each robot's first counted contact begin since its world was built: other
+        shape's ``CollisionType`` value (0 = none), physics time [s], 1.0 if the robot moved
+        toward it (``world.world.CONTACT_COLUMNS``)."""
+        return self._state().first_contact.copy()
+
+    @property
+    def last_contact(self) -> np.ndarray:
+        """(N, 3) the same for each robot's latest counted contact begin."""
+        return self._state().last_contact.copy()
+
+    @property
     def robot_path_length(self) -> np.ndarray:
         """(N,) distance travelled by each robot centre [m]."""
         return self._state().robot_path_length.copy()
