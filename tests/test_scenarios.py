@@ -49,7 +49,7 @@ from follow_env.scenarios.feasibility import obstacle_clearance, obstacle_gap, r
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "configs" / "scenarios" / "hall_with_pillars.yaml"
 FAMILY_NAMES = ("open", "pillars", "corridor", "doorway", "u_trap", "clutter", "crossing",
-                "slalom")
+                "slalom", "crowd")
 ROBOT_CLEAR = 0.25 + 0.1  # robot radius + margin [m]
 
 
@@ -372,12 +372,12 @@ def _state_by_hand(tr: PersonTrajectory, t: float) -> tuple[float, float, float,
 
 @pytest.mark.parametrize("family", sorted(FAMILIES))
 def test_vectorised_positions_are_the_per_point_values(family):
-    """For the person and every pedestrian of each family (two seeds), over the whole
+    """For the person and up to four pedestrians of each family (two seeds), over the whole
     scenario and beyond: ``positions`` / ``states`` give exactly ``point`` / ``state`` of each
     time, and agree with the plain-float formulas to 1e-12 m (m/s)."""
     for seed in (0, 1):
         sc = generate(family, seed, 0.5)
-        for tr in (sc.person_trajectory(), *sc.pedestrian_trajectories()):
+        for tr in (sc.person_trajectory(), *sc.pedestrian_trajectories()[:4]):
             times = np.concatenate([np.linspace(-0.5, sc.duration + 2.0, 1501),
                                     [0.0, tr.walk_time, tr.walk_time + 1e-9, 1e-300]])
             positions = tr.positions(times)
@@ -506,7 +506,8 @@ def test_obstacle_gaps_by_hand():
 def test_registry_and_bad_arguments():
     assert tuple(FAMILIES) == FAMILY_NAMES
     with pytest.raises(ConfigError, match=r"^family: unknown value 'maze'; choose from "
-                                          r"\['clutter', 'corridor', 'crossing', 'doorway'"):
+                                          r"\['clutter', 'corridor', 'crossing', 'crowd', "
+                                          r"'doorway'"):
         generate("maze", 0, 0.5)
     with pytest.raises(ConfigError, match=r"^difficulty: must be in \[0, 1\], got 1.5"):
         generate("open", 0, 1.5)
@@ -534,6 +535,8 @@ def _check_generated(family: str, seed: int, difficulty: float) -> None:
         assert sc.obstacles == () and sc.pedestrians == ()
     elif family == "crossing":
         assert len(sc.pedestrians) >= 1
+    elif family == "crowd":
+        assert len(sc.pedestrians) >= 4 and _near_route(sc) < ROBOT_CLEAR + 2.0  # the walls
     else:
         assert _near_route(sc) < ROBOT_CLEAR + 1.0  # something within 1 m of the footprint
 

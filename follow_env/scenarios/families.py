@@ -1,4 +1,4 @@
-"""Seeded scenario generators: eight named families, each with a difficulty knob in [0, 1].
+"""Seeded scenario generators: nine named families, each with a difficulty knob in [0, 1].
 
 Every family puts the robot at the origin facing +x and the person 1.5-2.5 m straight ahead of
 it; the person walks 8-18 m and the episode lasts the walk plus :data:`FOLLOW_TAIL` seconds,
@@ -22,10 +22,13 @@ u_trap        a U-shaped cup of walls opening toward the robot; the person walks
               deeper cup, person closer to it, longer stand behind it)
 clutter       boxes and pillars in a walled room, many beside the path (more, closer, sharper
               turns)
-crossing      pedestrians crossing the person's path, some stepping between the person and
-              the robot (more, faster, more of them cutting in)
+crossing      walkers across the person's path (some stepping between the person and the
+              robot), one coming the other way, one overtaking from behind, a group of two or
+              three crossing between the person and the robot (more of each, faster, closer)
 slalom        a line of pillars the person weaves through (tighter spacing, more and bigger
               pillars, less clearance)
+crowd         a walled lobby the person crosses with 8-20 walkers going between points of the
+              room, round loops or there and back (more walkers, faster, more pauses)
 ============ ================================================================================
 
 In every family a higher difficulty also makes the person walk faster (0.6-0.9 m/s at 0,
@@ -434,9 +437,10 @@ def _clutter(rng: np.random.Generator, d: float) -> Layout:
 
 
 def _crossing_pedestrian(rng: np.random.Generator, d: float, trajectory: PersonTrajectory,
-                         s_cross: float) -> Pedestrian | None:
+                         s_cross: float, cut_in: bool | None = None) -> Pedestrian | None:
     """A pedestrian crossing the person's path at arc length ``s_cross`` [m], timed to pass
-    shortly before the person or between the person and the robot; None if it cannot."""
+    shortly before the person or (``cut_in``, drawn when None) between the person and the
+    robot; None if it cannot."""
     point, tangent = trajectory.point_at(s_cross)
     tilt = rng.uniform(-0.4, 0.4)
     side = float(rng.choice([-1.0, 1.0]))
@@ -445,7 +449,8 @@ def _crossing_pedestrian(rng: np.random.Generator, d: float, trajectory: PersonT
                                  tangent[0] * c - tangent[1] * s])
     d_in, d_out = rng.uniform(2.5, 4.0), rng.uniform(2.5, 4.0)
     speed = rng.uniform(0.6, 0.9) + 0.4 * d
-    cut_in = rng.random() < 0.3 + 0.6 * d
+    if cut_in is None:
+        cut_in = bool(rng.random() < 0.3 + 0.6 * d)
     lag = rng.uniform(1.0, 2.0) if cut_in else -rng.uniform(1.5, 3.0)  # vs the person [s]
     waypoints = (tuple(point - d_in * direction), tuple(point + d_out * direction))
     walk_in = PersonTrajectory(Pedestrian(waypoints=waypoints, speed=speed)).time_at(d_in)
@@ -455,28 +460,113 @@ def _crossing_pedestrian(rng: np.random.Generator, d: float, trajectory: PersonT
     return Pedestrian(waypoints=waypoints, speed=speed, delay=delay)
 
 
+def _along_path(trajectory: PersonTrajectory, s: float, offset: float) -> Point:
+    """The point ``offset`` [m] to the left of the person's path at arc length ``s`` [m]."""
+    point, tangent = trajectory.point_at(s)
+    return (float(point[0] - offset * tangent[1]), float(point[1] + offset * tangent[0]))
+
+
+def _head_on(rng: np.random.Generator, d: float, trajectory: PersonTrajectory
+             ) -> Pedestrian:
+    """A walker coming down the person's walk the other way, a little to one side, meeting
+    the robot about half way."""
+    side = float(rng.choice([-1.0, 1.0]))
+    offset = side * rng.uniform(0.5, 0.9 - 0.3 * d)
+    s_far = trajectory.length - rng.uniform(0.5, 2.0)
+    far, near = _along_path(trajectory, s_far, offset), (-3.0, offset)
+    return Pedestrian(waypoints=(far, near), speed=rng.uniform(0.8, 1.1) + 0.3 * d,
+                      delay=rng.uniform(0.0, 4.0))
+
+
+def _overtaker(rng: np.random.Generator, d: float, trajectory: PersonTrajectory,
+               person_speed: float) -> Pedestrian:
+    """A walker from behind the robot going the person's way faster than the person."""
+    side = float(rng.choice([-1.0, 1.0]))
+    offset = side * rng.uniform(0.6, 1.0)
+    end = _along_path(trajectory, trajectory.length - rng.uniform(0.0, 1.0), offset)
+    return Pedestrian(waypoints=((-3.5, offset), end),
+                      speed=person_speed + rng.uniform(0.3, 0.5) + 0.2 * d,
+                      delay=rng.uniform(0.5, 3.0))
+
+
+def _cutting_group(rng: np.random.Generator, d: float, trajectory: PersonTrajectory
+                   ) -> tuple[Pedestrian, ...]:
+    """Two or three walkers side by side crossing the walk just behind the person, between
+    the person and the robot."""
+    s = rng.uniform(3.0, max(3.5, trajectory.length - 3.0))
+    leader = None
+    for _ in range(_PLACE_TRIES):
+        leader = _crossing_pedestrian(rng, 1.0, trajectory, s, cut_in=True)
+        if leader is not None:
+            break
+    if leader is None:
+        return ()
+    (x0, y0), (x1, y1) = leader.waypoints
+    length = math.hypot(x1 - x0, y1 - y0)
+    nx, ny = -(y1 - y0) / length, (x1 - x0) / length  # across the group's walk
+    group = [leader]
+    for k in range(1, 2 + int(rng.random() < d)):
+        shift = 0.7 * k * (1.0 if k % 2 else -1.0)
+        group.append(replace(leader, waypoints=((x0 + shift * nx, y0 + shift * ny),
+                                                (x1 + shift * nx, y1 + shift * ny))))
+    return tuple(group)
+
+
 def _crossing(rng: np.random.Generator, d: float) -> Layout:
-    """Pedestrians crossing the person's walk, some between the person and the robot."""
+    """Walkers across, against and along the person's walk: cross flows (some cutting in
+    between the person and the robot), a walker coming the other way, one overtaking from
+    behind, and a group crossing between the person and the robot."""
     lead = rng.uniform(*PERSON_LEAD)
     waypoints = _wander(rng, (lead, 0.0), rng.uniform(11.0, 17.0), 1, math.radians(25.0),
                         y_limit=2.0)
     person = _person(rng, d, waypoints, pause_rate=0.0, speed_change=0.1)
     trajectory = PersonTrajectory(person)
     crossings: list[float] = []
-    for _ in range(1 + round(3.0 * d)):
+    for _ in range(1 + round(2.0 * d)):
         for _ in range(_PLACE_TRIES):
             s = rng.uniform(3.0, trajectory.length - 1.5)
             if all(abs(s - other) >= 2.5 for other in crossings):
                 crossings.append(s)
                 break
-    pedestrians = []
+    pedestrians: list[Pedestrian] = []
     for s in sorted(crossings):
         for _ in range(_PLACE_TRIES):
             pedestrian = _crossing_pedestrian(rng, d, trajectory, s)
             if pedestrian is not None:
                 pedestrians.append(pedestrian)
                 break
+    if rng.random() < 0.5 + 0.5 * d:
+        pedestrians.append(_head_on(rng, d, trajectory))
+    if rng.random() < 0.3 + 0.5 * d:
+        pedestrians.append(_overtaker(rng, d, trajectory, trajectory.length
+                                      / max(trajectory.walk_time, 1e-9)))
+    if rng.random() < 0.2 + 0.6 * d:
+        pedestrians.extend(_cutting_group(rng, d, trajectory))
     return Layout(person, (), tuple(pedestrians))
+
+
+def _crowd(rng: np.random.Generator, d: float) -> Layout:
+    """A lobby: a walled room the person crosses with 8-20 walkers going about their own
+    business between points of the room."""
+    lead = rng.uniform(*PERSON_LEAD)
+    waypoints = _wander(rng, (lead, 0.0), rng.uniform(10.0, 15.0), 2, math.radians(35.0),
+                        y_limit=2.5)
+    person = _person(rng, d, waypoints, pause_rate=0.2 + 0.3 * d, speed_change=0.15)
+    walls = _room(waypoints)
+    xs = [x for w in walls for x in (w.start[0], w.end[0])]
+    ys = [y for w in walls for y in (w.start[1], w.end[1])]
+    inset = 0.6  # walker goals keep this far inside the walls [m]
+    box = (min(xs) + inset, max(xs) - inset, min(ys) + inset, max(ys) - inset)
+    pedestrians = []
+    for _ in range(8 + round(12.0 * d)):
+        n_points = int(rng.integers(2, 4))
+        points = tuple((float(rng.uniform(box[0], box[1])), float(rng.uniform(box[2], box[3])))
+                       for _ in range(n_points))
+        if math.hypot(points[0][0], points[0][1]) < 1.2:  # not on the robot's start
+            continue
+        pedestrians.append(Pedestrian(waypoints=points, speed=rng.uniform(0.6, 1.2) + 0.2 * d,
+                                      loop=n_points > 2, delay=rng.uniform(0.0, 3.0)))
+    return Layout(person, tuple(walls), tuple(pedestrians))
 
 
 def _slalom(rng: np.random.Generator, d: float) -> Layout:
@@ -523,6 +613,7 @@ FAMILIES: dict[str, Builder] = {
     "clutter": _clutter,
     "crossing": _crossing,
     "slalom": _slalom,
+    "crowd": _crowd,
 }
 """Family name -> builder ``(rng, difficulty) -> Layout``, in the order the families were
 introduced."""

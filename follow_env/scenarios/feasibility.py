@@ -18,7 +18,10 @@ footprint plus a margin"):
    never wedge itself into a gap it cannot pass.
 5. **Pedestrians.** Each pedestrian's path keeps ``radius + margin`` from the static obstacles;
    at every ``time_step`` over the episode no pedestrian overlaps the person or another
-   pedestrian (radii plus ``margin``); at t = 0 none overlaps the robot's start disc.
+   pedestrian (radii plus ``margin``); at t = 0 none overlaps the robot's start disc. With
+   ``walkers_meet`` the scripted paths of the walkers may cross each other (an ORCA crowd,
+   :mod:`follow_env.world.crowd`, steers them apart as the episode runs): only the paths
+   against the obstacles and the start against the robot are checked.
 
 The distance helpers here are exact for circles and convex polygons and vectorised over query
 points; they run at scenario generation, never per control step.
@@ -61,6 +64,10 @@ CORRIDOR = 1.5
 
 _TOUCH = 1e-9  # [m] obstacles closer than this are one obstacle
 
+
+STEERED_WALKERS = frozenset({"crossing", "crowd"})
+"""Scenario families whose walkers are meant to meet: their scripted walks may cross each
+other's and the person's (an ORCA crowd steers them apart, check 5 ``walkers_meet``)."""
 
 @dataclass(frozen=True)
 class FeasibilityReport:
@@ -202,7 +209,7 @@ def _check_slits(scenario: Scenario, route: np.ndarray, need: float, corridor: f
 
 
 def _check_pedestrians(scenario: Scenario, person: PersonTrajectory, robot_radius: float,
-                       margin: float, spacing: float, time_step: float,
+                       margin: float, spacing: float, time_step: float, walkers_meet: bool,
                        problems: list[str]) -> None:
     """Check 5."""
     pedestrians = scenario.pedestrians
@@ -217,6 +224,8 @@ def _check_pedestrians(scenario: Scenario, person: PersonTrajectory, robot_radiu
         if gap < need:
             problems.append(f"pedestrians[{k}] starts {fmt(round(gap, 3))} m from the robot; "
                             f"needs >= {fmt(need)} m")
+    if walkers_meet:
+        return
     times = np.arange(0.0, scenario.duration + 0.5 * time_step, time_step)
     walkers = [(scenario.person.radius, "the person", person.positions(times))]
     walkers += [(spec.radius, f"pedestrians[{k}]", trajectory.positions(times))
@@ -231,7 +240,8 @@ def _check_pedestrians(scenario: Scenario, person: PersonTrajectory, robot_radiu
 
 def check_feasible(scenario: Scenario, robot_radius: float = ROBOT_RADIUS,
                    margin: float = MARGIN, corridor: float = CORRIDOR, spacing: float = 0.05,
-                   time_step: float = 0.05) -> FeasibilityReport:
+                   time_step: float = 0.05, walkers_meet: bool | None = None
+                   ) -> FeasibilityReport:
     """Run the checks of the module docstring.
 
     Args:
@@ -241,6 +251,9 @@ def check_feasible(scenario: Scenario, robot_radius: float = ROBOT_RADIUS,
         corridor: half-width of the band around the route searched for slits [m].
         spacing: sampling step along the paths [m].
         time_step: sampling step in time for the pedestrian checks [s].
+        walkers_meet: the pedestrians' scripted walks may cross each other's and the
+            person's (check 5: for crowds that steer); ``None``: when the scenario's family
+            is one of :data:`STEERED_WALKERS`.
 
     Returns:
         A :class:`FeasibilityReport` (truthy when feasible).
@@ -249,6 +262,8 @@ def check_feasible(scenario: Scenario, robot_radius: float = ROBOT_RADIUS,
     require(margin >= 0.0, "margin", f"must be >= 0 [m], got {margin}")
     require(spacing > 0.0 and time_step > 0.0, "spacing",
             f"spacing and time_step must be > 0, got {spacing}, {time_step}")
+    if walkers_meet is None:
+        walkers_meet = scenario.family in STEERED_WALKERS
     person = PersonTrajectory(scenario.person)
     problems: list[str] = []
     person_path = person.path(spacing)
@@ -267,7 +282,8 @@ def check_feasible(scenario: Scenario, robot_radius: float = ROBOT_RADIUS,
                                   problems)
     narrowest = _check_slits(scenario, route, 2.0 * (robot_radius + margin), corridor,
                              problems)
-    _check_pedestrians(scenario, person, robot_radius, margin, spacing, time_step, problems)
+    _check_pedestrians(scenario, person, robot_radius, margin, spacing, time_step,
+                       walkers_meet, problems)
     return FeasibilityReport(ok=not problems, problems=tuple(problems),
                              person_clearance=person_clearance,
                              route_clearance=route_clearance, narrowest_gap=narrowest)
