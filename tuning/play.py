@@ -33,9 +33,9 @@ import numpy as np
 
 from follow_env.baselines import DEFAULT_ENV_ID, make_controller
 from follow_env.config import ConfigError
+from tuning.cli import EXIT_CONFIG, EXIT_FAILED, EXIT_OK
 
 PROG = "follow-play"
-EXIT_OK, EXIT_FAILED, EXIT_CONFIG = 0, 1, 2
 HEADLESS_DRIVERS = ("dummy", "offscreen")
 
 

@@ -25,7 +25,6 @@ on -- with identical scenarios and env seeds for both.
 from __future__ import annotations
 
 import csv
-import json
 import math
 import sys
 import warnings
@@ -40,6 +39,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from follow_env.controller.curves import CURVE_NAMES, GainCurves
 from follow_env.evaluation import EpisodeSpec, env_seed, episode_specs, summarize
+from tuning.cli import write_json
 from tuning.objective import (
     MULTI_OBJECTIVES,
     SUMMARY_KEYS,
@@ -239,28 +239,6 @@ def _summaries(rows: Mapping[str, list[dict]], weights: Any) -> dict[str, dict[s
 
 
 # --------------------------------------------------------------------- files
-def clean(value: Any) -> Any:
-    """JSON-safe copy: non-finite floats become None, numpy scalars plain numbers."""
-    if isinstance(value, Mapping):
-        return {str(k): clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [clean(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, datetime):
-        return value.isoformat(timespec="seconds")
-    return value
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as indented JSON (atomically)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(clean(data), indent=2, sort_keys=False) + "\n")
-    tmp.replace(path)
-
-
 def write_best_curves(path: Path, curves: GainCurves, header: str) -> None:
     """The curve file, with a comment header naming the study and trial."""
     text = "".join(f"# {line}\n" for line in header.splitlines()) + curves.to_yaml()
