@@ -1,6 +1,6 @@
-"""Tests of ``follow-train`` (tuning/train.py) and saved policies (tuning/policies.py).
+"""Tests of ``follow-train`` (the tuning/train/ package) and saved policies (tuning/policies.py).
 
-Issue "4 · RL training scripts": train tiny -> save -> reload -> evaluate -> resume from a
+Train tiny -> save -> reload -> evaluate -> resume from a
 checkpoint (counter and normaliser statistics continue), a SIGKILLed run resumes from its last
 checkpoint with no half-written one, a damaged checkpoint is one clear error (exit 2), same seed
 and config -> identical weights, each bad option -> one error line (exit 2), the rl_zoo3 command.
@@ -28,7 +28,7 @@ import yaml
 
 import follow_env  # registers the ids
 from follow_env.config import ConfigError
-from follow_env.evaluation import episode_specs, run_episode, summarize
+from follow_env.evaluation import episode_specs, run_episode, run_episodes, summarize
 from tuning import train
 from tuning.policies import (
     CheckpointError,
@@ -198,17 +198,6 @@ def test_truncate_csv_keeps_rows_up_to_the_checkpoint(tmp_path):
     assert path.read_text().splitlines() == ["timesteps,return", "64,1.0", "128,2.0"]
 
 
-def test_spec_cycle_replays_the_same_scenarios_after_restart():
-    specs = episode_specs("validation", ["open", "pillars"], 1)
-    env = train.SpecCycle(gym.make("FollowEnv/PersonFollow-v0", split="validation"), specs, 5)
-    first = [env.reset()[1]["family"] for _ in range(3)]
-    env.restart()
-    again = env.reset()[0]
-    env.restart()
-    assert first == ["open", "pillars", "open"]
-    np.testing.assert_array_equal(env.reset()[0], again)
-
-
 def test_plot_learning_curve_from_logs(tmp_path):
     with (tmp_path / "training_episodes.csv").open("w", newline="") as handle:
         writer = csv.writer(handle)
@@ -346,17 +335,40 @@ def test_same_seed_same_config_same_weights(tmp_path, scenario, capsys):
     torch.use_deterministic_algorithms(False)
 
 
-def test_initial_policy_plays_the_template_curves(tmp_path, scenario, capsys):
+def test_initial_policy_plays_the_template_curves_and_validation_is_run_episodes(
+        tmp_path, scenario, capsys):
     """init_action: template -> before training, the deterministic action is the default curves
-    (PPO's action layer has gain 0.01, so its output is the bias = template vector)."""
+    (PPO's action layer has gain 0.01, so its output is the bias = template vector). With a
+    learning rate of 0 and no normaliser the policy never changes, so every periodic validation
+    scores exactly what follow_env.evaluation.run_episodes gives the saved model on the same
+    scenarios with env seeds seed + spec.seed (one evaluator, one seeding rule)."""
     env = gym.make("FollowEnv/PersonFollow-v0")
     template = train.template_action(env)
-    assert run_main(tiny_args(tmp_path / "run", scenario, "--set", "ppo.learning_rate=0.0",
-                              "--no-normalize", timesteps=64), capsys)[0] == 0
-    policy = load_policy(tmp_path / "run")
+    run = tmp_path / "run"
+    assert run_main(tiny_args(run, scenario, "--set", "ppo.learning_rate=0.0",
+                              "--no-normalize", "--seed", "3", "--eval-freq", "64",
+                              "--set", "eval.episodes=1", "--set", "eval.families=[open]",
+                              timesteps=64), capsys)[0] == 0
+    policy = load_policy(run)
     obs, _ = env.reset(seed=0)
     action, _ = policy.predict(obs, deterministic=True)
     np.testing.assert_allclose(action, template, atol=0.05)
+
+    with (run / "evaluations.csv").open() as handle:
+        evaluations = list(csv.DictReader(handle))
+    assert [int(r["timesteps"]) for r in evaluations] == [0, 64]  # initial policy, then 64
+    cfg = train.config_from_mapping(yaml.safe_load((run / "config.yaml").read_text()))
+    specs = episode_specs("validation", ["open"], 1, start=cfg.eval.start)
+    envs = train.make_eval_envs(cfg, {**cfg.env_kwargs, "split": "validation"}, len(specs))
+    rows = run_episodes(envs, policy, specs, seed=3)
+    envs.close()
+    for row in evaluations:
+        assert float(row["mean_return"]) == pytest.approx(rows[0]["return"], abs=1e-9)
+        assert float(row["success_rate"]) == rows[0]["success"]
+    assert read_manifest(run / "best")["mean_reward"] == pytest.approx(rows[0]["return"])
+    with np.load(run / "evaluations.npz") as logged:
+        assert logged["timesteps"].tolist() == [0, 64]
+        assert logged["results"].shape == (2, 1)
 
 
 def test_predictor_normalises_like_vecnormalize(tmp_path, scenario, capsys):

@@ -1,5 +1,5 @@
 """``python -m tuning.train``: the ``follow-train`` command."""
 
-from tuning.train.run import main
+from tuning.train.cli import main
 
 raise SystemExit(main())
