@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 from follow_env.config import ConfigError, from_mapping
-from follow_env.controller.readings import LidarScan, RangeRing, Readings
+from follow_env.controller.obstacle import detect, ring_points
+from follow_env.controller.readings import LidarScan, RangeRing, Readings, unstack
 from follow_env.controller.robot import HeadConfig, OutlineConfig, RobotConfig
 from follow_env.geometry import StaticGeometry
 from follow_env.sensors import (
@@ -30,6 +31,8 @@ from follow_env.sensors import (
     IRRing,
     Lidar,
     LidarConfig,
+    LineLaserConfig,
+    LineLaserRing,
     OdometrySensorConfig,
     OdometrySensors,
     SensorSuite,
@@ -381,14 +384,90 @@ def test_encoder_relative_noise():
     np.testing.assert_allclose(readings.mean(axis=0), [10.0, -20.0], atol=0.02)
 
 
+# --------------------------------------------------------------------- line-laser ring
+EXACT_LINE_LASER = LineLaserConfig(noise_std=0.0, dropout=0.0)
+
+
+def test_line_laser_rays_fan_out_from_each_unit():
+    cfg = LineLaserConfig(n_units=4, rays_per_unit=3, fan_angle=math.pi / 3)
+    positions, directions = cfg.rays(OutlineConfig(shape="circle", radius=0.25))
+    assert positions.shape == (12, 2) and directions.shape == (12,)
+    # unit 1 sits at (0, 0.25) facing +Y; its three rays at 90 -+ 30 deg share the mount
+    np.testing.assert_allclose(positions[3:6], [[0.0, 0.25]] * 3, atol=1e-12)
+    np.testing.assert_allclose(directions[3:6], [math.pi / 3, math.pi / 2, 2 * math.pi / 3])
+    np.testing.assert_array_equal(LineLaserConfig(rays_per_unit=1).fan_offsets, [0.0])
+
+
+def test_line_laser_ranges_by_hand():
+    # wall face at x = 0.9; the front unit at (0.25, 0) fans +-30 deg in 3 rays:
+    # 0.65 on the axis, 0.65 / cos 30 on the edges; the side units see nothing within 2 m
+    # except along the wall: the +Y unit's -30 deg edge ray (at 60 deg) from (0, 0.25) meets
+    # x = 0.9 after 0.9 / cos 60 = 1.8 m
+    cfg = dataclasses.replace(EXACT_LINE_LASER, rays_per_unit=3, fan_angle=math.pi / 3)
+    static = StaticGeometry.from_obstacles(walls=[(1.0, -5.0, 1.0, 5.0, 0.2)])
+    ring = LineLaserRing(cfg).read(snapshot(static), rng())
+    assert isinstance(ring, RangeRing) and ring.kind == "line_laser" and ring.half_angle == 0.0
+    assert ring.ranges.shape == (1, 12) and ring.range_max == 2.0
+    c30 = math.cos(math.radians(30))
+    np.testing.assert_allclose(ring.ranges[0, :3], [0.65 / c30, 0.65, 0.65 / c30])
+    assert ring.ranges[0, 3] == pytest.approx(1.8)
+    assert np.isnan(ring.ranges[0, 4:9]).all()  # the rest of +Y unit and the back unit
+    # the controller reads it like an IR ring: point = mount + range * direction
+    points = ring_points(ring)[0]
+    np.testing.assert_allclose(points[1], [0.9, 0.0], atol=1e-12)
+    np.testing.assert_allclose(points[[0, 2, 3], 0], 0.9, atol=1e-12)
+
+
+def test_line_laser_tilt_limits_the_reach_to_the_floor():
+    # 0.15 m high, tilted down 0.1 rad: the plane meets the floor 0.15 / tan 0.1 = 1.495 m out
+    cfg = dataclasses.replace(EXACT_LINE_LASER, tilt=0.1, rays_per_unit=1)
+    assert cfg.reach == pytest.approx(0.15 / math.tan(0.1))
+    near = StaticGeometry.from_obstacles(walls=[(1.5, -5.0, 1.5, 5.0, 0.2)])  # face at 1.4
+    far = StaticGeometry.from_obstacles(walls=[(1.9, -5.0, 1.9, 5.0, 0.2)])  # face at 1.8
+    assert LineLaserRing(cfg).read(snapshot(near), rng()).ranges[0, 0] == pytest.approx(1.15)
+    assert np.isnan(LineLaserRing(cfg).read(snapshot(far), rng()).ranges[0, 0])
+    flat = dataclasses.replace(cfg, tilt=0.0)
+    assert LineLaserRing(flat).read(snapshot(far), rng()).ranges[0, 0] == pytest.approx(1.55)
+
+
+@pytest.mark.parametrize("mapping, field", [
+    ({"n_units": 0}, "n_units"), ({"rays_per_unit": 0}, "rays_per_unit"),
+    ({"fan_angle": 4.0}, "fan_angle"), ({"mount_height": 0.0}, "mount_height"),
+    ({"tilt": 1.6}, "tilt"), ({"tilt": 1.5, "mount_height": 0.01}, "tilt"),
+    ({"range_max": 0.01}, "range_max"), ({"dropout": 1.0}, "dropout"),
+])
+def test_line_laser_config_validation(mapping, field):
+    with pytest.raises(ConfigError, match=f"line_laser.{field}"):
+        from_mapping(LineLaserConfig, mapping, "line_laser")
+
+
+def test_line_laser_in_the_suite_feeds_obstacle_detection():
+    # a pillar r = 0.1 at 0.7 m, 20 deg to the left: between the front IR beams (every 30
+    # deg) but inside the front line-laser fan (+-30 deg)
+    a = math.radians(20)
+    static = StaticGeometry.from_obstacles(circles=[(0.7 * math.cos(a), 0.7 * math.sin(a),
+                                                     0.1)])
+    cfg = from_mapping(SensorSuiteConfig, {"obstacle_sensors": ["line_laser"],
+                                           "line_laser": {"noise_std": 0.0, "dropout": 0.0}},
+                       "sensors")
+    readings = SensorSuite(cfg).read(snapshot(static), rng())
+    assert readings.lidar is None and readings.line_laser is not None
+    outline = OutlineConfig(shape="circle", radius=0.25)
+    reading = detect(unstack(readings)[0], outline)
+    # the nearest pillar point is 0.7 - 0.1 = 0.6 m from the centre: d = 0.6 - 0.25, up to
+    # the fan's 60 / 14 deg ray spacing
+    assert reading.d == pytest.approx(0.35, abs=0.01)
+    assert abs(math.remainder(reading.theta - (a + math.pi), 2 * math.pi)) < math.radians(5)
+
+
 # ------------------------------------------------------------------------------ suite
 
 
 def test_registry_and_unknown_sensor():
-    assert set(SENSORS) == {"lidar", "ir", "ultrasonic"}
+    assert set(SENSORS) == {"lidar", "ir", "ultrasonic", "line_laser"}
     assert isinstance(make_sensor("lidar"), Lidar)
     with pytest.raises(ConfigError, match=r"unknown value 'radar'; choose from \['ir', "
-                                          r"'lidar', 'ultrasonic'\]"):
+                                          r"'lidar', 'line_laser', 'ultrasonic'\]"):
         make_sensor("radar")
     with pytest.raises(ConfigError, match=r"sensors.obstacle_sensors\[1\]: unknown value"):
         from_mapping(SensorSuiteConfig, {"obstacle_sensors": ["lidar", "sonar"]}, "sensors")
@@ -412,6 +491,7 @@ def test_suite_reads_the_fitted_sensors():
     assert SensorSuite(cfg).n_draws(snapshot()) == (24, 17)
     default = SensorSuite(SensorSuiteConfig()).read(snapshot(room()), rng())
     assert default.lidar is not None and default.ir is None and default.ultrasonic is None
+    assert default.line_laser is None  # off by default
 
 
 def test_suite_checks_the_batch():

@@ -30,7 +30,7 @@ from follow_env.sensors import (
 )
 from follow_env.sensors._common import draw_noise
 
-ALL_SENSORS = SensorSuiteConfig(obstacle_sensors=("lidar", "ir", "ultrasonic"),
+ALL_SENSORS = SensorSuiteConfig(obstacle_sensors=("lidar", "ir", "ultrasonic", "line_laser"),
                                 camera=CameraConfig(miss_prob=0.2))
 TICKS = 4
 DT = 0.05
@@ -88,7 +88,8 @@ def rows(obs: Readings, n: int) -> list[dict[str, np.ndarray]]:
     return [{"t": obs.t[i:i + 1], "camera": camera[i], "stamp": stamp[i:i + 1],
              "wheels": obs.wheel_speeds[i], "imu": obs.imu_yaw[i:i + 1],
              "head": obs.head_angles[i], "lidar": obs.lidar.ranges[i],
-             "ir": obs.ir.ranges[i], "ultrasonic": obs.ultrasonic.ranges[i]}
+             "ir": obs.ir.ranges[i], "ultrasonic": obs.ultrasonic.ranges[i],
+             "line_laser": obs.line_laser.ranges[i]}
             for i in range(n)]
 
 
@@ -166,7 +167,8 @@ def test_draws_per_tick_do_not_depend_on_the_world():
     assert len(states) == 1
     # and that state is exactly one standard_normal(k) and one random(m) call
     k, m = suite.n_draws(SnapshotBatch.stack([ticks[0]]))
-    assert (k, m) == (36 + 12 + 8 + 3 + 2 + 3, 36 + 12 + 8 + 1)
+    # lidar 36, IR 12, ultrasonic 8, line laser 4 x 15; camera 3 + 1, wheels 2, IMU 3
+    assert (k, m) == (36 + 12 + 8 + 60 + 3 + 2 + 3, 36 + 12 + 8 + 60 + 1)
     rng = np.random.default_rng(77)
     rng.standard_normal(k)
     rng.random(m)

@@ -22,7 +22,7 @@ avoidance:
   mode: 2d
   form: patent
   preferred_side: 1.0
-  sensors: [lidar, ir, ultrasonic]
+  sensors: [lidar, ir, ultrasonic, line_laser]
   multi_obstacle: false
   cluster_gap: 0.3
   person_gate: 0.5

@@ -1,13 +1,13 @@
 """Module 1002, obstacle detection: range readings -> ``r``, ``d``, ``theta`` (patent
 [0064]-[0071], docs/design.md §2).
 
-The sensors ([0065]: a 2D lidar, a ring of IR sensors, a ring of ultrasonic sensors) give
-obstacle points in the robot frame (X forward, Y left). The quantity the potential field needs
-is the shortest segment ``r`` between the robot's outline and the obstacle's outline, pointing
-**from the obstacle to the robot** ([0071]), its length ``d = |r|`` and its angle
-``theta = atan2(ry, rx)`` to the robot X axis. A sensed point is the part of the obstacle
-outline that faces the robot, so the shortest outline-to-outline segment is the shortest
-segment from the robot outline to the nearest sensed point.
+The sensors ([0065]: a 2D lidar, a ring of IR sensors, a ring of ultrasonic sensors, a ring of
+line lasers) give obstacle points in the robot frame (X forward, Y left). The quantity the
+potential field needs is the shortest segment ``r`` between the robot's outline and the
+obstacle's outline, pointing **from the obstacle to the robot** ([0071]), its length
+``d = |r|`` and its angle ``theta = atan2(ry, rx)`` to the robot X axis. A sensed point is
+the part of the obstacle outline that faces the robot, so the shortest outline-to-outline
+segment is the shortest segment from the robot outline to the nearest sensed point.
 
 Examples of the sign convention: an obstacle dead ahead gives ``r`` pointing backwards,
 ``theta = pi``; an obstacle on the right (negative Y) gives ``r`` pointing left,
@@ -44,10 +44,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from follow_env.config import choice
-from follow_env.controller.readings import LidarScan, RangeRing, Readings
+from follow_env.controller.readings import RANGE_SENSORS, LidarScan, RangeRing, Readings
 from follow_env.controller.robot import OutlineConfig
 
-OBSTACLE_SENSORS = ("lidar", "ir", "ultrasonic")
+OBSTACLE_SENSORS = RANGE_SENSORS
+"""Names of the obstacle sensors detection can pool: the range-sensor fields of ``Readings``
+(a line-laser ring is read like an IR ring, one ray per entry)."""
 
 _TWO_PI = 2.0 * math.pi
 _FACE_DIRECTIONS = np.array([0.0, 0.5 * math.pi, math.pi, -0.5 * math.pi])
@@ -305,7 +307,7 @@ def sensor_points(
         observation: this tick's readings, one robot's or a batch's; sensors that are
             ``None`` are skipped.
         outline: the robot footprint (picks the ultrasonic arc point).
-        sensors: names from ``("lidar", "ir", "ultrasonic")``; pooled in this order.
+        sensors: names from :data:`OBSTACLE_SENSORS`; pooled in this order.
 
     Returns:
         (m, 2) or (N, m, 2) points [m], robot frame: the beams of each named, fitted sensor
@@ -421,7 +423,7 @@ def detect_points(
     Args:
         observation: this tick's readings (one robot's or a batch's).
         outline: the robot footprint.
-        sensors: which sensors to pool, from ``("lidar", "ir", "ultrasonic")``.
+        sensors: which sensors to pool, from :data:`OBSTACLE_SENSORS`.
         person: (2,) or (N, 2) the followed person's estimate in the robot frame [m]; ``nan``
             rows or ``None``: no person.
         person_gate: points within this radius of ``person`` are ignored [m]
@@ -454,7 +456,7 @@ def detect(
     Args:
         observation: this tick's readings (one robot's or a batch's).
         outline: the robot footprint.
-        sensors: which sensors to pool, from ``("lidar", "ir", "ultrasonic")``.
+        sensors: which sensors to pool, from :data:`OBSTACLE_SENSORS`.
         person: (2,) or (N, 2) the followed person's estimate in the robot frame [m]; ``nan``
             rows or ``None``: no person.
         person_gate: points within this radius of ``person`` are ignored [m]

@@ -70,19 +70,21 @@ class LidarScan:
 
 @dataclass(frozen=True)
 class RangeRing:
-    """A ring of single-range sensors on the robot outline: IR (narrow) or ultrasonic (cones).
+    """A ring of single-range sensors on the robot outline: IR (narrow), ultrasonic (cones) or
+    line lasers (a fan of rays per unit, [0065]).
 
     Each sensor reports the shortest range to anything inside its beam: an IR beam is a ray
     (``half_angle`` 0), an ultrasonic cone returns the nearest echo within ``+-half_angle``
-    without telling where in the cone it came from.
+    without telling where in the cone it came from. A line-laser unit is several entries, one
+    per ray of its fan, sharing the unit's position (``half_angle`` 0).
 
     Attributes:
         positions: (n, 2) sensor positions in the robot frame [m] (on the outline).
         directions: (n,) beam axis directions in the robot frame [rad].
         ranges: (n,) measured ranges [m]; ``nan`` = no echo within ``range_max``.
-        half_angle: cone half-angle [rad]; 0 for IR.
+        half_angle: cone half-angle [rad]; 0 for IR and line lasers.
         range_max: maximum range [m].
-        kind: ``"ir"`` or ``"ultrasonic"``.
+        kind: ``"ir"``, ``"ultrasonic"`` or ``"line_laser"``.
     """
 
     positions: np.ndarray
@@ -116,7 +118,8 @@ class Readings:
         t: time [s]; batched (N,).
         camera: the person detection, or ``None`` when the camera missed it (batched: nan
             rows for the robots whose camera missed).
-        lidar / ir / ultrasonic: the obstacle sensors fitted (``None`` when absent).
+        lidar / ir / ultrasonic / line_laser: the obstacle sensors fitted (``None`` when
+            absent).
         wheel_speeds: (n_wheels,) encoder wheel angular speeds [rad/s]; batched (N, n_w).
         imu_yaw: IMU heading in the odometry frame [rad]; batched (N,), ``nan`` = no sample.
         head_angles: (2,) measured head joint angles (yaw, pitch) [rad]; yaw positive to the
@@ -131,6 +134,12 @@ class Readings:
     lidar: LidarScan | None = None
     ir: RangeRing | None = None
     ultrasonic: RangeRing | None = None
+    line_laser: RangeRing | None = None
+
+
+RANGE_SENSORS = ("lidar", "ir", "ultrasonic", "line_laser")
+"""The obstacle-sensor fields of :class:`Readings` (a :class:`LidarScan` or a
+:class:`RangeRing` each)."""
 
 
 @dataclass(frozen=True)
@@ -228,7 +237,7 @@ def stack(observations: Sequence[Readings]) -> Readings:
                 stamp[i] = c.stamp
         camera = CameraDetection(point=point, stamp=stamp)
     sensors = {}
-    for name in ("lidar", "ir", "ultrasonic"):
+    for name in RANGE_SENSORS:
         readings = [getattr(o, name) for o in observations]
         fitted = [r is not None for r in readings]
         if not any(fitted):
@@ -267,7 +276,7 @@ def unstack(batch: Readings) -> list[Readings]:
             camera = CameraDetection(point=batch.camera.point[i].copy(),
                                      stamp=float(batch.camera.stamp[i]))
         sensors = {}
-        for name in ("lidar", "ir", "ultrasonic"):
+        for name in RANGE_SENSORS:
             reading = getattr(batch, name)
             if reading is None:
                 continue
@@ -275,7 +284,7 @@ def unstack(batch: Readings) -> list[Readings]:
             values["ranges"] = np.array(reading.ranges[i], dtype=float)
             sensors[name] = type(reading)(**values)
         out.append(Readings(t=float(batch.t[i]), camera=camera,
-                               wheel_speeds=batch.wheel_speeds[i].copy(),
-                               imu_yaw=float(batch.imu_yaw[i]),
-                               head_angles=batch.head_angles[i].copy(), **sensors))
+                            wheel_speeds=batch.wheel_speeds[i].copy(),
+                            imu_yaw=float(batch.imu_yaw[i]),
+                            head_angles=batch.head_angles[i].copy(), **sensors))
     return out

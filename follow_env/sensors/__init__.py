@@ -1,4 +1,5 @@
-"""Simulated sensors: lidar, IR ring, ultrasonic ring, head camera, encoders and IMU, oracle.
+"""Simulated sensors: lidar, IR, ultrasonic and line-laser rings, head camera, encoders and
+IMU, oracle.
 
 Pure numpy (plus :mod:`follow_env.geometry`): every device reads N robots at once from a
 :class:`SnapshotBatch` that the world fills and returns the controller's reading types with a
@@ -10,6 +11,7 @@ obstacle; the oracle does not.
 from follow_env.sensors.camera import Camera, CameraConfig
 from follow_env.sensors.ir import IRConfig, IRRing
 from follow_env.sensors.lidar import Lidar, LidarConfig
+from follow_env.sensors.line_laser import LineLaserConfig, LineLaserRing
 from follow_env.sensors.odometry import OdometrySensorConfig, OdometrySensors
 from follow_env.sensors.oracle import oracle, person_clearance
 from follow_env.sensors.snapshot import SnapshotBatch, WorldSnapshot
@@ -31,6 +33,8 @@ __all__ = [
     "IRRing",
     "Lidar",
     "LidarConfig",
+    "LineLaserConfig",
+    "LineLaserRing",
     "ObstacleSensor",
     "OdometrySensorConfig",
     "OdometrySensors",

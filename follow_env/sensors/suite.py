@@ -24,6 +24,7 @@ from follow_env.sensors._common import check_mask, check_rngs, draw_noise
 from follow_env.sensors.camera import Camera, CameraConfig
 from follow_env.sensors.ir import IRConfig, IRRing
 from follow_env.sensors.lidar import Lidar, LidarConfig
+from follow_env.sensors.line_laser import LineLaserConfig, LineLaserRing
 from follow_env.sensors.odometry import OdometrySensorConfig, OdometrySensors
 from follow_env.sensors.snapshot import SnapshotBatch
 from follow_env.sensors.ultrasonic import UltrasonicConfig, UltrasonicRing
@@ -56,6 +57,7 @@ SENSORS: dict[str, SensorEntry] = {
     "lidar": SensorEntry(Lidar, LidarConfig),
     "ir": SensorEntry(IRRing, IRConfig),
     "ultrasonic": SensorEntry(UltrasonicRing, UltrasonicConfig),
+    "line_laser": SensorEntry(LineLaserRing, LineLaserConfig),
 }
 """Obstacle sensors by name; the name is also the ``Readings`` field the reading goes to."""
 
@@ -84,7 +86,8 @@ class SensorSuiteConfig:
 
     Attributes:
         obstacle_sensors: names from :data:`SENSORS`, each at most once (may be empty).
-        lidar, ir, ultrasonic: parameters of each obstacle sensor (used when it is fitted).
+        lidar, ir, ultrasonic, line_laser: parameters of each obstacle sensor (used when it
+            is fitted; the line-laser ring of [0065] is not fitted by default).
         camera: the head camera (always fitted).
         odometry: encoders and IMU (always fitted).
     """
@@ -93,6 +96,7 @@ class SensorSuiteConfig:
     lidar: LidarConfig = field(default_factory=LidarConfig)
     ir: IRConfig = field(default_factory=IRConfig)
     ultrasonic: UltrasonicConfig = field(default_factory=UltrasonicConfig)
+    line_laser: LineLaserConfig = field(default_factory=LineLaserConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     odometry: OdometrySensorConfig = field(default_factory=OdometrySensorConfig)
 
@@ -187,5 +191,4 @@ class SensorSuite:
         readings = dict(zip(self.obstacle_sensors, out))
         wheel_speeds, imu_yaw = out[-1]
         return Readings(t=snapshot.t.copy(), camera=out[-2], wheel_speeds=wheel_speeds,
-                           imu_yaw=imu_yaw, head_angles=snapshot.head_angles.copy(),
-                           **readings)
+                        imu_yaw=imu_yaw, head_angles=snapshot.head_angles.copy(), **readings)
