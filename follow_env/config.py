@@ -10,7 +10,9 @@ file can be unusable (missing, a directory, not UTF-8 text, a YAML syntax error,
 key, no permission) is one :class:`ConfigError` line naming the file.
 
 Only the standard library and PyYAML (imported by :func:`read_yaml` when a file is read) are
-used, so the controller stays runnable on a robot.
+used, so the controller stays runnable on a robot. This is the package's ground floor: it
+imports nothing of ``follow_env``, and the controller, the world, the sensors, the env and the
+tuners all build their configs on it.
 """
 
 from __future__ import annotations

@@ -12,10 +12,10 @@ The ids are registered
   ``__init__`` has run, and then takes itself off;
 * by ``follow_env.envs`` (which needs gymnasium anyway) when it is imported.
 
-Gymnasium 1.x has no plugin entry-point discovery (the ``gymnasium.envs`` entry-point group
-of gym 0.26 / gymnasium 0.26-0.29 was removed), so a package can only register on import;
-``gym.make("follow_env.envs:FollowEnv/PersonFollow-v0")`` is the other documented way and
-works too.
+Gymnasium 1.x (checked on 1.4: ``gymnasium/envs/registration.py`` has no
+``load_plugin_envs``) discovers no plugin envs through entry points, so a package can only
+register when it is imported; ``gym.make("follow_env.envs:FollowEnv/PersonFollow-v0")``
+(gymnasium imports the module before the id is looked up) works too.
 """
 
 from __future__ import annotations
