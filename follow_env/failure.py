@@ -1,4 +1,4 @@
-"""Failure causes: one cause for every episode, from its per-step log (docs/design.md §7).
+"""Failure causes: one cause for every episode, from its per-step log (docs/design.md §7.1).
 
 :func:`classify` reads an :class:`~follow_env.metrics.EpisodeLog` and returns ``"none"`` for a
 successful episode (the ``success`` metric is 1), else exactly one of the causes below. The
@@ -20,9 +20,9 @@ Events, each at a control step ``k`` (50 ms rows of the log):
   ``stuck_progress`` while the person-robot centre distance grew by more than ``stuck_away``
   and is now above ``Ds``, and the camera saw the person in at least half of those steps (the
   robot saw it walk away and did not follow; a person never seen is a lost cause, not this one).
-  ``stuck_time`` defaults to
-  3 s: shorter than the 5 s lost gap, so a robot pinned by the field is named before the person
-  walks out of sight, and long enough for the follow loop to start after the person sets off.
+  ``stuck_time`` defaults to 3 s: shorter than the 5 s lost gap, so a robot pinned by the field
+  is named before the person walks out of sight, and long enough for the follow loop to start
+  after the person sets off.
 
 The earliest event decides; at the same step a contact comes before stuck, stuck before lost.
 
@@ -34,7 +34,8 @@ sim_fault           the log holds a fault (physics fault or non-finite reward); 
                     failed episode with no event that did not end normally: empty,
                     cut short (neither terminated nor truncated), or terminated with
                     no contact and no gap over the limit
-hit_static          first event a contact with a static obstacle (box, circle, wall)
+hit_static          first event a contact with a static obstacle (box, circle, wall),
+                    or a counted collision the log does not attribute (see below)
 hit_pedestrian      first event a contact with a pedestrian, robot moving toward it
 hit_by_pedestrian   first event a contact with a pedestrian, robot stopped or moving
                     away (the pedestrian walked into it)
@@ -51,10 +52,10 @@ Every failed episode gets a cause: a contact counted by the world always has its
 (a hand-built log that counts collisions but records no contact row, e.g. one filled with
 ``EpisodeLog.record`` without ``contact``, is read as a static contact at its last step: with
 ``terminate_on_collision`` the contact ends the episode), a detection gap over the limit is
-always a lost event, and
-what is left (not run to its end with no event: the env's fault and non-finite-reward
-truncations, an empty or cut-short log) is ``sim_fault``. The env's terminations are the first
-contact (``terminate_on_collision``) and the lost timer (``lost_timeout``), both events.
+always a lost event, and what is left (not run to its end with no event: the env's fault and
+non-finite-reward truncations, an empty or cut-short log) is ``sim_fault``. The env's
+terminations are the first contact (``terminate_on_collision``) and the lost timer
+(``lost_timeout``), both events.
 
 Only numpy and the camera's reason codes are imported (never gymnasium or pymunk).
 """
@@ -62,6 +63,7 @@ Only numpy and the camera's reason codes are imported (never gymnasium or pymunk
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from enum import IntEnum
 from typing import TYPE_CHECKING
@@ -73,7 +75,8 @@ from follow_env.sensors.camera import Sight
 if TYPE_CHECKING:
     from follow_env.metrics import EpisodeLog
 
-__all__ = ["CAUSES", "Contact", "StuckRule", "classify", "failure_events"]
+__all__ = ["CAUSES", "Contact", "StuckRule", "classify", "count_causes",
+           "failure_events"]
 
 CAUSES = ("none", "hit_static", "hit_pedestrian", "hit_by_pedestrian", "hit_person",
           "lost_occluded", "lost_out_of_view", "lost_out_of_range", "stuck", "sim_fault")
@@ -265,3 +268,20 @@ def classify(log: EpisodeLog, success: bool | None = None, rule: StuckRule | Non
     if order == 0:
         return _contact_cause(events.contact_kind, events.contact_toward)
     return cause
+
+
+def count_causes(causes: Iterable[str | None]) -> dict[str, int]:
+    """How many episodes had each cause: every name of :data:`CAUSES` (zeros included), in
+    table order; ``None`` entries (a row without a ``failure`` field) are not counted.
+
+    Raises:
+        ValueError: ``failure``: a value that is not one of :data:`CAUSES`.
+    """
+    counts = dict.fromkeys(CAUSES, 0)
+    for cause in causes:
+        if cause is None:
+            continue
+        if cause not in counts:
+            raise ValueError(f"failure: unknown cause {cause!r}; expected one of {list(CAUSES)}")
+        counts[cause] += 1
+    return counts

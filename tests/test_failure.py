@@ -330,3 +330,54 @@ def test_vector_env_reports_the_causes_of_its_slots():
     finally:
         envs.close()
     assert causes == {0: "hit_static", 1: "lost_out_of_view"}
+
+
+# ------------------------------------------------------------- follow-eval, follow-tune
+def fake_rows(causes: list[str]) -> list[dict]:
+    return [{"success": float(c == "none"), "collisions": float(c.startswith("hit")),
+             "tracking_error_m": 0.1, "failure": c, "return": 0.0} for c in causes]
+
+
+def test_follow_eval_failure_table_json_and_csv(tmp_path):
+    import csv
+    import json
+
+    from follow_env.evaluation import EpisodeSpec
+    from tuning.evaluate import EvalResult, write_csvs
+
+    specs = [EpisodeSpec("open", 0, 0.5), EpisodeSpec("open", 1, 0.5),
+             EpisodeSpec("pillars", 0, 0.5), EpisodeSpec("pillars", 1, 0.5)]
+    result = EvalResult(controllers={"a": {}, "b": {}}, specs=specs,
+                        rows={"a": fake_rows(["none", "stuck", "hit_static", "hit_static"]),
+                              "b": fake_rows(["none", "none", "none", "lost_occluded"])})
+    text = result.format()
+    table = text[text.index("failure causes"):]
+    assert text.index("success rate by scenario") < text.index("failure causes")
+    assert "| a          | pillars  | 2        | 0 (0.00) | 2 (1.00)" in table
+    header = table.splitlines()[2]
+    assert [h.strip() for h in header.strip("|").split("|")] == [
+        "controller", "scenario", "episodes", "none", "hit_static", "lost_occluded", "stuck"]
+    data = json.loads(json.dumps(result.to_json()))
+    overall = data["controllers"]["b"]["failures"]["overall"]
+    assert overall["none"] == {"count": 3, "share": 0.75}
+    assert overall["lost_occluded"]["count"] == 1 and overall["sim_fault"]["count"] == 0
+    results_csv, episodes_csv = write_csvs(result, tmp_path)
+    rows = list(csv.DictReader(results_csv.read_text().splitlines()))
+    a_open = next(r for r in rows if r["controller"] == "a" and r["scenario"] == "open")
+    assert a_open["failure_stuck"] == "1" and a_open["failure_stuck_share"] == "0.5"
+    episodes = csv.DictReader(episodes_csv.read_text().splitlines())
+    assert [r["failure"] for r in episodes][:2] == ["none", "stuck"]
+
+
+def test_tuner_validation_counts_causes():
+    from tuning.report import failure_counts, format_failures
+
+    counts = failure_counts({"default": fake_rows(["none", "hit_person"]),
+                             "tuned": fake_rows(["none", "none"])})
+    assert counts["default"]["hit_person"] == 1 and counts["tuned"]["none"] == 2
+    assert set(counts["tuned"]) == set(CAUSES)
+    lines = format_failures(counts).splitlines()
+    assert lines[0].split() == ["failure", "cause", "default", "tuned"]
+    assert lines[1].split() == ["none", "1", "2"] and lines[2].split() == ["hit_person", "1", "0"]
+    with pytest.raises(ValueError, match="failure"):
+        failure_counts({"x": fake_rows(["unknown"])})
