@@ -61,9 +61,9 @@ sac:                    # stable_baselines3.SAC keyword arguments: one gradient 
     activation_fn: relu
     log_std_init: -1.0
 
-eval:                   # EvalCallback during training; keeps the best model in OUT/best/
+eval:                   # periodic validation (run_episodes) during training; best model in OUT/best/
   split: validation     # never the training split
-  families: [open, pillars, corridor, doorway, u_trap, clutter, crossing, slalom]
+  families: [open, pillars, corridor, doorway, u_trap, clutter, crossing, slalom, crowd]
   episodes: 1           # per family; the same scenarios and env seeds at every evaluation
   start: 100            # first scenario index: apart from the final evaluation's scenarios
   difficulty: null      # [0, 1]; null = drawn per scenario from its seed
@@ -76,7 +76,7 @@ checkpoint:             # OUT/checkpoints/step_NNNNNNNNN/, written atomically
 
 final_eval:             # after training: OUT/evaluation.json, same scenarios for every policy
   split: validation
-  families: [open, pillars, corridor, doorway, u_trap, clutter, crossing, slalom]
+  families: [open, pillars, corridor, doorway, u_trap, clutter, crossing, slalom, crowd]
   episodes: 3           # per family; 0 = skip
   start: 0              # the scenarios follow-tune validates on
   difficulty: null
