@@ -69,6 +69,7 @@ class AtomicCheckpointCallback(CheckpointCallback):
                 self._next += self.save_freq
         return True
 
+
 EVAL_COLUMNS = ("timesteps", "mean_return", "std_return", "success_rate", "collision_rate",
                 "tracking_error_m", "min_clearance_m", "mean_length", "best")
 
@@ -191,6 +192,7 @@ class ValidationCallback(BaseCallback):
 
 EPISODE_COLUMNS = ("timesteps", "env", "return", "length", "collisions", "success")
 
+
 class EpisodeLogCallback(BaseCallback):
     """Appends every finished training episode to ``training_episodes.csv``.
 
@@ -228,6 +230,7 @@ class EpisodeLogCallback(BaseCallback):
         if self._handle is not None:
             self._handle.close()
             self._handle = None
+
 
 def truncate_csv(path: Path, until: int) -> None:
     """Drop the rows of a log CSV whose ``timesteps`` exceed ``until`` (resume)."""

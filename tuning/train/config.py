@@ -25,7 +25,9 @@ from follow_env.scenarios import FAMILIES
 PROG = "follow-train"
 """The command's name: the start of every line it prints."""
 
+
 ALL_FAMILIES = tuple(FAMILIES)
+
 
 PPO_DEFAULTS: dict[str, Any] = {
     "learning_rate": 3.0e-4,
@@ -42,6 +44,7 @@ PPO_DEFAULTS: dict[str, Any] = {
 }
 """PPO options (``stable_baselines3.PPO`` keywords) of the default config."""
 
+
 SAC_DEFAULTS: dict[str, Any] = {
     "learning_rate": 3.0e-4,
     "buffer_size": 200_000,
@@ -56,9 +59,11 @@ SAC_DEFAULTS: dict[str, Any] = {
 }
 """SAC options (``stable_baselines3.SAC`` keywords) of the default config."""
 
+
 RESERVED_OPTIONS = {"policy": "policy", "env": "env_id", "seed": "seed", "device": "device",
                     "tensorboard_log": "tensorboard", "verbose": "verbose"}
 """Algorithm keywords the trainer sets itself -> the config key that controls them."""
+
 
 FROZEN_ON_RESUME = ("algo", "env_id", "env_kwargs", "n_envs", "policy", "ppo", "sac",
                     "normalize", "init_action", "seed")
@@ -88,11 +93,13 @@ class NormalizeConfig:
         require(self.clip_reward > 0, "normalize.clip_reward",
                 f"must be > 0, got {self.clip_reward}")
 
+
 def _check_families(families: tuple[str, ...], key: str) -> None:
     require(len(families) > 0, key, "name at least one scenario family")
     for i, name in enumerate(families):
         require(name in FAMILIES, f"{key}[{i}]",
                 f"unknown value {name!r}; choose from {sorted(FAMILIES)}")
+
 
 @dataclass(frozen=True)
 class EvalConfig:
@@ -123,6 +130,7 @@ class EvalConfig:
         require(self.freq >= 0, "eval.freq", f"must be >= 0 [steps], got {self.freq}")
         require_fraction_or_none(self.difficulty, "eval.difficulty")
 
+
 @dataclass(frozen=True)
 class CheckpointConfig:
     """Periodic checkpoints in ``OUT/checkpoints/`` (what ``--resume`` reads).
@@ -141,6 +149,7 @@ class CheckpointConfig:
     def __post_init__(self) -> None:
         require(self.freq >= 0, "checkpoint.freq", f"must be >= 0 [steps], got {self.freq}")
         require(self.keep >= 0, "checkpoint.keep", f"must be >= 0, got {self.keep}")
+
 
 @dataclass(frozen=True)
 class FinalEvalConfig:
@@ -177,6 +186,7 @@ class FinalEvalConfig:
         for i, path in enumerate(self.compare_curves):
             require(Path(path).is_file(), f"final_eval.compare_curves[{i}]",
                     f"curve file not found: {path}")
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -266,9 +276,11 @@ class TrainConfig:
         this process, stepped in lockstep by the vector env)."""
         return "native" if self.vec_env == "auto" else self.vec_env
 
+
 MERGED_KEYS = ("env_kwargs", "ppo", "sac")
 """Mapping-valued keys whose YAML / ``--set`` entries are deep-merged into the defaults (so
 ``--set ppo.learning_rate=1e-4`` keeps the other PPO options)."""
+
 
 def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> TrainConfig:
     """Build and check a :class:`TrainConfig`; errors name the key (and the file).
@@ -286,6 +298,7 @@ def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> Trai
                 raise ConfigError(f"{key}: expected a mapping, got {value!r}")
             data[key] = merge(getattr(defaults, key), value)
     return from_mapping(TrainConfig, data)
+
 
 def check_resume_config(saved: TrainConfig, new: TrainConfig, run: Path) -> None:
     """A resumed run keeps the keys that define its model and data, and its folder."""

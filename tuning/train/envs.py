@@ -33,6 +33,7 @@ def check_env_id(env_id: str) -> None:
         raise ConfigError(f"env_id: {env_id!r} is not a follow-env environment; "
                           f"choose from {ours}")
 
+
 def make_env(env_id: str, env_kwargs: Mapping[str, Any]) -> gym.Env:
     """One monitored env (module level so ``SubprocVecEnv`` can pickle it by reference)."""
     from stable_baselines3.common.monitor import Monitor
@@ -42,6 +43,7 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any]) -> gym.Env:
         warnings.simplefilter("ignore", UserWarning)
         env = gym.make(env_id, **env_kwargs)
     return Monitor(env)
+
 
 def build_train_env(cfg: TrainConfig) -> Any:
     """The training VecEnv (not yet normalised), seeded: env i gets ``seed + i``.

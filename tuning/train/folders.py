@@ -34,6 +34,7 @@ def prepare_run(cfg: TrainConfig, argv: Sequence[str], resuming: bool) -> Path:
         handle.write(shlex.join([PROG, *argv]) + "\n")
     return run
 
+
 def locate_checkpoint(path: str) -> tuple[Path, Path]:
     """``--resume PATH`` -> (checkpoint folder, run folder).
 
@@ -54,6 +55,7 @@ def locate_checkpoint(path: str) -> tuple[Path, Path]:
         raise CheckpointError(f"resume: {target} is not a checkpoint of a follow-train run "
                               f"(expected RUN/{CHECKPOINT_DIR}/step_NNNNNNNNN or RUN)")
     return target, target.parent.parent
+
 
 def saved_config(run: Path) -> dict[str, Any]:
     """A run's ``config.yaml`` as a mapping."""

@@ -18,6 +18,7 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
         return {}
     return {k: np.asarray([float(r[k]) for r in rows]) for k in rows[0]}
 
+
 def plot_learning_curve(run: Path, out: Path, window: int = 20, title: str | None = None
                         ) -> Path | None:
     """Return and collision rate vs timesteps: training episodes (rolling mean over

@@ -52,6 +52,7 @@ def _resolve_policy_kwargs(options: dict[str, Any], key: str) -> dict[str, Any]:
     options["policy_kwargs"] = policy_kwargs
     return options
 
+
 def algo_options(cfg: TrainConfig) -> dict[str, Any]:
     """The algorithm's keyword arguments, checked against its signature."""
     cls = algo_class(cfg.algo)
@@ -67,6 +68,7 @@ def algo_options(cfg: TrainConfig) -> dict[str, Any]:
     if isinstance(options.get("train_freq"), list):
         options["train_freq"] = tuple(options["train_freq"])
     return _resolve_policy_kwargs(options, cfg.algo)
+
 
 def start_from_action(model: Any, algo: str, action: np.ndarray) -> None:
     """Make ``action`` the initial mean action of the policy (bias of its last layer).
@@ -85,6 +87,7 @@ def start_from_action(model: Any, algo: str, action: np.ndarray) -> None:
             clipped = np.clip(action, -0.95, 0.95)
             layer.bias.copy_(torch.as_tensor(np.arctanh(clipped), dtype=torch.float32))
 
+
 def new_model(cfg: TrainConfig, venv: Any, run: Path, action: np.ndarray) -> Any:
     """A freshly initialised model on ``venv``."""
     cls = algo_class(cfg.algo)
@@ -94,6 +97,7 @@ def new_model(cfg: TrainConfig, venv: Any, run: Path, action: np.ndarray) -> Any
     if cfg.init_action == "template":
         start_from_action(model, cfg.algo, action)
     return model
+
 
 def save_model_folder(model: Any, folder: Path, algo: str, replay_buffer: bool = False,
                       extra: Mapping[str, Any] | None = None) -> Path:
@@ -107,6 +111,7 @@ def save_model_folder(model: Any, folder: Path, algo: str, replay_buffer: bool =
     meta = {"algo": algo, "num_timesteps": int(model.num_timesteps),
             "written_at": time.strftime("%Y-%m-%dT%H:%M:%S"), **(extra or {})}
     return write_artifacts(folder, writers, meta)
+
 
 def save_final(model: Any, run: Path, algo: str) -> None:
     """``model.zip``, ``vecnormalize.pkl`` and ``meta.json`` in the run folder itself.

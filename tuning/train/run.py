@@ -57,6 +57,7 @@ def _check_progress(cfg: TrainConfig) -> None:
         raise ConfigError("progress: the progress bar needs tqdm and rich (pip install rich); "
                           "or pass --no-progress") from None
 
+
 def _check_tensorboard(cfg: TrainConfig) -> None:
     if not cfg.tensorboard:
         return
