@@ -10,17 +10,21 @@ differences in the table are the controllers'. Example::
 
 prints, for every scenario family and overall, each metric's mean with its 95 % confidence
 interval (Student's t for means, ``(low-high)`` Wilson intervals for the rates), a success
-matrix (family x controller) and plain notes when every controller fails a family, and writes
-to ``--out``:
+matrix (family x controller), plain notes when every controller fails a family, and a failure
+cause table (per controller and family: ``count (share)`` of each cause of
+:mod:`follow_env.failure` that occurred), and writes to ``--out``:
 
 ==================  ==========================================================================
 file                 content
 ==================  ==========================================================================
 results.json         ``{"controllers": {NAME: {"overall": {metric: ..., metric_se: ...,
                      metric_ci_low: ..., metric_ci_high: ...}, "per_scenario": {family: {...}},
+                     "failures": {family or "overall": {cause: {"count": n, "share": s}}},
                      "episodes": [row, ...]}}, "specs": [...], ...}`` (also ``--json PATH``)
-results.csv          one row per (controller, family or ``overall``): mean, se, CI per metric
-episodes.csv         one row per (controller, episode): every metric, scenario, env seed
+results.csv          one row per (controller, family or ``overall``): mean, se, CI per metric,
+                     then ``failure_CAUSE`` (count) and ``failure_CAUSE_share`` per cause
+episodes.csv         one row per (controller, episode): every metric, its ``failure`` cause,
+                     scenario, env seed
 table.md             the printed tables (markdown)
 plots/               trajectory plots (first ``--plots`` episodes of each family), ``k(d)``
                      curves, success rate per family
@@ -82,6 +86,7 @@ from follow_env.evaluation import (
     scenario_file_specs,
     summarize,
 )
+from follow_env.failure import CAUSES, count_causes
 from tuning.cli import (
     EXIT_OK,
     OneLineErrorParser,
@@ -287,9 +292,37 @@ class EvalResult:
             out[label] = per
         return out
 
+    def failures(self) -> dict[str, dict[str, dict[str, int]]]:
+        """label -> group (each family and ``"overall"``) -> cause -> episodes
+        (:func:`follow_env.failure.count_causes` of the rows' ``failure``)."""
+        out: dict[str, dict[str, dict[str, int]]] = {}
+        for label, rows in self.rows.items():
+            per = {g: count_causes(r.get("failure") for r, s in zip(rows, self.specs)
+                                   if s.family == g) for g in self.groups}
+            per[OVERALL] = count_causes(r.get("failure") for r in rows)
+            out[label] = per
+        return out
+
+    def failure_table(self, title: str = "") -> str:
+        """The failure cause table: one row per (controller, group), ``count (share)`` of
+        each cause that occurred in any row (docs/design.md §7)."""
+        failures = self.failures()
+        used = [c for c in CAUSES if any(per[g][c] for per in failures.values() for g in per)]
+        rows = []
+        for label in self.labels:
+            for group in [*self.groups, OVERALL]:
+                counts = failures[label][group]
+                total = sum(counts.values())
+                rows.append([label, group, str(total),
+                             *(f"{counts[c]} ({counts[c] / total:.2f})" if total else "0"
+                               for c in used)])
+        return (f"### {title}failure causes (episodes: count (share))\n\n"
+                + markdown_table(["controller", "scenario", "episodes", *used], rows))
+
     def to_json(self, split: str | None = None, command: str | None = None) -> dict[str, Any]:
         """The results file content (format of the module docstring)."""
         summaries = self.summaries()
+        failures = self.failures()
         return {
             "split": split,
             "env_id": self.env_id,
@@ -301,6 +334,8 @@ class EvalResult:
                 label: {**self.controllers[label],
                         "overall": summaries[label][OVERALL],
                         "per_scenario": {g: summaries[label][g] for g in self.groups},
+                        "failures": {g: _shares(counts)
+                                     for g, counts in failures[label].items()},
                         "episodes": self.rows[label]}
                 for label in self.labels},
         }
@@ -324,6 +359,7 @@ class EvalResult:
         notes = self.notes(summaries)
         if notes:
             blocks.append("\n".join(f"- {n}" for n in notes))
+        blocks.append(self.failure_table(title))
         return "\n\n".join(blocks) + "\n"
 
     def notes(self, summaries: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None
@@ -339,6 +375,13 @@ class EvalResult:
                 notes.append(f"{group}: every controller failed at least one episode "
                              f"(best success rate {max(rates):.2f}).")
         return notes
+
+
+def _shares(counts: Mapping[str, int]) -> dict[str, dict[str, float]]:
+    """cause -> ``{"count": n, "share": n / episodes}`` (share ``nan`` with no episode)."""
+    total = sum(counts.values())
+    return {c: {"count": n, "share": n / total if total else math.nan}
+            for c, n in counts.items()}
 
 
 # ----------------------------------------------------------------- the runs
@@ -447,9 +490,10 @@ def _chunks(n: int, parts: int) -> list[list[int]]:
 
 
 def _robot_kwargs(kwargs: Mapping[str, Any]) -> dict[str, Any]:
-    """``env_kwargs`` without what a controller itself is made of (its curves and its
-    avoidance law, ``controller.avoidance``): what must be equal for a fair comparison."""
-    out = {k: v for k, v in kwargs.items() if k != "curves"}
+    """``env_kwargs`` without what a controller itself is made of (its curves, its
+    avoidance law ``controller.avoidance``, the reference ``driver`` and its gains): what must
+    be equal for a fair comparison."""
+    out = {k: v for k, v in kwargs.items() if k not in ("curves", "driver", "reference")}
     controller = dict(out.get("controller") or {})
     controller.pop("avoidance", None)
     if controller:
@@ -617,6 +661,9 @@ def write_csvs(result: EvalResult, out: Path) -> tuple[Path, Path]:
     header = ["controller", "scenario", "episodes"]
     for m in metrics:
         header += [m, f"{m}_se", f"{m}_ci_low", f"{m}_ci_high"]
+    failures = result.failures()
+    for c in CAUSES:
+        header += [f"failure_{c}", f"failure_{c}_share"]
     results_path = out / "results.csv"
     with open(results_path, "w", newline="") as f:
         writer = csv.writer(f)
@@ -628,6 +675,8 @@ def write_csvs(result: EvalResult, out: Path) -> tuple[Path, Path]:
                 for m in metrics:
                     line += [_num(s.get(k, math.nan)) for k in
                              (m, f"{m}_se", f"{m}_ci_low", f"{m}_ci_high")]
+                for share in _shares(failures[label][group]).values():
+                    line += [share["count"], _num(share["share"])]
                 writer.writerow(line)
     episodes_path = out / "episodes.csv"
     keys = list(dict.fromkeys(k for rows in result.rows.values() for r in rows for k in r))

@@ -11,7 +11,9 @@ file                        content
                             (parameters, action, training metrics), Pareto front
                             (multi-objective), validation summaries, files
 ``validation.csv``          the table: metric, default, tuned, change, standard errors
-``validation.json``         both summaries, the episode specs and env seeds, every episode
+``validation.json``         both summaries, the episode specs and env seeds, every episode,
+                            the counts of failure causes per label (``failures``; also in
+                            ``summary.json`` and printed under the table)
 ``plots/*.png``             optimisation history, parameter importances, best vs default
                             ``k(d)`` curves, Pareto front (multi-objective)
 =========================  ===========================================================
@@ -39,6 +41,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from follow_env.controller.curves import CURVE_NAMES, GainCurves
 from follow_env.evaluation import EpisodeSpec, env_seed, episode_specs, summarize
+from follow_env.failure import CAUSES, count_causes
 from tuning.cli import write_json
 from tuning.objective import (
     MULTI_OBJECTIVES,
@@ -228,6 +231,25 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def failure_counts(episodes: Mapping[str, Sequence[Mapping[str, Any]]]
+                   ) -> dict[str, dict[str, int]]:
+    """label -> cause -> validation episodes with that failure cause (docs/design.md §7;
+    every cause of :data:`follow_env.failure.CAUSES`, zeros included)."""
+    return {label: count_causes(r.get("failure") for r in rows)
+            for label, rows in episodes.items()}
+
+
+def format_failures(counts: Mapping[str, Mapping[str, int]]) -> str:
+    """The failure causes of the validation episodes as fixed-width text: one line per cause
+    that occurred, episodes of each label."""
+    labels = list(counts)
+    used = [c for c in CAUSES if any(counts[label][c] for label in labels)]
+    lines = [f"{'failure cause':<20}" + "".join(f"{label:>10}" for label in labels)]
+    lines += [f"{c:<20}" + "".join(f"{counts[label][c]:>10d}" for label in labels)
+              for c in used]
+    return "\n".join(lines)
+
+
 def _summaries(rows: Mapping[str, list[dict]], weights: Any) -> dict[str, dict[str, float]]:
     out = {}
     for label, episode_rows in rows.items():
@@ -249,8 +271,10 @@ def write_best_curves(path: Path, curves: GainCurves, header: str) -> None:
 
 def write_validation(out: Path, split: str, rows: Sequence[Mapping[str, Any]],
                      episodes: Mapping[str, list[dict]], specs: Sequence[EpisodeSpec],
-                     seed: int, summaries: Mapping[str, Any]) -> None:
-    """``validation.csv`` (the table) and ``validation.json`` (everything)."""
+                     seed: int, summaries: Mapping[str, Any],
+                     failures: Mapping[str, Mapping[str, int]] | None = None) -> None:
+    """``validation.csv`` (the table) and ``validation.json`` (everything, with the counts of
+    failure causes per label: :func:`failure_counts`)."""
     with open(out / "validation.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
@@ -262,6 +286,7 @@ def write_validation(out: Path, split: str, rows: Sequence[Mapping[str, Any]],
                   for s, spec in zip(spec_dicts(specs), specs)],
         "summary": summaries,
         "table": list(rows),
+        "failures": dict(failures) if failures is not None else failure_counts(episodes),
         "episodes": episodes,
     })
 
@@ -508,17 +533,19 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
         episodes = validate(cfg, setup.base, best, space.active, specs, cfg.progress)
         summaries = _summaries(episodes, cfg.objective)
         rows = table(summaries)
+        failures = failure_counts(episodes)
         write_validation(out, cfg.validation.split, rows, episodes, specs, cfg.seed,
                          {k: {m: v[m] for m in (*SUMMARY_KEYS, "score") if m in v}
-                          for k, v in summaries.items()})
+                          for k, v in summaries.items()}, failures)
         summary["validation"] = {"split": cfg.validation.split, "episodes": len(specs),
                                  "families": list(cfg.validation.families or cfg.families),
-                                 "table": rows}
+                                 "table": rows, "failures": failures}
         summary["files"] += ["validation.csv", "validation.json"]
         fams = ", ".join(cfg.validation.families or cfg.families)
         print(f"validation split: {len(specs)} episodes ({cfg.validation.episodes} each of "
               f"{fams}), identical scenarios and env seeds for default and tuned curves")
         print(format_table(rows))
+        print(format_failures(failures))
     if cfg.plots:
         summary["files"] += make_plots(study, out, setup.base, best, space.active, chosen,
                                        cfg.multi_objective)
