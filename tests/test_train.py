@@ -152,6 +152,19 @@ def test_bad_option_is_one_error_line_and_exit_2(argv, message, tmp_path, capsys
     assert not (tmp_path / "run" / "model.zip").exists()
 
 
+def test_a_missing_optional_package_is_one_error_naming_the_key(monkeypatch):
+    import importlib.util
+
+    from tuning.train.run import check_optional_packages
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "tensorboard" else real(name, *a))
+    with pytest.raises(ConfigError, match=r"^tensorboard: needs the tensorboard package"):
+        check_optional_packages(train.TrainConfig())
+    check_optional_packages(train.TrainConfig(tensorboard=False))
+
+
 def test_existing_run_folder_is_not_overwritten(tmp_path, scenario, capsys):
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "model.zip").write_text("x")
@@ -406,7 +419,7 @@ def test_sac_trains_checkpoints_its_replay_buffer_and_resumes(tmp_path, scenario
 
 # --------------------------------------------------------------------- SIGKILL
 @pytest.mark.slow
-def test_sigkill_leaves_no_partial_checkpoint_and_resume_works(tmp_path, scenario):
+def test_sigkill_leaves_no_partial_checkpoint_and_resume_works(tmp_path, scenario, capsys):
     """Kill -9 a training process while it writes checkpoints every 64 steps: every
     checkpoint folder that exists is complete (its manifest verifies), leftovers are only
     hidden temporaries, and --resume continues from the newest checkpoint."""
@@ -439,12 +452,11 @@ def test_sigkill_leaves_no_partial_checkpoint_and_resume_works(tmp_path, scenari
     newest = latest_checkpoint(run)
     steps = read_manifest(newest)["num_timesteps"]
 
-    result = subprocess.run(
-        [sys.executable, "-m", "tuning.train", "--resume", str(run), "--timesteps",
-         str(steps + 64), "--no-progress"], cwd=ROOT, capture_output=True, text=True,
-        timeout=120)
-    assert result.returncode == 0, result.stderr
-    assert f"resumed from {newest} at {steps} steps" in result.stdout
+    # the resume runs in this process: only the kill needs a process of its own
+    code, out, err = run_main(["--resume", str(run), "--timesteps", str(steps + 64),
+                               "--no-progress"], capsys)
+    assert code == 0, err
+    assert f"resumed from {newest} at {steps} steps" in out
     assert load_policy(run).num_timesteps == steps + 64
     assert not [p for p in (run / "checkpoints").iterdir() if p.name.startswith(".tmp-")]
 

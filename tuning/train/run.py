@@ -10,6 +10,7 @@ checkpoint, because checkpoints are written whole or not at all (:mod:`tuning.tr
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import math
 import sys
 import time
@@ -46,26 +47,21 @@ from tuning.train.model import (
     save_final,
 )
 
-
-def _check_progress(cfg: TrainConfig) -> None:
-    if not cfg.progress:
-        return
-    try:
-        import rich  # noqa: F401
-        import tqdm  # noqa: F401
-    except ImportError:
-        raise ConfigError("progress: the progress bar needs tqdm and rich (pip install rich); "
-                          "or pass --no-progress") from None
+OPTIONAL_PACKAGES = (
+    ("progress", ("tqdm", "rich"),
+     "progress: the progress bar needs tqdm and rich (pip install rich); or pass --no-progress"),
+    ("tensorboard", ("tensorboard",),
+     "tensorboard: needs the tensorboard package (pip install tensorboard); "
+     "or --set tensorboard=false"),
+)
+"""(config key, the packages it needs when true, the error otherwise)."""
 
 
-def _check_tensorboard(cfg: TrainConfig) -> None:
-    if not cfg.tensorboard:
-        return
-    try:
-        import tensorboard  # noqa: F401
-    except ImportError:
-        raise ConfigError("tensorboard: needs the tensorboard package (pip install "
-                          "tensorboard); or --set tensorboard=false") from None
+def check_optional_packages(cfg: TrainConfig) -> None:
+    """Raise a ConfigError when a setting that is on needs a package that is not installed."""
+    for key, modules, message in OPTIONAL_PACKAGES:
+        if getattr(cfg, key) and any(importlib.util.find_spec(m) is None for m in modules):
+            raise ConfigError(message)
 
 
 @dataclass
@@ -86,8 +82,7 @@ def open_session(cfg: TrainConfig, argv: Sequence[str], checkpoint: Path | None,
                  run: Path | None) -> Session:
     """Check everything that can be checked cheaply, then build envs and the model."""
     check_env_id(cfg.env_id)
-    _check_progress(cfg)
-    _check_tensorboard(cfg)
+    check_optional_packages(cfg)
     algo_options(cfg)
     manifest = read_manifest(checkpoint) if checkpoint is not None else None
     probe = make_env(cfg.env_id, eval_kwargs(cfg, cfg.eval.split))  # bad env kwargs fail here
