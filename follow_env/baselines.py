@@ -6,6 +6,9 @@ A controller is named by a short text, the same on the command line and in Pytho
     default                  the hand-set curves (configs/curves/default.yaml)
     apf                      Khatib's potential field (follow_env.controller.apf) ...
     apf:eta=0.05,rho0=1.0    ... with its gains (KhatibConfig fields) after the colon
+    reference                the privileged follower (follow_env.envs.reference): knows the
+                             person's true trail and the pedestrians; a family's ceiling
+    reference:gain=2         ... with its gains (ReferenceConfig fields)
     curves:PATH              any curve file, e.g. the tuner's best_curves.yaml
     ppo:PATH                 a follow-train run folder or model (registered by
                              ``tuning.evaluate``: nothing in follow_env imports SB3)
@@ -195,6 +198,32 @@ class APFController(EvaluatedController):
         return super().describe() | {"apf": dataclasses.asdict(self.apf)}
 
 
+class ReferenceController(EvaluatedController):
+    """The privileged reference driver (``driver: reference``): not a controller a robot
+    could run, the ceiling a family allows (:mod:`follow_env.envs.reference`).
+
+    Args:
+        gains: :class:`~follow_env.envs.reference.ReferenceConfig` fields to override.
+        label, text: see :class:`EvaluatedController`.
+    """
+
+    kind = "reference"
+
+    def __init__(self, gains: dict[str, float], label: str, text: str) -> None:
+        super().__init__(label, text)
+        self.gains = gains
+
+    def env_kwargs(self, base: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        return merge(dict(base or {}), {"driver": "reference", "reference": self.gains})
+
+    def policy(self, env: Any) -> Policy:
+        inner = env.unwrapped
+        return ConstantPolicy(inner.template.to_vector(inner.active_curves))
+
+    def describe(self) -> dict[str, Any]:
+        return super().describe() | {"reference": dict(self.gains)}
+
+
 # ----------------------------------------------------------------- factories
 def _no_argument(kind: str, argument: str | None, params: dict[str, str]) -> None:
     if argument or params:
@@ -231,13 +260,13 @@ def _curves(argument: str | None, params: dict[str, str], label: str,
     return CurvesController(load_curve_file(argument), label, text)
 
 
-def _float_param(key: str, value: str) -> float:
+def _float_param(key: str, value: str, kind: str = "apf") -> float:
     try:
         number = float(value)
     except ValueError:
-        raise ConfigError(f"apf.{key}: expected a number, got {value!r}") from None
+        raise ConfigError(f"{kind}.{key}: expected a number, got {value!r}") from None
     if not math.isfinite(number):
-        raise ConfigError(f"apf.{key}: must be finite, got {value!r}")
+        raise ConfigError(f"{kind}.{key}: must be finite, got {value!r}")
     return number
 
 
@@ -254,10 +283,27 @@ def _apf(argument: str | None, params: dict[str, str], label: str,
     return APFController(KhatibConfig(**gains), label, text)
 
 
+def _reference(argument: str | None, params: dict[str, str], label: str,
+               text: str) -> EvaluatedController:
+    from follow_env.envs.reference import ReferenceConfig
+
+    if argument:
+        raise ConfigError(f"controller 'reference': expected KEY=VALUE gains after the colon, "
+                          f"got {argument!r}")
+    allowed = [f.name for f in dataclasses.fields(ReferenceConfig)]
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise ConfigError(f"reference.{unknown[0]}: unknown gain; choose from {allowed}")
+    gains = {key: _float_param(key, value, "reference") for key, value in params.items()}
+    ReferenceConfig(**gains)  # bad values fail here, naming the field
+    return ReferenceController(gains, label, text)
+
+
 register_controller("follow-only", _follow_only)
 register_controller("default", _default)
 register_controller("apf", _apf)
 register_controller("curves", _curves)
+register_controller("reference", _reference)
 
 
 # -------------------------------------------------------------------- parsing

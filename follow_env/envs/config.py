@@ -13,6 +13,7 @@ from typing import Any, ClassVar, Literal
 from follow_env.config import choice, require, require_fraction_or_none
 from follow_env.controller.curves import CURVE_NAMES
 from follow_env.controller.presets import PRESETS
+from follow_env.envs.reference import DRIVERS, ReferenceConfig
 
 SPLITS = ("train", "validation", "test")
 
@@ -97,6 +98,10 @@ class EnvConfig:
             only; the episode-end keys and ``sim_fault`` as always). Vectorised training
             sends every info between processes: minimal is cheaper there.
         render: image settings.
+        driver: what drives the wheels: ``patent`` (the controller; the action is its
+            curves) or ``reference`` (the privileged follower of
+            :mod:`follow_env.envs.reference`, the family's ceiling; the action is ignored).
+        reference: the reference driver's gains.
     """
 
     preset: str = "diff_yaw_head"
@@ -114,9 +119,12 @@ class EnvConfig:
     n_sectors: int = 8
     info: Literal["full", "minimal"] = "full"
     render: RenderConfig = field(default_factory=RenderConfig)
+    driver: str = "patent"
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
     def __post_init__(self) -> None:
         choice(self.preset, "preset", PRESETS)
+        choice(self.driver, "driver", DRIVERS)
         choice(self.split, "split", SPLITS)
         choice(self.info, "info", INFO_LEVELS)
         if self.active_curves is not None:

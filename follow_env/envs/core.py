@@ -38,6 +38,7 @@ from follow_env.controller.potential import DOF_CURVES
 from follow_env.controller.presets import preset
 from follow_env.envs.config import EnvConfig
 from follow_env.envs.observation import build_observation, observation_space
+from follow_env.envs.reference import ReferenceDriver
 from follow_env.envs.reward import reward_terms
 from follow_env.failure import Contact
 from follow_env.metrics import METRIC_NAMES, EpisodeBatchLog, episode_metrics
@@ -186,6 +187,9 @@ class FollowEpisodes:
         self.command = None
         self.readings = None
         self.perception = None
+        self.snapshot = None
+        self.reference = (ReferenceDriver(self.controller_config, n, config.reference)
+                          if config.driver == "reference" else None)
 
     # ------------------------------------------------------------------ scenarios
     @staticmethod
@@ -240,6 +244,9 @@ class FollowEpisodes:
                 world.person.trajectory = person_trajectories[i]
             self.scenarios[i] = scenario
             self.durations[i] = scenario.duration
+            if self.reference is not None:
+                self.reference.reset(int(i), tuple(world.robot_start[:2].tolist()),
+                                     (world.person.x, world.person.y))
         self.controller.reset(mask)
         self.sensors.reset(mask)
         self.params[mask] = self.template_params
@@ -287,12 +294,15 @@ class FollowEpisodes:
         self.previous_action[mask] = actions[mask]
         command = self.controller.act()
         self.command = command
-        self.world.step(command.wheel_speeds, command.head_targets, self.dt, mask)
+        wheels, heads = command.wheel_speeds, command.head_targets
+        if self.reference is not None:  # the privileged follower drives instead
+            wheels, heads = self.reference.command(self.snapshot, heads, mask)
+        self.world.step(wheels, heads, self.dt, mask)
 
     def sense(self, mask: np.ndarray, stepped: np.ndarray) -> StepResult:
         """Read the sensors of the slots of ``mask`` and perceive; score the slots of
         ``stepped`` (those that :meth:`advance` moved; the others just began)."""
-        snapshot = self.world.snapshot()
+        snapshot = self.snapshot = self.world.snapshot()
         readings = self.sensors.read(snapshot, self.rngs, mask)
         perception = self.controller.perceive(readings, mask)
         self.readings, self.perception = readings, perception
