@@ -13,10 +13,11 @@ import pickle
 
 import numpy as np
 import pytest
+from conftest import FAMILY_NAMES, family_scenario, random_drive
 
 from follow_env.config import ConfigError
 from follow_env.controller.robot import HeadConfig, RobotConfig
-from follow_env.scenarios import FAMILIES, generate
+from follow_env.scenarios import FAMILIES
 from follow_env.sensors.snapshot import SnapshotBatch
 from follow_env.world import World, WorldBatch, WorldConfig, physics
 
@@ -24,21 +25,13 @@ DT = 0.05  # control period [s]
 PERIODS = 200  # 10 s of 20 Hz control
 ROBOT = RobotConfig(head=HeadConfig(dof=2))
 CONFIG = WorldConfig()
-NAMES = sorted(FAMILIES)
+NAMES = FAMILY_NAMES
 
 
-def scenario(j: int):
-    """World j's scenario: the families in turn, seed j // 8, difficulty 0.5."""
-    return generate(NAMES[j % len(NAMES)], j // len(NAMES), 0.5)
-
-
-def inputs(j: int, periods: int = PERIODS) -> tuple[np.ndarray, np.ndarray]:
-    """World j's own random wheel set-points (P, 2) [rad/s], mostly forward so robots hit
-    things, and head targets (P, 2) [rad]."""
-    rng = np.random.default_rng(1000 + j)
-    wheels = rng.uniform(-8.0, 25.0, size=(periods, 2))
-    heads = rng.uniform(-1.5, 1.5, size=(periods, 2))
-    return wheels, heads
+# World j of a batch: the scenario families in turn (``conftest.family_scenario``) with its
+# own random wheel and head set-points (``conftest.random_drive``).
+scenario = family_scenario
+inputs = random_drive
 
 
 def state(world: World) -> np.ndarray:

@@ -1,0 +1,71 @@
+"""Helpers shared by several test modules.
+
+Test modules import them by name (``from conftest import controller_readings``): pytest puts
+``tests/`` on ``sys.path`` for its rootdir conftest, so the module is the one pytest loaded.
+
+* :func:`controller_readings`: the readings of one controller tick with the person at a given
+  robot-frame position (an ideal camera, the exact inverse of the controller's own camera
+  transform) and lidar returns at given robot-frame points.
+* :func:`family_scenario` and :func:`random_drive`: world ``j`` of the world-batch tests (the
+  scenario families in turn) and its own random wheel and head set-points.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from follow_env.controller.config import ControllerConfig
+from follow_env.controller.follow_path import robot_to_camera
+from follow_env.controller.readings import CameraDetection, LidarScan, Readings
+from follow_env.scenarios import FAMILIES, Scenario, generate
+
+FAMILY_NAMES = sorted(FAMILIES)
+"""The scenario families in the order :func:`family_scenario` cycles through them."""
+
+
+def controller_readings(cfg: ControllerConfig, person_xy: Sequence[float] | None,
+                        t: float = 0.0, lidar_points: Sequence[Sequence[float]] = (),
+                        z: float = 1.0, head: Sequence[float] = (0.0, 0.0)) -> Readings:
+    """One tick's readings for a controller built from ``cfg``.
+
+    Args:
+        cfg: the controller configuration (head geometry, number of wheels).
+        person_xy: the person (X, Y) in the robot frame [m]; ``None`` = the camera missed.
+        t: time stamp of the readings and of the detection [s].
+        lidar_points: robot-frame points [m] the lidar (at the base centre) returns, one beam
+            each.
+        z: the detected person's height in the robot frame [m].
+        head: the measured head (yaw, pitch) [rad]; the camera point is built through it.
+
+    The wheels read 0 rad/s and the IMU 0 rad, so the odometry pose stays at the origin.
+    """
+    head_angles = np.asarray(head, dtype=float)
+    camera = None
+    if person_xy is not None:
+        p = np.array([person_xy[0], person_xy[1], z], dtype=float)
+        camera = CameraDetection(robot_to_camera(p, cfg.robot.head, head_angles[0],
+                                                 head_angles[1]), t)
+    lidar = None
+    if len(lidar_points):
+        q = np.asarray(lidar_points, dtype=float).reshape(-1, 2)
+        lidar = LidarScan(angles=np.arctan2(q[:, 1], q[:, 0]), ranges=np.hypot(q[:, 0], q[:, 1]),
+                          origin=np.zeros(2))
+    return Readings(t=t, camera=camera, wheel_speeds=np.zeros(cfg.robot.base.n_wheels),
+                       imu_yaw=0.0, head_angles=head_angles, lidar=lidar)
+
+
+def family_scenario(j: int) -> Scenario:
+    """World ``j``'s scenario: the families in turn, seed ``j // 8``, difficulty 0.5."""
+    return generate(FAMILY_NAMES[j % len(FAMILY_NAMES)], j // len(FAMILY_NAMES), 0.5)
+
+
+def random_drive(j: int, periods: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """World ``j``'s own random wheel set-points (periods, 2) [rad/s], mostly forward so the
+    robots hit things, and head targets (periods, 2) [rad] (seeded ``1000 + j``; 200 periods
+    are 10 s of 20 Hz control)."""
+    rng = np.random.default_rng(1000 + j)
+    wheels = rng.uniform(-8.0, 25.0, size=(periods, 2))
+    heads = rng.uniform(-1.5, 1.5, size=(periods, 2))
+    return wheels, heads
