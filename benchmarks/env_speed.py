@@ -11,6 +11,8 @@ What it prints:
   included) and the resident memory each sub-env adds (measured in fresh subprocesses);
 * ``--breakdown``: where the time of one batched step goes (N = 64), measured by wrapping the
   parts of the real step in this process;
+* ``--physics-floor``: pymunk's own ``Space.step`` per world and control period, against the
+  per-sub-env budget that the N = 64 target leaves;
 * ``--async``: ``make_vec(..., "async")`` with 1 and 2 workers against one env, next to the
   ceiling a stand-in env of the same step cost reaches (``--ceiling-curve``: by step cost).
 
@@ -27,6 +29,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import subprocess
 import sys
@@ -176,6 +179,47 @@ def calibrate_busy(target_sps: float, seconds: float) -> int:
     return work
 
 
+def cpu_us_per_step(env_id: str, steps: int) -> float:
+    """CPU time of this thread [us] per random-action step of one env (resets included)."""
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    start = time.thread_time()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    spent = time.thread_time() - start
+    env.close()
+    return spent / steps * 1e6
+
+
+def physics_floor(n: int, periods: int, dt: float = 0.05) -> float:
+    """CPU time [us] per world per control period ``dt`` [s] of pymunk's own ``Space.step``
+    alone, on ``n`` worlds of the scenario families in turn (the worlds the env builds, at
+    the world's physics rate): the part of a batched step that no design of this project can
+    remove while the physics is pymunk."""
+    from follow_env.controller.robot import HeadConfig, RobotConfig
+    from follow_env.scenarios import FAMILIES, generate
+    from follow_env.world import WorldBatch, WorldConfig
+
+    config = WorldConfig()
+    batch = WorldBatch(RobotConfig(head=HeadConfig(dof=2)), config, n)
+    names = sorted(FAMILIES)
+    for j in range(n):
+        batch.reset(j, generate(names[j % len(names)], j // len(names), 0.5))
+    steps = max(1, math.ceil(dt * config.physics_rate - 1e-9))
+    spaces = [world.space for world in batch.worlds]
+    for space in spaces:
+        space.step(dt / steps)  # pymunk's first step checks the bodies
+    start = time.thread_time()
+    for _ in range(periods):
+        for space in spaces:
+            for _ in range(steps):
+                space.step(dt / steps)
+    return (time.thread_time() - start) / periods / n * 1e6
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=4.0,
@@ -190,6 +234,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="Also print where the time of one batched step (N = 64) goes.")
     parser.add_argument("--async", dest="async_", action="store_true",
                         help="Also measure make_vec(vectorization_mode='async').")
+    parser.add_argument("--physics-floor", action="store_true",
+                        help="Also print pymunk's own Space.step time per world and period "
+                             "against the per-sub-env budget of the N = 64 target.")
     parser.add_argument("--ceiling-curve", action="store_true",
                         help="Also print the 2-worker async ratio of stand-in envs whose step "
                              "costs 60 us to 4 ms (what this machine allows any env).")
@@ -231,6 +278,13 @@ def main(argv: list[str] | None = None) -> int:
         rest = total - sum(parts.values())
         print(f"  {'env bookkeeping (reward, info, log)':40s} {rest:8.1f} us  "
               f"{rest / total:5.1%}")
+
+    if args.physics_floor:  # both in CPU time of this thread: the load of others cancels
+        floor = physics_floor(64, max(50, int(25 * args.seconds)))
+        budget = cpu_us_per_step("BipedalWalker-v3", 2000) / 8.0
+        print(f"\npymunk Space.step alone, 64 worlds: {floor:.1f} us per world per 50 ms "
+              f"period; the N = 64 target (8x BipedalWalker-v3) allows {budget:.1f} us per "
+              f"sub-env step in all: the physics alone is {floor / budget:.0%} of it")
 
     if args.async_:
         one_env = single[env_id]
