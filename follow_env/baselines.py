@@ -270,31 +270,31 @@ def _float_param(key: str, value: str, kind: str = "apf") -> float:
     return number
 
 
-def _apf(argument: str | None, params: dict[str, str], label: str,
-         text: str) -> EvaluatedController:
+def _gains(kind: str, fields: type, argument: str | None,
+           params: dict[str, str]) -> dict[str, float]:
+    """``KEY=VALUE`` gains of a controller spec, checked against the dataclass ``fields``
+    (a stray argument or an unknown key raises ``ConfigError`` naming the choices)."""
     if argument:
-        raise ConfigError(f"controller 'apf': expected KEY=VALUE gains after the colon, got "
+        raise ConfigError(f"controller {kind!r}: expected KEY=VALUE gains after the colon, got "
                           f"{argument!r}")
-    allowed = [f.name for f in dataclasses.fields(KhatibConfig)]
+    allowed = [f.name for f in dataclasses.fields(fields)]
     unknown = sorted(set(params) - set(allowed))
     if unknown:
-        raise ConfigError(f"apf.{unknown[0]}: unknown gain; choose from {allowed}")
-    gains = {key: _float_param(key, value) for key, value in params.items()}
-    return APFController(KhatibConfig(**gains), label, text)
+        raise ConfigError(f"{kind}.{unknown[0]}: unknown gain; choose from {allowed}")
+    return {key: _float_param(key, value, kind) for key, value in params.items()}
+
+
+def _apf(argument: str | None, params: dict[str, str], label: str,
+         text: str) -> EvaluatedController:
+    return APFController(KhatibConfig(**_gains("apf", KhatibConfig, argument, params)),
+                         label, text)
 
 
 def _reference(argument: str | None, params: dict[str, str], label: str,
                text: str) -> EvaluatedController:
-    from follow_env.envs.reference import ReferenceConfig
+    from follow_env.envs.reference import ReferenceConfig  # the env layer, imported on use
 
-    if argument:
-        raise ConfigError(f"controller 'reference': expected KEY=VALUE gains after the colon, "
-                          f"got {argument!r}")
-    allowed = [f.name for f in dataclasses.fields(ReferenceConfig)]
-    unknown = sorted(set(params) - set(allowed))
-    if unknown:
-        raise ConfigError(f"reference.{unknown[0]}: unknown gain; choose from {allowed}")
-    gains = {key: _float_param(key, value, "reference") for key, value in params.items()}
+    gains = _gains("reference", ReferenceConfig, argument, params)
     ReferenceConfig(**gains)  # bad values fail here, naming the field
     return ReferenceController(gains, label, text)
 
