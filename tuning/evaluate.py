@@ -100,6 +100,7 @@ from tuning.cli import (
     split_words,
     write_json,
 )
+from tuning.paired import PairedDifference, paired_difference
 
 PROG = "follow-eval"
 OVERALL = "overall"
@@ -319,11 +320,44 @@ class EvalResult:
         return (f"### {title}failure causes (episodes: count (share))\n\n"
                 + markdown_table(["controller", "scenario", "episodes", *used], rows))
 
-    def to_json(self, split: str | None = None, command: str | None = None) -> dict[str, Any]:
+    def paired(self, baseline: str, metric: str = "success"
+               ) -> dict[str, dict[str, PairedDifference]]:
+        """label -> group (each family and ``"overall"``) -> the paired difference
+        ``label - baseline`` of ``metric`` over the same episodes (:mod:`tuning.paired`)."""
+        if baseline not in self.rows:
+            raise ConfigError(f"--paired-to: no controller labelled {baseline!r}; choose from "
+                              f"{self.labels}")
+        base = self.rows[baseline]
+        out: dict[str, dict[str, PairedDifference]] = {}
+        for label in self.labels:
+            if label == baseline:
+                continue
+            rows, per = self.rows[label], {}
+            for group in [*self.groups, OVERALL]:
+                index = [i for i, s in enumerate(self.specs)
+                         if group == OVERALL or s.family == group]
+                per[group] = paired_difference([base[i][metric] for i in index],
+                                               [rows[i][metric] for i in index], metric)
+            out[label] = per
+        return out
+
+    def paired_table(self, baseline: str, title: str = "") -> str:
+        """Success of every controller minus ``baseline``'s, per group, paired by episode."""
+        diffs = self.paired(baseline)
+        rows = [[group, *(diffs[label][group].text() for label in diffs)]
+                for group in [*self.groups, OVERALL]]
+        return (f"### {title}success minus {baseline}'s, paired by episode (mean [95 % "
+                "interval] McNemar p)\n\n"
+                + markdown_table(["scenario", *diffs], rows))
+
+    def to_json(self, split: str | None = None, command: str | None = None,
+                baseline: str | None = None) -> dict[str, Any]:
         """The results file content (format of the module docstring)."""
         summaries = self.summaries()
         failures = self.failures()
+        paired = self.paired(baseline) if baseline else {}
         return {
+            "paired_to": baseline,
             "split": split,
             "env_id": self.env_id,
             "env_kwargs": self.env_kwargs,
@@ -336,12 +370,14 @@ class EvalResult:
                         "per_scenario": {g: summaries[label][g] for g in self.groups},
                         "failures": {g: _shares(counts)
                                      for g, counts in failures[label].items()},
+                        "paired": {g: asdict(d) for g, d in paired.get(label, {}).items()},
                         "episodes": self.rows[label]}
                 for label in self.labels},
         }
 
-    def format(self, title: str = "") -> str:
-        """Every table: one per group and overall, the success matrix and the notes."""
+    def format(self, title: str = "", baseline: str | None = None) -> str:
+        """Every table: one per group and overall, the success matrix, the paired differences
+        to ``baseline`` (if given), the notes and the failure causes."""
         summaries = self.summaries()
         n_eps = {g: sum(1 for s in self.specs if s.family == g) for g in self.groups}
         blocks = []
@@ -356,6 +392,8 @@ class EvalResult:
                   for g in [*self.groups, OVERALL]]
         blocks.append(f"### {title}success rate by scenario\n\n"
                       + markdown_table(["scenario", *self.labels], matrix))
+        if baseline is not None and len(self.labels) > 1:
+            blocks.append(self.paired_table(baseline, title))
         notes = self.notes(summaries)
         if notes:
             blocks.append("\n".join(f"- {n}" for n in notes))
@@ -779,6 +817,10 @@ def build_parser() -> argparse.ArgumentParser:
     a("--plots", type=int, default=1, metavar="N",
       help="Trajectory plots of the first N episodes of each family or file; 0 for none "
            "(default: 1).")
+    a("--paired-to", default="auto", metavar="LABEL",
+      help="Controller the others are compared with, episode by episode (success difference, "
+           "95%% interval, McNemar p); 'none' for no such table (default: 'default' when it "
+           "is among the controllers).")
     a("--video", action="store_true",
       help="Also film each plotted episode for every controller (default: off).")
     a("--video-format", choices=("gif", "mp4"), default="gif",
@@ -935,6 +977,12 @@ def _run(args: argparse.Namespace, argv: Sequence[str], ctrls: Sequence[Evaluate
     command = " ".join([PROG, *map(shlex.quote, argv)])
     (out / "command.txt").write_text(command + "\n")
     record = record_indices(specs, args.plots)
+    labels = [c.label for c in ctrls]
+    baseline = {"auto": "default" if "default" in labels else None,
+                "none": None}.get(args.paired_to, args.paired_to)
+    if baseline is not None and baseline not in labels:
+        raise ConfigError(f"--paired-to: no controller labelled {baseline!r}; choose from "
+                          f"{labels}, 'auto' or 'none'")
     result = evaluate(ctrls, specs, env_id, env_kwargs, args.seed, args.workers,
                       progress=not args.no_progress, record=record,
                       video=record if args.video else (),
@@ -943,10 +991,10 @@ def _run(args: argparse.Namespace, argv: Sequence[str], ctrls: Sequence[Evaluate
     where = ", ".join(families + [Path(s).name for s in args.scenarios])
     text = (f"follow-eval: env {env_id}, split {args.split}, {args.episodes} episode(s) per "
             f"scenario group ({where}), env seed = {args.seed} + scenario seed\n\n"
-            + result.format(title=f"{args.split} · "))
+            + result.format(title=f"{args.split} · ", baseline=baseline))
     print(text, end="")
     (out / "table.md").write_text(text)
-    data = result.to_json(args.split, command)
+    data = result.to_json(args.split, command, baseline)
     write_json(out / "results.json", data)
     if args.json:
         write_json(Path(args.json), data)

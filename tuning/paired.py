@@ -1,0 +1,118 @@
+"""Paired comparisons: two controllers on the same episodes, differences with 95 % intervals.
+
+Every tool plays each controller on the same scenarios with the same env seeds
+(:func:`follow_env.evaluation.run_episodes`), so episode ``i`` of controller ``a`` and episode
+``i`` of controller ``b`` differ only by the controller. The difference is therefore taken per
+episode, ``d_i = m_i(b) - m_i(a)``, which removes the spread between scenarios that two
+independent means would carry:
+
+* the mean paired difference ``mean(d)`` and its interval from ``scipy.stats.bootstrap``
+  (BCa, episodes resampled as pairs, ``resamples`` draws from a fixed seed, so a report is
+  reproducible); when every ``d_i`` is equal the interval is that value;
+* for success (0/1), McNemar's exact test: under "no difference" the discordant episodes
+  (one controller succeeded, the other failed) split 50/50, so the p-value is the two-sided
+  ``scipy.stats.binomtest`` of ``b``'s wins among them.
+
+A difference is *above zero* when its whole interval is.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+__all__ = ["PairedDifference", "mcnemar_p", "paired_difference"]
+
+
+@dataclass(frozen=True)
+class PairedDifference:
+    """``b - a`` over paired episodes.
+
+    Attributes:
+        metric: the metric compared (a key of ``episode_metrics``).
+        n: number of pairs (episodes where both values are finite).
+        mean: mean paired difference (in the metric's unit).
+        low, high: its confidence interval.
+        confidence: the interval's level, e.g. 0.95.
+        p_value: McNemar's exact p-value (success only), else ``None``.
+    """
+
+    metric: str
+    n: int
+    mean: float
+    low: float
+    high: float
+    confidence: float
+    p_value: float | None = None
+
+    @property
+    def above_zero(self) -> bool:
+        """The whole interval is above 0 (``b`` better where larger is better)."""
+        return self.n > 0 and self.low > 0.0
+
+    @property
+    def below_zero(self) -> bool:
+        """The whole interval is below 0."""
+        return self.n > 0 and self.high < 0.0
+
+    def text(self, digits: int = 2) -> str:
+        """``+0.05 [+0.01, +0.09]`` (and ``p=0.03`` for success)."""
+        if self.n == 0:
+            return "n/a"
+        out = f"{self.mean:+.{digits}f} [{self.low:+.{digits}f}, {self.high:+.{digits}f}]"
+        if self.p_value is not None:
+            out += f" p={self.p_value:.2g}"
+        return out
+
+
+def mcnemar_p(a: Sequence[float], b: Sequence[float]) -> float:
+    """McNemar's exact two-sided p-value of paired successes ``a`` and ``b`` (0/1 each)."""
+    a_, b_ = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
+    wins, losses = int(np.sum(b_ & ~a_)), int(np.sum(a_ & ~b_))
+    if wins + losses == 0:
+        return 1.0
+    return float(stats.binomtest(wins, wins + losses, 0.5).pvalue)
+
+
+def paired_difference(a: Sequence[float], b: Sequence[float], metric: str = "success",
+                      confidence: float = 0.95, resamples: int = 9999,
+                      seed: int = 0) -> PairedDifference:
+    """The paired difference ``b - a`` of one metric (module docstring).
+
+    Args:
+        a, b: the metric per episode, same length and episode order.
+        metric: its name; ``"success"`` adds McNemar's p-value.
+        confidence: interval level in (0, 1).
+        resamples: bootstrap resamples.
+        seed: the bootstrap's random seed.
+
+    Raises:
+        ValueError: ``a`` and ``b`` of different lengths, or ``confidence`` outside (0, 1).
+    """
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValueError(f"a, b: need two 1-D sequences of one length, got {x.shape} and "
+                         f"{y.shape}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence: must be in (0, 1), got {confidence}")
+    keep = np.isfinite(x) & np.isfinite(y)
+    d = y[keep] - x[keep]
+    p = mcnemar_p(x[keep], y[keep]) if metric == "success" else None
+    if d.size == 0:
+        return PairedDifference(metric, 0, math.nan, math.nan, math.nan, confidence, p)
+    mean = float(d.mean())
+    if d.size == 1 or np.all(d == d[0]):
+        return PairedDifference(metric, int(d.size), mean, mean, mean, confidence, p)
+    result = stats.bootstrap((d,), np.mean, confidence_level=confidence, n_resamples=resamples,
+                             method="BCa", random_state=np.random.default_rng(seed))
+    low, high = (float(v) for v in result.confidence_interval)
+    if not (math.isfinite(low) and math.isfinite(high)):  # BCa degenerate: percentile
+        result = stats.bootstrap((d,), np.mean, confidence_level=confidence,
+                                 n_resamples=resamples, method="percentile",
+                                 random_state=np.random.default_rng(seed))
+        low, high = (float(v) for v in result.confidence_interval)
+    return PairedDifference(metric, int(d.size), mean, low, high, confidence, p)
