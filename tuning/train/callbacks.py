@@ -86,7 +86,8 @@ class ValidationCallback(BaseCallback):
     ``evaluations.npz`` (SB3's ``EvalCallback`` layout), and records ``eval/*`` in TensorBoard.
 
     Args:
-        envs: the vector env of :func:`tuning.train.envs.make_eval_envs`.
+        envs: the vector env of :func:`tuning.train.envs.make_eval_envs` (None with
+            ``freq_calls`` 0: nothing is played).
         specs: the scenarios of one evaluation.
         seed: base of the env seeds (episode ``spec`` plays with ``seed + spec.seed``).
         freq_calls: evaluate every this many callback calls; 0 = never.

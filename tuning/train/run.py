@@ -72,7 +72,7 @@ class Session:
     run: Path
     model: Any
     train_env: Any
-    eval_envs: Any
+    eval_envs: Any  # None when eval.freq is 0
     eval_specs: list[EpisodeSpec]
     checkpoint: Path | None = None
     best_mean_reward: float = -math.inf
@@ -105,7 +105,8 @@ def open_session(cfg: TrainConfig, argv: Sequence[str], checkpoint: Path | None,
         e = cfg.eval
         specs = episode_specs(e.split, e.families, e.episodes, start=e.start,
                               difficulty=e.difficulty)
-        eval_envs = make_eval_envs(cfg, eval_kwargs(cfg, e.split), len(specs))
+        eval_envs = (make_eval_envs(cfg, eval_kwargs(cfg, e.split), len(specs))
+                     if e.freq > 0 else None)  # eval.freq 0: no validation to play
     except BaseException:
         _close_quietly(venv)
         raise
@@ -154,7 +155,8 @@ def run_training(cfg: TrainConfig, argv: Sequence[str], checkpoint: Path | None 
         wall, steps = learn(session)
     finally:
         _close_quietly(session.train_env)
-        session.eval_envs.close()
+        if session.eval_envs is not None:
+            session.eval_envs.close()
     save_final(session.model, run_dir, cfg.algo)
     fps = steps / wall if wall > 0 else math.nan
     print(f"{PROG}: trained {steps} steps in {wall:.1f} s ({fps:.0f} steps/s); "
