@@ -62,6 +62,9 @@ optuna.logging.set_verbosity(optuna.logging.WARNING)
 # unless a test asks for more workers (argparse keeps the last --workers given).
 TINY = ["--families", "pillars", "--episodes", "1", "--validation-episodes", "1",
         "--no-progress", "--set", "plots=false", "--workers", "1"]
+# Tests of storages, workers and faults do not look at how best_curves.yaml is chosen: the best
+# trial as it is, without re-scoring the best 4 on 3 episodes each (more episodes than the trials).
+NO_RESCORING = ["--set", "selection.candidates=1"]
 
 
 def finished(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
@@ -444,7 +447,7 @@ def test_multi_objective_keeps_the_pareto_front(tmp_path: Path) -> None:
 
 def _two_workers(tmp_path: Path, storage: str, name: str, capsys) -> optuna.Study:
     argv = tune(tmp_path, "--trials", "6", "--workers", "2", "--storage", storage,
-                "--study-name", name, "--pruner", "none")
+                "--study-name", name, "--pruner", "none", *NO_RESCORING)
     assert main(argv) == 0
     assert "2 workers" in capsys.readouterr().out
     study = load(storage, name)
@@ -491,13 +494,13 @@ def finished_count(trials) -> int:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["journal", "sqlite"])
-def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str) -> None:
+def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str, capsys) -> None:
     storage = (f"journal:{tmp_path}/study.journal" if kind == "journal"
                else f"sqlite:///{tmp_path}/study.db")
     argv = ["--out", str(tmp_path / "out"), "--families", "open", "--episodes", "2",
             "--trials", "4", "--storage", storage, "--study-name", "fault", "--pruner", "none",
             "--validation-episodes", "0", "--no-progress", "--set", "plots=false",
-            "--workers", "1"]
+            "--workers", "1", *NO_RESCORING]
     proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
@@ -512,10 +515,11 @@ def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str) ->
     assert proc.returncode == -signal.SIGKILL
     assert load(storage, "fault").get_trials()[victim.number].state == TrialState.RUNNING
 
-    done = subprocess.run([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    assert f"trial(s) [{victim.number}] of dead workers failed and re-queued" in done.stderr
+    # the rerun runs in this process: only the killed run needs a process of its own
+    capsys.readouterr()
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert f"trial(s) [{victim.number}] of dead workers failed and re-queued" in err
     study = load(storage, "fault")
     trials = study.get_trials()
     assert trials[victim.number].state == TrialState.FAIL
@@ -537,7 +541,7 @@ def test_a_killed_worker_process_is_replaced_within_the_run(tmp_path: Path) -> N
     argv = ["--out", str(tmp_path / "out"), "--families", "open", "--episodes", "2",
             "--trials", "6", "--workers", "2", "--storage", storage, "--study-name", "kill1",
             "--pruner", "none", "--validation-episodes", "0", "--no-progress",
-            "--set", "plots=false"]
+            "--set", "plots=false", *NO_RESCORING]
     proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -561,7 +565,7 @@ def test_a_killed_worker_process_is_replaced_within_the_run(tmp_path: Path) -> N
 def test_timeout_leaves_queued_trials_for_a_rerun(tmp_path: Path, capsys) -> None:
     argv = ["--out", str(tmp_path / "out"), "--families", "open", "--episodes", "1",
             "--trials", "6", "--validation-episodes", "0", "--no-progress",
-            "--set", "plots=false", "--workers", "1"]
+            "--set", "plots=false", "--workers", "1", *NO_RESCORING]
     assert main([*argv, "--timeout", "0.5"]) == 0
     assert "still queued" in capsys.readouterr().out
     study = load(f"sqlite:///{tmp_path}/out/study.db")
@@ -573,7 +577,8 @@ def test_timeout_leaves_queued_trials_for_a_rerun(tmp_path: Path, capsys) -> Non
 @pytest.mark.slow
 def test_torn_journal_line_is_repaired_on_resume(tmp_path: Path, capsys) -> None:
     storage = f"journal:{tmp_path}/study.journal"
-    argv = tune(tmp_path, "--trials", "2", "--storage", storage, "--validation-episodes", "0")
+    argv = tune(tmp_path, "--trials", "2", "--storage", storage, "--validation-episodes", "0",
+                *NO_RESCORING)
     assert main(argv) == 0
     torn = b'{"op_code":5,"worker_id":"crashed","trial_id":1,"state":'
     with open(tmp_path / "study.journal", "ab") as f:
