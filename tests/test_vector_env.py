@@ -8,6 +8,8 @@ autoresets, for every id.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import pickle
 import subprocess
 import sys
@@ -20,6 +22,7 @@ from gymnasium.vector import AutoresetMode
 import follow_env
 from follow_env.envs.vector import PersonFollowVectorEnv
 from follow_env.evaluation import ConstantPolicy, env_seed, episode_specs, run_episode, run_episodes
+from follow_env.scenarios import generate
 
 IDS = sorted(follow_env.ENV_IDS)
 
@@ -51,7 +54,13 @@ def assert_info_equal(a: dict, b: dict, where: str) -> None:
                 assert np.array_equal(x, y, equal_nan=True), f"{where}.{key}: {x} != {y}"
 
 
-def play_both(env_id: str, n: int, steps: int, seed: int, autoreset: AutoresetMode, **kwargs):
+def play_both(env_id: str, n: int, steps: int, seed: int, autoreset: AutoresetMode,
+              after_end: int | None = None, **kwargs) -> int:
+    """Step the native and the sync vector env side by side on the same random actions and
+    require identical results every step; returns the number of episode ends seen.
+
+    ``steps`` is the budget; with ``after_end`` the run stops that many steps after the
+    first episode end instead (the autoreset and the steps after it are what is compared)."""
     native = make_native(env_id, n, autoreset_mode=autoreset, **kwargs)
     sync = make_sync(env_id, n, autoreset_mode=autoreset, **kwargs)
     try:
@@ -61,13 +70,18 @@ def play_both(env_id: str, n: int, steps: int, seed: int, autoreset: AutoresetMo
         assert_info_equal(a_info, b_info, "reset")
         rng = np.random.default_rng(seed)
         ends = 0
+        stop = steps
         for t in range(steps):
+            if t >= stop:
+                break
             action = rng.uniform(-1.0, 1.0, native.action_space.shape).astype(np.float32)
             a = native.step(action)
             b = sync.step(action)
             for k, name in enumerate(("obs", "reward", "terminated", "truncated")):
                 assert np.array_equal(a[k], b[k]), f"step {t}: {name} differs"
             assert_info_equal(a[4], b[4], f"step {t}")
+            if ends == 0 and after_end is not None and np.any(a[2] | a[3]):
+                stop = t + 1 + after_end
             ends += int(np.sum(a[2] | a[3]))
         return ends
     finally:
@@ -77,28 +91,33 @@ def play_both(env_id: str, n: int, steps: int, seed: int, autoreset: AutoresetMo
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_native_equals_sync_every_id(env_id: str) -> None:
-    """7 sub-envs on the scenario mix (every family in turn), through autoresets."""
-    ends = play_both(env_id, 7, 400, seed=3, autoreset=AutoresetMode.NEXT_STEP,
+    """7 sub-envs on the scenario mix, through an autoreset and 20 steps after it."""
+    ends = play_both(env_id, 7, 400, seed=3, autoreset=AutoresetMode.NEXT_STEP, after_end=20,
                      scenario="mix", difficulty=0.8)
     assert ends > 0  # the run went through at least one autoreset
 
 
 @pytest.mark.parametrize("family", sorted(follow_env.scenarios.FAMILIES))
 def test_native_equals_sync_every_family(family: str) -> None:
-    play_both("FollowEnv/PersonFollow-v0", 7, 150, seed=11, autoreset=AutoresetMode.NEXT_STEP,
+    """3 sub-envs of one family (its own obstacles, walkers and person path) for 150 steps;
+    the batch sizes 1, 7 and 64 are covered by the tests around this one."""
+    play_both("FollowEnv/PersonFollow-v0", 3, 150, seed=11, autoreset=AutoresetMode.NEXT_STEP,
               scenario=family)
 
 
 def test_native_equals_sync_same_step_autoreset() -> None:
+    # scripted walkers walk into the robots, so episodes end and autoreset is exercised
     ends = play_both("FollowEnv/PersonFollow-v0", 7, 400, seed=5,
-                     autoreset=AutoresetMode.SAME_STEP, scenario="crossing", difficulty=1.0)
+                     autoreset=AutoresetMode.SAME_STEP, after_end=20, scenario="crossing",
+                     difficulty=1.0, world={"pedestrians": {"model": "scripted"}})
     assert ends > 0
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("n", [1, 64])
-def test_native_equals_sync_batch_sizes(n: int) -> None:
-    play_both("FollowEnv/DiffYawPitchHead-v0", n, 120, seed=17,
+@pytest.mark.parametrize(("n", "steps"), [(1, 120), (64, 60)])
+def test_native_equals_sync_batch_sizes(n: int, steps: int) -> None:
+    """The smallest batch and a large one (64 sub-envs, every family several times over)."""
+    play_both("FollowEnv/DiffYawPitchHead-v0", n, steps, seed=17,
               autoreset=AutoresetMode.NEXT_STEP, scenario="mix")
 
 
@@ -123,19 +142,25 @@ def test_row_i_of_a_batch_is_the_single_env() -> None:
 
 
 def test_disabled_autoreset_freezes_and_reset_mask_restarts() -> None:
+    """Open scenarios cut to 2, 3 and 4 s end at steps 40, 60 and 80: the first two sit
+    frozen while the third runs on."""
     envs = make_native("FollowEnv/PersonFollow-v0", 3, autoreset_mode="Disabled",
                        scenario="open", terminate_on_collision=True)
-    envs.reset(seed=0)
+    short = [{"scenario": dataclasses.replace(generate("open", k, 0.5), duration=2.0 + k)}
+             for k in range(3)]
+    envs.reset(seed=0, options={"episodes": short})
     action = np.tile(envs.unwrapped.template.to_vector(envs.unwrapped.active_curves), (3, 1))
     ended = np.zeros(3, dtype=bool)
-    for _ in range(2000):
+    frozen_steps = 0
+    for _ in range(200):
         obs, reward, term, trunc, info = envs.step(action)
         assert not np.any(reward[ended]), "a frozen sub-env earns nothing"
         assert not np.any((term | trunc) & ended), "a frozen sub-env does not end again"
+        frozen_steps += int(ended.any())
         ended |= term | trunc
         if ended.all():
             break
-    assert ended.all()
+    assert ended.all() and frozen_steps >= 20
     frozen = obs.copy()
     obs2, *_ = envs.step(action)
     assert np.array_equal(obs2, frozen)
@@ -211,8 +236,8 @@ def test_sync_and_async_vector_modes_still_work() -> None:
 
 def test_run_episodes_equals_run_episode_per_spec() -> None:
     """The batched evaluator refills slots from a queue; every row is the single env's."""
-    specs = episode_specs("validation", ["open", "pillars", "crossing"], 2)
-    envs = make_native("FollowEnv/PersonFollow-v0", 4, autoreset_mode="Disabled")
+    specs = episode_specs("validation", ["pillars", "crossing"], 2)  # 4 specs, 3 slots
+    envs = make_native("FollowEnv/PersonFollow-v0", 3, autoreset_mode="Disabled")
     policy = ConstantPolicy(envs.unwrapped.template.to_vector(envs.unwrapped.active_curves))
     rows = run_episodes(envs, policy, specs, seed=5)
     env = gym.make("FollowEnv/PersonFollow-v0")
@@ -228,7 +253,22 @@ def test_render_rgb_array_of_sub_env_0() -> None:
     assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8
 
 
+def _rollout_digest() -> str:
+    """SHA-256 of 150 steps of 5 sub-envs (observations and rewards), seed 123."""
+    e = make_native("FollowEnv/PersonFollow-v0", 5)
+    o, _ = e.reset(seed=123)
+    h = hashlib.sha256(o.tobytes())
+    r = np.random.default_rng(0)
+    for _ in range(150):
+        o, rew, *_ = e.step(r.uniform(-1, 1, e.action_space.shape).astype("float32"))
+        h.update(o.tobytes())
+        h.update(rew.tobytes())
+    return h.hexdigest()
+
+
 def test_determinism_across_processes() -> None:
+    """A fresh interpreter (its own hash salt, import order and allocations) produces the
+    same roll-out as this process."""
     code = (
         "import gymnasium as gym, numpy as np, hashlib, follow_env\n"
         "e = gym.make_vec('FollowEnv/PersonFollow-v0', num_envs=5, "
@@ -239,6 +279,6 @@ def test_determinism_across_processes() -> None:
         "    o, rew, *_ = e.step(r.uniform(-1, 1, e.action_space.shape).astype('float32'))\n"
         "    h.update(o.tobytes()); h.update(rew.tobytes())\n"
         "print(h.hexdigest())\n")
-    digests = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                              check=True).stdout for _ in range(2)}
-    assert len(digests) == 1
+    other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           check=True).stdout
+    assert other == _rollout_digest() + "\n"

@@ -128,8 +128,8 @@ def test_one_world_of_every_family_matches_the_reference(family):
 
 
 @requires_native
-def test_a_batch_of_seven_matches_the_reference_with_collisions():
-    rows = compare(list(range(1, 8)))
+def test_a_batch_of_eight_matches_the_reference_with_collisions():
+    rows = compare([*range(1, 8), 10])  # pedestrians steer clear: world 10 hits a pillar too
     final = [x for x, _ in rows[-1]]
     assert sum(int(x[1] + x[2] > 0) for x in final) >= 2  # contacts happened
 
