@@ -145,7 +145,8 @@ def load_cases(path: Path = GOLDEN) -> list[GoldenCase]:
 @pytest.fixture(scope="module")
 def golden_cases() -> list[GoldenCase]:
     if not GOLDEN.is_file():
-        pytest.fail(f"golden file missing: {GOLDEN} (python {__file__} --record)")
+        pytest.fail(f"golden file missing: {GOLDEN} "
+                    "(python benchmarks/record_controller_golden.py --record)")
     return load_cases()
 
 

@@ -1,6 +1,6 @@
 """The notebooks in notebooks/ execute end to end (on tiny budgets), so they cannot rot.
 
-Issue 6, item 4: 01_quickstart (env, default controller, render, plot), 02_tune_curves (small
+The three notebooks: 01_quickstart (env, default controller, render, plot), 02_tune_curves (small
 Optuna study, curves, validation comparison), 03_ppo_gain_scheduling (short PPO training,
 comparison). Each notebook reads its budgets from ``FOLLOW_NB_*`` environment variables in its
 first cell (tagged ``parameters``); the kernel inherits them from this process. Outputs go to a

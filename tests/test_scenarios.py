@@ -545,7 +545,7 @@ def _check_generated(family: str, seed: int, difficulty: float) -> None:
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10**9), difficulty=st.floats(0.0, 1.0))
 def test_every_family_generates_feasible_scenarios(family, seed, difficulty):
-    """Issue #3: person path collision-free, every gap wider than the footprint plus margin;
+    """The person's path collision-free, every gap wider than the footprint plus margin;
     the person 1.5-2.5 m ahead, 8-18 m walk, 25-45 s; obstacles near the robot's route."""
     _check_generated(family, seed, difficulty)
 
