@@ -84,3 +84,9 @@ def test_bare_install_runs_the_readme_controller_example(tmp_path: Path):
     out = subprocess.run([python, "-c", probe], cwd=run, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     print(out.stdout.strip())
+
+    # the tools say which extra they need instead of failing on a bare import
+    tool = env_dir / ("Scripts/follow-tune.exe" if sys.platform == "win32" else "bin/follow-tune")
+    out = subprocess.run([tool, "--help"], cwd=run, capture_output=True, text=True)
+    assert out.returncode != 0
+    assert "pip install 'follow-env[sim,tune]'" in out.stderr, out.stderr
