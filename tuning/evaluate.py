@@ -776,8 +776,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = OneLineErrorParser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
                 description="Run controllers on identical scenarios (same scenario seeds and "
-                            "env seeds) and print every SPEC 2.2 metric with a 95% confidence "
-                            "interval, per scenario family and overall.",
+                            "env seeds) and print every episode metric (docs/design.md §7) "
+                            "with a 95% confidence interval, per scenario family and overall.",
                 epilog="controllers: follow-only, default, apf[:eta=V,rho0=V,d_min=V,"
                        "max_offset=V], curves:PATH, ppo:PATH; LABEL=SPEC renames one.\n"
                        "files in --out: results.json, results.csv, episodes.csv, table.md, "

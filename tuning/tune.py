@@ -300,7 +300,7 @@ def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> Tune
 
 
 SCORE_HELP = """\
-score (single objective, maximised; means over the trial's episodes, SPEC 2.2 metrics):
+score (single objective, maximised; means over the trial's episodes, docs/design.md §7):
   score = success_rate
           - w_tracking   * min(tracking_error_m / tracking_ref, 1)
           - w_jerk       * min(rms_jerk / jerk_ref, 1)

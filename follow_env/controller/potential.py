@@ -18,7 +18,7 @@ or a non-finite ``theta`` gives no offset.
 
     f_y  = k_y(d) / d        f_rz = k_rz(d) / d
 
-Forms of ``f_x`` (SPEC sign note):
+Forms of ``f_x`` (docs/design.md §4.4, signs):
     * ``"patent"``: the literal formula; ``k_x(d) * (d0 - |rx|)`` is ``k_x`` times a
       non-negative magnitude, so the direction of the X correction is the sign of ``k_x``
       (negative ``k_x`` pulls the X set-point back).
