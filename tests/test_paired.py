@@ -23,10 +23,12 @@ def test_mcnemar_by_hand():
 
 
 def test_constant_differences_have_a_point_interval():
-    d = paired_difference([0, 0, 0, 0], [1, 1, 1, 1])
-    assert (d.mean, d.low, d.high, d.n) == (1.0, 1.0, 1.0, 4)
+    d = paired_difference([0] * 8, [1] * 8)
+    assert (d.mean, d.low, d.high, d.n) == (1.0, 1.0, 1.0, 8)
     assert d.above_zero and not d.below_zero
-    assert d.p_value == pytest.approx(2 * 0.5**4)
+    assert d.p_value == pytest.approx(2 * 0.5**8)
+    four = paired_difference([0] * 4, [1] * 4)  # p = 0.125: not enough episodes to tell
+    assert four.low == 1.0 and not four.above_zero
     same = paired_difference([1, 0, 1], [1, 0, 1])
     assert (same.mean, same.low, same.high, same.p_value) == (0.0, 0.0, 0.0, 1.0)
     assert not same.above_zero and not same.below_zero
@@ -42,6 +44,9 @@ def test_interval_brackets_the_mean_and_tells_a_clear_win():
     assert d.above_zero and d.p_value < 1e-6
     noise = paired_difference(a, rng.permutation(a))
     assert noise.low < 0.0 < noise.high  # no difference: the interval holds 0
+    few = paired_difference([0.0] * 3 + [1.0] * 27, [1.0] * 30)  # 3 wins, no loss
+    assert few.low > 0.0 and few.p_value == pytest.approx(0.25)
+    assert not few.above_zero  # the exact test does not reject with 3 discordant episodes
 
 
 def test_non_finite_pairs_are_dropped_and_bad_input_named():

@@ -13,7 +13,9 @@ independent means would carry:
   (one controller succeeded, the other failed) split 50/50, so the p-value is the two-sided
   ``scipy.stats.binomtest`` of ``b``'s wins among them.
 
-A difference is *above zero* when its whole interval is.
+A difference is *above zero* when its whole interval is and, for success, McNemar's test
+rejects "no difference" at the same level too (a few discordant episodes all one way can put
+a bootstrap interval of 0/1 data above zero while the exact test does not reject).
 """
 
 from __future__ import annotations
@@ -50,14 +52,20 @@ class PairedDifference:
     p_value: float | None = None
 
     @property
+    def significant(self) -> bool:
+        """McNemar's test rejects "no difference" at ``1 - confidence`` (no test: True)."""
+        return self.p_value is None or self.p_value < 1.0 - self.confidence
+
+    @property
     def above_zero(self) -> bool:
-        """The whole interval is above 0 (``b`` better where larger is better)."""
-        return self.n > 0 and self.low > 0.0
+        """The whole interval is above 0 (``b`` better where larger is better) and the
+        difference is :attr:`significant`."""
+        return self.n > 0 and self.low > 0.0 and self.significant
 
     @property
     def below_zero(self) -> bool:
-        """The whole interval is below 0."""
-        return self.n > 0 and self.high < 0.0
+        """The whole interval is below 0 and the difference is :attr:`significant`."""
+        return self.n > 0 and self.high < 0.0 and self.significant
 
     def text(self, digits: int = 2) -> str:
         """``+0.05 [+0.01, +0.09]`` (and ``p=0.03`` for success)."""
