@@ -62,6 +62,7 @@ class _RegisteringLoader(importlib.abc.Loader):
 
     def exec_module(self, module: ModuleType) -> None:
         self._loader.exec_module(module)
+        unhook()
         register_envs()
 
     def __getattr__(self, name: str) -> object:  # get_source, is_package, ... for inspect
@@ -69,14 +70,17 @@ class _RegisteringLoader(importlib.abc.Loader):
 
 
 class _GymnasiumImportHook(importlib.abc.MetaPathFinder):
-    """A one-shot ``sys.meta_path`` finder for the top-level ``gymnasium`` module."""
+    """A one-shot ``sys.meta_path`` finder for the top-level ``gymnasium`` module: it stays
+    until gymnasium is really imported (a mere ``importlib.util.find_spec("gymnasium")``, as
+    a check that a package is installed, leaves it in place)."""
 
     def find_spec(self, fullname: str, path: Sequence[str] | None,
                   target: ModuleType | None = None) -> importlib.machinery.ModuleSpec | None:
         if fullname != "gymnasium":
             return None
-        unhook()
         for finder in sys.meta_path:
+            if finder is self or isinstance(finder, _GymnasiumImportHook):
+                continue
             find = getattr(finder, "find_spec", None)
             spec = find(fullname, path, target) if find is not None else None
             if spec is not None:

@@ -49,6 +49,18 @@ def test_env_ids_registered_when_gymnasium_comes_first_or_through_follow_env_env
         assert out.returncode == 0, (code, out.stderr)
 
 
+def test_asking_whether_gymnasium_is_installed_does_not_lose_the_registration():
+    """``importlib.util.find_spec("gymnasium")`` (the tools' check of their extras) between
+    ``import follow_env`` and the real import of gymnasium: the ids still get registered."""
+    code = ("import importlib.util, follow_env.controller\n"
+            "assert importlib.util.find_spec('gymnasium') is not None\n"
+            "import tuning  # checks its extras the same way\n"
+            "import gymnasium as gym\n"
+            "assert 'FollowEnv/PersonFollow-v0' in gym.registry\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
 def test_controller_modules_never_import_gymnasium_themselves():
     """Grep-level check: the controller's own sources import only numpy, yaml and stdlib."""
     import pathlib
