@@ -63,8 +63,9 @@ optuna.logging.set_verbosity(optuna.logging.WARNING)
 TINY = ["--families", "pillars", "--episodes", "1", "--validation-episodes", "1",
         "--no-progress", "--set", "plots=false", "--workers", "1"]
 # Tests of storages, workers and faults do not look at how best_curves.yaml is chosen: the best
-# trial as it is, without re-scoring the best 4 on 3 episodes each (more episodes than the trials).
-NO_RESCORING = ["--set", "selection.candidates=1"]
+# trial as it is, without re-scoring the best 4 and the template on 3 episodes each (more
+# episodes than the trials) and without the template guard.
+NO_RESCORING = ["--set", "selection.episodes=0"]
 
 
 def finished(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
@@ -390,7 +391,17 @@ def test_single_process_sqlite_end_to_end(tmp_path: Path, capsys) -> None:
     assert {r["trial"] for r in selection} == complete
     assert summary["best_trial"]["number"] == max(
         selection, key=lambda r: (r["selection_score"], -r["trial"]))["trial"]
-    assert best.k_x.value == pytest.approx(summary["best_trial"]["params"]["k_x.value"])
+    # the template guard: the winner ships only if it beats the template curves, paired on
+    # the same selection episodes; otherwise best_curves.yaml is the template and one line
+    # says so
+    guard = summary["guard"]
+    assert guard["episodes"] == 3  # selection.episodes = 3 of the one family
+    if guard["ships"]:
+        assert guard["score"]["mean"] > 0.0
+        assert best.k_x.value == pytest.approx(summary["best_trial"]["params"]["k_x.value"])
+    else:
+        assert best == default_curves()
+        assert "no trial beat the template curves" in text
     import gymnasium as gym
 
     env = gym.make("FollowEnv/PersonFollow-v0", curves=str(out / "best_curves.yaml"))
@@ -426,7 +437,7 @@ def test_every_sampler_and_pruner_runs(tmp_path: Path, sampler: str, pruner: str
         pytest.importorskip("cmaes")
     argv = tune(tmp_path, "--trials", "3", "--sampler", sampler, "--pruner", pruner,
                 "--families", "pillars", "open", "--validation-episodes", "0",
-                "--set", "selection.candidates=1")
+                "--set", "selection.episodes=0")
     assert main(argv) == 0
     assert_exact_budget(load(f"sqlite:///{tmp_path}/out/study.db"), 3)
 

@@ -18,10 +18,14 @@ file                        content
                             ``k(d)`` curves, Pareto front (multi-objective)
 =========================  ===========================================================
 
-The best curves are chosen by :func:`select`: the best trials are re-scored on one common
-batch of training scenarios (each trial was scored on its own batch). The validation then
-compares them with the template (default) curves on the validation split -- never searched
-on -- with identical scenarios and env seeds for both.
+The best curves are chosen by :func:`select`: the best trials and the template curves are
+re-scored on one common batch of training scenarios (each trial was scored on its own batch),
+and the winner ships only if it beats the template there, paired by episode
+(:func:`template_guard`: significantly more successes by McNemar's test, or as many and a
+better score on the other terms); otherwise ``best_curves.yaml`` holds the template curves
+and one line says so. The validation then compares the result with the template (default)
+curves on the validation split -- never searched on -- with identical scenarios and env seeds
+for both.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import math
 import sys
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import asdict
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -51,6 +56,7 @@ from tuning.objective import (
     score,
     spec_dicts,
 )
+from tuning.paired import paired_difference
 from tuning.search_space import ACTION_ATTR
 from tuning.storage import redact, warn
 
@@ -167,20 +173,68 @@ def selection_specs(cfg: Any) -> list[EpisodeSpec]:
                          start=SELECTION_START, difficulty=cfg.difficulty)
 
 
-def select(cfg: Any, space: Any, study: optuna.Study) -> tuple[FrozenTrial | None, list[dict]]:
-    """Re-score the best trials on common training scenarios; return the winner and the
-    re-scoring records.
+TEMPLATE = "template"
+"""Label of the template curves among the selection candidates."""
+
+
+def episode_scores(rows: Sequence[Mapping[str, Any]], weights: Any) -> list[float]:
+    """The single-objective score of each episode on its own (:func:`tuning.objective.score`
+    of a one-episode summary)."""
+    return [score(summarize([row]), weights) for row in rows]
+
+
+def template_guard(template: Sequence[Mapping[str, Any]], chosen: Sequence[Mapping[str, Any]],
+                   weights: Any, confidence: float = 0.95) -> dict[str, Any]:
+    """Does the chosen trial beat the template curves on the same episodes?
+
+    Paired by episode (:mod:`tuning.paired`), the chosen curves ship when
+
+    * their success is above the template's (McNemar's test rejects "no difference" and the
+      interval lies above 0) and their score difference is positive, or
+    * their success is not significantly different and, on the episodes where both succeeded
+      or both failed, the paired bootstrap interval of the score difference (tracking and jerk
+      there) lies above 0;
+
+    otherwise the template is the result. Success is tested by McNemar's exact test, not by a
+    bootstrap of 0/1 data alone: a few discordant episodes all one way put such an interval
+    above 0 while the exact test does not reject.
+
+    Returns:
+        ``{"ships": bool, "episodes": n, "confidence": level, "success", "score",
+        "score_concordant"}``, the last three :class:`~tuning.paired.PairedDifference` fields.
+    """
+    a, b = episode_scores(template, weights), episode_scores(chosen, weights)
+    won = [r["success"] for r in template], [r["success"] for r in chosen]
+    success = paired_difference(*won, "success", confidence)
+    score_diff = paired_difference(a, b, "score", confidence)
+    same = [i for i, (x, y) in enumerate(zip(*won)) if x == y]
+    concordant = paired_difference([a[i] for i in same], [b[i] for i in same], "score",
+                                   confidence)
+    if success.above_zero:
+        ships = score_diff.mean > 0.0
+    else:
+        ships = not success.significant and concordant.above_zero
+    return {"ships": ships, "episodes": len(chosen), "confidence": confidence,
+            "success": asdict(success), "score": asdict(score_diff),
+            "score_concordant": asdict(concordant)}
+
+
+def select(cfg: Any, space: Any, study: optuna.Study, base: GainCurves
+           ) -> tuple[FrozenTrial | None, list[dict], dict[str, Any] | None]:
+    """Re-score the best trials and the template curves on common training scenarios; return
+    the winner, the re-scoring records and the template guard (:func:`template_guard`).
 
     Every trial was scored on its own batch, so the best trial value partly measures how easy
-    that batch was. The candidates are therefore played on one common, larger batch of
-    training scenarios (never the validation split) and the best score there wins. With
-    ``selection.candidates <= 1`` (or one candidate) the best trial is taken as it is.
+    that batch was. The candidates and the template are therefore played on one common, larger
+    batch of training scenarios (never the validation split) and the best score there wins;
+    the guard then says whether it beats the template there, paired by episode. With
+    ``selection.episodes = 0`` the best trial is taken as it is, unguarded.
     """
     found = candidates(study, cfg.multi_objective, max(cfg.selection.candidates, 1))
-    if len(found) <= 1 or cfg.selection.episodes == 0:
-        return (found[0] if found else None), []
+    if not found or cfg.selection.episodes == 0:
+        return (found[0] if found else None), [], None
     specs = selection_specs(cfg)
-    labelled = {str(t.number): space.curves(t.params) for t in found}
+    labelled = {TEMPLATE: base} | {str(t.number): space.curves(t.params) for t in found}
     rows = play_many(cfg, labelled, space.active, specs, "selection", cfg.progress)
     records = []
     for t in found:
@@ -190,7 +244,9 @@ def select(cfg: Any, space: Any, study: optuna.Study) -> tuple[FrozenTrial | Non
                         "selection": {k: summary[k] for k in SUMMARY_KEYS if k in summary}})
     best = max(records, key=lambda r: (r["selection_score"], -r["trial"]))
     chosen = next(t for t in found if t.number == best["trial"])
-    return chosen, records
+    guard = template_guard(rows[TEMPLATE], rows[str(chosen.number)], cfg.objective)
+    guard["template_score"] = score(summarize(rows[TEMPLATE]), cfg.objective)
+    return chosen, records, guard
 
 
 def table(summaries: Mapping[str, Mapping[str, float]]) -> list[dict[str, Any]]:
@@ -506,7 +562,7 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
               f"{by_state['complete'] + by_state['pruned']} finished trials; rerun the same "
               "command when they are done to rewrite them from the whole study",
               file=sys.stderr)
-    chosen, selection = select(cfg, space, study)
+    chosen, selection, guard = select(cfg, space, study, setup.base)
     if chosen is None:
         write_json(out / "summary.json", summary)
         print("follow-tune: error: no trial completed; see the warnings above", file=sys.stderr)
@@ -515,9 +571,19 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
     header = (f"follow-tune best curves: study {cfg.study_name!r}, trial {chosen.number}, "
               f"{_values_text(chosen, cfg.multi_objective)}\n"
               "load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)")
+    if guard is not None and not guard["ships"]:
+        best = setup.base
+        header = (f"follow-tune result: the template curves; no trial beat them on the "
+                  f"{guard['episodes']} selection episodes (best: trial {chosen.number})\n"
+                  "load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)")
+        print(f"follow-tune: no trial beat the template curves on {guard['episodes']} common "
+              f"training episodes (trial #{chosen.number}: score "
+              f"{_diff_text(guard['score'])}, success {_diff_text(guard['success'])}); "
+              "best_curves.yaml holds the template curves")
     write_best_curves(out / "best_curves.yaml", best, header)
     summary["best_trial"] = trial_record(chosen)
     summary["selection"] = selection
+    summary["guard"] = guard
     if cfg.multi_objective:
         summary["pareto_front"] = [trial_record(t) for t in pareto_front(trials)]
     if selection:
@@ -525,7 +591,8 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
         ranked = sorted(selection, key=lambda r: -r["selection_score"])
         print(f"selection: the {len(selection)} best trials re-scored on {n} common training "
               "scenarios: " + ", ".join(f"#{r['trial']} {r['selection_score']:.3f}"
-                                        for r in ranked))
+                                        for r in ranked)
+              + f" (template curves {guard['template_score']:.3f})")
     _print_best(chosen, space, cfg.multi_objective)
 
     if cfg.validation.episodes > 0:
@@ -552,6 +619,12 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
     write_json(out / "summary.json", summary)
     print(f"results in {out}/: " + ", ".join(summary["files"]))
     return 0
+
+
+def _diff_text(d: Mapping[str, Any]) -> str:
+    """A paired difference record as ``+0.01 [-0.02, +0.04]`` (with McNemar's p)."""
+    text = f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
+    return text + (f" p={d['p_value']:.2g}" if d.get("p_value") is not None else "")
 
 
 def _values_text(t: FrozenTrial, multi_objective: bool) -> str:
