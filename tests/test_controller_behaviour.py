@@ -224,10 +224,6 @@ def test_stopping_decelerates_at_a_max() -> None:
     np.testing.assert_array_equal(cmd.body_velocity, [0.0, 0.0, 0.0])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "derivative kick on start(): while stopped, each tick resets the loops and then steps them "
-    "on the zero set-point, so the first tick after start() differentiates 0 -> e "
-    "(kd e / dt through the filter: +0.51 m/s on vx here) instead of starting without D"))
 def test_after_start_the_loops_begin_from_rest() -> None:
     """The first tick after ``start()`` is the loop from rest of
     :func:`test_first_tick_is_the_loop_from_rest`: no integral left from before the stop and

@@ -551,11 +551,23 @@ class PatentController:
         twist."""
         # No follow target ([0063]: inside Ds, the person lost, or following stopped): the
         # translation loops restart from rest so no integral keeps the base creeping on;
-        # only the avoidance offset (if any) acts, through P and D.
+        # only the avoidance offset (if any) acts, through P. They are reset before and after
+        # the step, so the tick a target appears again is the loop's first from rest (no
+        # derivative of the jump from the resting error).
         rest = ~following
+        stopped = ~self.following_enabled
+        twist = self._loop_twist(p12, person, dt, rest, stopped)
         self.pid_x.reset(rest)
         self.pid_y.reset(rest)
-        stopped = ~self.following_enabled
+        self.pid_rz.reset(stopped)
+        return twist
+
+    def _loop_twist(self, p12: np.ndarray, person: np.ndarray, dt: np.ndarray,
+                    rest: np.ndarray, stopped: np.ndarray) -> np.ndarray:
+        """The PID step of :meth:`_position_loops` from loops reset where ``rest`` (X, Y)
+        and ``stopped`` (Rz)."""
+        self.pid_x.reset(rest)
+        self.pid_y.reset(rest)
         self.pid_rz.reset(stopped)
         motion = self.config.motion
         twist = np.zeros((self.n, 3))
