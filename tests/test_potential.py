@@ -17,7 +17,7 @@ from follow_env.controller import (
     potential_field,
     synthesize,
 )
-from follow_env.controller.potential import potential_field_sum, side_sign
+from follow_env.controller.potential import f_x, potential_field_sum, side_sign
 
 
 def flat(kx: float = -1.0, ky: float = 2.0, krz: float = 0.5, *, vanish: bool = False,
@@ -73,9 +73,14 @@ def test_f_rz_differential():
 
 
 def test_f_x_off_when_rx_beyond_d0():
-    """[0077] condition |d cos θ| < d0: a point right at the threshold gives no X offset."""
+    """[0077] condition |d cos θ| < d0: f_x is 0 where |rx| >= d0, on just inside it."""
+    # d = 0.6, θ = π: |rx| = 0.6 >= d0 = 0.5 -> 0; at |rx| = d0 exactly -> 0 as well
+    assert f_x(0.6, math.pi, 1.0, 0.5) == 0.0
+    assert f_x(0.5, 0.0, 1.0, 0.5) == 0.0
+    # the same point rotated so |rx| = 0.6 cos(1.0) = 0.324 < 0.5: k_x (d0 - |rx|)
+    assert f_x(0.6, math.pi - 1.0, 1.0, 0.5) == pytest.approx(0.5 - 0.6 * math.cos(1.0))
     c = flat(d0=0.5)
-    # d = 0.499, θ = π -> |rx| = 0.499 < 0.5 -> f_x = -1 * (0.5 - 0.499) = -0.001
+    # through the field: d = 0.499, θ = π -> |rx| = 0.499 < 0.5 -> f_x = -1 * (0.5 - 0.499)
     assert potential_field(0.499, math.pi, c, dofs="xy")[0] == pytest.approx(-0.001)
 
 
