@@ -48,6 +48,12 @@ from follow_env.controller.curves import (
 ACTION_ATTR = "action"
 """User attribute: the normalised action vector (the env's ``Box(-1, 1)``) of a trial."""
 
+FIELD_PARAMS = ("d0", "vanish_width")
+"""Parameters of the whole field (not of one curve) a search may include
+(``curves.field_params``): the avoidance threshold ``d0`` [m] (patent [0081]) and the width
+of the taper to 0 at ``d0`` [m] (docs/design.md §4.5). They are not in the env's action: each
+trial's env is built with its curves (``d0`` included) as its template."""
+
 
 @dataclass(frozen=True)
 class SearchSpace:
@@ -56,20 +62,25 @@ class SearchSpace:
     Attributes:
         template: the curves whose families, knots and bounds define the space.
         active: the curves a trial changes (the env's action), e.g. ``("k_x", "k_rz")``.
+        field: searched field parameters ``((name, low, high), ...)`` of
+            :data:`FIELD_PARAMS` (checked by :func:`field_bounds`), after the curve
+            parameters.
     """
 
     template: GainCurves
     active: tuple[str, ...]
+    field: tuple[tuple[str, float, float], ...] = ()
 
     @property
     def names(self) -> list[str]:
-        """Optuna parameter names, in action-vector order."""
-        return self.template.param_names(self.active)
+        """Optuna parameter names: the curves' in action-vector order, then the field's."""
+        return self.template.param_names(self.active) + [name for name, _, _ in self.field]
 
     @property
     def bounds(self) -> list[tuple[float, float]]:
-        """``(low, high)`` of each parameter in real units, in action-vector order."""
-        return self.template.param_bounds(self.active)
+        """``(low, high)`` of each parameter in real units, in :attr:`names` order."""
+        return (self.template.param_bounds(self.active)
+                + [(lo, hi) for _, lo, hi in self.field])
 
     def distributions(self) -> dict[str, optuna.distributions.FloatDistribution]:
         """One uniform distribution per parameter."""
@@ -78,7 +89,8 @@ class SearchSpace:
 
     def template_params(self) -> dict[str, float]:
         """The template's own parameter values (the warm-start trial), inside the bounds."""
-        values = self.template.params(self.active)
+        values = [*self.template.params(self.active),
+                  *(getattr(self.template, name) for name, _, _ in self.field)]
         return {n: float(np.clip(v, lo, hi))
                 for n, v, (lo, hi) in zip(self.names, values, self.bounds)}
 
@@ -87,7 +99,12 @@ class SearchSpace:
         missing = [n for n in self.names if n not in params]
         if missing:
             raise ValueError(f"trial parameters lack {missing}; the search space has {self.names}")
-        return self.template.from_params([params[n] for n in self.names], self.active)
+        template = self.template
+        if self.field:
+            template = replace(template, **{name: float(params[name])
+                                            for name, _, _ in self.field})
+        n_curve = len(self.names) - len(self.field)
+        return template.from_params([params[n] for n in self.names[:n_curve]], self.active)
 
     def action(self, curves: GainCurves) -> np.ndarray:
         """The env action (normalised vector, shape (n,)) of ``curves``."""
@@ -97,6 +114,54 @@ class SearchSpace:
         """Plain-data description stored with the study (checked when a study is resumed)."""
         return {"active": list(self.active), "names": self.names,
                 "bounds": [list(b) for b in self.bounds]}
+
+
+def field_bounds(template: GainCurves, field: Mapping[str, Any],
+                 path: str = "curves.field_params"
+                 ) -> tuple[tuple[str, float, float], ...]:
+    """The searched field parameters ``{name: [low, high]}`` checked against ``template``.
+
+    Every value in the box must give valid curves: ``vanish_width`` in ``(0, d0 - d_min]``
+    for the smallest ``d0`` searched, and every knot of a piecewise curve at most the smallest
+    ``d0``.
+
+    Raises:
+        ConfigError: an unknown name (the message lists :data:`FIELD_PARAMS`), bounds that
+            are not two finite numbers ``low < high``, or a box with invalid curves in it.
+    """
+    if not isinstance(field, Mapping):
+        raise ConfigError(f"{path}: expected a mapping name -> [low, high] of "
+                          f"{list(FIELD_PARAMS)}, got {field!r}")
+    out = []
+    for name, raw in field.items():
+        where = f"{path}.{name}"
+        if name not in FIELD_PARAMS:
+            raise ConfigError(f"{path}: unknown parameter {name!r}; choose from "
+                              f"{list(FIELD_PARAMS)}")
+        ok = (isinstance(raw, (list, tuple)) and len(raw) == 2
+              and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                      and math.isfinite(v) for v in raw))
+        require(ok and float(raw[0]) < float(raw[1]), where,
+                f"expected [low, high] with low < high [m], got {raw!r}")
+        out.append((name, float(raw[0]), float(raw[1])))
+    box = dict((name, (lo, hi)) for name, lo, hi in out)
+    d0_low = box.get("d0", (template.d0, template.d0))[0]
+    width_high = box.get("vanish_width", (template.vanish_width, template.vanish_width))[1]
+    require(d0_low > template.d_min, f"{path}.d0",
+            f"low must be > d_min = {template.d_min} [m], got {d0_low}")
+    if template.vanish_at_d0:
+        require(width_high <= d0_low - template.d_min, path,
+                f"vanish_width up to {width_high} m needs d0 >= {width_high + template.d_min} "
+                f"m, but d0 goes down to {d0_low} m")
+    if "vanish_width" in box:
+        require(box["vanish_width"][0] > 0.0, f"{path}.vanish_width",
+                f"low must be > 0 [m], got {box['vanish_width'][0]}")
+    for name in CURVE_NAMES:
+        knots = getattr(template.curve(name), "knots", ())
+        if knots and max(knots) > d0_low:
+            raise ConfigError(f"{path}.d0: low {d0_low} m is below the last knot of {name} "
+                              f"({max(knots)} m); raise it or give {name} knots within it")
+    return tuple(out)
 
 
 def sample_curve_params(trial: optuna.trial.Trial, space: SearchSpace) -> GainCurves:

@@ -84,11 +84,15 @@ class CurvesConfig:
         active: the curves a trial changes; None = the env's (those of its DOFs).
         parameterisation: per-curve replacement ``{family, knots, bounds}`` applied to the
             template before the search (see :mod:`tuning.search_space`).
+        field_params: field parameters searched too, ``{d0: [low, high], vanish_width:
+            [low, high]}`` [m] (:data:`tuning.search_space.FIELD_PARAMS`); empty = the
+            template's.
     """
 
     template: str | None = None
     active: tuple[str, ...] | None = None
     parameterisation: dict[str, Any] = field(default_factory=dict)
+    field_params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.active is not None:
@@ -457,13 +461,13 @@ def check_sampler_and_pruner(cfg: TuneConfig) -> None:
 
 def prepare(cfg: TuneConfig) -> Setup:
     """All checks that need no trial (raises ConfigError)."""
-    from tuning.search_space import parameterised
+    from tuning.search_space import field_bounds, parameterised
     from tuning.storage import storage_kind
 
     base = load_base_curves(cfg)
     template = parameterised(base, cfg.curves.parameterisation)
     active = check_env(cfg, template)
-    space = SearchSpace(template, active)
+    space = SearchSpace(template, active, field_bounds(template, cfg.curves.field_params))
     check_sampler_and_pruner(cfg)
     url = cfg.storage_url
     storage_kind(url)
@@ -670,12 +674,14 @@ def worker_main(raw: dict[str, Any], index: int, deadline: float | None,
 
 def prepare_light(cfg: TuneConfig) -> Setup:
     """What a worker needs (the coordinator already checked the rest)."""
-    from tuning.search_space import parameterised
+    from tuning.search_space import field_bounds, parameterised
 
     base = load_base_curves(cfg)
     template = parameterised(base, cfg.curves.parameterisation)
     active = cfg.curves.active or check_env(cfg, template)
-    return Setup(cfg, base, SearchSpace(template, tuple(active)), cfg.storage_url)
+    space = SearchSpace(template, tuple(active),
+                        field_bounds(template, cfg.curves.field_params))
+    return Setup(cfg, base, space, cfg.storage_url)
 
 
 def _quiet() -> None:
