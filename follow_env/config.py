@@ -110,6 +110,18 @@ def require(condition: bool, field: str, message: str) -> None:
         raise ConfigError(f"{field}: {message}")
 
 
+def require_positive(obj: Any, names: typing.Iterable[str], *, allow_zero: bool = False,
+                     unit: str = "") -> None:
+    """Raise :class:`ConfigError` naming the first field of ``obj`` among ``names`` that is
+    not finite and ``> 0`` (``>= 0`` with ``allow_zero``); ``unit`` (e.g. ``" [m]"``) follows
+    the bound in the message."""
+    bound = ">= 0" if allow_zero else "> 0"
+    for name in names:
+        value = getattr(obj, name)
+        ok = math.isfinite(value) and (value >= 0.0 if allow_zero else value > 0.0)
+        require(ok, name, f"must be {bound}{unit}, got {value}")
+
+
 def require_fraction_or_none(value: float | None, field: str) -> None:
     """Raise :class:`ConfigError` unless ``value`` is ``None`` or in [0, 1] (a difficulty)."""
     if value is not None:

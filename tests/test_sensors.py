@@ -45,7 +45,7 @@ from follow_env.sensors import (
     oracle,
     person_clearance,
 )
-from follow_env.sensors._common import ring_mounts
+from follow_env.sensors.common import ring_mounts
 
 EXACT_LIDAR = LidarConfig(noise_std=0.0, dropout=0.0)
 EXACT_CAMERA = CameraConfig(noise_std_per_m=0.0, miss_prob=0.0)

@@ -28,7 +28,7 @@ from follow_env.sensors import (
     oracle,
     person_clearance,
 )
-from follow_env.sensors._common import draw_noise
+from follow_env.sensors.common import draw_noise
 
 ALL_SENSORS = SensorSuiteConfig(obstacle_sensors=("lidar", "ir", "ultrasonic", "line_laser"),
                                 camera=CameraConfig(miss_prob=0.2))

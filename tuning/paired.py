@@ -115,12 +115,11 @@ def paired_difference(a: Sequence[float], b: Sequence[float], metric: str = "suc
     mean = float(d.mean())
     if d.size == 1 or np.all(d == d[0]):
         return PairedDifference(metric, int(d.size), mean, mean, mean, confidence, p)
-    result = stats.bootstrap((d,), np.mean, confidence_level=confidence, n_resamples=resamples,
-                             method="BCa", random_state=np.random.default_rng(seed))
-    low, high = (float(v) for v in result.confidence_interval)
-    if not (math.isfinite(low) and math.isfinite(high)):  # BCa degenerate: percentile
+    for method in ("BCa", "percentile"):  # percentile where BCa degenerates (nan bounds)
         result = stats.bootstrap((d,), np.mean, confidence_level=confidence,
-                                 n_resamples=resamples, method="percentile",
+                                 n_resamples=resamples, method=method,
                                  random_state=np.random.default_rng(seed))
         low, high = (float(v) for v in result.confidence_interval)
+        if math.isfinite(low) and math.isfinite(high):
+            break
     return PairedDifference(metric, int(d.size), mean, low, high, confidence, p)

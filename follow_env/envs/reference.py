@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from follow_env.config import require
+from follow_env.config import require_positive
 from follow_env.controller.config import ControllerConfig
 from follow_env.controller.motion import make_kinematics, saturate_wheels
 from follow_env.sensors.snapshot import SnapshotBatch
@@ -72,12 +72,8 @@ class ReferenceConfig:
     stand_off: float = 0.25
 
     def __post_init__(self) -> None:
-        for name in ("lookahead", "gain", "turn_gain", "trail_spacing"):
-            value = getattr(self, name)
-            require(math.isfinite(value) and value > 0.0, name, f"must be > 0, got {value}")
-        for name in ("lane_margin", "stand_off"):
-            value = getattr(self, name)
-            require(math.isfinite(value) and value >= 0.0, name, f"must be >= 0, got {value}")
+        require_positive(self, ("lookahead", "gain", "turn_gain", "trail_spacing"))
+        require_positive(self, ("lane_margin", "stand_off"), allow_zero=True)
 
 
 class _Trail:

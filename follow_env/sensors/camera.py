@@ -36,7 +36,7 @@ from follow_env.config import require
 from follow_env.controller.follow_path import camera_to_robot, robot_to_camera
 from follow_env.controller.readings import CameraDetection
 from follow_env.geometry import segment_blocked_batch
-from follow_env.sensors._common import Device
+from follow_env.sensors.common import Device
 from follow_env.sensors.snapshot import SnapshotBatch
 
 

@@ -1,7 +1,7 @@
 """Simulated ring of infrared range sensors (patent [0065]: a ring of IR sensors on the body).
 
 ``n`` narrow beams sit on the robot outline and point outward (see
-:func:`follow_env.sensors._common.ring_mounts`); each reports the range along its single ray.
+:func:`follow_env.sensors.common.ring_mounts`); each reports the range along its single ray.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 from follow_env.config import require
 from follow_env.controller.readings import RangeRing
 from follow_env.geometry import ray_cast_batch
-from follow_env.sensors._common import (
+from follow_env.sensors.common import (
     Device,
     check_noise,
     check_range_limits,

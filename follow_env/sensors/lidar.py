@@ -15,7 +15,7 @@ import numpy as np
 from follow_env.config import require
 from follow_env.controller.readings import LidarScan
 from follow_env.geometry import ray_cast_batch
-from follow_env.sensors._common import (
+from follow_env.sensors.common import (
     Device,
     check_noise,
     check_range_limits,

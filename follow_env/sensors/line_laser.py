@@ -4,7 +4,7 @@ give the shortest distance to the nearest obstacle).
 A line-laser unit projects a fan of light in a plane and a camera beside it reads, along the
 laser line, the range to whatever the light falls on: one unit is a fan of ``rays_per_unit``
 rays spread evenly over ``fan_angle``, all from the unit's mount. ``n_units`` units sit on the
-robot outline at the bearings of :func:`follow_env.sensors._common.ring_mounts` (the first
+robot outline at the bearings of :func:`follow_env.sensors.common.ring_mounts` (the first
 straight ahead), each fan centred on its outward radial direction.
 
 The plane is at ``mount_height`` above the floor, tilted down by ``tilt``. The world's
@@ -33,7 +33,7 @@ from follow_env.config import require
 from follow_env.controller.readings import RangeRing
 from follow_env.controller.robot import OutlineConfig
 from follow_env.geometry import ray_cast_batch
-from follow_env.sensors._common import (
+from follow_env.sensors.common import (
     Device,
     check_noise,
     check_range_limits,

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from follow_env.config import require
-from follow_env.sensors._common import Device
+from follow_env.sensors.common import Device
 from follow_env.sensors.snapshot import SnapshotBatch
 
 

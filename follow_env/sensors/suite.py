@@ -20,8 +20,8 @@ import numpy as np
 
 from follow_env.config import choice, require
 from follow_env.controller.readings import Readings
-from follow_env.sensors._common import check_mask, check_rngs, draw_noise
 from follow_env.sensors.camera import Camera, CameraConfig
+from follow_env.sensors.common import check_mask, check_rngs, draw_noise
 from follow_env.sensors.ir import IRConfig, IRRing
 from follow_env.sensors.lidar import Lidar, LidarConfig
 from follow_env.sensors.line_laser import LineLaserConfig, LineLaserRing
@@ -31,7 +31,7 @@ from follow_env.sensors.ultrasonic import UltrasonicConfig, UltrasonicRing
 
 
 class ObstacleSensor(Protocol):
-    """What every obstacle sensor offers (see :class:`follow_env.sensors._common.Device`)."""
+    """What every obstacle sensor offers (see :class:`follow_env.sensors.common.Device`)."""
 
     name: str
 

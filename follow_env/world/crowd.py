@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyrvo
 
-from follow_env.config import choice, require
+from follow_env.config import choice, require, require_positive
 from follow_env.scenarios.spec import (
     BoxObstacle,
     CircleObstacle,
@@ -94,11 +94,9 @@ class CrowdConfig:
         for name in ("see_robot", "person_gives_way"):
             value = getattr(self, name)
             require(isinstance(value, bool), name, f"expected true/false, got {value!r}")
-        for name in ("neighbor_dist", "time_horizon", "time_horizon_obst", "goal_tolerance"):
-            value = getattr(self, name)
-            require(math.isfinite(value) and value > 0.0, name, f"must be > 0, got {value}")
-        require(math.isfinite(self.safety_margin) and self.safety_margin >= 0.0,
-                "safety_margin", f"must be >= 0 [m], got {self.safety_margin}")
+        require_positive(self, ("neighbor_dist", "time_horizon", "time_horizon_obst",
+                                "goal_tolerance"))
+        require_positive(self, ("safety_margin",), allow_zero=True, unit=" [m]")
         require(self.max_neighbors >= 1, "max_neighbors",
                 f"must be >= 1, got {self.max_neighbors}")
 
