@@ -442,8 +442,7 @@ class PatentController:
         """The per-robot state that :meth:`perceive` advances: ``(owner, attribute)``."""
         return [(self, "_t_last"), (self, "_person_z"), (self.odometry, "pose"),
                 (self.odometry, "twist"), (self.odometry, "_imu_offset"),
-                *((self.follow, name) for name in ("_xd", "_yd", "_seen", "_t_seen",
-                                                    "_t_now"))]
+                *((self.follow, name) for name in self.follow.STATE)]
 
     def _perceive_some(self, obs: Readings, keep: np.ndarray) -> Perception:
         """:meth:`perceive` of the robots outside ``keep``; the robots of ``keep`` keep their
@@ -500,7 +499,7 @@ class PatentController:
 
         # 1001: follow set-point p1 relative to the robot ([0061]-[0063]); a stopped robot
         # has none ([0060])
-        p1, following = self.follow.setpoint_of(perception.person)
+        p1, following = self.follow.setpoint_of(perception.person, perception.pose)
         p1 = np.where(enabled[:, None], p1, 0.0)
         following = following & enabled
 

@@ -12,20 +12,30 @@ set-point ``p1 = pd - Ds`` ([0061]) is re-expressed relative to the robot at eve
 ``Rz = atan2(Y, X)`` for a differential one ([0060], [0063]). Closer than ``Ds`` the robot does
 not follow ([0063]).
 
+An option beyond the patent, ``target: trail`` (default ``person``, the patent's rule): the
+set-point is the point ``Ds`` behind the person along the way the person walked, kept in the
+odometry frame (:mod:`follow_env.controller.trail`, docs/design.md §3.3).
+
 Batching (``docs/batching.md``): the frame transforms take ``(3,)`` or ``(N, 3)`` points and
-:class:`FollowPath` keeps one target per robot (state ``(N,)``); a missed detection or an
-unknown person is a ``nan`` row.
+:class:`FollowPath` keeps one target per robot (state ``(N,)``, the trail ``(N, K, 2)``); a
+missed detection or an unknown person is a ``nan`` row.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
-from follow_env.config import require
+from follow_env.config import choice, require, require_positive
 from follow_env.controller.robot import HeadConfig
+from follow_env.controller.trail import point_at_arc, polyline, prune, push
+
+FOLLOW_TARGETS = ("person", "trail")
+"""What ``follow.target`` may name: the person's current position (the patent, [0061]) or the
+person's trail (:mod:`follow_env.controller.trail`)."""
 
 
 def camera_to_robot(
@@ -93,6 +103,39 @@ def robot_to_camera(
     return np.stack((-(hy - oy), -(hz - oz), hx - ox), axis=-1)
 
 
+def robot_to_odometry(p: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Carry robot-frame points into the odometry frame: ``pr + R(yaw) p`` ([0063]).
+
+    Args:
+        p: (..., 2) points (X, Y) in the robot frame [m] (further columns are ignored).
+        pose: (..., 3) odometry poses (x [m], y [m], yaw [rad]).
+
+    Returns:
+        (..., 2) the points (x, y) in the odometry frame [m].
+    """
+    px, py = p[..., 0], p[..., 1]
+    x, y, yaw = pose[..., 0], pose[..., 1], pose[..., 2]
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack((x + c * px - s * py, y + s * px + c * py), axis=-1)
+
+
+def odometry_to_robot(q: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Carry odometry-frame points into the robot frame: ``R(yaw)^T (q - pr)``, the inverse
+    of :func:`robot_to_odometry`.
+
+    Args:
+        q: (..., 2) points (x, y) in the odometry frame [m].
+        pose: (..., 3) odometry poses (x [m], y [m], yaw [rad]).
+
+    Returns:
+        (..., 2) the points (X, Y) in the robot frame [m].
+    """
+    dx = q[..., 0] - pose[..., 0]
+    dy = q[..., 1] - pose[..., 1]
+    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    return np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)
+
+
 @dataclass(frozen=True)
 class FollowConfig:
     """Settings of module 1001 (patent [0060]-[0063]).
@@ -106,12 +149,22 @@ class FollowConfig:
         stop_inside_Ds: when the person is closer than ``Ds`` the robot does not follow
             (``p1`` keeps it where it is, [0063]); False lets ``p1`` back the robot off to
             ``Ds``.
+        target: ``"person"`` (the patent: ``Ds`` short of the person along the line of
+            sight) or ``"trail"`` (beyond the patent: ``Ds`` behind the person along the
+            person's trail, :mod:`follow_env.controller.trail`).
+        trail_spacing: ``trail`` only: least distance between consecutive stored trail
+            points [m] (> 0).
+        trail_length: ``trail`` only: capacity of the trail, in points (2 to 4096); the oldest
+            point falls off a full trail.
     """
 
     Ds: float = 1.0
     smoothing: float = 0.5
     hold_timeout: float = 1.0
     stop_inside_Ds: bool = True
+    target: Literal["person", "trail"] = "person"
+    trail_spacing: float = 0.2
+    trail_length: int = 64
 
     def __post_init__(self) -> None:
         require(math.isfinite(self.Ds) and self.Ds > 0.0, "Ds", f"must be > 0 [m], got {self.Ds}")
@@ -125,7 +178,10 @@ class FollowConfig:
             "hold_timeout",
             f"must be >= 0 [s], got {self.hold_timeout}",
         )
-
+        choice(self.target, "target", FOLLOW_TARGETS)
+        require_positive(self, ("trail_spacing",), unit=" [m]")
+        require(2 <= self.trail_length <= 4096, "trail_length",
+                f"must be an integer in [2, 4096] (points), got {self.trail_length}")
 
 
 class FollowPath:
@@ -156,6 +212,12 @@ class FollowPath:
         self._seen = np.zeros(shape, dtype=bool)
         self._t_seen = np.full(shape, -np.inf)  # time of the last detection [s]
         self._t_now = np.full(shape, -np.inf)  # time of the last update [s]
+        # target "trail": stored pd, newest first, odometry frame [m], and how many are valid
+        self._trail = np.zeros((*shape, config.trail_length, 2))
+        self._trail_count = np.zeros(shape, dtype=int)
+
+    STATE = ("_xd", "_yd", "_seen", "_t_seen", "_t_now", "_trail", "_trail_count")
+    """The per-robot state arrays :meth:`update` advances (leading axis: the robot)."""
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the person of the robots in ``mask`` (``(n,)`` bool; ``None`` = all)."""
@@ -165,6 +227,8 @@ class FollowPath:
         self._seen = keep & self._seen
         self._t_seen = np.where(keep, self._t_seen, -np.inf)
         self._t_now = np.where(keep, self._t_now, -np.inf)
+        self._trail = np.where(keep[..., None, None], self._trail, 0.0)
+        self._trail_count = np.where(keep, self._trail_count, 0)
 
     def _fresh(self, t: np.ndarray | float) -> np.ndarray:
         """A person estimate exists and is not older than ``hold_timeout`` at time ``t``."""
@@ -190,11 +254,8 @@ class FollowPath:
         if p is None:
             p = np.full((*self._seen.shape, 2), np.nan)
         p = np.asarray(p, dtype=float)
-        px, py = p[..., 0], p[..., 1]
-        x, y, yaw = pose[..., 0], pose[..., 1], pose[..., 2]
-        c, s = np.cos(yaw), np.sin(yaw)
-        xd = x + c * px - s * py
-        yd = y + s * px + c * py
+        target = robot_to_odometry(p, pose)
+        xd, yd = target[..., 0], target[..., 1]
         got = np.isfinite(xd) & np.isfinite(yd)
         fresh = self._fresh(t)  # fresh: smooth, else start anew
         w = self.config.smoothing
@@ -203,6 +264,24 @@ class FollowPath:
         self._seen = self._seen | got
         self._t_seen = np.where(got, t, self._t_seen)
         self._t_now = t
+        if self.config.target == "trail":
+            # a target started anew (first fix, or after a timeout) starts a new trail
+            count = np.where(got & ~fresh, 0, self._trail_count)
+            head = self.pd
+            self._trail, count = push(self._trail, count, head, got, self.config.trail_spacing)
+            self._trail_count = prune(self._trail, count, head, pose[..., :2])
+
+    @property
+    def pd(self) -> np.ndarray:
+        """(n, 2) the targets ``pd`` (x, y) in the odometry frame [m] ([0063]; meaningful
+        where :attr:`visible`)."""
+        return np.stack((self._xd, self._yd), axis=-1)
+
+    @property
+    def trail(self) -> tuple[np.ndarray, np.ndarray]:
+        """``target: trail``: ``(points (n, K, 2), count (n,))``, the stored targets, newest
+        first, odometry frame [m] (``count`` of them valid; empty with ``target: person``)."""
+        return self._trail, self._trail_count
 
     def person_relative(self, pose: np.ndarray) -> np.ndarray:
         """The current person estimates relative to the robots: ``R(yaw)^T (pd - pr)``.
@@ -214,11 +293,7 @@ class FollowPath:
             (n, 2) person (X, Y) in the robot frame [m]; a ``nan`` row where never seen or
             held longer than ``hold_timeout`` (as of the last :meth:`update`).
         """
-        pose = np.asarray(pose, dtype=float)
-        dx = self._xd - pose[..., 0]
-        dy = self._yd - pose[..., 1]
-        c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-        rel = np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)
+        rel = odometry_to_robot(self.pd, np.asarray(pose, dtype=float))
         return np.where(self.visible[..., None], rel, np.nan)
 
     def setpoint(self, t: np.ndarray | float, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -229,13 +304,11 @@ class FollowPath:
             ``(p1 (n, 2), following (n,))``, see :meth:`setpoint_of`.
         """
         pose = np.asarray(pose, dtype=float)
-        dx = self._xd - pose[..., 0]
-        dy = self._yd - pose[..., 1]
-        c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-        rel = np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)
-        return self.setpoint_of(np.where(self._fresh(t)[..., None], rel, np.nan))
+        rel = odometry_to_robot(self.pd, pose)
+        return self.setpoint_of(np.where(self._fresh(t)[..., None], rel, np.nan), pose)
 
-    def setpoint_of(self, person: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def setpoint_of(self, person: np.ndarray,
+                    pose: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The follow set-points ``p1`` for persons at ``person`` (patent [0061]-[0063]).
 
         * Omni base, DOFs (X, Y): ``p1 = (X, Y) * (1 - Ds/|p|)``, the point ``Ds`` short of
@@ -246,9 +319,18 @@ class FollowPath:
           ``p1 = (0, 0)`` (omni) or ``(0, atan2(Y, X))`` (differential: keep facing, do not
           move).
         * Person unknown (a ``nan`` row): ``p1 = (0, 0)``.
+        * ``target: trail`` (beyond the patent): where the robot follows and a trail is
+          stored, ``p1`` is the point ``q`` at arc length ``Ds`` behind the person along the
+          trail (:func:`~follow_env.controller.trail.point_at_arc`), relative to the robot,
+          ``(X, Y) = R(yaw)^T (q - pr)``: ``p1 = (X, Y)`` (omni) or
+          ``(sqrt(X^2 + Y^2), atan2(Y, X))`` (differential). An empty trail, the dead zone
+          and an unknown person keep the rules above.
 
         Args:
             person: (n, 2) person (X, Y) in the robot frame [m]; ``nan`` rows = unknown.
+            pose: (n, 3) odometry poses ``pr`` (x [m], y [m], yaw [rad]) the person is
+                relative to; needed by ``target: trail`` only (the trail is kept in the
+                odometry frame).
 
         Returns:
             ``(p1, following)``: p1 (n, 2) in [m, m] or [m, rad]; ``following`` (n,) bool,
@@ -269,4 +351,25 @@ class FollowPath:
             first, second = dist - Ds, np.arctan2(Y, X)
         first = np.where(inside, 0.0, first)
         p1 = np.where(known[..., None], np.stack((first, second), axis=-1), 0.0)
-        return p1, known & ~inside
+        following = known & ~inside
+        if self.config.target == "trail":
+            if pose is None:
+                raise ValueError("FollowPath.setpoint_of: follow.target 'trail' needs the "
+                                 "odometry pose")
+            on_trail, ok = self._trail_setpoint(person, np.asarray(pose, dtype=float))
+            use = following & (self._trail_count > 0) & ok
+            p1 = np.where(use[..., None], on_trail, p1)
+        return p1, following
+
+    def _trail_setpoint(self, person: np.ndarray,
+                        pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(p1 (n, 2), ok (n,))`` from the trail point ``Ds`` behind the person (see
+        :meth:`setpoint_of`); ``ok`` is False where the trail is shorter than ``Ds``."""
+        head = robot_to_odometry(person, pose)  # pd, odometry frame
+        vertices = polyline(head, self._trail, self._trail_count, pose[..., :2])
+        q, ok = point_at_arc(vertices, self.config.Ds)
+        rel = odometry_to_robot(q, pose)
+        X, Y = rel[..., 0], rel[..., 1]
+        if self.omnidirectional:
+            return rel, ok
+        return np.stack((np.hypot(X, Y), np.arctan2(Y, X)), axis=-1), ok
