@@ -187,9 +187,12 @@ class Crowd:
 
     def positions(self) -> np.ndarray:
         """(m, 2) the pedestrians' current positions [m]."""
+        return np.array(self._where(), dtype=float).reshape(-1, 2)
+
+    def _where(self) -> list[tuple[float, float]]:
+        """The pedestrians' current positions, read from the simulator [m]."""
         sim = self._sim
-        return np.array([sim.get_agent_position(a).to_tuple() for a in self._pedestrians],
-                        dtype=float).reshape(-1, 2)
+        return [sim.get_agent_position(a).to_tuple() for a in self._pedestrians]
 
     def place_person(self, x: float, y: float) -> None:
         """Put the person agent at ``(x, y)`` [m] at rest (the world's spawn)."""
@@ -211,13 +214,14 @@ class Crowd:
             person gives way) and the pedestrians' points [m].
         """
         sim, config = self._sim, self.config
-        k = len(intervals)
-        out = np.empty((k, 1 + len(self._pedestrians), 2))
+        k, m = len(intervals), len(self._pedestrians)
+        rows: list[list[tuple[float, float]]] = []
         if self._robot is not None:
             x, y, vx, vy = (float(v) for v in robot)
             sim.set_agent_position(self._robot, (x, y))
             sim.set_agent_velocity(self._robot, (vx, vy))
             sim.set_agent_pref_velocity(self._robot, (vx, vy))
+        where = self._where()
         t = t0
         for j, dt in enumerate(intervals):
             px, py = sim.get_agent_position(self._person).to_tuple()
@@ -226,26 +230,28 @@ class Crowd:
             if not config.person_gives_way:
                 sim.set_agent_velocity(self._person, person_velocity)
             sim.set_agent_pref_velocity(self._person, person_velocity)
-            for agent, walk, goal_state in zip(self._pedestrians, self.walks, self._goals):
-                sim.set_agent_pref_velocity(agent, self._preferred(agent, walk, goal_state,
+            for agent, walk, goal_state, position in zip(self._pedestrians, self.walks,
+                                                         self._goals, where):
+                sim.set_agent_pref_velocity(agent, self._preferred(position, walk, goal_state,
                                                                    t, dt))
             sim.set_time_step(dt)
             sim.do_step()
             t += dt
             if config.person_gives_way:
-                out[j, 0] = sim.get_agent_position(self._person).to_tuple()
+                goal = sim.get_agent_position(self._person).to_tuple()
             else:
-                out[j, 0] = goal
                 sim.set_agent_position(self._person, goal)
-            out[j, 1:] = self.positions()
-        return out
+            where = self._where()
+            rows.append([goal, *where])
+        return np.array(rows, dtype=float).reshape(k, 1 + m, 2)
 
-    def _preferred(self, agent: int, walk: Pedestrian, goal: _Walk, t: float,
-                   dt: float) -> tuple[float, float]:
-        """The velocity a pedestrian would walk at with nothing in its way [m/s]."""
+    def _preferred(self, position: tuple[float, float], walk: Pedestrian, goal: _Walk,
+                   t: float, dt: float) -> tuple[float, float]:
+        """The velocity [m/s] a pedestrian at ``position`` [m] would walk at with nothing in
+        its way."""
         if t < walk.delay:
             return (0.0, 0.0)
-        x, y = self._sim.get_agent_position(agent).to_tuple()
+        x, y = position
         gx, gy = walk.waypoints[goal.target]
         distance = math.hypot(gx - x, gy - y)
         if distance <= self.config.goal_tolerance:
