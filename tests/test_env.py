@@ -196,8 +196,8 @@ def test_reward_terms_are_named_after_what_they_measure():
     env = make(scenario="open")
     env.reset(seed=0)
     info = env.step(env.unwrapped.template.to_vector(("k_x", "k_rz")))[4]
-    assert set(info["reward_terms"]) == {"tracking", "lost", "clearance", "accel", "collision",
-                                         "alive"}
+    assert set(info["reward_terms"]) == {"tracking", "lost", "clearance", "accel", "jerk",
+                                         "action_change", "collision", "alive", "success"}
 
 
 def test_old_reward_smoothness_key_names_accel():

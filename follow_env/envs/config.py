@@ -28,8 +28,18 @@ class RewardConfig:
         lost       = -lost       * (camera missed the person)
         clearance  = -clearance  * max(0, 1 - d_oracle / clearance_margin)
         accel      = -accel      * min(|a_body| / a_max, 4)   (body acceleration, normalised)
+        jerk       = -jerk       * min(|j_body| / jerk_ref, 4)
+                     j_body = (a_body(t) - a_body(t - dt)) / dt, the vector change [m/s^3]
+        action_change = -action_change * mean_k (u_k(t) - u_k(t - dt))^2
+                     u: the applied action (after ``action_filter``), normalised [-1, 1]
         collision  = -collision  * (new contact events this step)
         alive      = +alive                                   (per step while the episode runs)
+        success    = +success    on the last step of a successful episode
+                     (``episode_metrics["success"]``), 0 otherwise
+
+    ``jerk``, ``action_change`` and ``success`` are 0 by default (the env's reward is then
+    the one the project's first PPO runs used); ``configs/train/ppo_scale.yaml`` turns them on
+    so that the reward pays what the metrics measure (docs/design.md §7).
 
     ``alive`` is positive by default: every other term is a penalty, and without a reward for
     staying in the episode a learner is paid to end it early by crashing (measured with PPO).
@@ -42,16 +52,23 @@ class RewardConfig:
     accel: float = 0.05
     collision: float = 20.0
     alive: float = 1.0
+    jerk: float = 0.0
+    jerk_ref: float = 20.0
+    action_change: float = 0.0
+    success: float = 0.0
 
     RENAMED_KEYS: ClassVar[dict[str, str]] = {"smoothness": "accel"}
     """Old key -> new key: ``smoothness`` weighed the body acceleration, hence ``accel``."""
 
     def __post_init__(self) -> None:
-        for name in ("tracking", "lost", "clearance", "accel", "collision", "alive"):
+        for name in ("tracking", "lost", "clearance", "accel", "jerk", "action_change",
+                     "collision", "alive", "success"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0.0, name, f"must be >= 0, got {value}")
         require(self.clearance_margin > 0.0, "clearance_margin",
                 f"must be > 0 [m], got {self.clearance_margin}")
+        require(math.isfinite(self.jerk_ref) and self.jerk_ref > 0.0, "jerk_ref",
+                f"must be > 0 [m/s^3], got {self.jerk_ref}")
 
 
 @dataclass(frozen=True)
@@ -102,6 +119,11 @@ class EnvConfig:
             curves) or ``reference`` (the privileged follower of
             :mod:`follow_env.envs.reference`, the family's ceiling; the action is ignored).
         reference: the reference driver's gains.
+        action_filter: low-pass of the action, in [0, 1): the curves applied at a step are
+            ``u(t) = action_filter * u(t - dt) + (1 - action_filter) * action`` (``u`` starts
+            at the template's action each episode), so a scheduling policy cannot make them
+            chatter; 0 (default) applies every action as given. The observation's "previous
+            action" is ``u``, so the filter's state is observed.
     """
 
     preset: str = "diff_yaw_head"
@@ -121,6 +143,7 @@ class EnvConfig:
     render: RenderConfig = field(default_factory=RenderConfig)
     driver: str = "patent"
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    action_filter: float = 0.0
 
     def __post_init__(self) -> None:
         choice(self.preset, "preset", PRESETS)
@@ -136,3 +159,6 @@ class EnvConfig:
         require(self.lost_timeout > 0.0, "lost_timeout",
                 f"must be > 0 [s], got {self.lost_timeout}")
         require(1 <= self.n_sectors <= 72, "n_sectors", f"must be in [1, 72], got {self.n_sectors}")
+        require(isinstance(self.action_filter, (int, float))
+                and 0.0 <= self.action_filter < 1.0, "action_filter",
+                f"must be in [0, 1), got {self.action_filter!r}")

@@ -39,7 +39,7 @@ from follow_env.controller.presets import preset
 from follow_env.envs.config import EnvConfig
 from follow_env.envs.observation import build_observation, observation_space
 from follow_env.envs.reference import ReferenceDriver
-from follow_env.envs.reward import reward_terms
+from follow_env.envs.reward import reward_terms, success_bonus
 from follow_env.failure import Contact
 from follow_env.metrics import METRIC_NAMES, EpisodeBatchLog, episode_metrics
 from follow_env.render.frame import RenderFrame
@@ -180,6 +180,8 @@ class FollowEpisodes:
         self.previous_action = np.tile(self.template_action, (n, 1))
         self.lost_time = np.zeros(n)
         self.velocity = np.zeros((n, 2))
+        self.acceleration = np.zeros((n, 2))  # [m/s^2] world frame, of the last step
+        self.action_change = np.zeros(n)  # mean square change of the applied action
         self.collisions_seen = np.zeros(n, dtype=np.int64)
         self.observation = np.zeros((n, self.observation_space.shape[0]), dtype=np.float32)
         self.log = EpisodeBatchLog(n, self.dt, self.Ds, config.lost_timeout,
@@ -253,6 +255,8 @@ class FollowEpisodes:
         self.previous_action[mask] = self.template_action
         self.lost_time[mask] = 0.0
         self.velocity[mask] = 0.0
+        self.acceleration[mask] = 0.0
+        self.action_change[mask] = 0.0
         self.collisions_seen[mask] = 0
         self.log.start(mask)
         self.started |= mask
@@ -285,7 +289,16 @@ class FollowEpisodes:
 
     def advance(self, actions: np.ndarray, mask: np.ndarray) -> None:
         """Act on the last perception with ``actions`` ((N, n_action), checked) and advance
-        the worlds of ``mask`` one control period; call :meth:`sense` next."""
+        the worlds of ``mask`` one control period; call :meth:`sense` next.
+
+        The curves applied are the actions low-passed by ``action_filter``
+        (:class:`~follow_env.envs.config.EnvConfig`); with 0, the actions themselves."""
+        f = self.config.action_filter
+        if f:
+            actions = np.where(mask[:, None],
+                               f * self.previous_action + (1.0 - f) * actions, actions)
+        self.action_change = np.where(
+            mask, np.mean((actions - self.previous_action) ** 2, axis=1), 0.0)
         changed = mask & np.any(actions != self.previous_action, axis=1)
         if changed.any():
             self.params[changed] = self.template.params_from_vectors(
@@ -319,16 +332,22 @@ class FollowEpisodes:
         robot_xy = snapshot.pose[:, :2]
         distance = np.hypot(person_xy[:, 0] - robot_xy[:, 0], person_xy[:, 1] - robot_xy[:, 1])
         velocity = snapshot.twist_world[:, :2].copy()
-        accel = np.hypot(*(velocity - self.velocity).T) / self.dt
+        acceleration = (velocity - self.velocity) / self.dt
+        accel = np.hypot(*acceleration.T)
+        jerk = np.hypot(*(acceleration - self.acceleration).T) / self.dt
         self.velocity = np.where(mask[:, None], velocity, self.velocity)
+        self.acceleration = np.where(mask[:, None], acceleration, self.acceleration)
         collisions = self.world.collisions + self.world.person_collisions
         new_collisions = np.where(stepped, collisions - self.collisions_seen, 0)
         contact, toward = self._contacts(new_collisions)
         self.collisions_seen = np.where(mask, collisions, self.collisions_seen)
 
         terms = reward_terms(cfg.reward, distance, self.Ds, seen, clearance, accel, self.a_max,
-                             new_collisions)
-        reward = np.sum(np.stack(list(terms.values())), axis=0)
+                             new_collisions, jerk=np.where(stepped, jerk, 0.0),
+                             action_change=self.action_change)
+        reward = np.zeros(n)
+        for term in terms.values():  # in order, the same sums whatever N is
+            reward = reward + term
         command = self.command
         if command is not None:
             self.log.record(stepped, robot_xy, person_xy, velocity, clearance, seen,
@@ -345,6 +364,18 @@ class FollowEpisodes:
         reward = np.where(np.isfinite(reward), reward, 0.0)
         truncated |= bad_reward
 
+        final = {}
+        for i in np.flatnonzero(terminated | truncated):
+            fault = faults[i] or ("non-finite reward" if bad_reward[i] else None)
+            log = self.log.episode(int(i), int(collisions[i]), bool(terminated[i]),
+                                   bool(truncated[i]) and fault is None, fault)
+            final[int(i)] = (episode_metrics(log), fault)
+        if cfg.reward.success and final:
+            succeeded = np.zeros(n, dtype=bool)
+            succeeded[[i for i, (metrics, _) in final.items() if metrics["success"]]] = True
+            terms["success"] = success_bonus(cfg.reward, succeeded)
+            reward = reward + terms["success"]
+
         observation = self._observe(perception, readings)
         # after a physics fault the last good observation is repeated (never a NaN)
         keep = faulted & stepped
@@ -353,12 +384,6 @@ class FollowEpisodes:
 
         info = self._info(command, seen, clearance, distance, terms, collisions,
                           new_collisions, snapshot)
-        final = {}
-        for i in np.flatnonzero(terminated | truncated):
-            fault = faults[i] or ("non-finite reward" if bad_reward[i] else None)
-            log = self.log.episode(int(i), int(collisions[i]), bool(terminated[i]),
-                                   bool(truncated[i]) and fault is None, fault)
-            final[int(i)] = (episode_metrics(log), fault)
         return StepResult(mask=mask, observation=self.observation.copy(), reward=reward,
                           terminated=terminated, truncated=truncated, info=info, final=final)
 

@@ -6,7 +6,8 @@ import numpy as np
 
 from follow_env.envs.config import RewardConfig
 
-TERMS = ("tracking", "lost", "clearance", "accel", "collision", "alive")
+TERMS = ("tracking", "lost", "clearance", "accel", "jerk", "action_change", "collision",
+         "alive", "success")
 
 
 def reward_terms(
@@ -18,8 +19,11 @@ def reward_terms(
     accel: np.ndarray,
     a_max: float,
     new_collisions: np.ndarray,
+    jerk: np.ndarray | None = None,
+    action_change: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """The weighted terms of one control step of N robots (see :class:`RewardConfig`);
+    """The weighted per-step terms of one control step of N robots (see
+    :class:`RewardConfig`; ``success`` is paid at an episode's end by :func:`success_bonus`);
     their sum is the reward.
 
     Args:
@@ -31,6 +35,10 @@ def reward_terms(
         accel: (N,) magnitude of the body's linear acceleration this step [m/s^2].
         a_max: the acceleration limit used to normalise it [m/s^2].
         new_collisions: (N,) contact begin events this step.
+        jerk: (N,) magnitude of the change of that acceleration per second [m/s^3]
+            (``None`` = 0).
+        action_change: (N,) mean square change of the applied action this step, in the
+            normalised action units (``None`` = 0).
 
     Returns:
         term name -> (N,) weighted values.
@@ -44,6 +52,23 @@ def reward_terms(
         "lost": -config.lost * np.where(seen, 0.0, 1.0),
         "clearance": -config.clearance * intrusion,
         "accel": -config.accel * np.minimum(accel / a_max, 4.0),
+        "jerk": (np.zeros(n) if jerk is None
+                 else -config.jerk * np.minimum(jerk / config.jerk_ref, 4.0)),
+        "action_change": (np.zeros(n) if action_change is None
+                          else -config.action_change * action_change),
         "collision": -config.collision * np.asarray(new_collisions, dtype=float),
         "alive": np.full(n, config.alive),
+        "success": np.zeros(n),
     }
+
+
+def success_bonus(config: RewardConfig, succeeded: np.ndarray) -> np.ndarray:
+    """The ``success`` term: ``+success`` on the last step of an episode that succeeded
+    (``episode_metrics``' ``success``: ran to its end with no contact and the person never
+    lost too long), 0 on every other step.
+
+    Args:
+        config: the weights.
+        succeeded: (N,) bool, the episodes that ended successfully this step.
+    """
+    return np.where(succeeded, config.success, 0.0)
