@@ -1,4 +1,5 @@
-"""Gymnasium registration of the env ids (one per patent configuration plus a default).
+"""Gymnasium registration of the env ids (one per patent configuration, a default, and the
+default with the trail-following set-point of module 1001, ``follow.target: trail``).
 
 This module imports only the standard library, so ``follow_env/__init__`` can import it on a
 robot that has neither gymnasium nor pymunk installed (the bare ``pip install follow-env``).
@@ -35,8 +36,16 @@ ENV_IDS: dict[str, str] = {
     "FollowEnv/DiffFixedHead-v0": "diff_fixed_head",
     "FollowEnv/DiffYawHead-v0": "diff_yaw_head",
     "FollowEnv/DiffYawPitchHead-v0": "diff_yaw_pitch_head",
+    "FollowEnv/PersonFollowTrail-v0": "diff_yaw_head",
 }
 """env id -> controller preset."""
+
+ENV_CONFIGS: dict[str, dict] = {
+    "FollowEnv/PersonFollowTrail-v0": {"controller": {"follow": {"target": "trail"}}},
+}
+"""env id -> the env's base config (its ``config`` keyword), for the ids that are more than a
+preset. The env deep-merges keyword arguments into it, so ``gym.make(id, controller={...})``
+keeps the id's settings; only a ``config=`` argument replaces them."""
 
 
 def register_envs() -> None:
@@ -46,8 +55,11 @@ def register_envs() -> None:
     for env_id, preset_name in ENV_IDS.items():
         if env_id in gym.registry:
             continue
+        kwargs: dict = {"preset": preset_name}
+        if env_id in ENV_CONFIGS:
+            kwargs["config"] = ENV_CONFIGS[env_id]
         gym.register(id=env_id, entry_point=ENTRY_POINT,
-                     vector_entry_point=VECTOR_ENTRY_POINT, kwargs={"preset": preset_name},
+                     vector_entry_point=VECTOR_ENTRY_POINT, kwargs=kwargs,
                      disable_env_checker=False)
 
 

@@ -41,3 +41,6 @@ FollowEnv/DiffYawHead-v0:
 
 FollowEnv/DiffYawPitchHead-v0:
   <<: *follow-ppo
+
+FollowEnv/PersonFollowTrail-v0:
+  <<: *follow-ppo
