@@ -15,7 +15,8 @@ robot:
     max_rate: 2.5
     fixed_pitch: 0.0
     pitch_rule: elevation
-follow: {Ds: 1.0, smoothing: 0.5, hold_timeout: 1.0, stop_inside_Ds: true}
+follow: {Ds: 1.0, smoothing: 0.5, hold_timeout: 1.0, stop_inside_Ds: true, target: person,
+  trail_spacing: 0.2, trail_length: 64}
 avoidance:
   enabled: true
   mode: 2d
