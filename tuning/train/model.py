@@ -29,6 +29,7 @@ from tuning.policies import (
     write_artifacts,
 )
 from tuning.train.config import RESERVED_OPTIONS, TrainConfig
+from tuning.train.schedules import resolve_schedules
 
 
 def _resolve_policy_kwargs(options: dict[str, Any], key: str) -> dict[str, Any]:
@@ -54,7 +55,9 @@ def _resolve_policy_kwargs(options: dict[str, Any], key: str) -> dict[str, Any]:
 
 
 def algo_options(cfg: TrainConfig) -> dict[str, Any]:
-    """The algorithm's keyword arguments, checked against its signature."""
+    """The algorithm's keyword arguments, checked against its signature, with the schedule
+    mappings resolved (:func:`tuning.train.schedules.resolve_schedules`: SB3's callables, or
+    the start value of a coefficient :func:`coefficient_schedules` sets during the run)."""
     cls = algo_class(cfg.algo)
     options = cfg.algo_options
     allowed = sorted(set(inspect.signature(cls.__init__).parameters) - {"self"})
@@ -67,7 +70,15 @@ def algo_options(cfg: TrainConfig) -> dict[str, Any]:
                               f"{sorted(set(allowed) - set(RESERVED_OPTIONS))}")
     if isinstance(options.get("train_freq"), list):
         options["train_freq"] = tuple(options["train_freq"])
+    options, _ = resolve_schedules(cfg.algo, options)
     return _resolve_policy_kwargs(options, cfg.algo)
+
+
+def coefficient_schedules(cfg: TrainConfig) -> dict[str, Any]:
+    """The scheduled coefficients SB3 takes only as numbers (PPO's ``ent_coef``): option
+    name -> schedule, set before every rollout by
+    :class:`tuning.train.schedules.CoefficientSchedule`."""
+    return resolve_schedules(cfg.algo, cfg.algo_options)[1]
 
 
 def start_from_action(model: Any, algo: str, action: np.ndarray) -> None:

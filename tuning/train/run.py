@@ -41,11 +41,13 @@ from tuning.train.folders import prepare_run
 from tuning.train.learning_curve import plot_learning_curve
 from tuning.train.model import (
     algo_options,
+    coefficient_schedules,
     configure_torch,
     new_model,
     restore_checkpoint,
     save_final,
 )
+from tuning.train.schedules import CoefficientSchedule
 
 OPTIONAL_PACKAGES = (
     ("progress", ("tqdm", "rich"),
@@ -121,6 +123,9 @@ def learn(session: Session) -> tuple[float, int]:
     callbacks, checkpoints = build_callbacks(
         cfg, session.run, model, session.eval_envs, session.eval_specs,
         resumed=session.checkpoint is not None, best_mean_reward=session.best_mean_reward)
+    scheduled = coefficient_schedules(cfg)
+    if scheduled:
+        callbacks.append(CoefficientSchedule(scheduled, cfg.total_timesteps))
     start = time.perf_counter()
     if remaining > 0:
         try:
