@@ -182,15 +182,17 @@ class Crowd:
         self._robot = ids.pop(0) if config.see_robot else None
         self._person = ids.pop(0)
         self._pedestrians = ids
+        self._positions = self._where()
 
     # ------------------------------------------------------------------------------ state
 
     def positions(self) -> np.ndarray:
         """(m, 2) the pedestrians' current positions [m]."""
-        return np.array(self._where(), dtype=float).reshape(-1, 2)
+        return np.array(self._positions, dtype=float).reshape(-1, 2)
 
     def _where(self) -> list[tuple[float, float]]:
-        """The pedestrians' current positions, read from the simulator [m]."""
+        """The pedestrians' current positions, read from the simulator [m] (only ORCA moves
+        them: read once after each of its steps and kept in ``_positions``)."""
         sim = self._sim
         return [sim.get_agent_position(a).to_tuple() for a in self._pedestrians]
 
@@ -221,7 +223,7 @@ class Crowd:
             sim.set_agent_position(self._robot, (x, y))
             sim.set_agent_velocity(self._robot, (vx, vy))
             sim.set_agent_pref_velocity(self._robot, (vx, vy))
-        where = self._where()
+        where = self._positions
         t = t0
         for j, dt in enumerate(intervals):
             px, py = sim.get_agent_position(self._person).to_tuple()
@@ -241,7 +243,7 @@ class Crowd:
                 goal = sim.get_agent_position(self._person).to_tuple()
             else:
                 sim.set_agent_position(self._person, goal)
-            where = self._where()
+            where = self._positions = self._where()
             rows.append([goal, *where])
         return np.array(rows, dtype=float).reshape(k, 1 + m, 2)
 
