@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 import math
 import os
 import re
@@ -28,6 +27,8 @@ import typing
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
+
+import yaml
 
 T = TypeVar("T")
 
@@ -275,39 +276,32 @@ def to_mapping(obj: Any) -> Any:
 
 
 # ------------------------------------------------------------------ YAML files
-@functools.lru_cache(maxsize=1)
-def _unique_key_loader() -> type:
+class UniqueKeyLoader(yaml.SafeLoader):
     """A PyYAML ``SafeLoader`` that rejects a mapping key given twice (PyYAML keeps the last
     silently), naming the key and both lines."""
-    import yaml
 
-    class UniqueKeyLoader(yaml.SafeLoader):
-        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
-            if isinstance(node, yaml.MappingNode):
-                seen: dict[Any, int] = {}
-                for key_node, _ in node.value:
-                    if key_node.tag == "tag:yaml.org,2002:merge":
-                        continue
-                    key = self.construct_object(key_node, deep=True)
-                    try:
-                        first = seen.get(key)
-                    except TypeError:  # an unhashable key: PyYAML reports it itself
-                        continue
-                    line = key_node.start_mark.line + 1
-                    if first is not None:
-                        raise yaml.constructor.ConstructorError(
-                            None, None, f"duplicate key {key!r} at line {line} (first at line "
-                            f"{first})", key_node.start_mark)
-                    seen[key] = line
-            return super().construct_mapping(node, deep=deep)
-
-    return UniqueKeyLoader
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.get(key)
+                except TypeError:  # an unhashable key: PyYAML reports it itself
+                    continue
+                line = key_node.start_mark.line + 1
+                if first is not None:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r} at line {line} (first at line "
+                        f"{first})", key_node.start_mark)
+                seen[key] = line
+        return super().construct_mapping(node, deep=deep)
 
 
 def _yaml_problem(err: Exception) -> str:
     """One line for a PyYAML error: the problem and where it is."""
-    import yaml
-
     problem = getattr(err, "problem", None)
     mark = getattr(err, "problem_mark", None)
     if isinstance(err, yaml.constructor.ConstructorError) and problem and \
@@ -370,9 +364,7 @@ def parse_yaml(text: str, where: str = "YAML") -> Any:
         ConfigError: ``"{where}: not valid YAML: syntax error at line L, column C: ..."`` or
             ``"{where}: not valid YAML: duplicate key 'k' at line L (first at line F)"``.
     """
-    import yaml
-
     try:
-        return yaml.load(text, Loader=_unique_key_loader())  # a SafeLoader subclass
+        return yaml.load(text, Loader=UniqueKeyLoader)  # a SafeLoader subclass
     except yaml.YAMLError as err:
         raise ConfigError(f"{where}: not valid YAML: {_yaml_problem(err)}") from None

@@ -15,7 +15,6 @@ and is not empty when every episode succeeds or fails.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
@@ -75,7 +74,6 @@ class EpisodeSpec:
         return {"family": self.family, "scenario_seed": self.seed, "difficulty": self.difficulty}
 
 
-@functools.lru_cache(maxsize=64)
 def _load_scenario_file(path: str) -> Any:
     from follow_env.scenarios import load_scenario
 
@@ -250,7 +248,6 @@ RATES = ("success", "success_rate", "collision_rate")
 """Metrics that are proportions of episodes (Wilson interval)."""
 
 
-@functools.lru_cache(maxsize=256)
 def t_quantile(df: int, level: float = 0.95) -> float:
     """Two-sided Student-t quantile: ``P(|T| < t) = level`` for ``df`` degrees of freedom.
 
@@ -260,7 +257,7 @@ def t_quantile(df: int, level: float = 0.95) -> float:
     if df < 1:
         raise ValueError(f"df: must be >= 1, got {df}")
     lo, hi = 0.0, 1e4
-    for _ in range(200):
+    for _ in range(60):  # 1e4 / 2**60 < 1e-14
         mid = 0.5 * (lo + hi)
         if _t_central(mid, df) < level:
             lo = mid

@@ -137,7 +137,8 @@ class ControllerConfig:
 
     Attributes:
         robot: outline, base and head.
-        follow: module 1001 (``Ds``, smoothing, hold timeout).
+        follow: module 1001 (``Ds``, smoothing, hold timeout, ``target``: the person or,
+            beyond the patent, the person's trail).
         avoidance: module 1003 (mode, form, sensors).
         motion: module 1005 (loops and limits).
         control_rate: control loop frequency [Hz].

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -170,7 +169,6 @@ def check_rngs(snapshot: SnapshotBatch, rngs: Sequence[np.random.Generator]) -> 
                          "robot)")
 
 
-@lru_cache(maxsize=64)
 def ring_mounts(outline: OutlineConfig, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Positions and directions of ``n`` sensors spread around the robot outline.
 
