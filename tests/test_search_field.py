@@ -54,7 +54,8 @@ def test_a_study_searches_d0(tmp_path: Path):
     template's d0, the sampled trial's d0 is inside the bounds, and both ran."""
     out = tmp_path / "out"
     code = main(["--out", str(out), "--families", "open", "--episodes", "1", "--trials", "2",
-                 "--validation-episodes", "0", "--no-progress", "--workers", "1",
+                 "--validation-episodes", "0", "--test-episodes", "0",
+                 "--no-progress", "--workers", "1",
                  "--set", "plots=false", "--set", "selection.episodes=0",
                  "--set", "curves.field_params={d0: [0.6, 1.0]}"])
     assert code == 0

@@ -42,6 +42,7 @@ from tuning.objective import (
     multi_objective_values,
     score,
 )
+from tuning.racing import RacingConfig
 from tuning.search_space import SearchSpace, parameterised, sample_curve_params
 from tuning.storage import make_storage
 from tuning.tune import (
@@ -61,6 +62,7 @@ optuna.logging.set_verbosity(optuna.logging.WARNING)
 # A tiny but real study: 1 episode of the short "pillars" family per trial, in this process
 # unless a test asks for more workers (argparse keeps the last --workers given).
 TINY = ["--families", "pillars", "--episodes", "1", "--validation-episodes", "1",
+        "--test-episodes", "0",
         "--no-progress", "--set", "plots=false", "--workers", "1"]
 # Tests of storages, workers and faults do not look at how best_curves.yaml is chosen: the best
 # trial as it is, without re-scoring the best 4 and the template on 3 episodes each (more
@@ -132,8 +134,8 @@ def test_batches_are_reproducible_disjoint_and_interleaved() -> None:
 def test_batch_of_a_trial(batches, expected) -> None:
     from tuning.objective import CurveObjective
 
-    objective = CurveObjective(None, None, "train", ["open"], 1, 1, None, 0, ScoreConfig(),
-                               False, batches)
+    objective = CurveObjective(None, None, None, "train", ["open"], 1, 1, None, 0,
+                               ScoreConfig(), False, batches)
     trial = optuna.trial.FixedTrial({})
     trial.set_user_attr("slot", 7)  # slot 7: 7 % 1 = 0, 7 % 3 = 1
     assert objective.batch_of(trial) == expected
@@ -157,7 +159,11 @@ def test_selection_batch_is_no_trial_batch() -> None:
     last_batch = batch_specs("train", ["open"], cfg.episodes, cfg.trials - 1, None)
     assert max(s.seed for s in last_batch) < min(sel)
     with pytest.raises(ConfigError, match="trials: trials \\* episodes must stay below"):
-        TuneConfig(trials=600_000, episodes=2)
+        TuneConfig(trials=600_000, episodes=2, racing=RacingConfig(enabled=False))
+    # racing: every trial plays seeds 0 .. episodes - 1 of each family
+    TuneConfig(trials=600_000, episodes=2)
+    with pytest.raises(ConfigError, match="episodes: must stay below 1000000"):
+        TuneConfig(episodes=SELECTION_START)
 
 
 def test_env_seed_is_shared_by_every_controller() -> None:
@@ -267,7 +273,9 @@ def test_precedence_defaults_file_flags_set(tmp_path: Path) -> None:
 
 
 def test_auto_sampler_and_pruner() -> None:
-    assert (TuneConfig().sampler_name, TuneConfig().pruner_name) == ("tpe", "median")
+    assert (TuneConfig().sampler_name, TuneConfig().pruner_name) == ("tpe", "racing")
+    unraced = config_from_mapping({"racing": {"enabled": False}})
+    assert unraced.pruner_name == "median" and not unraced.racing_active
     mo = TuneConfig(multi_objective=True)
     assert (mo.sampler_name, mo.pruner_name) == ("nsga2", "none")
 
@@ -275,15 +283,16 @@ def test_auto_sampler_and_pruner() -> None:
 def test_help_shows_every_default(capsys) -> None:
     assert main(["--help"]) == 0
     text = capsys.readouterr().out
-    for flag, default in [("--trials", "100"), ("--episodes", "2"), ("--workers", "2"),
+    for flag, default in [("--trials", "60"), ("--episodes", "8"), ("--workers", "2"),
                           ("--study-name", "follow-tune"), ("--sampler", "auto"),
                           ("--pruner", "auto"), ("--seed", "0"), ("--out", "runs/tune"),
                           ("--timeout", "none"), ("--validation-episodes", "8"),
+                          ("--test-episodes", "10"), ("--space", "small"),
                           ("--env-id", "FollowEnv/PersonFollow-v0")]:
         assert flag in text
         assert f"(default: {default})" in " ".join(text.split()), flag
-    assert "score = success_rate" in text
-    assert "objective.w_tracking = 0.06" in text
+    assert "score = success" in text and "paired difference to the template" in text
+    assert "objective.w_tracking = 0.06" in text and "racing.eta = 2" in text
 
 
 BAD = [
@@ -305,6 +314,21 @@ BAD = [
     (["--storage", "redis://127.0.0.1/0"], "storage: unknown storage 'redis://127.0.0.1/0'"),
     (["--set", "curves.template=/no/such/curves.yaml"],
      "curves.template: file not found: /no/such/curves.yaml"),
+    (["--space", "huge"], "argument --space: invalid choice: 'huge'"),
+    (["--set", "space=huge"], "space: unknown value 'huge'; choose from"),
+    (["--set", "racing.eta=1"], "racing.eta: must be an integer >= 2, got 1"),
+    (["--set", "racing.min_episodes=0"], "racing.min_episodes: must be an integer >= 1"),
+    (["--episodes", "2", "--set", "racing.min_episodes=3"],
+     "racing.min_episodes: must be <= episodes = 2"),
+    (["--set", "batches=3"], "batches: racing plays every trial on the same episodes"),
+    (["--set", "chunk=2"], "chunk: racing reports after each rung"),
+    (["--set", "racing.enabled=false", "--pruner", "racing"],
+     "pruner: racing needs racing.enabled: true"),
+    (["--set", "pruner_options.keep=0.3"],
+     "pruner_options: the racing pruner takes its settings from racing.min_episodes"),
+    (["--set", "objective.aggregate=worst"], "aggregate: unknown value 'worst'"),
+    (["--set", "objective.cvar_alpha=0"], "cvar_alpha: must be in (0, 1]"),
+    (["--set", "curves.knots=1"], "curves.knots: must be an integer >= 2, got 1"),
 ]
 
 
@@ -373,7 +397,8 @@ def tune(tmp_path: Path, *extra: str) -> list[str]:
 
 @pytest.mark.slow
 def test_single_process_sqlite_end_to_end(tmp_path: Path, capsys) -> None:
-    argv = tune(tmp_path, "--trials", "3", "--set", "plots=true")
+    argv = tune(tmp_path, "--trials", "3", "--set", "plots=true",
+                "--set", "selection.episodes=3")
     assert main(argv) == 0
     text = capsys.readouterr().out
     out = tmp_path / "out"
@@ -385,12 +410,13 @@ def test_single_process_sqlite_end_to_end(tmp_path: Path, capsys) -> None:
     best = GainCurves.from_yaml(out / "best_curves.yaml")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["trials"]["complete"] + summary["trials"]["pruned"] == 3
-    # the complete trials were re-scored on common training scenarios; the best there won
-    complete = {t.number for t in study.trials if t.state == TrialState.COMPLETE}
+    # the raced trials (all but the template itself) were re-played with the template on
+    # fresh training scenarios; the best paired difference there won
+    raced = {t.number for t in study.trials if not t.user_attrs.get("is_template")}
     selection = summary["selection"]
-    assert {r["trial"] for r in selection} == complete
+    assert {r["trial"] for r in selection} == raced
     assert summary["best_trial"]["number"] == max(
-        selection, key=lambda r: (r["selection_score"], -r["trial"]))["trial"]
+        selection, key=lambda r: (r["selection_difference"], -r["trial"]))["trial"]
     # the template guard: the winner ships only if it beats the template curves, paired on
     # the same selection episodes; otherwise best_curves.yaml is the template and one line
     # says so
@@ -457,8 +483,11 @@ def test_multi_objective_keeps_the_pareto_front(tmp_path: Path) -> None:
 
 
 def _two_workers(tmp_path: Path, storage: str, name: str, capsys) -> optuna.Study:
+    """Two worker processes race 6 trials (rungs of 1 and 2 episodes): the template's
+    results were computed once by the coordinator, before the workers, and every trial of
+    either worker played the same episodes and env seeds."""
     argv = tune(tmp_path, "--trials", "6", "--workers", "2", "--storage", storage,
-                "--study-name", name, "--pruner", "none", *NO_RESCORING)
+                "--study-name", name, "--episodes", "2", *NO_RESCORING)
     assert main(argv) == 0
     assert "2 workers" in capsys.readouterr().out
     study = load(storage, name)
@@ -466,6 +495,12 @@ def _two_workers(tmp_path: Path, storage: str, name: str, capsys) -> optuna.Stud
     assert not [t for t in study.trials if t.state == TrialState.FAIL]
     pids = {t.user_attrs["worker"]["pid"] for t in finished(study)}
     assert len(pids) == 2 and os.getpid() not in pids
+    cache = study.user_attrs["racing_template"]
+    assert cache["episodes"] == [["pillars", 0, 0], ["pillars", 3, 3]]
+    for t in finished(study):
+        keys = t.user_attrs["race_episodes"]
+        assert keys == cache["episodes"][:len(keys)]
+        assert sorted(t.intermediate_values) == [1, 2][:len(keys)]
     return study
 
 
@@ -505,12 +540,14 @@ def finished_count(trials) -> int:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["journal", "sqlite"])
-def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str, capsys) -> None:
+def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str, capsys,
+                                                  monkeypatch) -> None:
     storage = (f"journal:{tmp_path}/study.journal" if kind == "journal"
                else f"sqlite:///{tmp_path}/study.db")
     argv = ["--out", str(tmp_path / "out"), "--families", "open", "--episodes", "2",
             "--trials", "4", "--storage", storage, "--study-name", "fault", "--pruner", "none",
-            "--validation-episodes", "0", "--no-progress", "--set", "plots=false",
+            "--validation-episodes", "0", "--test-episodes", "0",
+            "--no-progress", "--set", "plots=false",
             "--workers", "1", *NO_RESCORING]
     proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -524,9 +561,19 @@ def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str, ca
             proc.kill()
             proc.wait()
     assert proc.returncode == -signal.SIGKILL
-    assert load(storage, "fault").get_trials()[victim.number].state == TrialState.RUNNING
+    killed = load(storage, "fault")
+    assert killed.get_trials()[victim.number].state == TrialState.RUNNING
+    cache = killed.user_attrs["racing_template"]  # stored before the first trial ran
+    before = {t.number: dict(t.intermediate_values) for t in finished(killed)}
 
-    # the rerun runs in this process: only the killed run needs a process of its own
+    # the rerun runs in this process: only the killed run needs a process of its own; it
+    # finds the racing state in the storage and does not play the template again
+    from tuning import racing
+
+    def no_replay(*args, **kwargs):
+        raise AssertionError("the template was played again on resume")
+
+    monkeypatch.setattr(racing, "compute_template", no_replay)
     capsys.readouterr()
     assert main(argv) == 0
     err = capsys.readouterr().err
@@ -542,6 +589,13 @@ def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str, ca
     assert retries[0].user_attrs["slot"] == victim.user_attrs["slot"]
     assert_exact_budget(study, 4)
     assert [t.number for t in trials if t.state == TrialState.FAIL] == [victim.number]
+    # racing state intact: the same cache, the trials finished before the kill unchanged,
+    # every trial (the retry too) on the cached episodes, rungs of 1 and 2 episodes
+    assert study.user_attrs["racing_template"] == cache
+    assert all(trials[n].intermediate_values == v for n, v in before.items())
+    for t in finished(study):
+        assert t.user_attrs["race_episodes"] == cache["episodes"][:len(t.intermediate_values)]
+    assert sorted(retries[0].intermediate_values) == [1, 2]
 
 
 @pytest.mark.slow
@@ -551,7 +605,8 @@ def test_a_killed_worker_process_is_replaced_within_the_run(tmp_path: Path) -> N
     storage = f"journal:{tmp_path}/study.journal"
     argv = ["--out", str(tmp_path / "out"), "--families", "open", "--episodes", "2",
             "--trials", "6", "--workers", "2", "--storage", storage, "--study-name", "kill1",
-            "--pruner", "none", "--validation-episodes", "0", "--no-progress",
+            "--pruner", "none", "--validation-episodes", "0", "--test-episodes", "0",
+            "--no-progress",
             "--set", "plots=false", *NO_RESCORING]
     proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -575,7 +630,7 @@ def test_a_killed_worker_process_is_replaced_within_the_run(tmp_path: Path) -> N
 @pytest.mark.slow
 def test_timeout_leaves_queued_trials_for_a_rerun(tmp_path: Path, capsys) -> None:
     argv = ["--out", str(tmp_path / "out"), "--families", "open", "--episodes", "1",
-            "--trials", "6", "--validation-episodes", "0", "--no-progress",
+            "--trials", "6", "--validation-episodes", "0", "--test-episodes", "0", "--no-progress",
             "--set", "plots=false", "--workers", "1", *NO_RESCORING]
     assert main([*argv, "--timeout", "0.5"]) == 0
     assert "still queued" in capsys.readouterr().out

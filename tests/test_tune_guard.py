@@ -75,16 +75,21 @@ def test_a_few_lucky_episodes_do_not_ship():
 
 @pytest.mark.slow
 def test_a_study_that_finds_nothing_better_ships_the_template(tmp_path: Path, capsys):
-    """One trial, and it is the warm start: the hand-set curves themselves. It cannot beat
-    itself, so the tuner says so in one line, writes the template and exits 0."""
+    """One trial, and it is the warm start: the hand-set curves themselves (racing: paired
+    difference 0 to the cached template results). It cannot beat itself, so the tuner says
+    so in one line, writes the template and exits 0."""
     out = tmp_path / "out"
     code = main(["--out", str(out), "--families", "open", "--episodes", "1", "--trials", "1",
-                 "--validation-episodes", "0", "--no-progress", "--workers", "1",
+                 "--validation-episodes", "0", "--test-episodes", "0",
+                 "--no-progress", "--workers", "1",
                  "--set", "plots=false", "--set", "selection.episodes=2"])
     assert code == 0
     text = capsys.readouterr().out
     assert "no trial beat the template curves on 2 common training episodes" in text
     summary = json.loads((out / "summary.json").read_text())
     assert summary["guard"]["ships"] is False
+    # a racing study: the one trial is the template itself, its value 0 read from the cache
+    assert summary["racing"]["steps"] == [1] and summary["racing"]["reached"] == [1]
+    assert summary["best_trial"]["train"]["episodes"] == 1.0
     assert GainCurves.from_yaml(out / "best_curves.yaml") == default_curves()
     assert "the template curves" in (out / "best_curves.yaml").read_text().splitlines()[0]

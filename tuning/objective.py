@@ -33,12 +33,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import optuna
 
-from follow_env.config import require
+from follow_env.config import choice, merge, require
 from follow_env.controller.curves import GainCurves
 from follow_env.evaluation import (
     ConstantPolicy,
@@ -47,7 +47,7 @@ from follow_env.evaluation import (
     run_episodes,
     summarize,
 )
-from tuning.search_space import SearchSpace, sample_curve_params
+from tuning.search_space import Proposal, SearchSpace, sample_proposal
 
 MULTI_OBJECTIVES = ("collision_rate", "tracking_error_m", "rms_jerk")
 """Minimised in multi-objective mode, in this order."""
@@ -70,12 +70,18 @@ class ScoreConfig:
         tracking_ref: tracking error at which that term saturates [m].
         w_jerk: weight of the RMS-jerk term.
         jerk_ref: RMS jerk at which that term saturates [m/s^3].
+        aggregate: how the racing objective (:mod:`tuning.racing`) combines the families'
+            mean paired differences: ``mean`` over families, or ``cvar``, the mean of the
+            worst ``cvar_alpha`` fraction of them (:func:`tuning.racing.cvar`).
+        cvar_alpha: that fraction, in (0, 1].
     """
 
     w_tracking: float = 0.06
     tracking_ref: float = 2.0
     w_jerk: float = 0.03
     jerk_ref: float = 20.0
+    aggregate: Literal["mean", "cvar"] = "mean"
+    cvar_alpha: float = 0.25
 
     RENAMED_KEYS: ClassVar[dict[str, str]] = {"w_smoothness": "w_jerk"}
     """Old key -> new key: ``w_smoothness`` weighed the RMS jerk, hence ``w_jerk``."""
@@ -87,6 +93,9 @@ class ScoreConfig:
         for name in ("tracking_ref", "jerk_ref"):
             value = getattr(self, name)
             require(math.isfinite(value) and value > 0.0, name, f"must be > 0, got {value}")
+        choice(self.aggregate, "aggregate", ("mean", "cvar"))
+        require(math.isfinite(self.cvar_alpha) and 0.0 < self.cvar_alpha <= 1.0, "cvar_alpha",
+                f"must be in (0, 1] (the worst fraction of families), got {self.cvar_alpha}")
 
 
 def _saturated(value: float, ref: float) -> float:
@@ -99,6 +108,11 @@ def score(summary: Mapping[str, float], weights: ScoreConfig) -> float:
     return (float(summary["success_rate"])
             - weights.w_tracking * _saturated(summary["tracking_error_m"], weights.tracking_ref)
             - weights.w_jerk * _saturated(summary["rms_jerk"], weights.jerk_ref))
+
+
+def episode_scores(rows: Sequence[Mapping[str, Any]], weights: ScoreConfig) -> list[float]:
+    """The score of each episode on its own (:func:`score` of a one-episode summary)."""
+    return [score(summarize([row]), weights) for row in rows]
 
 
 def multi_objective_values(summary: Mapping[str, float]) -> tuple[float, float, float]:
@@ -141,6 +155,31 @@ def make_envs(env_id: str, env_kwargs: Mapping[str, Any], curves: GainCurves,
                         autoreset_mode="Disabled", **kwargs)
 
 
+MAX_BATCH = 128
+"""Most sub-envs of one vector env: a batch of more episodes refills the slots."""
+
+
+def env_kwargs_of(env_kwargs: Mapping[str, Any], form: str, template_form: str
+                  ) -> dict[str, Any]:
+    """``env_kwargs`` with the field's ``form`` (``controller.avoidance.form``) when it is not
+    the template's (the template's run with ``env_kwargs`` exactly)."""
+    if form == template_form:
+        return dict(env_kwargs)
+    return merge(dict(env_kwargs), {"controller": {"avoidance": {"form": form}}})
+
+
+def play_proposal(env_id: str, env_kwargs: Mapping[str, Any], proposal: Proposal,
+                  space: SearchSpace, specs: Sequence[EpisodeSpec], seed: int
+                  ) -> list[dict[str, Any]]:
+    """Metrics rows of a trial's curves and form on ``specs``, as one batch: a native vector
+    env of up to :data:`MAX_BATCH` sub-envs built with the trial's curves as its template
+    (``d0``, taper, families included) and its form, driven by the constant action that
+    reproduces them exactly."""
+    kwargs = env_kwargs_of(env_kwargs, proposal.form, space.template_form)
+    return evaluate_curves(env_id, kwargs, proposal.curves, space.active, specs, seed,
+                           num_envs=MAX_BATCH)
+
+
 def play(envs: Any, action: np.ndarray, specs: Sequence[EpisodeSpec], seed: int,
          on_episode: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Run the constant ``action`` on every spec, as batches on ``envs``; one metrics row per
@@ -172,7 +211,7 @@ def evaluate_job(job: tuple) -> list[dict[str, Any]]:
     """
     env_id, env_kwargs, curves, active, specs, seed = job
     return evaluate_curves(env_id, env_kwargs, GainCurves.from_dict(curves), active,
-                           [EpisodeSpec(**s) for s in specs], seed)
+                           [EpisodeSpec(**s) for s in specs], seed, num_envs=MAX_BATCH)
 
 
 def spec_dicts(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
@@ -189,11 +228,13 @@ def train_summary(rows: Sequence[Mapping[str, Any]]) -> dict[str, float]:
 
 
 class CurveObjective:
-    """The Optuna objective: curves of the trial -> score (or the three objectives).
+    """The Optuna objective without racing: a trial's curves -> score (or the three
+    objectives) on its own batch, played in chunks with a report after each.
 
     Args:
-        envs: a native vector env (Disabled autoreset) whose template is ``space.template``;
-            each chunk of a trial's episodes is played on it as one batch.
+        env_id, env_kwargs: the env; each trial's vector env is built with its curves as the
+            template (``d0``, taper, families) and its form (:func:`play_proposal`), each
+            chunk of its episodes played on it as one batch.
         space: the search space.
         split: scenario split of the batches (``train``).
         families: scenario families of a batch.
@@ -207,11 +248,12 @@ class CurveObjective:
         batches: distinct batches the trials cycle through; None = one per trial.
     """
 
-    def __init__(self, envs: Any, space: SearchSpace, split: str, families: Sequence[str],
-                 episodes: int, chunk: int, difficulty: float | None, seed: int,
-                 weights: ScoreConfig, multi_objective: bool,
-                 batches: int | None = None) -> None:
-        self.envs = envs
+    def __init__(self, env_id: str, env_kwargs: Mapping[str, Any], space: SearchSpace,
+                 split: str, families: Sequence[str], episodes: int, chunk: int,
+                 difficulty: float | None, seed: int, weights: ScoreConfig,
+                 multi_objective: bool, batches: int | None = None) -> None:
+        self.env_id = env_id
+        self.env_kwargs = dict(env_kwargs or {})
         self.space = space
         self.split = split
         self.families = tuple(families)
@@ -229,21 +271,32 @@ class CurveObjective:
         return slot % self.batches if self.batches else slot
 
     def __call__(self, trial: optuna.trial.Trial) -> float | tuple[float, float, float]:
-        curves = sample_curve_params(trial, self.space)
-        action = self.space.action(curves)
+        proposal = sample_proposal(trial, self.space)
         specs = batch_specs(self.split, self.families, self.episodes, self.batch_of(trial),
                             self.difficulty)
+        kwargs = env_kwargs_of(self.env_kwargs, proposal.form, self.space.template_form)
+        envs = make_envs(self.env_id, kwargs, proposal.curves, self.space.active,
+                         min(self.chunk, len(specs)))
+        action = self.space.action(proposal.curves)
         rows: list[dict[str, Any]] = []
-        for start in range(0, len(specs), self.chunk):
-            rows += play(self.envs, action, specs[start:start + self.chunk], self.seed)
-            summary = train_summary(rows)
-            if self.multi_objective:
-                continue
-            value = score(summary, self.weights)
-            trial.report(value, step=len(rows))
-            if len(rows) < len(specs) and trial.should_prune():
-                trial.set_user_attr("train", summary)
-                raise optuna.TrialPruned(f"score {value:.4f} after {len(rows)} episodes")
+        try:
+            for start in range(0, len(specs), self.chunk):
+                part = specs[start:start + self.chunk]
+                if len(part) < envs.num_envs:  # a short last chunk: no idle sub-envs
+                    envs.close()
+                    envs = make_envs(self.env_id, kwargs, proposal.curves, self.space.active,
+                                     len(part))
+                rows += play(envs, action, part, self.seed)
+                summary = train_summary(rows)
+                if self.multi_objective:
+                    continue
+                value = score(summary, self.weights)
+                trial.report(value, step=len(rows))
+                if len(rows) < len(specs) and trial.should_prune():
+                    trial.set_user_attr("train", summary)
+                    raise optuna.TrialPruned(f"score {value:.4f} after {len(rows)} episodes")
+        finally:
+            envs.close()
         summary = train_summary(rows)
         value = score(summary, self.weights)
         trial.set_user_attr("train", summary)

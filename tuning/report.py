@@ -44,20 +44,24 @@ import numpy as np
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
+from follow_env.config import merge
 from follow_env.controller.curves import CURVE_NAMES, GainCurves
 from follow_env.evaluation import EpisodeSpec, env_seed, episode_specs, summarize
 from follow_env.failure import CAUSES, count_causes
 from tuning.cli import write_json
 from tuning.objective import (
+    MAX_BATCH,
     MULTI_OBJECTIVES,
     SUMMARY_KEYS,
+    env_kwargs_of,
+    episode_scores,
     evaluate_curves,
     evaluate_job,
     score,
     spec_dicts,
 )
 from tuning.paired import paired_difference
-from tuning.search_space import ACTION_ATTR
+from tuning.search_space import ACTION_ATTR, Proposal
 from tuning.storage import redact, warn
 
 TABLE_METRICS: tuple[tuple[str, str], ...] = (
@@ -104,17 +108,19 @@ def validation_specs(cfg: Any) -> list[EpisodeSpec]:
                          difficulty=v.difficulty)
 
 
-def validate(cfg: Any, base: GainCurves, best: GainCurves, active: Sequence[str],
-             specs: Sequence[EpisodeSpec], progress: bool) -> dict[str, list[dict[str, Any]]]:
-    """Episode rows of the default and the tuned curves on ``specs`` (same env seeds)."""
-    return play_many(cfg, {"default": base, "tuned": best}, active, specs, "validation",
-                     progress)
+def validate(cfg: Any, base: Proposal, best: Proposal, space: Any,
+             specs: Sequence[EpisodeSpec], progress: bool, desc: str = "validation"
+             ) -> dict[str, list[dict[str, Any]]]:
+    """Episode rows of the default and the tuned curves (each with its form) on ``specs``
+    (same env seeds)."""
+    return play_many(cfg, {"default": base, "tuned": best}, space, specs, desc, progress)
 
 
-def play_many(cfg: Any, labelled: Mapping[str, GainCurves], active: Sequence[str],
+def play_many(cfg: Any, labelled: Mapping[str, Proposal], space: Any,
               specs: Sequence[EpisodeSpec], desc: str, progress: bool
               ) -> dict[str, list[dict[str, Any]]]:
-    """Episode rows of every labelled set of curves on the same ``specs`` and env seeds.
+    """Episode rows of every labelled proposal (curves and form) on the same ``specs`` and
+    env seeds.
 
     With ``cfg.workers > 1`` the episodes are spread over that many ``spawn`` processes.
     """
@@ -124,15 +130,17 @@ def play_many(cfg: Any, labelled: Mapping[str, GainCurves], active: Sequence[str
                disable=not progress, dynamic_ncols=True)
     try:
         if cfg.workers <= 1:
-            return {label: evaluate_curves(cfg.env_id, cfg.env_kwargs, curves, active, specs,
-                                           cfg.seed, on_episode=lambda _row: bar.update())
-                    for label, curves in labelled.items()}
-        return _play_parallel(cfg, labelled, active, specs, bar)
+            return {label: evaluate_curves(
+                        cfg.env_id, env_kwargs_of(cfg.env_kwargs, p.form, space.template_form),
+                        p.curves, space.active, specs, cfg.seed,
+                        on_episode=lambda _row: bar.update(), num_envs=MAX_BATCH)
+                    for label, p in labelled.items()}
+        return _play_parallel(cfg, labelled, space, specs, bar)
     finally:
         bar.close()
 
 
-def _play_parallel(cfg: Any, labelled: Mapping[str, GainCurves], active: Sequence[str],
+def _play_parallel(cfg: Any, labelled: Mapping[str, Proposal], space: Any,
                    specs: Sequence[EpisodeSpec], bar: Any) -> dict[str, list[dict]]:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -140,9 +148,10 @@ def _play_parallel(cfg: Any, labelled: Mapping[str, GainCurves], active: Sequenc
     parts = max(1, math.ceil(cfg.workers / len(labelled)))
     chunks = [list(c) for c in np.array_split(np.arange(len(specs)), parts) if len(c)]
     jobs, keys = [], []
-    for label, curves in labelled.items():
+    for label, p in labelled.items():
+        kwargs = env_kwargs_of(cfg.env_kwargs, p.form, space.template_form)
         for chunk in chunks:
-            jobs.append((cfg.env_id, dict(cfg.env_kwargs), curves.to_dict(), list(active),
+            jobs.append((cfg.env_id, kwargs, p.curves.to_dict(), list(space.active),
                          spec_dicts([specs[i] for i in chunk]), cfg.seed))
             keys.append(label)
     out: dict[str, list[dict]] = {label: [] for label in labelled}
@@ -155,12 +164,25 @@ def _play_parallel(cfg: Any, labelled: Mapping[str, GainCurves], active: Sequenc
 
 
 # ----------------------------------------------------------------- selection
-def candidates(study: optuna.Study, multi_objective: bool, k: int) -> list[FrozenTrial]:
-    """The ``k`` best complete trials (single objective: by score; multi-objective: the
-    Pareto front by collision rate, then tracking error, then jerk)."""
+def candidates(study: optuna.Study, multi_objective: bool, k: int,
+               racing: bool = False) -> list[FrozenTrial]:
+    """The ``k`` best trials: with racing, complete or pruned trials other than the template
+    itself by the highest rung reached, then the value there
+    (:func:`tuning.racing.highest_rung`); else complete trials by score; multi-objective:
+    the Pareto front by collision rate, then tracking error, then jerk."""
+    from tuning.racing import IS_TEMPLATE_ATTR, highest_rung
+
     trials = study.get_trials(deepcopy=False)
     if multi_objective:
         return pareto_front(trials)[:k]
+    if racing:
+        raced = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)
+                 and t.intermediate_values and not t.user_attrs.get(IS_TEMPLATE_ATTR)]
+        order = sorted(raced, key=lambda t: (-highest_rung(t)[0], -highest_rung(t)[1],
+                                             t.number))
+        if order:
+            return order[:k]
+        # no raced trial but the template itself (or none reported): by value, as without
     done = [t for t in trials if t.state == TrialState.COMPLETE and t.value is not None]
     return sorted(done, key=lambda t: (-t.value, t.number))[:k]
 
@@ -175,12 +197,6 @@ def selection_specs(cfg: Any) -> list[EpisodeSpec]:
 
 TEMPLATE = "template"
 """Label of the template curves among the selection candidates."""
-
-
-def episode_scores(rows: Sequence[Mapping[str, Any]], weights: Any) -> list[float]:
-    """The single-objective score of each episode on its own (:func:`tuning.objective.score`
-    of a one-episode summary)."""
-    return [score(summarize([row]), weights) for row in rows]
 
 
 def template_guard(template: Sequence[Mapping[str, Any]], chosen: Sequence[Mapping[str, Any]],
@@ -221,32 +237,77 @@ def template_guard(template: Sequence[Mapping[str, Any]], chosen: Sequence[Mappi
 
 def select(cfg: Any, space: Any, study: optuna.Study, base: GainCurves
            ) -> tuple[FrozenTrial | None, list[dict], dict[str, Any] | None]:
-    """Re-score the best trials and the template curves on common training scenarios; return
-    the winner, the re-scoring records and the template guard (:func:`template_guard`).
+    """Re-play the best trials and the template curves on a fresh batch of training
+    scenarios; return the winner, the re-scoring records and the template guard
+    (:func:`template_guard`).
 
-    Every trial was scored on its own batch, so the best trial value partly measures how easy
-    that batch was. The candidates and the template are therefore played on one common, larger
-    batch of training scenarios (never the validation split) and the best score there wins;
-    the guard then says whether it beats the template there, paired by episode. With
-    ``selection.episodes = 0`` the best trial is taken as it is, unguarded.
+    The candidates (:func:`candidates`) and the template are played on one common batch of
+    ``selection.episodes`` per family that no trial played (never the validation split);
+    the best paired, family-balanced difference to the template there
+    (:func:`tuning.racing.paired_value`, the racing objective) wins, and the guard says
+    whether it beats the template there, paired by episode. With ``selection.episodes = 0``
+    the best trial is taken as it is, unguarded.
     """
-    found = candidates(study, cfg.multi_objective, max(cfg.selection.candidates, 1))
+    from tuning.racing import paired_value
+
+    found = candidates(study, cfg.multi_objective, max(cfg.selection.candidates, 1),
+                       racing=cfg.racing_active)
     if not found or cfg.selection.episodes == 0:
         return (found[0] if found else None), [], None
     specs = selection_specs(cfg)
-    labelled = {TEMPLATE: base} | {str(t.number): space.curves(t.params) for t in found}
-    rows = play_many(cfg, labelled, space.active, specs, "selection", cfg.progress)
+    labelled = {TEMPLATE: Proposal(base, space.template_form)} | {
+        str(t.number): space.proposal(t.params) for t in found}
+    rows = play_many(cfg, labelled, space, specs, "selection", cfg.progress)
+    template_scores = episode_scores(rows[TEMPLATE], cfg.objective)
+    families = [s.family for s in specs]
     records = []
     for t in found:
         summary = summarize(rows[str(t.number)])
-        records.append({"trial": t.number, "values": t.values,
+        value, by_family = paired_value(episode_scores(rows[str(t.number)], cfg.objective),
+                                        template_scores, families, cfg.objective)
+        records.append({"trial": t.number, "values": t.values, "state": t.state.name,
+                        "selection_difference": value, "selection_families": by_family,
                         "selection_score": score(summary, cfg.objective),
                         "selection": {k: summary[k] for k in SUMMARY_KEYS if k in summary}})
-    best = max(records, key=lambda r: (r["selection_score"], -r["trial"]))
+    best = max(records, key=lambda r: (r["selection_difference"], -r["trial"]))
     chosen = next(t for t in found if t.number == best["trial"])
     guard = template_guard(rows[TEMPLATE], rows[str(chosen.number)], cfg.objective)
     guard["template_score"] = score(summarize(rows[TEMPLATE]), cfg.objective)
     return chosen, records, guard
+
+
+def paired_rows(default: Sequence[Mapping[str, Any]], tuned: Sequence[Mapping[str, Any]],
+                weights: Any, confidence: float = 0.95) -> list[dict[str, Any]]:
+    """Per family and overall: the paired score and success differences (tuned - default)
+    with their intervals (:func:`tuning.paired.paired_difference`, McNemar's p for success).
+
+    Rows ``{"family", "episodes", "score", "success"}`` (the last two as dicts of
+    :class:`~tuning.paired.PairedDifference`); the ``overall`` row pools every episode
+    (equal episodes per family: the family-balanced mean).
+    """
+    a, b = episode_scores(default, weights), episode_scores(tuned, weights)
+    families = list(dict.fromkeys(r["family"] for r in default))
+    out = []
+    for family in [*families, "overall"]:
+        idx = [i for i, r in enumerate(default) if family in ("overall", r["family"])]
+        out.append({
+            "family": family, "episodes": len(idx),
+            "score": asdict(paired_difference([a[i] for i in idx], [b[i] for i in idx],
+                                              "score", confidence)),
+            "success": asdict(paired_difference([default[i]["success"] for i in idx],
+                                                [tuned[i]["success"] for i in idx],
+                                                "success", confidence))})
+    return out
+
+
+def format_paired(rows: Sequence[Mapping[str, Any]]) -> str:
+    """:func:`paired_rows` as fixed-width text."""
+    lines = [f"{'tuned - default':<16}{'episodes':>9}   {'score [95 % interval]':<30}"
+             "success [95 % interval] McNemar p"]
+    for r in rows:
+        lines.append(f"{r['family']:<16}{r['episodes']:>9}   {_diff_text(r['score']):<30}"
+                     f"{_diff_text(r['success'])}")
+    return "\n".join(lines)
 
 
 def table(summaries: Mapping[str, Mapping[str, float]]) -> list[dict[str, Any]]:
@@ -328,21 +389,25 @@ def write_best_curves(path: Path, curves: GainCurves, header: str) -> None:
 def write_validation(out: Path, split: str, rows: Sequence[Mapping[str, Any]],
                      episodes: Mapping[str, list[dict]], specs: Sequence[EpisodeSpec],
                      seed: int, summaries: Mapping[str, Any],
-                     failures: Mapping[str, Mapping[str, int]] | None = None) -> None:
-    """``validation.csv`` (the table) and ``validation.json`` (everything, with the counts of
-    failure causes per label: :func:`failure_counts`)."""
-    with open(out / "validation.csv", "w", newline="") as f:
+                     failures: Mapping[str, Mapping[str, int]] | None = None,
+                     paired: Sequence[Mapping[str, Any]] | None = None,
+                     name: str = "validation") -> None:
+    """``NAME.csv`` (the table) and ``NAME.json`` (everything, with the counts of failure
+    causes per label, :func:`failure_counts`, and the paired differences per family,
+    :func:`paired_rows`); ``name`` is ``validation`` or ``test``."""
+    with open(out / f"{name}.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         for r in rows:
             writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-    write_json(out / "validation.json", {
+    write_json(out / f"{name}.json", {
         "split": split,
         "specs": [dict(s, env_seed=env_seed(spec, seed))
                   for s, spec in zip(spec_dicts(specs), specs)],
         "summary": summaries,
         "table": list(rows),
         "failures": dict(failures) if failures is not None else failure_counts(episodes),
+        "paired": list(paired or []),
         "episodes": episodes,
     })
 
@@ -567,12 +632,13 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
         write_json(out / "summary.json", summary)
         print("follow-tune: error: no trial completed; see the warnings above", file=sys.stderr)
         return 1
-    best = space.curves(chosen.params)
+    default = Proposal(setup.base, space.template_form)
+    best = space.proposal(chosen.params)
     header = (f"follow-tune best curves: study {cfg.study_name!r}, trial {chosen.number}, "
-              f"{_values_text(chosen, cfg.multi_objective)}\n"
+              f"{_values_text(chosen, cfg.multi_objective, cfg.racing_active)}\n"
               "load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)")
     if guard is not None and not guard["ships"]:
-        best = setup.base
+        best = default
         header = (f"follow-tune result: the template curves; no trial beat them on the "
                   f"{guard['episodes']} selection episodes (best: trial {chosen.number})\n"
                   "load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)")
@@ -580,45 +646,91 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
               f"training episodes (trial #{chosen.number}: score "
               f"{_diff_text(guard['score'])}, success {_diff_text(guard['success'])}); "
               "best_curves.yaml holds the template curves")
-    write_best_curves(out / "best_curves.yaml", best, header)
+    write_best_curves(out / "best_curves.yaml", best.curves, header)
+    if space.forms:
+        write_best_env(out / "best_env.yaml", cfg.env_kwargs, best.form, space.template_form)
+        summary["files"].append("best_env.yaml")
     summary["best_trial"] = trial_record(chosen)
+    summary["best_form"] = best.form
     summary["selection"] = selection
     summary["guard"] = guard
+    if cfg.racing_active:
+        summary["racing"] = racing_summary(cfg, study)
+        print(f"racing: rungs of {', '.join(str(n) for n in summary['racing']['steps'])} "
+              "episodes; trials per rung reached: "
+              + ", ".join(str(n) for n in summary["racing"]["reached"]))
     if cfg.multi_objective:
         summary["pareto_front"] = [trial_record(t) for t in pareto_front(trials)]
     if selection:
         n = len(selection_specs(cfg))
-        ranked = sorted(selection, key=lambda r: -r["selection_score"])
-        print(f"selection: the {len(selection)} best trials re-scored on {n} common training "
-              "scenarios: " + ", ".join(f"#{r['trial']} {r['selection_score']:.3f}"
-                                        for r in ranked)
-              + f" (template curves {guard['template_score']:.3f})")
-    _print_best(chosen, space, cfg.multi_objective)
+        ranked = sorted(selection, key=lambda r: -r["selection_difference"])
+        print(f"selection: the {len(selection)} best trials and the template re-played on "
+              f"{n} fresh training episodes, paired difference to the template: "
+              + ", ".join(f"#{r['trial']} {r['selection_difference']:+.4f}" for r in ranked)
+              + (" -> ships" if guard["ships"] else " -> the template ships"))
+    _print_best(chosen, space, cfg.multi_objective, cfg.racing_active)
 
-    if cfg.validation.episodes > 0:
-        specs = validation_specs(cfg)
-        episodes = validate(cfg, setup.base, best, space.active, specs, cfg.progress)
+    for key, part in (("validation", cfg.validation), ("test", cfg.test)):
+        if part.episodes <= 0:
+            continue
+        specs = split_specs(cfg, part)
+        episodes = validate(cfg, default, best, space, specs, cfg.progress, desc=key)
         summaries = _summaries(episodes, cfg.objective)
         rows = table(summaries)
         failures = failure_counts(episodes)
-        write_validation(out, cfg.validation.split, rows, episodes, specs, cfg.seed,
+        paired = paired_rows(episodes["default"], episodes["tuned"], cfg.objective)
+        write_validation(out, part.split, rows, episodes, specs, cfg.seed,
                          {k: {m: v[m] for m in (*SUMMARY_KEYS, "score") if m in v}
-                          for k, v in summaries.items()}, failures)
-        summary["validation"] = {"split": cfg.validation.split, "episodes": len(specs),
-                                 "families": list(cfg.validation.families or cfg.families),
-                                 "table": rows, "failures": failures}
-        summary["files"] += ["validation.csv", "validation.json"]
-        fams = ", ".join(cfg.validation.families or cfg.families)
-        print(f"validation split: {len(specs)} episodes ({cfg.validation.episodes} each of "
+                          for k, v in summaries.items()}, failures, paired, name=key)
+        summary[key] = {"split": part.split, "episodes": len(specs),
+                        "families": list(part.families or cfg.families),
+                        "table": rows, "failures": failures, "paired": paired}
+        summary["files"] += [f"{key}.csv", f"{key}.json"]
+        fams = ", ".join(part.families or cfg.families)
+        print(f"{part.split} split: {len(specs)} episodes ({part.episodes} each of "
               f"{fams}), identical scenarios and env seeds for default and tuned curves")
         print(format_table(rows))
         print(format_failures(failures))
+        print(format_paired(paired))
     if cfg.plots:
-        summary["files"] += make_plots(study, out, setup.base, best, space.active, chosen,
-                                       cfg.multi_objective)
+        summary["files"] += make_plots(study, out, setup.base, best.curves, space.active,
+                                       chosen, cfg.multi_objective)
     write_json(out / "summary.json", summary)
     print(f"results in {out}/: " + ", ".join(summary["files"]))
     return 0
+
+
+def split_specs(cfg: Any, part: Any) -> list[EpisodeSpec]:
+    """The scenarios of a final comparison (``validation`` or ``test``; the same for both
+    controllers)."""
+    return episode_specs(part.split, part.families or cfg.families, part.episodes, start=0,
+                         difficulty=part.difficulty)
+
+
+def racing_summary(cfg: Any, study: optuna.Study) -> dict[str, Any]:
+    """Rung steps (total episodes) and how many trials reached each."""
+    steps = [n * len(cfg.families) for n in cfg.rungs]
+    done = [t for t in study.get_trials(deepcopy=False)
+            if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+    return {"rungs_per_family": list(cfg.rungs), "steps": steps, "keep": cfg.racing.keep,
+            "min_difference": cfg.racing.min_difference,
+            "reached": [sum(step in t.intermediate_values for t in done) for step in steps]}
+
+
+def write_best_env(path: Path, env_kwargs: Mapping[str, Any], form: str,
+                   template_form: str) -> None:
+    """The env settings of the tuned curves for follow-eval (``--config PATH``): the field's
+    ``form`` is a controller setting (``controller.avoidance.form``), not part of a curve
+    file."""
+    import yaml
+
+    kwargs = env_kwargs_of(env_kwargs, form, template_form)
+    kwargs = merge(kwargs, {"controller": {"avoidance": {"form": form}}})
+    text = (f"# follow-tune: the env settings of best_curves.yaml (field form {form!r}; the "
+            f"template's is {template_form!r})\n"
+            "# follow-eval --config THIS_FILE --controllers tuned=curves:best_curves.yaml\n"
+            + yaml.safe_dump({"env_kwargs": kwargs}, sort_keys=False))
+    path.write_text(text)
 
 
 def _diff_text(d: Mapping[str, Any]) -> str:
@@ -627,19 +739,26 @@ def _diff_text(d: Mapping[str, Any]) -> str:
     return text + (f" p={d['p_value']:.2g}" if d.get("p_value") is not None else "")
 
 
-def _values_text(t: FrozenTrial, multi_objective: bool) -> str:
+def _values_text(t: FrozenTrial, multi_objective: bool, racing: bool = False) -> str:
     if multi_objective:
         return ", ".join(f"{n} {v:.4f}" for n, v in zip(MULTI_OBJECTIVES, t.values))
+    if racing and t.intermediate_values:
+        from tuning.racing import highest_rung
+
+        step, value = highest_rung(t)
+        return f"paired difference to the template {value:+.4f} over {step} episodes"
     return f"score {t.value:.4f}"
 
 
-def _print_best(t: FrozenTrial, space: Any, multi_objective: bool) -> None:
+def _print_best(t: FrozenTrial, space: Any, multi_objective: bool, racing: bool = False
+                ) -> None:
     train = t.user_attrs.get("train") or {}
     extra = ""
     if train:
-        extra = (f" (training batch of {int(train.get('episodes', 0))} episodes: success "
+        extra = (f" (its {int(train.get('episodes', 0))} episodes: success "
                  f"{train.get('success_rate', math.nan):.2f}, tracking "
                  f"{train.get('tracking_error_m', math.nan):.2f} m, jerk "
                  f"{train.get('rms_jerk', math.nan):.1f} m/s^3)")
-    print(f"best trial #{t.number}: {_values_text(t, multi_objective)}{extra}")
-    print("  " + "   ".join(f"{n} = {t.params[n]:.4g}" for n in space.names))
+    print(f"best trial #{t.number}: {_values_text(t, multi_objective, racing)}{extra}")
+    print("  " + "   ".join(f"{n} = {v:.4g}" if isinstance(v, float) else f"{n} = {v}"
+                            for n, v in t.params.items()))

@@ -62,11 +62,12 @@ from tuning.cli import (
     split_words,
 )
 from tuning.objective import MULTI_OBJECTIVES, SELECTION_START, ScoreConfig
-from tuning.search_space import SearchSpace
+from tuning.racing import RacingConfig
+from tuning.search_space import SPACES, SearchSpace
 
 PROG = "follow-tune"
 SAMPLERS = ("auto", "tpe", "cmaes", "random", "nsga2")
-PRUNERS = ("auto", "median", "halving", "none")
+PRUNERS = ("auto", "racing", "median", "halving", "none")
 SPLITS = ("train", "validation", "test")
 MAX_SEED = 2**31 - 1
 """Largest ``seed``: the samplers take seeds below 2**32, env seeds add the scenario seed."""
@@ -86,15 +87,19 @@ class CurvesConfig:
             template before the search (see :mod:`tuning.search_space`).
         field_params: field parameters searched too, ``{d0: [low, high], vanish_width:
             [low, high]}`` [m] (:data:`tuning.search_space.FIELD_PARAMS`); empty = the
-            template's.
+            space preset's (none for ``small``). A non-empty box replaces the preset's.
+        knots: knot count of the knot families the ``large`` space chooses from.
     """
 
     template: str | None = None
     active: tuple[str, ...] | None = None
     parameterisation: dict[str, Any] = field(default_factory=dict)
     field_params: dict[str, Any] = field(default_factory=dict)
+    knots: int = 4
 
     def __post_init__(self) -> None:
+        require(isinstance(self.knots, int) and self.knots >= 2, "curves.knots",
+                f"must be an integer >= 2, got {self.knots!r}")
         if self.active is not None:
             require(len(self.active) > 0, "curves.active", f"name at least one of {CURVE_NAMES}")
             for i, name in enumerate(self.active):
@@ -123,18 +128,33 @@ class ValidationConfig:
 
 
 @dataclass(frozen=True)
+class TestSplitConfig(ValidationConfig):
+    """The end-of-run scoring of ``best_curves.yaml`` against the template on the test split
+    (paired by episode, per family and overall; nothing is chosen by it); same keys as
+    :class:`ValidationConfig` (0 episodes: skipped)."""
+
+    split: Literal["train", "validation", "test"] = "test"
+    episodes: int = 10
+
+    def __post_init__(self) -> None:
+        require(self.episodes >= 0, "test.episodes", f"must be >= 0, got {self.episodes}")
+        require_fraction_or_none(self.difficulty, "test.difficulty")
+
+
+@dataclass(frozen=True)
 class SelectionConfig:
     """How ``best_curves.yaml`` is chosen among the best trials.
 
     Attributes:
-        candidates: how many of the best trials (the Pareto front in multi-objective mode)
-            are re-scored; 1 = take the best trial as it is.
-        episodes: episodes per family of the common re-scoring batch (training split,
-            scenarios no trial batch uses).
+        candidates: how many of the best trials (with racing: by the highest rung reached,
+            then the value there; the Pareto front in multi-objective mode) are re-scored
+            with the template curves; 1 = take the best trial as it is.
+        episodes: episodes per family of that fresh batch (training split, scenarios no
+            trial played); 0 = take the best trial as it is, unguarded.
     """
 
-    candidates: int = 4
-    episodes: int = 3
+    candidates: int = 3
+    episodes: int = 23
 
     def __post_init__(self) -> None:
         require(self.candidates >= 1, "selection.candidates",
@@ -149,17 +169,20 @@ class TuneConfig:
     Attributes:
         env_id: Gymnasium id of a follow-env environment.
         env_kwargs: ``gym.make`` keyword arguments (deep-merged into the env defaults by the env).
-        curves: the search space (:class:`CurvesConfig`).
-        families: scenario families of every trial's batch.
+        space: the search-space preset (:func:`tuning.search_space.preset_space`): ``small``
+            (the template's curve families), ``medium`` (+ ``d0``, ``vanish_width``, each
+            curve's family constant or power), ``large`` (+ knot families, the field form).
+        curves: the template and its changes (:class:`CurvesConfig`).
+        families: scenario families of every trial's batch (default: all of them).
         split: scenario split of the batches.
         difficulty: fixed difficulty in [0, 1]; None = drawn per scenario from its seed.
-        episodes: episodes per family per trial.
-        chunk: episodes between two pruning points; None = one per family.
-        batches: number of distinct scenario batches the trials cycle through (trial slot
-            ``k`` plays batch ``k % batches``); None = a new batch for every trial. The
-            default 1 scores every trial on the same scenarios (common random numbers): trial
-            values and the pruner's step-by-step comparisons are then fair, and the selection
-            batch and the validation split guard against fitting those scenarios.
+        episodes: episodes per family per trial (with racing: of the last rung).
+        racing: successive halving over common episodes, paired to the template
+            (:class:`tuning.racing.RacingConfig`; single-objective mode only).
+        chunk: without racing, episodes between two pruning points; None = one per family.
+        batches: without racing, the number of distinct scenario batches the trials cycle
+            through (trial slot ``k`` plays batch ``k % batches``); None = a new batch for
+            every trial; 1 = every trial on the same scenarios. Racing needs 1.
         trials: total number of finished (complete + pruned) trials of the study.
         timeout: stop starting trials after this long [s]; None = no limit.
         workers: worker processes (1 = run in this process).
@@ -168,14 +191,17 @@ class TuneConfig:
         study_name: the study to create or resume.
         sampler: auto (tpe, or nsga2 with multi_objective), tpe, cmaes, random or nsga2.
         sampler_options: keyword arguments of the sampler class.
-        pruner: auto (median, or none with multi_objective), median, halving or none.
-        pruner_options: keyword arguments of the pruner class.
+        pruner: auto (racing with racing on, median without, none with multi_objective),
+            racing (:class:`tuning.racing.RacingPruner`), median, halving or none.
+        pruner_options: keyword arguments of the pruner class (racing: none, its settings
+            are ``racing.*``).
         seed: sampler seed (worker i uses seed + i) and env-seed offset.
         out: output folder.
         multi_objective: minimise (collision rate, tracking error, RMS jerk) instead.
         objective: weights of the single-objective score.
         selection: how the best trials are re-scored before one is chosen.
         validation: the final best-vs-default comparison.
+        test: the end-of-run paired scoring on the test split (0 episodes = skipped).
         warm_start: run the template curves as the first trial.
         heartbeat_interval: heartbeat period of running trials on database storages [s].
         grace_period: a trial without heartbeat this long is failed [s]; None = 2 x interval.
@@ -186,21 +212,24 @@ class TuneConfig:
 
     env_id: str = "FollowEnv/PersonFollow-v0"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    space: Literal["small", "medium", "large"] = "small"
     curves: CurvesConfig = field(default_factory=CurvesConfig)
-    families: tuple[str, ...] = ("pillars", "corridor", "slalom", "clutter")
+    families: tuple[str, ...] = ("open", "pillars", "corridor", "doorway", "u_trap", "clutter",
+                                 "crossing", "slalom", "crowd")
     split: Literal["train", "validation", "test"] = "train"
     difficulty: float | None = None
-    episodes: int = 2
+    episodes: int = 8
+    racing: RacingConfig = field(default_factory=RacingConfig)
     chunk: int | None = None
     batches: int | None = 1
-    trials: int = 100
+    trials: int = 60
     timeout: float | None = None
     workers: int = 2
     storage: str | None = None
     study_name: str = "follow-tune"
     sampler: Literal["auto", "tpe", "cmaes", "random", "nsga2"] = "auto"
     sampler_options: dict[str, Any] = field(default_factory=dict)
-    pruner: Literal["auto", "median", "halving", "none"] = "auto"
+    pruner: Literal["auto", "racing", "median", "halving", "none"] = "auto"
     pruner_options: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
     out: str = "runs/tune"
@@ -208,6 +237,7 @@ class TuneConfig:
     objective: ScoreConfig = field(default_factory=ScoreConfig)
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     validation: ValidationConfig = field(default_factory=ValidationConfig)
+    test: TestSplitConfig = field(default_factory=TestSplitConfig)
     warm_start: bool = True
     heartbeat_interval: int = 10
     grace_period: int | None = None
@@ -222,9 +252,25 @@ class TuneConfig:
         require(self.batches is None or self.batches >= 1, "batches",
                 f"must be >= 1 or null, got {self.batches}")
         require(self.trials >= 1, "trials", f"must be >= 1, got {self.trials}")
-        require(self.trials * self.episodes < SELECTION_START, "trials",
-                f"trials * episodes must stay below {SELECTION_START} (the seeds of the "
-                "selection batch)")
+        choice(self.space, "space", SPACES)
+        if self.racing_active:
+            require(self.episodes < SELECTION_START, "episodes",
+                    f"must stay below {SELECTION_START} (the seeds of the selection batch)")
+            require(self.racing.min_episodes <= self.episodes, "racing.min_episodes",
+                    f"must be <= episodes = {self.episodes} (rung 0 is at most the last rung)")
+            require(self.batches == 1, "batches",
+                    f"racing plays every trial on the same episodes: set batches: 1, or "
+                    f"racing.enabled: false for another batch per trial (got {self.batches})")
+            require(self.chunk is None, "chunk",
+                    "racing reports after each rung, not after chunks: leave chunk null, or "
+                    "set racing.enabled: false")
+        else:
+            require(self.trials * self.episodes < SELECTION_START, "trials",
+                    f"trials * episodes must stay below {SELECTION_START} (the seeds of the "
+                    "selection batch)")
+            require(self.pruner != "racing", "pruner",
+                    "racing needs racing.enabled: true and single-objective mode; choose "
+                    "median, halving, none or auto")
         require(self.timeout is None or (math.isfinite(self.timeout) and self.timeout > 0),
                 "timeout", f"must be > 0 [s] or null, got {self.timeout}")
         require(1 <= self.workers <= 256, "workers", f"must be in [1, 256], got {self.workers}")
@@ -242,6 +288,8 @@ class TuneConfig:
         require_fraction_or_none(self.difficulty, "difficulty")
         require(self.validation.episodes == 0 or self.validation.split != self.split,
                 "validation.split", f"must differ from the search split {self.split!r}")
+        require(self.test.episodes == 0 or self.test.split != self.split,
+                "test.split", f"must differ from the search split {self.split!r}")
         for key in ("curves", "active_curves"):
             instead = "curves.template" if key == "curves" else "curves.active"
             require(key not in self.env_kwargs, f"env_kwargs.{key}",
@@ -262,10 +310,22 @@ class TuneConfig:
         return self.sampler
 
     @property
+    def racing_active(self) -> bool:
+        """Trials race (racing enabled, single-objective mode)."""
+        return self.racing.enabled and not self.multi_objective
+
+    @property
+    def rungs(self) -> tuple[int, ...]:
+        """Episodes per family at each rung (one rung of ``episodes`` without racing)."""
+        return self.racing.rungs(self.episodes) if self.racing_active else (self.episodes,)
+
+    @property
     def pruner_name(self) -> str:
         """The pruner ``auto`` resolves to."""
         if self.pruner == "auto":
-            return "none" if self.multi_objective else "median"
+            if self.multi_objective:
+                return "none"
+            return "racing" if self.racing_active else "median"
         return self.pruner
 
     @property
@@ -286,6 +346,7 @@ class TuneConfig:
                 "families": list(self.families), "split": self.split,
                 "difficulty": self.difficulty, "episodes": self.episodes,
                 "batches": self.batches, "seed": self.seed,
+                **({"rungs": list(self.rungs)} if self.racing_active else {}),
                 "multi_objective": self.multi_objective,
                 "objective": list(MULTI_OBJECTIVES) if self.multi_objective
                 else to_mapping(self.objective)}
@@ -304,19 +365,29 @@ def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> Tune
 
 
 SCORE_HELP = """\
-score (single objective, maximised; means over the trial's episodes, docs/design.md §7):
-  score = success_rate
+score of an episode (docs/design.md §7):
+  score = success
           - w_tracking   * min(tracking_error_m / tracking_ref, 1)
           - w_jerk       * min(rms_jerk / jerk_ref, 1)
   defaults w_tracking=0.06, tracking_ref=2 m, w_jerk=0.03, jerk_ref=20 m/s^3: the two
-  tie-breakers weigh < 0.09 together, less than one more successful episode in a batch of up
-  to 11, so success rate comes first, then tracking error, then jerk.
+  tie-breakers weigh < 0.09 together, so success comes first, then tracking, then jerk.
+racing (default, single objective): every trial plays rung 0 (racing.min_episodes per
+  family), then racing.eta times more per family while it stays among the best 1/eta of
+  the trials at that rung and not below the template (racing.min_difference), up to
+  `episodes` per family. Every trial plays the same episodes and env seeds; the template
+  curves' results on them are computed once and kept in the study. A trial's value is its
+  paired difference to the template, balanced over families: the mean over families of
+  the family's mean score difference (objective.aggregate=mean), or the mean of the worst
+  objective.cvar_alpha fraction of families (aggregate=cvar).
+without racing (racing.enabled=false): a trial's value is the score of its own batch, with
+  a report after each chunk (median pruner).
 multi-objective (--multi-objective): minimise (collision_rate, tracking_error_m, rms_jerk)
   with NSGA-II; the Pareto front is kept (summary.json, plots/pareto_front.png).
-best_curves.yaml: every trial is scored on its own batch of training scenarios, so the
-  selection.candidates best trials (Pareto members by collision rate, then tracking error,
-  in multi-objective mode) are re-scored on one common batch of other training scenarios
-  and the best score there wins."""
+best_curves.yaml: the selection.candidates best trials (by the highest rung reached, then
+  the value there; Pareto members in multi-objective mode) and the template curves are
+  re-played on a fresh batch of training scenarios (selection.episodes per family); the
+  best paired difference there is chosen, and ships only if the template guard says it
+  beats the template on those episodes (else best_curves.yaml holds the template)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -342,7 +413,12 @@ def build_parser() -> argparse.ArgumentParser:
       help="Stop starting new trials after this many seconds; queued trials wait for a rerun "
            f"(default: {show(d.timeout)}).")
     a("--episodes", type=int,
-      help=f"Episodes per scenario family in each trial (default: {d.episodes}).")
+      help="Episodes per scenario family in each trial; with racing, those of the last rung "
+           f"(default: {d.episodes}).")
+    a("--space", choices=SPACES,
+      help="Search-space preset: small (the template's curve families), medium (+ d0, "
+           "vanish_width, each curve's family constant or power), large (+ piecewise_linear "
+           f"and monotone curves, the field form) (default: {d.space}).")
     a("--workers", type=int,
       help=f"Worker processes; 1 runs in this process (default: {d.workers}).")
     a("--storage", metavar="URL",
@@ -354,8 +430,8 @@ def build_parser() -> argparse.ArgumentParser:
       help="Sampler; auto is tpe, or nsga2 with --multi-objective "
            f"(default: {d.sampler}).")
     a("--pruner", choices=PRUNERS,
-      help="Pruner; auto is median, or none with --multi-objective "
-           f"(default: {d.pruner}).")
+      help="Pruner; auto is racing (median with racing.enabled=false, none with "
+           f"--multi-objective) (default: {d.pruner}).")
     a("--seed", type=int,
       help="Seed of the samplers (mixed with the worker index and the study's trial count) "
            f"and offset of the env seeds (default: {d.seed}).")
@@ -369,6 +445,9 @@ def build_parser() -> argparse.ArgumentParser:
     a("--validation-episodes", type=int, metavar="N",
       help="Validation episodes per family for the final best-vs-default table; 0 skips it "
            f"(default: {d.validation.episodes}).")
+    a("--test-episodes", type=int, metavar="N",
+      help="Test-split episodes per family for the end-of-run paired scoring of the result "
+           f"against the template curves; 0 skips it (default: {d.test.episodes}).")
     add_common_options(
         p, config_help="Tuning config file, merged over the built-in defaults (default: none, "
                        "i.e. the values of configs/tune/default.yaml).",
@@ -382,6 +461,7 @@ FLAG_KEYS = {
     "storage": "storage", "study_name": "study_name", "sampler": "sampler", "pruner": "pruner",
     "seed": "seed", "out": "out", "env_id": "env_id", "families": "families",
     "multi_objective": "multi_objective", "validation_episodes": "validation.episodes",
+    "space": "space", "test_episodes": "test.episodes",
 }
 """argparse dest -> config key."""
 
@@ -424,8 +504,9 @@ def load_base_curves(cfg: TuneConfig) -> GainCurves:
         raise ConfigError(f"curves.template ({cfg.curves.template}): {err}") from None
 
 
-def check_env(cfg: TuneConfig, template: GainCurves) -> tuple[str, ...]:
-    """Make the env once (id, kwargs, families); return its active curves."""
+def check_env(cfg: TuneConfig, template: GainCurves) -> tuple[tuple[str, ...], str]:
+    """Make the env once (id, kwargs, families); return its active curves and the field's
+    form (``controller.avoidance.form``, the template's)."""
     import gymnasium as gym
 
     import follow_env
@@ -436,6 +517,8 @@ def check_env(cfg: TuneConfig, template: GainCurves) -> tuple[str, ...]:
         choice(family, f"families[{i}]", FAMILIES)
     for i, family in enumerate(cfg.validation.families or ()):
         choice(family, f"validation.families[{i}]", FAMILIES)
+    for i, family in enumerate(cfg.test.families or ()):
+        choice(family, f"test.families[{i}]", FAMILIES)
     if cfg.env_id not in gym.registry:
         raise ConfigError(f"env_id: unknown environment {cfg.env_id!r}; choose from "
                           f"{sorted(follow_env.ENV_IDS)}")
@@ -450,24 +533,33 @@ def check_env(cfg: TuneConfig, template: GainCurves) -> tuple[str, ...]:
     if not hasattr(unwrapped, "template") or not hasattr(unwrapped, "active_curves"):
         raise ConfigError(f"env_id: {cfg.env_id!r} is not a follow-env environment "
                           f"(no gain-curve action); choose from {sorted(follow_env.ENV_IDS)}")
-    return tuple(unwrapped.active_curves)
+    return tuple(unwrapped.active_curves), str(unwrapped.controller_config.avoidance.form)
 
 
 def check_sampler_and_pruner(cfg: TuneConfig) -> None:
     """Build the sampler and pruner once, so a bad option fails now (exit 2)."""
     make_sampler(cfg.sampler_name, cfg.seed, cfg.sampler_options)
-    make_pruner(cfg.pruner_name, cfg.pruner_options, cfg.chunk_size)
+    pruner_of(cfg)
+
+
+def build_space(cfg: TuneConfig, template: GainCurves, active: Sequence[str],
+                form: str) -> SearchSpace:
+    """The search space of ``cfg.space`` over ``template`` (errors name the field)."""
+    from tuning.search_space import preset_space
+
+    return preset_space(template, active, cfg.space, cfg.curves.field_params,
+                        cfg.curves.knots, form)
 
 
 def prepare(cfg: TuneConfig) -> Setup:
     """All checks that need no trial (raises ConfigError)."""
-    from tuning.search_space import field_bounds, parameterised
+    from tuning.search_space import parameterised
     from tuning.storage import storage_kind
 
     base = load_base_curves(cfg)
     template = parameterised(base, cfg.curves.parameterisation)
-    active = check_env(cfg, template)
-    space = SearchSpace(template, active, field_bounds(template, cfg.curves.field_params))
+    active, form = check_env(cfg, template)
+    space = build_space(cfg, template, active, form)
     check_sampler_and_pruner(cfg)
     url = cfg.storage_url
     storage_kind(url)
@@ -491,10 +583,11 @@ def _pruner_classes() -> dict[str, Any]:
 
 
 SAMPLER_DEFAULTS: dict[str, dict[str, Any]] = {
-    "tpe": {"multivariate": True, "n_startup_trials": 10},
+    "tpe": {"multivariate": True, "group": True, "n_startup_trials": 10},
     "nsga2": {"population_size": 16},
 }
-"""Options used unless ``sampler_options`` says otherwise."""
+"""Options used unless ``sampler_options`` says otherwise (TPE's ``group``: the conditional
+parameters of a curve's family are modelled together; it needs ``multivariate``)."""
 
 
 def _build(kind: str, cls: Any, options: Mapping[str, Any]) -> Any:
@@ -524,6 +617,8 @@ def make_sampler(name: str, seed: int, options: Mapping[str, Any]) -> Any:
     classes = _sampler_classes()
     choice(name, "sampler", classes)
     merged = {**SAMPLER_DEFAULTS.get(name, {}), **options, "seed": seed}
+    if name == "tpe" and not merged.get("multivariate") and "group" not in options:
+        merged.pop("group", None)
     if name == "cmaes":
         try:
             import cmaes  # noqa: F401
@@ -533,16 +628,38 @@ def make_sampler(name: str, seed: int, options: Mapping[str, Any]) -> Any:
     return _build("sampler", classes[name], merged)
 
 
-def make_pruner(name: str, options: Mapping[str, Any], chunk: int) -> Any:
-    """String -> Optuna pruner (``median``, ``halving``, ``none``); steps are episodes."""
+def make_pruner(name: str, options: Mapping[str, Any], chunk: int,
+                reduction_factor: int = 3) -> Any:
+    """String -> Optuna pruner (``median``, ``halving``, ``none``); steps are episodes.
+
+    ``chunk`` is the first pruning step (``halving``'s ``min_resource``).
+    """
     classes = _pruner_classes()
     choice(name, "pruner", classes)
     defaults: dict[str, Any] = {
         "median": {"n_startup_trials": 5, "n_warmup_steps": 0},
-        "halving": {"min_resource": chunk, "reduction_factor": 3},
+        "halving": {"min_resource": chunk, "reduction_factor": reduction_factor},
         "none": {},
     }[name]
     return _build("pruner", classes[name], {**defaults, **options})
+
+
+def pruner_of(cfg: TuneConfig) -> Any:
+    """The run's pruner: :class:`tuning.racing.RacingPruner` at the rungs (steps = total
+    episodes at each rung's end, keep ``1 / eta``), or :func:`make_pruner`'s (with racing,
+    ``halving`` starts at rung 0 with ``reduction_factor = eta``)."""
+    from tuning.racing import RacingPruner
+
+    if cfg.pruner_name == "racing":
+        if cfg.pruner_options:
+            raise ConfigError("pruner_options: the racing pruner takes its settings from "
+                              "racing.min_episodes, racing.eta and racing.min_difference")
+        steps = [n * len(cfg.families) for n in cfg.rungs]
+        return RacingPruner(steps, cfg.racing.keep, cfg.racing.min_difference)
+    if cfg.racing_active:
+        return make_pruner(cfg.pruner_name, cfg.pruner_options,
+                           cfg.rungs[0] * len(cfg.families), cfg.racing.eta)
+    return make_pruner(cfg.pruner_name, cfg.pruner_options, cfg.chunk_size)
 
 
 # ---------------------------------------------------------------------- studies
@@ -556,7 +673,7 @@ def open_study(setup: Setup, worker: int, repair: bool) -> Any:
     storage = make_storage(setup.storage_url, heartbeat_interval=cfg.heartbeat_interval,
                            grace_period=cfg.grace_period, max_retry=cfg.max_retry,
                            repair=repair)
-    pruner = make_pruner(cfg.pruner_name, cfg.pruner_options, cfg.chunk_size)
+    pruner = pruner_of(cfg)
     if worker == 0 and repair:
         directions = (["minimize"] * len(MULTI_OBJECTIVES) if cfg.multi_objective
                       else ["maximize"])
@@ -610,8 +727,36 @@ def coordinate(setup: Setup, study: Any) -> tuple[int, list[int]]:
     recovered = recover_dead_trials(study, cfg.max_retry)
     if heartbeat_interval(study._storage):
         fail_stale_trials(study)
+    if cfg.racing_active:
+        prepare_template(setup, study)
     warm = setup.space.template_params() if cfg.warm_start else None
     return top_up(study, cfg.trials, warm), recovered
+
+
+def racing_rungs(cfg: TuneConfig) -> list[list[Any]]:
+    """The episodes each rung adds (:func:`tuning.racing.rung_specs`)."""
+    from tuning.racing import rung_specs
+
+    return rung_specs(cfg.split, cfg.families, cfg.rungs, cfg.difficulty)
+
+
+def prepare_template(setup: Setup, study: Any) -> bool:
+    """The template curves' results on every racing episode, computed once and stored in
+    the study (:func:`tuning.racing.ensure_template`); True if computed now."""
+    from tuning.racing import ensure_template
+
+    cfg = setup.config
+    specs = [s for rung in racing_rungs(cfg) for s in rung]
+    return ensure_template(study, cfg.env_id, cfg.env_kwargs, reference_of(setup),
+                           setup.space, specs, cfg.seed, cfg.objective)
+
+
+def reference_of(setup: Setup) -> Any:
+    """The template curves (before any re-parameterisation: what ships when no trial beats
+    them) with the env's form: what racing, the selection and the guard compare against."""
+    from tuning.search_space import Proposal
+
+    return Proposal(setup.base, setup.space.template_form)
 
 
 def _plain(value: Any) -> Any:
@@ -629,17 +774,20 @@ def _diff(stored: Mapping[str, Any], value: Mapping[str, Any]) -> str:
     return f"{k}: stored {a.get(k)!r}, now {b.get(k)!r}"
 
 
-def build_objective(setup: Setup) -> Any:
-    """This process's vector env (one chunk of a trial's episodes a batch) and the trial
-    objective."""
-    from tuning.objective import CurveObjective, make_envs
+def build_objective(setup: Setup, study: Any) -> Any:
+    """The trial objective of this process: racing (the template cache read from
+    ``study``) or per-trial batches in chunks."""
+    from tuning.objective import CurveObjective
+    from tuning.racing import RacingObjective, load_template
 
     cfg = setup.config
-    envs = make_envs(cfg.env_id, cfg.env_kwargs, setup.space.template, setup.space.active,
-                     cfg.chunk_size)
-    return CurveObjective(envs, setup.space, cfg.split, cfg.families, cfg.episodes,
-                          cfg.chunk_size, cfg.difficulty, cfg.seed, cfg.objective,
-                          cfg.multi_objective, cfg.batches)
+    if cfg.racing_active:
+        return RacingObjective(cfg.env_id, cfg.env_kwargs, reference_of(setup), setup.space,
+                               racing_rungs(cfg), cfg.seed, cfg.objective,
+                               load_template(study))
+    return CurveObjective(cfg.env_id, cfg.env_kwargs, setup.space, cfg.split, cfg.families,
+                          cfg.episodes, cfg.chunk_size, cfg.difficulty, cfg.seed,
+                          cfg.objective, cfg.multi_objective, cfg.batches)
 
 
 # ---------------------------------------------------------------------- the run
@@ -663,7 +811,7 @@ def worker_main(raw: dict[str, Any], index: int, deadline: float | None,
     cfg = config_from_mapping(raw)
     setup = prepare_light(cfg)
     study = open_study(setup, worker=index, repair=False)
-    objective = build_objective(setup)
+    objective = build_objective(setup, study)
     try:
         run_worker(study, objective, deadline, cfg.max_retry, should_stop=parent_watch(),
                    run_id=run_id)
@@ -674,14 +822,12 @@ def worker_main(raw: dict[str, Any], index: int, deadline: float | None,
 
 def prepare_light(cfg: TuneConfig) -> Setup:
     """What a worker needs (the coordinator already checked the rest)."""
-    from tuning.search_space import field_bounds, parameterised
+    from tuning.search_space import parameterised
 
     base = load_base_curves(cfg)
     template = parameterised(base, cfg.curves.parameterisation)
-    active = cfg.curves.active or check_env(cfg, template)
-    space = SearchSpace(template, tuple(active),
-                        field_bounds(template, cfg.curves.field_params))
-    return Setup(cfg, base, space, cfg.storage_url)
+    active, form = check_env(cfg, template)
+    return Setup(cfg, base, build_space(cfg, template, active, form), cfg.storage_url)
 
 
 def _quiet() -> None:
@@ -721,7 +867,7 @@ def run(cfg: TuneConfig, argv: Sequence[str]) -> int:
 
     def run_here_now() -> None:
         if not objective:
-            objective.append(build_objective(setup))
+            objective.append(build_objective(setup, study))
         run_worker(study, objective[0], deadline, cfg.max_retry, on_trial=progress.update,
                    run_id=run_id)
 
