@@ -13,6 +13,7 @@ env_kwargs:                         # gym.make kwargs, deep-merged into the env 
                         # (about -250 with the default curves) and PPO learns to crash
 n_envs: 2               # sub-envs stepped together
 vec_env: auto           # auto (= native: one process, lockstep), native, subproc or dummy
+processes: 1            # native: worker processes, each stepping a block of the sub-envs
 total_timesteps: 200000 # environment steps of the whole run (20 Hz control: 10 000 s)
 seed: 0                 # torch, numpy, action space; env i gets seed + i
 policy: MlpPolicy

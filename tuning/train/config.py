@@ -204,6 +204,10 @@ class TrainConfig:
         vec_env: ``native`` (the vector env: every sub-env in this process, stepped in
             lockstep), ``subproc`` (one single env per process), ``dummy`` (single envs in
             this process) or ``auto`` (native).
+        processes: worker processes of the ``native`` vector env: 1 = every sub-env in the
+            training process; k > 1 = the sub-envs split into k contiguous blocks, each
+            stepped in lockstep in its own process (:class:`tuning.vec_env.
+            SubprocFollowVecEnv`; the same transitions as with 1).
         total_timesteps: environment steps of the whole run (a resumed run counts on).
         seed: seeds torch, numpy, the action space and the envs (env i gets seed + i).
         policy: SB3 policy name.
@@ -231,6 +235,7 @@ class TrainConfig:
     env_kwargs: dict[str, Any] = field(default_factory=lambda: {"reward": {"alive": 1.0}})
     n_envs: int = 2
     vec_env: Literal["auto", "native", "subproc", "dummy"] = "auto"
+    processes: int = 1
     total_timesteps: int = 200_000
     seed: int = 0
     policy: str = "MlpPolicy"
@@ -252,6 +257,10 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         require(1 <= self.n_envs <= 256, "n_envs", f"must be in [1, 256], got {self.n_envs}")
+        require(1 <= self.processes <= self.n_envs, "processes",
+                f"must be in [1, n_envs = {self.n_envs}], got {self.processes}")
+        require(self.processes == 1 or self.vec_env in ("auto", "native"), "processes",
+                f"splits the native vector env; vec_env {self.vec_env!r} takes 1")
         require(self.total_timesteps >= 1, "total_timesteps",
                 f"must be >= 1, got {self.total_timesteps}")
         require(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")

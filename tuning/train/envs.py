@@ -49,14 +49,18 @@ def build_train_env(cfg: TrainConfig) -> Any:
     """The training VecEnv (not yet normalised), seeded: env i gets ``seed + i``.
 
     ``native``: the vector env, every sub-env in this process (:class:`tuning.vec_env.
-    FollowVecEnv` under SB3's ``VecMonitor``); ``subproc`` / ``dummy``: one single env per
-    sub-env, each under ``Monitor``, in processes or here.
+    FollowVecEnv` under SB3's ``VecMonitor``), or in ``processes`` blocks of sub-envs, one per
+    worker process (:class:`tuning.vec_env.SubprocFollowVecEnv`); ``subproc`` / ``dummy``: one
+    single env per sub-env, each under ``Monitor``, in processes or here.
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-    from tuning.vec_env import FollowVecEnv
+    from tuning.vec_env import FollowVecEnv, SubprocFollowVecEnv
 
-    if cfg.vec_env_kind == "native":
+    if cfg.vec_env_kind == "native" and cfg.processes > 1:
+        venv = VecMonitor(SubprocFollowVecEnv(cfg.env_id, cfg.n_envs, cfg.processes,
+                                              dict(cfg.env_kwargs)))
+    elif cfg.vec_env_kind == "native":
         venv = VecMonitor(FollowVecEnv(cfg.env_id, cfg.n_envs, dict(cfg.env_kwargs)))
     else:
         factory = partial(make_env, cfg.env_id, dict(cfg.env_kwargs))
