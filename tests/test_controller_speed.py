@@ -213,9 +213,16 @@ round the last bit differently); on the recording platform the replay is bit for
 
 
 def _platform() -> str:
+    """What decides the last bit: numpy, the machine, Python, and the SIMD levels numpy's
+    kernels dispatch to on this CPU (the same numpy rounds differently on AVX2 and AVX-512)."""
     import platform
 
-    return f"numpy {np.__version__} {platform.machine()} python {platform.python_version()}"
+    from numpy.lib.introspect import opt_func_info
+
+    levels = sorted({sig["current"] for func in opt_func_info().values()
+                     for sig in func.values() if isinstance(sig, dict) and "current" in sig})
+    return (f"numpy {np.__version__} {platform.machine()} python {platform.python_version()} "
+            f"simd {' '.join(levels)}")
 
 
 def _tick_step(ctrl, obs):
