@@ -38,6 +38,7 @@ from follow_env.evaluation import EpisodeSpec, env_seed
 from tuning.objective import (
     ScoreConfig,
     batch_specs,
+    episode_scores,
     interleave,
     multi_objective_values,
     score,
@@ -283,7 +284,7 @@ def test_auto_sampler_and_pruner() -> None:
 def test_help_shows_every_default(capsys) -> None:
     assert main(["--help"]) == 0
     text = capsys.readouterr().out
-    for flag, default in [("--trials", "60"), ("--episodes", "8"), ("--workers", "2"),
+    for flag, default in [("--trials", "80"), ("--episodes", "8"), ("--workers", "2"),
                           ("--study-name", "follow-tune"), ("--sampler", "auto"),
                           ("--pruner", "auto"), ("--seed", "0"), ("--out", "runs/tune"),
                           ("--timeout", "none"), ("--validation-episodes", "8"),
@@ -434,25 +435,54 @@ def test_single_process_sqlite_end_to_end(tmp_path: Path, capsys) -> None:
     assert env.unwrapped.template == best
     env.close()
 
-    validation = json.loads((out / "validation.json").read_text())
-    ep = validation["episodes"]
-    key = [(r["family"], r["seed"], r["difficulty"]) for r in ep["default"]]
-    assert key == [(r["family"], r["seed"], r["difficulty"]) for r in ep["tuned"]]
-    assert all(s["split"] != "train" for s in [validation])
-    rows = (out / "validation.csv").read_text().splitlines()
-    assert rows[0].startswith("metric,better,default,tuned,change")
-    assert len(rows) == 12
+    if guard["ships"]:
+        assert (out / "validation.json").is_file()
+    else:  # the template against itself would compare equal numbers: skipped, one line
+        assert "validation split: skipped, the result is the template curves" in text
+        assert summary["validation"]["skipped"] == "the result is the template"
     for name in ("optimization_history", "param_importances", "curves"):
         assert (out / "plots" / f"{name}.png").stat().st_size > 1000
     assert yaml.safe_load((out / "config.yaml").read_text())["trials"] == 3
     assert (out / "command.txt").read_text().startswith("follow-tune --out ")
-    assert "success_rate" in text and "tuned" in text
 
     # same command again: the study is complete, nothing runs; a larger budget adds trials
     assert main(argv) == 0
     assert len(finished(load(f"sqlite:///{out}/study.db"))) == 3
     assert main(tune(tmp_path, "--trials", "4")) == 0
     assert_exact_budget(load(f"sqlite:///{out}/study.db"), 4)
+
+
+@pytest.mark.slow
+def test_validation_and_test_split_tables_pair_the_result_with_the_template(
+        tmp_path: Path, capsys) -> None:
+    """Unguarded (selection.episodes = 0: the best raced trial as it is), the result is
+    compared with the template on the validation and the test split: the same scenarios and
+    env seeds for both, a metric table and per family and overall the paired differences."""
+    argv = tune(tmp_path, "--trials", "3", "--families", "pillars", "open",
+                "--test-episodes", "1", *NO_RESCORING)
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    out = tmp_path / "out"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["guard"] is None
+    for key, split in (("validation", "validation"), ("test", "test")):
+        data = json.loads((out / f"{key}.json").read_text())
+        assert data["split"] == split == summary[key]["split"]
+        ep = data["episodes"]
+        spec = [(r["family"], r["seed"], r["difficulty"]) for r in ep["default"]]
+        assert spec == [(r["family"], r["seed"], r["difficulty"]) for r in ep["tuned"]]
+        assert [s["env_seed"] for s in data["specs"]] == [s["seed"] for s in data["specs"]]
+        paired = data["paired"]
+        assert [r["family"] for r in paired] == ["pillars", "open", "overall"]
+        assert [r["episodes"] for r in paired] == [1, 1, 2]
+        scores = [episode_scores([r], ScoreConfig())[0] for r in ep["tuned"]]
+        base = [episode_scores([r], ScoreConfig())[0] for r in ep["default"]]
+        assert paired[-1]["score"]["mean"] == pytest.approx(np.mean(np.subtract(scores, base)))
+        rows = (out / f"{key}.csv").read_text().splitlines()
+        assert rows[0].startswith("metric,better,default,tuned,change") and len(rows) == 12
+        assert f"{split} split: 2 episodes (1 each of pillars, open)" in text
+    assert text.count("tuned - default  episodes   score [95 % interval]") == 2
+    assert "success_rate" in text
 
 
 @pytest.mark.slow

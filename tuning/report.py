@@ -1,31 +1,40 @@
-"""What a tuning run leaves behind: best curves, summary, validation table, figures.
+"""What a tuning run leaves behind: best curves, summary, validation and test tables, figures.
 
 Files in the output folder:
 
 =========================  ===========================================================
 file                        content
 =========================  ===========================================================
-``best_curves.yaml``        the best trial's curves (``GainCurves.from_yaml``; env kwarg
+``best_curves.yaml``        the chosen curves (``GainCurves.from_yaml``; env kwarg
                             ``curves=PATH``; the evaluator's curve file)
-``summary.json``            study, trial counts by state, timing (trials/min), best trial
-                            (parameters, action, training metrics), Pareto front
-                            (multi-objective), validation summaries, files
+``best_env.yaml``           with a space that searches the field form (``large``): the
+                            env settings of those curves, ``env_kwargs: {controller:
+                            {avoidance: {form: ...}}}`` (``follow-eval --config PATH``);
+                            the form is a controller setting, not part of a curve file
+``summary.json``            study, trial counts by state, timing (trials/min), racing
+                            (rungs, trials per rung), best trial (parameters, action,
+                            training metrics), selection, guard, Pareto front
+                            (multi-objective), validation and test summaries, files
 ``validation.csv``          the table: metric, default, tuned, change, standard errors
 ``validation.json``         both summaries, the episode specs and env seeds, every episode,
                             the counts of failure causes per label (``failures``; also in
-                            ``summary.json`` and printed under the table)
+                            ``summary.json`` and printed under the table) and the paired
+                            differences per family (``paired``)
+``test.csv``, ``test.json`` the same on the test split (``test.episodes > 0``)
 ``plots/*.png``             optimisation history, parameter importances, best vs default
                             ``k(d)`` curves, Pareto front (multi-objective)
 =========================  ===========================================================
 
-The best curves are chosen by :func:`select`: the best trials and the template curves are
-re-scored on one common batch of training scenarios (each trial was scored on its own batch),
-and the winner ships only if it beats the template there, paired by episode
-(:func:`template_guard`: significantly more successes by McNemar's test, or as many and a
-better score on the other terms); otherwise ``best_curves.yaml`` holds the template curves
-and one line says so. The validation then compares the result with the template (default)
-curves on the validation split -- never searched on -- with identical scenarios and env seeds
-for both.
+The best curves are chosen by :func:`select`: the best trials (with racing: by the highest
+rung reached, then the value there) and the template curves are re-played on one fresh
+batch of training scenarios, the best paired difference to the template there is chosen,
+and it ships only if it beats the template there, paired by episode (:func:`template_guard`:
+significantly more successes by McNemar's test, or as many and a better score on the other
+terms); otherwise ``best_curves.yaml`` holds the template curves and one line says so. The
+validation (and the test split) then compare the result with the template (default)
+curves -- never searched on -- with identical scenarios and env seeds for both: a metric
+table, the failure causes, and per family and overall the paired score and success
+differences with 95 % intervals (:func:`paired_rows`).
 """
 
 from __future__ import annotations
@@ -670,8 +679,13 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
               + (" -> ships" if guard["ships"] else " -> the template ships"))
     _print_best(chosen, space, cfg.multi_objective, cfg.racing_active)
 
+    same = best.form == default.form and best.curves == default.curves
     for key, part in (("validation", cfg.validation), ("test", cfg.test)):
         if part.episodes <= 0:
+            continue
+        if same:  # the template against itself: every paired difference is 0
+            summary[key] = {"split": part.split, "skipped": "the result is the template"}
+            print(f"{part.split} split: skipped, the result is the template curves")
             continue
         specs = split_specs(cfg, part)
         episodes = validate(cfg, default, best, space, specs, cfg.progress, desc=key)

@@ -222,7 +222,7 @@ class TuneConfig:
     racing: RacingConfig = field(default_factory=RacingConfig)
     chunk: int | None = None
     batches: int | None = 1
-    trials: int = 60
+    trials: int = 80
     timeout: float | None = None
     workers: int = 2
     storage: str | None = None

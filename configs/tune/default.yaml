@@ -36,7 +36,7 @@ chunk: null               # without racing: episodes between two pruning points
 batches: 1                # without racing: distinct batches the trials cycle through
                           # (1 = every trial on the same scenarios; null = a new one each)
 
-trials: 60                # total finished (complete + pruned) trials of the study
+trials: 80                # total finished (complete + pruned) trials of the study
 timeout: null             # [s] stop starting new trials after this long; null = no limit
 workers: 2                # worker processes (1 = run in this process)
 storage: null             # null = OUT/study.db (1 worker) or journal:OUT/study.journal (more)
