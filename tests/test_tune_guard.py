@@ -63,6 +63,21 @@ def test_better_tracking_does_not_buy_worse_success():
     assert guard["success"]["high"] < 0.0 and guard["success"]["p_value"] < 0.01
 
 
+def test_fewer_successes_do_not_ship_on_better_tracking_elsewhere():
+    """Two episodes fewer of 40 (McNemar p = 0.5, not significant) and 0.3 m better tracking
+    on the other 38: the concordant interval is above 0, but success is lower: no ship."""
+    template = rows([1] * 40, [0.6] * 40)
+    worse = rows([0, 0] + [1] * 38, [0.3] * 40)
+    guard = template_guard(template, worse, WEIGHTS)
+    assert guard["success"]["mean"] == pytest.approx(-0.05)
+    assert guard["success"]["p_value"] == pytest.approx(0.5)
+    assert guard["score_concordant"]["low"] > 0.0
+    assert not guard["ships"]
+    # the same tracking gain with as many successes ships
+    level = rows([0, 0] + [1] * 38, [0.6] * 40), rows([0, 0] + [1] * 38, [0.3] * 40)
+    assert template_guard(*level, WEIGHTS)["ships"]
+
+
 def test_a_few_lucky_episodes_do_not_ship():
     """Three more successes in 30 episodes and nothing else: McNemar p = 0.25, no ship
     (a bootstrap interval of 0/1 data alone would put it above 0)."""

@@ -21,6 +21,7 @@ a bootstrap interval of 0/1 data above zero while the exact test does not reject
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -116,9 +117,13 @@ def paired_difference(a: Sequence[float], b: Sequence[float], metric: str = "suc
     if d.size == 1 or np.all(d == d[0]):
         return PairedDifference(metric, int(d.size), mean, mean, mean, confidence, p)
     for method in ("BCa", "percentile"):  # percentile where BCa degenerates (nan bounds)
-        result = stats.bootstrap((d,), np.mean, confidence_level=confidence,
-                                 n_resamples=resamples, method=method,
-                                 random_state=np.random.default_rng(seed))
+        with warnings.catch_warnings():  # a degenerate BCa warns, then falls back here
+            warnings.simplefilter("ignore", RuntimeWarning)
+            warnings.simplefilter("ignore", getattr(stats, "DegenerateDataWarning",
+                                                    RuntimeWarning))
+            result = stats.bootstrap((d,), np.mean, confidence_level=confidence,
+                                     n_resamples=resamples, method=method,
+                                     random_state=np.random.default_rng(seed))
         low, high = (float(v) for v in result.confidence_interval)
         if math.isfinite(low) and math.isfinite(high):
             break

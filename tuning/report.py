@@ -216,11 +216,13 @@ def template_guard(template: Sequence[Mapping[str, Any]], chosen: Sequence[Mappi
 
     * their success is above the template's (McNemar's test rejects "no difference" and the
       interval lies above 0) and their score difference is positive, or
-    * their success is not significantly different and, on the episodes where both succeeded
-      or both failed, the paired bootstrap interval of the score difference (tracking and jerk
-      there) lies above 0;
+    * they succeed in at least as many episodes (the difference is not significant either
+      way), their mean score difference is positive and, on the episodes where both
+      succeeded or both failed, the paired bootstrap interval of the score difference
+      (tracking and jerk there) lies above 0;
 
-    otherwise the template is the result. Success is tested by McNemar's exact test, not by a
+    otherwise the template is the result (fewer successes are never bought with better
+    tracking). Success is tested by McNemar's exact test, not by a
     bootstrap of 0/1 data alone: a few discordant episodes all one way put such an interval
     above 0 while the exact test does not reject.
 
@@ -238,7 +240,8 @@ def template_guard(template: Sequence[Mapping[str, Any]], chosen: Sequence[Mappi
     if success.above_zero:
         ships = score_diff.mean > 0.0
     else:
-        ships = not success.significant and concordant.above_zero
+        ships = (not success.significant and success.mean >= 0.0 and score_diff.mean > 0.0
+                 and concordant.above_zero)
     return {"ships": ships, "episodes": len(chosen), "confidence": confidence,
             "success": asdict(success), "score": asdict(score_diff),
             "score_concordant": asdict(concordant)}
