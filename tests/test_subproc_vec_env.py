@@ -3,6 +3,8 @@ the same transitions as one FollowVecEnv, SB3's VecEnv API, follow-train's ``pro
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import VecMonitor
@@ -82,3 +84,34 @@ def test_follow_train_with_two_worker_processes(tmp_path, capsys):
                        "tensorboard=false", "--set", "plots=false"])
     assert code == 0, capsys.readouterr().err
     assert (out / "model.zip").is_file()
+
+
+def test_follow_eval_plays_a_trained_ppo_in_batches(tmp_path, capsys):
+    """A follow-train run folder evaluated by follow-eval on batches of the vector env (no
+    filmed episode, so every episode is played in a batch) equals its single-env replay up to
+    torch's float32 rounding, which depends on the batch the policy sees (~1e-7 relative in
+    an action; exact for fixed curves)."""
+    from tuning import evaluate as ev
+
+    run = tmp_path / "run"
+    assert train.main(["--out", str(run), "--timesteps", "64", "--n-envs", "2",
+                       "--env-kwargs", "{scenario: open}", "--no-progress",
+                       "--set", "ppo.n_steps=32", "--set", "ppo.batch_size=64",
+                       "--set", "ppo.n_epochs=1", "--eval-freq", "0", "--checkpoint-freq",
+                       "0", "--final-episodes", "0", "--set", "tensorboard=false",
+                       "--set", "plots=false"]) == 0
+    batched, single = tmp_path / "batched", tmp_path / "single"
+    args = ["--controllers", f"ppo:{run}", "--families", "open", "pillars", "--episodes", "2",
+            "--no-progress"]
+    assert ev.main([*args, "--out", str(batched), "--plots", "0"]) == 0
+    assert ev.main([*args, "--out", str(single), "--plots", "2"]) == 0  # filmed: single env
+    capsys.readouterr()
+    label = f"ppo:{run.name}"
+    a = json.loads((batched / "results.json").read_text())["controllers"][label]["episodes"]
+    b = json.loads((single / "results.json").read_text())["controllers"][label]["episodes"]
+    assert len(a) == 4
+    for x, y in zip(a, b):
+        assert {k: x[k] for k in ("family", "seed", "env_seed", "success", "failure", "steps")} \
+            == {k: y[k] for k in ("family", "seed", "env_seed", "success", "failure", "steps")}
+        for key in ("return", "tracking_error_m", "rms_jerk", "min_clearance_m"):
+            assert x[key] == pytest.approx(y[key], rel=1e-4), key

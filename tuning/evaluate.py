@@ -176,7 +176,8 @@ class PPOController(EvaluatedController):
         model = getattr(policy, "model", None)
         for name in ("observation_space", "action_space"):
             theirs = getattr(model, name, None)
-            ours = getattr(env, name)
+            # a vector env (the batches follow-eval plays) gives one sub-env's space
+            ours = getattr(env, f"single_{name}", None) or getattr(env, name)
             if theirs is not None and theirs.shape != ours.shape:
                 raise ConfigError(f"ppo: {self.path} was trained with {name} shape "
                                   f"{theirs.shape}, the env has {ours.shape}; evaluate it on "
