@@ -1,12 +1,16 @@
-"""What a trial measures: fixed curves run on a reproducible batch of training scenarios.
+"""What a trial measures: fixed curves run on reproducible batches of training scenarios.
 
-A trial's curves (from :func:`tuning.search_space.sample_curve_params`) are held constant for
-whole episodes (:class:`~follow_env.evaluation.ConstantPolicy`: the fixed-curve controller) on
-``episodes`` scenarios of every family of the batch. The batch is a pure function of the trial's
-*batch index*: its slot (equal to its trial number in a fresh study; a re-queued trial keeps
-the slot of the trial it replaces) modulo ``batches``. The tuner's default ``batches = 1`` plays
-every trial on the same scenarios (common random numbers, so trial values compare fairly);
-``batches = None`` gives every trial a new batch. Either way a trial can be replayed exactly::
+A trial's proposal (curves and field form, :func:`tuning.search_space.sample_proposal`) is
+held constant for whole episodes (:class:`~follow_env.evaluation.ConstantPolicy`: the
+fixed-curve controller) on a native vector env built with the trial's curves as its template
+(``d0``, taper and families included) and its form (:func:`play_proposal`). With racing (the
+default) the episodes and the objective are those of :mod:`tuning.racing`: the same episodes
+for every trial, the paired difference to the template. Without racing
+(:class:`CurveObjective`) a trial plays ``episodes`` scenarios of every family of its batch, a
+pure function of the trial's *batch index*: its slot (equal to its trial number in a fresh
+study; a re-queued trial keeps the slot of the trial it replaces) modulo ``batches``
+(``batches = 1``: every trial on the same scenarios; ``None``: a new batch each). Either way a
+trial can be replayed exactly::
 
     specs = episode_specs(split, families, episodes, start=batch * episodes)
 

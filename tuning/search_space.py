@@ -2,12 +2,17 @@
 
 A :class:`SearchSpace` wraps a *template* :class:`~follow_env.controller.GainCurves` (families,
 knots and bounds of every curve) and the *active* curves a trial changes. Its parameters are the
-template's real-unit parameters (``k_x.value`` [-], ``k_rz.a`` [-], ``k_rz.b`` [-],
-``k_y.values[i]`` [-] at knot ``i`` [m] ...), each searched uniformly inside its bounds.
+curves' real-unit parameters (``k_x.value`` [-], ``k_rz.a`` [-], ``k_rz.b`` [-],
+``k_y.values[i]`` [-] at knot ``i`` [m] ...), each searched uniformly inside its bounds, and
+optionally the field's ``d0`` / ``vanish_width`` [m], each active curve's family (categorical
+``"<curve>.family"``, its parameters drawn only when chosen: define-by-run) and the field's form
+(categorical ``"form"``, ``patent`` / ``directional``, docs/design.md §4).
 
-:func:`sample_curve_params` is the one function that turns an Optuna trial into curves (like
-rl-zoo's ``sample_ppo_params``): it suggests every parameter and records the env's normalised
-action vector with ``trial.set_user_attr("action", ...)``.
+:func:`sample_proposal` is the one function that turns an Optuna trial into a
+:class:`Proposal` (curves and form; like rl-zoo's ``sample_ppo_params``): it suggests every
+parameter and records the env's normalised action vector with
+``trial.set_user_attr("action", ...)``. :func:`preset_space` builds the ``small``, ``medium``
+and ``large`` spaces of ``--space``.
 
 The curve parameterisation of the tuning config (``curves.parameterisation``) can replace a
 template curve by another family before the search, e.g.::

@@ -12,8 +12,10 @@ Run ``follow-tune --help`` for every option and its default. A run:
 2. checks everything (config keys and values, env id, env kwargs, search space, storage)
    and stops with one error line and exit code 2 before any trial runs if something is wrong;
 3. creates or resumes the study (same ``--storage`` and ``--study-name`` = same study; the
-   total budget is ``--trials``), fails and re-queues the trials of dead workers, queues the
-   missing trial slots (:mod:`tuning.workers`);
+   total budget is ``--trials``), fails and re-queues the trials of dead workers, plays the
+   template curves on the racing episodes once and stores the results in the study
+   (:func:`tuning.racing.ensure_template`), queues the missing trial slots
+   (:mod:`tuning.workers`);
 4. runs the trials in this process (``--workers 1``) or in N worker processes;
 5. writes the results to ``--out`` and prints the validation table (:mod:`tuning.report`).
 
