@@ -1,4 +1,5 @@
-"""``OUT/learning_curve.png``: return and collision rate of a run against its timesteps."""
+"""``OUT/learning_curve.png``: return, success and collision rate of a run against its
+timesteps."""
 
 from __future__ import annotations
 
@@ -21,8 +22,9 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
 
 def plot_learning_curve(run: Path, out: Path, window: int = 20, title: str | None = None
                         ) -> Path | None:
-    """Return and collision rate vs timesteps: training episodes (rolling mean over
-    ``window`` episodes) and the periodic validation evaluations (mean, +-1 std band).
+    """Return (top) and success and collision rates (bottom) vs timesteps: training episodes
+    (rolling mean over ``window`` episodes) and the periodic validation evaluations (mean,
+    +-1 std band).
 
     Args:
         run: run folder with ``training_episodes.csv`` and/or ``evaluations.csv``.
@@ -51,17 +53,23 @@ def plot_learning_curve(run: Path, out: Path, window: int = 20, title: str | Non
         x = steps[len(kernel) - 1:]
         top.plot(x, smooth(train["return"][order]), color="tab:blue", lw=1.2,
                  label=f"training episodes (mean of {len(kernel)})")
+        if "success" in train:
+            bottom.plot(x, smooth(train["success"][order]), color="tab:blue", lw=1.2,
+                        label=f"success, training episodes (mean of {len(kernel)})")
         bottom.plot(x, smooth((train["collisions"][order] > 0).astype(float)), color="tab:blue",
-                    lw=1.2, label=f"training episodes (mean of {len(kernel)})")
+                    lw=0.8, ls="--", alpha=0.7, label="collision, training episodes")
     if evals:
         x, mean, std = evals["timesteps"], evals["mean_return"], evals["std_return"]
         top.fill_between(x, mean - std, mean + std, color="tab:orange", alpha=0.15, lw=0)
         top.plot(x, mean, color="tab:orange", marker="o", ms=4, lw=1.2,
                  label="validation (fixed scenarios, +-1 std)")
+        if "success_rate" in evals:
+            bottom.plot(evals["timesteps"], evals["success_rate"], color="tab:orange",
+                        marker="o", ms=4, lw=1.2, label="success, validation")
         bottom.plot(evals["timesteps"], evals["collision_rate"], color="tab:orange",
-                    marker="o", ms=4, lw=1.2, label="validation (fixed scenarios)")
+                    marker="x", ms=4, lw=0.8, ls="--", label="collision, validation")
     top.set_ylabel("episode return")
-    bottom.set_ylabel("collision rate")
+    bottom.set_ylabel("success / collision rate")
     bottom.set_xlabel("environment steps")
     bottom.set_ylim(-0.02, 1.02)
     for axis in (top, bottom):
