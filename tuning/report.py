@@ -434,7 +434,8 @@ def _pyplot() -> Any:
     return plt
 
 
-def plot_history(study: optuna.Study, path: Path, multi_objective: bool) -> None:
+def plot_history(study: optuna.Study, path: Path, multi_objective: bool,
+                 racing: bool = False) -> None:
     """Value of every trial and the best so far (single objective), or each objective."""
     plt = _pyplot()
     trials = study.get_trials(deepcopy=False)
@@ -460,7 +461,8 @@ def plot_history(study: optuna.Study, path: Path, multi_objective: bool) -> None
         ax.plot(np.asarray(xs)[order], np.maximum.accumulate(np.asarray(ys)[order]), "-",
                 color="C3", label="best so far")
         ax.set_xlabel("trial")
-        ax.set_ylabel("score (training batch)")
+        ax.set_ylabel("paired difference to the template" if racing
+                      else "score (training batch)")
         ax.set_title("optimisation history")
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right")
@@ -544,12 +546,13 @@ def plot_pareto(study: optuna.Study, path: Path, chosen: FrozenTrial | None) -> 
 
 
 def make_plots(study: optuna.Study, out: Path, base: GainCurves, best: GainCurves,
-               active: Sequence[str], chosen: FrozenTrial, multi_objective: bool) -> list[str]:
+               active: Sequence[str], chosen: FrozenTrial, multi_objective: bool,
+               racing: bool = False) -> list[str]:
     """All figures; returns the files written (relative to ``out``)."""
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
     written = []
-    plot_history(study, plots / "optimization_history.png", multi_objective)
+    plot_history(study, plots / "optimization_history.png", multi_objective, racing)
     written.append("plots/optimization_history.png")
     if plot_importances(study, plots / "param_importances.png", multi_objective):
         written.append("plots/param_importances.png")
@@ -711,7 +714,7 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
         print(format_paired(paired))
     if cfg.plots:
         summary["files"] += make_plots(study, out, setup.base, best.curves, space.active,
-                                       chosen, cfg.multi_objective)
+                                       chosen, cfg.multi_objective, cfg.racing_active)
     write_json(out / "summary.json", summary)
     print(f"results in {out}/: " + ", ".join(summary["files"]))
     return 0
