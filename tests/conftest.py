@@ -8,6 +8,7 @@ Test modules import them by name (``from conftest import controller_readings``):
   transform) and lidar returns at given robot-frame points.
 * :func:`family_scenario` and :func:`random_drive`: world ``j`` of the world-batch tests (the
   scenario families in turn) and its own random wheel and head set-points.
+* ``TINY_SCENARIO``: a 4 s scenario file (80 control steps) for training runs on tiny budgets.
 """
 
 from __future__ import annotations
@@ -20,6 +21,17 @@ from follow_env.controller.config import ControllerConfig
 from follow_env.controller.follow_path import robot_to_camera
 from follow_env.controller.readings import CameraDetection, LidarScan, Readings
 from follow_env.scenarios import FAMILIES, Scenario, generate
+
+TINY_SCENARIO = """\
+version: 1
+name: tiny_walk
+duration: 4.0
+robot: {pose: [0.0, 0.0, 0.0]}
+person: {waypoints: [[1.8, 0.0], [6.0, 0.0]], speed: 0.8, height: 1.6}
+obstacles:
+  - {type: circle, center: [3.0, 0.9], radius: 0.3}
+"""
+"""A 4 s walk past one pillar: episodes that end inside a training run of a few hundred steps."""
 
 FAMILY_NAMES = sorted(FAMILIES)
 """The scenario families in the order :func:`family_scenario` cycles through them."""

@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from conftest import TINY_SCENARIO
 
 import follow_env  # registers the ids
 from follow_env.config import ConfigError
@@ -39,15 +40,6 @@ from tuning.policies import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY_SCENARIO = """\
-version: 1
-name: tiny_walk
-duration: 4.0
-robot: {pose: [0.0, 0.0, 0.0]}
-person: {waypoints: [[1.8, 0.0], [6.0, 0.0]], speed: 0.8, height: 1.6}
-obstacles:
-  - {type: circle, center: [3.0, 0.9], radius: 0.3}
-"""
 
 
 @pytest.fixture()

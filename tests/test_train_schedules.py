@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import TINY_SCENARIO
 from stable_baselines3 import PPO
 
 from follow_env.config import ConfigError
@@ -16,15 +17,6 @@ from tuning.train.model import algo_options, coefficient_schedules
 from tuning.train.schedules import CoefficientSchedule, parse_schedule, resolve_schedules
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = """\
-version: 1
-name: tiny_walk
-duration: 4.0
-robot: {pose: [0.0, 0.0, 0.0]}
-person: {waypoints: [[1.8, 0.0], [6.0, 0.0]], speed: 0.8, height: 1.6}
-obstacles:
-  - {type: circle, center: [3.0, 0.9], radius: 0.3}
-"""
 
 
 def test_linear_schedule_hand_computed():
@@ -85,7 +77,7 @@ def test_schedules_drive_a_real_ppo_run_and_survive_resume(tmp_path, capsys):
     """lr and entropy fall over a real run; a run extended by --resume stretches them over
     its new total, as SB3 does with its own learning-rate schedule."""
     scenario = tmp_path / "tiny.yaml"
-    scenario.write_text(TINY)
+    scenario.write_text(TINY_SCENARIO)
     out = tmp_path / "run"
     args = ["--out", str(out), "--n-envs", "2", "--env-kwargs", f"{{scenario: {scenario}}}",
             "--no-progress", "--set", "ppo.n_steps=32", "--set", "ppo.batch_size=32",
