@@ -168,7 +168,7 @@ def run_episodes(envs: Any, policy: Policy, specs: Sequence[EpisodeSpec], seed: 
     whatever N and whatever the order.
 
     Args:
-        envs: the vector env (Disabled autoreset).
+        envs: the vector env (Disabled autoreset), of at most ``len(specs)`` sub-envs.
         policy: SB3-style predictor; it gets the (N, n_obs) observations and returns (N, n)
             actions (rows of idle slots are ignored).
         specs: the episodes to play.
@@ -177,12 +177,19 @@ def run_episodes(envs: Any, policy: Policy, specs: Sequence[EpisodeSpec], seed: 
 
     Returns:
         The rows of :func:`run_episode`, in ``specs`` order.
+
+    Raises:
+        ValueError: the env is not in Disabled autoreset mode, or has more sub-envs than
+            there are specs.
     """
     n = envs.num_envs
     mode = getattr(envs, "autoreset_mode", None)
     if mode is None or getattr(mode, "value", mode) != "Disabled":
         raise ValueError("run_episodes: the vector env must be made with "
                          "autoreset_mode='Disabled' (slots are refilled from the queue)")
+    if len(specs) < n:  # every world of a batch must have begun before its first step
+        raise ValueError(f"run_episodes: {len(specs)} episode(s) for a vector env of "
+                         f"{n} sub-envs; make it with num_envs <= {len(specs)}")
     queue = list(enumerate(specs))[::-1]
     slots: list[tuple[int, EpisodeSpec] | None] = [None] * n
     rows: list[dict[str, Any] | None] = [None] * len(specs)

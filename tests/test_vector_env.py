@@ -246,6 +246,14 @@ def test_run_episodes_equals_run_episode_per_spec() -> None:
         assert row == alone
 
 
+def test_run_episodes_refuses_more_slots_than_episodes() -> None:
+    envs = make_native("FollowEnv/PersonFollow-v0", 4, autoreset_mode="Disabled")
+    policy = ConstantPolicy(np.zeros(3))
+    with pytest.raises(ValueError, match=r"run_episodes: 2 episode\(s\) for a vector env of 4 "
+                                         r"sub-envs; make it with num_envs <= 2"):
+        run_episodes(envs, policy, episode_specs("validation", ["open"], 2))
+
+
 def test_render_rgb_array_of_sub_env_0() -> None:
     envs = make_native("FollowEnv/PersonFollow-v0", 2, render_mode="rgb_array")
     envs.reset(seed=0)
