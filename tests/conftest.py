@@ -9,11 +9,13 @@ Test modules import them by name (``from conftest import controller_readings``):
 * :func:`family_scenario` and :func:`random_drive`: world ``j`` of the world-batch tests (the
   scenario families in turn) and its own random wheel and head set-points.
 * ``TINY_SCENARIO``: a 4 s scenario file (80 control steps) for training runs on tiny budgets.
+* :func:`play_template`: one episode of a given scene with the env's template curves held.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -81,3 +83,19 @@ def random_drive(j: int, periods: int = 200) -> tuple[np.ndarray, np.ndarray]:
     wheels = rng.uniform(-8.0, 25.0, size=(periods, 2))
     heads = rng.uniform(-1.5, 1.5, size=(periods, 2))
     return wheels, heads
+
+
+def play_template(env: Any, scene: Scenario, options: dict | None = None,
+                  max_steps: int = 2000) -> dict:
+    """Play ``scene`` to its end on ``env`` (env seed 0) holding the template curves (the
+    hand-set field on); return the last ``info``. The env is closed afterwards."""
+    try:
+        env.reset(seed=0, options={"scenario": scene, **(options or {})})
+        action = env.unwrapped.episodes.template_action.copy()
+        for _ in range(max_steps):
+            _, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                return info
+    finally:
+        env.close()
+    raise AssertionError(f"the episode did not end in {max_steps} steps")

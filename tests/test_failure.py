@@ -8,7 +8,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import family_scenario, random_drive
+from conftest import family_scenario, play_template, random_drive
 
 import follow_env  # noqa: F401  (registers the env ids)
 from follow_env.controller import GainCurves, default_curves
@@ -275,17 +275,7 @@ SCENES = {
 
 
 def play(scene: Scenario, kwargs: dict, options: dict | None = None) -> dict:
-    env = gym.make("FollowEnv/DiffFixedHead-v0", **kwargs)
-    try:
-        env.reset(seed=0, options={"scenario": scene, **(options or {})})
-        action = env.unwrapped.episodes.template_action.copy()
-        for _ in range(2000):
-            _, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
-                return info
-    finally:
-        env.close()
-    raise AssertionError("the episode did not end")
+    return play_template(gym.make("FollowEnv/DiffFixedHead-v0", **kwargs), scene, options)
 
 
 @pytest.mark.parametrize("cause", sorted(SCENES))

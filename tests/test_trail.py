@@ -14,6 +14,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import play_template
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -403,17 +404,8 @@ def l_corner() -> Scenario:
 
 def play(env_id: str, target: str, scene: Scenario) -> dict:
     """One episode of ``scene`` with the default curves (the avoidance field on)."""
-    env = gym.make(env_id, controller={"follow": {"target": target}})
-    try:
-        env.reset(seed=0, options={"scenario": scene})
-        action = env.unwrapped.episodes.template_action.copy()
-        for _ in range(1000):
-            _, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
-                return info
-    finally:
-        env.close()
-    raise AssertionError("the episode did not end")
+    return play_template(gym.make(env_id, controller={"follow": {"target": target}}), scene,
+                         max_steps=1000)
 
 
 def test_trail_goes_round_the_corner_the_patents_setpoint_cuts():
