@@ -136,7 +136,7 @@ class TestSplitConfig(ValidationConfig):
     :class:`ValidationConfig` (0 episodes: skipped)."""
 
     split: Literal["train", "validation", "test"] = "test"
-    episodes: int = 10
+    episodes: int = 30
 
     def __post_init__(self) -> None:
         require(self.episodes >= 0, "test.episodes", f"must be >= 0, got {self.episodes}")

@@ -78,7 +78,7 @@ validation:               # best vs template curves, same scenarios and env seed
 
 test:                     # the result vs the template on the test split, paired by episode
   split: test             # (a report only: nothing is chosen by it)
-  episodes: 10            # per family; 0 = skip (--test-episodes N)
+  episodes: 30            # per family (270: enough to see +0.05); 0 = skip (--test-episodes N)
   families: null
   difficulty: null
 
