@@ -114,4 +114,7 @@ def test_follow_eval_plays_a_trained_ppo_in_batches(tmp_path, capsys):
         assert {k: x[k] for k in ("family", "seed", "env_seed", "success", "failure", "steps")} \
             == {k: y[k] for k in ("family", "seed", "env_seed", "success", "failure", "steps")}
         for key in ("return", "tracking_error_m", "rms_jerk", "min_clearance_m"):
-            assert x[key] == pytest.approx(y[key], rel=1e-4), key
+            if x[key] is None or y[key] is None:  # no obstacle ever in range (open family)
+                assert x[key] is None and y[key] is None, key
+            else:
+                assert x[key] == pytest.approx(y[key], rel=1e-4), key
