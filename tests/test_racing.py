@@ -393,7 +393,7 @@ def test_a_study_whose_trials_are_all_worse_ships_the_template(tmp_path: Path, c
     beats the hand-set curves on the selection episodes: the racing study ships them."""
     out = tmp_path / "out"
     code = main(["--out", str(out), "--families", "pillars", "--episodes", "2", "--trials", "3",
-                 "--validation-episodes", "0", "--test-episodes", "0",
+                 "--validation-episodes", "0", "--test-episodes", "0", "--space", "small",
                  "--no-progress", "--workers", "1",
                  "--set", "plots=false", "--set", "warm_start=false",
                  "--set", "selection.episodes=4",

@@ -63,7 +63,7 @@ optuna.logging.set_verbosity(optuna.logging.WARNING)
 # A tiny but real study: 1 episode of the short "pillars" family per trial, in this process
 # unless a test asks for more workers (argparse keeps the last --workers given).
 TINY = ["--families", "pillars", "--episodes", "1", "--validation-episodes", "1",
-        "--test-episodes", "0",
+        "--test-episodes", "0", "--space", "small",  # 3 parameters: k_x value, k_rz a and b
         "--no-progress", "--set", "plots=false", "--workers", "1"]
 # Tests of storages, workers and faults do not look at how best_curves.yaml is chosen: the best
 # trial as it is, without re-scoring the best 4 and the template on 3 episodes each (more
@@ -284,11 +284,11 @@ def test_auto_sampler_and_pruner() -> None:
 def test_help_shows_every_default(capsys) -> None:
     assert main(["--help"]) == 0
     text = capsys.readouterr().out
-    for flag, default in [("--trials", "80"), ("--episodes", "8"), ("--workers", "2"),
+    for flag, default in [("--trials", "150"), ("--episodes", "8"), ("--workers", "2"),
                           ("--study-name", "follow-tune"), ("--sampler", "auto"),
                           ("--pruner", "auto"), ("--seed", "0"), ("--out", "runs/tune"),
                           ("--timeout", "none"), ("--validation-episodes", "8"),
-                          ("--test-episodes", "30"), ("--space", "small"),
+                          ("--test-episodes", "30"), ("--space", "medium"),
                           ("--env-id", "FollowEnv/PersonFollow-v0")]:
         assert flag in text
         assert f"(default: {default})" in " ".join(text.split()), flag

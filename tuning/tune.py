@@ -214,7 +214,7 @@ class TuneConfig:
 
     env_id: str = "FollowEnv/PersonFollow-v0"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
-    space: Literal["small", "medium", "large"] = "small"
+    space: Literal["small", "medium", "large"] = "medium"
     curves: CurvesConfig = field(default_factory=CurvesConfig)
     families: tuple[str, ...] = ("open", "pillars", "corridor", "doorway", "u_trap", "clutter",
                                  "crossing", "slalom", "crowd")
@@ -224,7 +224,7 @@ class TuneConfig:
     racing: RacingConfig = field(default_factory=RacingConfig)
     chunk: int | None = None
     batches: int | None = 1
-    trials: int = 80
+    trials: int = 150
     timeout: float | None = None
     workers: int = 2
     storage: str | None = None

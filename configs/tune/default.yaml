@@ -6,7 +6,7 @@
 env_id: FollowEnv/PersonFollow-v0   # differential base, yaw head, lidar
 env_kwargs: {}                      # gym.make kwargs, deep-merged into the env defaults
 
-space: small              # search-space preset (parameters a trial draws on this env):
+space: medium             # search-space preset (parameters a trial draws on this env):
                           #   small:  the template's families: k_x constant, k_rz power (3)
                           #   medium: + d0, vanish_width, each curve constant or power (6-8)
                           #   large:  + piecewise_linear / monotone curves with `knots` knots,
@@ -36,7 +36,7 @@ chunk: null               # without racing: episodes between two pruning points
 batches: 1                # without racing: distinct batches the trials cycle through
                           # (1 = every trial on the same scenarios; null = a new one each)
 
-trials: 80                # total finished (complete + pruned) trials of the study
+trials: 150               # total finished (complete + pruned) trials of the study
 timeout: null             # [s] stop starting new trials after this long; null = no limit
 workers: 2                # worker processes (1 = run in this process)
 storage: null             # null = OUT/study.db (1 worker) or journal:OUT/study.journal (more)
