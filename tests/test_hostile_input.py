@@ -495,8 +495,8 @@ def test_finish_counts_this_run_and_notes_running_trials(tmp_path: Path, capsys)
     from tuning.report import finish
     from tuning.search_space import SearchSpace
 
-    cfg = tune.config_from_mapping({
-        "curves": {"active": ["k_x", "k_rz"]}, "validation": {"episodes": 0},
+    cfg = tune.config_from_mapping({  # the small space: float parameters only
+        "space": "small", "curves": {"active": ["k_x", "k_rz"]}, "validation": {"episodes": 0},
         "selection": {"candidates": 1}, "plots": False, "progress": False,
         "out": str(tmp_path / "out"), "workers": 1})
     setup = tune.prepare_light(cfg)
