@@ -967,7 +967,7 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     groups: dict[tuple[int, float, tuple[int, ...]], list[int]] = {}
     for i in good:
         groups.setdefault(worlds[i]._schedule(duration), []).append(i)
-    kernel = physics._kernel
+    kernel = physics.kernel()
     done: list[int] = []
     for (n_steps, h, keys), members in groups.items():
         if kernel is None:
