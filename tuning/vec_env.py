@@ -253,10 +253,9 @@ class SubprocFollowVecEnv(VecEnv):
             process.join(timeout=10)
         self.closed = True
 
-    def _blocks_of(self, indices: VecEnvIndices) -> list[int]:
-        wanted = set(self._get_indices(indices))
-        return [k for k, (start, stop) in enumerate(self.blocks)
-                if wanted & set(range(start, stop))]
+    def _owner(self, i: int) -> int:
+        """The worker whose block holds sub-env ``i``."""
+        return next(k for k, (start, stop) in enumerate(self.blocks) if start <= i < stop)
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         self.remotes[0].send(("get_attr", attr_name))
@@ -264,21 +263,18 @@ class SubprocFollowVecEnv(VecEnv):
         return [value for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        for k in self._blocks_of(indices):
+        for k in sorted({self._owner(i) for i in self._get_indices(indices)}):
             self.remotes[k].send(("set_attr", (attr_name, value)))
             self.remotes[k].recv()
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
-        values = []
-        for k in self._blocks_of(indices):
+        wanted = list(self._get_indices(indices))
+        values = {}
+        for k in sorted({self._owner(i) for i in wanted}):
             self.remotes[k].send(("env_method", (method_name, method_args, method_kwargs)))
-            values.append(self.remotes[k].recv())
-        wanted = self._get_indices(indices)
-        owner = {i: k for k, (start, stop) in enumerate(self.blocks)
-                 for i in range(start, stop)}
-        by_block = dict(zip(self._blocks_of(indices), values))
-        return [by_block[owner[i]] for i in wanted]
+            values[k] = self.remotes[k].recv()
+        return [values[self._owner(i)] for i in wanted]
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]

@@ -297,8 +297,9 @@ class FollowEpisodes:
         if f:
             actions = np.where(mask[:, None],
                                f * self.previous_action + (1.0 - f) * actions, actions)
-        self.action_change = np.where(
-            mask, np.mean((actions - self.previous_action) ** 2, axis=1), 0.0)
+        if self.config.reward.action_change:  # only a weighted term costs a tick anything
+            self.action_change = np.where(
+                mask, np.mean((actions - self.previous_action) ** 2, axis=1), 0.0)
         changed = mask & np.any(actions != self.previous_action, axis=1)
         if changed.any():
             self.params[changed] = self.template.params_from_vectors(
@@ -334,7 +335,8 @@ class FollowEpisodes:
         velocity = snapshot.twist_world[:, :2].copy()
         acceleration = (velocity - self.velocity) / self.dt
         accel = np.hypot(*acceleration.T)
-        jerk = np.hypot(*(acceleration - self.acceleration).T) / self.dt
+        jerk = (np.where(stepped, np.hypot(*(acceleration - self.acceleration).T) / self.dt, 0.0)
+                if cfg.reward.jerk else None)
         self.velocity = np.where(mask[:, None], velocity, self.velocity)
         self.acceleration = np.where(mask[:, None], acceleration, self.acceleration)
         collisions = self.world.collisions + self.world.person_collisions
@@ -343,7 +345,7 @@ class FollowEpisodes:
         self.collisions_seen = np.where(mask, collisions, self.collisions_seen)
 
         terms = reward_terms(cfg.reward, distance, self.Ds, seen, clearance, accel, self.a_max,
-                             new_collisions, jerk=np.where(stepped, jerk, 0.0),
+                             new_collisions, jerk=jerk,
                              action_change=self.action_change)
         reward = np.zeros(n)
         for term in terms.values():  # in order, the same sums whatever N is
