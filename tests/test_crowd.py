@@ -20,7 +20,13 @@ from follow_env.config import ConfigError, from_mapping
 from follow_env.controller.robot import RobotConfig
 from follow_env.scenarios import Pedestrian, PersonSpec, Scenario, WallObstacle
 from follow_env.world import World, WorldBatch, WorldConfig
-from follow_env.world.crowd import CrowdConfig, obstacle_polygons
+from follow_env.world.crowd import (
+    Crowd,
+    CrowdConfig,
+    obstacle_polygons,
+    preferred_velocities,
+    walk_crowds,
+)
 
 DT = 0.05  # control period [s]
 HALF_WIDTH = 1.2  # corridor half width [m] (wall faces at y = +-1.2)
@@ -210,3 +216,35 @@ def test_obstacles_become_counter_clockwise_polygons():
         area = 0.5 * np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
         assert area > 0.0  # counter-clockwise
     assert CrowdConfig().model == "orca"
+
+
+def test_preferred_velocities_by_hand():
+    """v = (g - x) min(speed, |g - x| / dt) / |g - x|, 0 while waiting or at the goal."""
+    positions = np.array([[0.0, 0.0], [1.0, 1.0], [0.0, 0.0], [2.0, 2.0], [0.0, 0.0]])
+    goals = np.array([[3.0, 4.0], [1.0, 1.05], [3.0, 4.0], [2.0, 2.0], [-6.0, 8.0]])
+    speeds = np.array([1.0, 1.0, 1.0, 1.0, 2.0])
+    waiting = np.array([False, False, True, False, False])
+    v = preferred_velocities(positions, goals, speeds, 0.1, waiting)
+    # |g - x| = 5 at 1 m/s; 0.05 m away: 0.05 / 0.1 = 0.5 m/s; waiting; at the goal; 2 m/s
+    assert v.tolist() == [[0.6, 0.8], pytest.approx([0.0, 0.5]), [0.0, 0.0], [0.0, 0.0],
+                          [-1.2, 1.6]]
+
+
+def test_crowds_walked_together_walk_as_each_alone():
+    """walk_crowds of three crowds gives each the walk it has when walked on its own."""
+    scenes = [corridor(tuple(walker(s + 3 * k) for s in range(k + 1))) for k in range(3)]
+    robots = np.array([[0.0, 0.0, 0.0, 0.0], [0.5, 0.1, 0.2, 0.0], [-0.5, 0.0, 0.0, 0.3]])
+    person = np.array([[10.0, 0.0], [10.01, 0.0]])
+
+    def crowds() -> list[Crowd]:
+        return [Crowd(scene, CrowdConfig(), 0.3, 3.0) for scene in scenes]
+
+    together, alone = crowds(), crowds()
+    for step in range(80):
+        t0 = step * 2 * DT
+        batch = walk_crowds(together, [t0] * 3, [DT, DT], robots, [person] * 3)
+        for crowd, robot, walked in zip(alone, robots, batch):
+            single = crowd.advance(t0, [DT, DT], robot, person)
+            assert single.shape == walked.shape
+            assert single.tobytes() == walked.tobytes()
+    assert not np.array_equal(together[0].positions(), crowds()[0].positions())  # it walked

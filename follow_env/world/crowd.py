@@ -35,6 +35,7 @@ Units: metres, seconds, world frame.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -46,12 +47,11 @@ from follow_env.config import choice, require, require_positive
 from follow_env.scenarios.spec import (
     BoxObstacle,
     CircleObstacle,
-    Pedestrian,
     Scenario,
     WallObstacle,
 )
 
-__all__ = ["CROWD_MODELS", "Crowd", "CrowdConfig"]
+__all__ = ["CROWD_MODELS", "Crowd", "CrowdConfig", "preferred_velocities", "walk_crowds"]
 
 CROWD_MODELS = ("orca", "scripted")
 """``pedestrians.model``: ORCA agents (:class:`Crowd`) or the scenario's scripted walks."""
@@ -183,18 +183,31 @@ class Crowd:
         self._person = ids.pop(0)
         self._pedestrians = ids
         self._positions = self._where()
+        self._speeds = np.array([walk.speed for walk in self.walks], dtype=float)
+        self._delays = np.array([walk.delay for walk in self.walks], dtype=float)
+        self._goal_xy = np.array([walk.waypoints[g.target]
+                                  for walk, g in zip(self.walks, self._goals)],
+                                 dtype=float).reshape(-1, 2)
 
     # ------------------------------------------------------------------------------ state
 
     def positions(self) -> np.ndarray:
         """(m, 2) the pedestrians' current positions [m]."""
-        return np.array(self._positions, dtype=float).reshape(-1, 2)
+        return self._positions.copy()
 
-    def _where(self) -> list[tuple[float, float]]:
-        """The pedestrians' current positions, read from the simulator [m] (only ORCA moves
-        them: read once after each of its steps and kept in ``_positions``)."""
+    def _where(self) -> np.ndarray:
+        """(m, 2) the pedestrians' current positions, read from the simulator [m] (only ORCA
+        moves them: read once after each of its steps and kept in ``_positions``)."""
         sim = self._sim
-        return [sim.get_agent_position(a).to_tuple() for a in self._pedestrians]
+        points = [sim.get_agent_position(a).to_tuple() for a in self._pedestrians]
+        return np.array(points, dtype=float).reshape(-1, 2)
+
+    def _next_goal(self, i: int) -> tuple[float, float]:
+        """Pedestrian ``i`` reached its waypoint: the next waypoint of its walk [m]."""
+        walk, goal = self.walks[i], self._goals[i]
+        goal.advance(len(walk.waypoints), walk.loop)
+        self._goal_xy[i] = walk.waypoints[goal.target]
+        return walk.waypoints[goal.target]
 
     def place_person(self, x: float, y: float) -> None:
         """Put the person agent at ``(x, y)`` [m] at rest (the world's spawn)."""
@@ -203,7 +216,7 @@ class Crowd:
 
     def advance(self, t0: float, intervals: Sequence[float], robot: Sequence[float],
                 person: np.ndarray) -> np.ndarray:
-        """Walk the crowd through one control period.
+        """Walk the crowd through one control period (:func:`walk_crowds` of this crowd).
 
         Args:
             t0: world time at the start of the period [s].
@@ -215,55 +228,8 @@ class Crowd:
             (k, 1 + m, 2): at each key time, the person's point (``person`` itself unless the
             person gives way) and the pedestrians' points [m].
         """
-        sim, config = self._sim, self.config
-        k, m = len(intervals), len(self._pedestrians)
-        rows: list[list[tuple[float, float]]] = []
-        if self._robot is not None:
-            x, y, vx, vy = (float(v) for v in robot)
-            sim.set_agent_position(self._robot, (x, y))
-            sim.set_agent_velocity(self._robot, (vx, vy))
-            sim.set_agent_pref_velocity(self._robot, (vx, vy))
-        where = self._positions
-        t = t0
-        for j, dt in enumerate(intervals):
-            px, py = sim.get_agent_position(self._person).to_tuple()
-            goal = (float(person[j, 0]), float(person[j, 1]))
-            person_velocity = ((goal[0] - px) / dt, (goal[1] - py) / dt)
-            if not config.person_gives_way:
-                sim.set_agent_velocity(self._person, person_velocity)
-            sim.set_agent_pref_velocity(self._person, person_velocity)
-            for agent, walk, goal_state, position in zip(self._pedestrians, self.walks,
-                                                         self._goals, where):
-                sim.set_agent_pref_velocity(agent, self._preferred(position, walk, goal_state,
-                                                                   t, dt))
-            sim.set_time_step(dt)
-            sim.do_step()
-            t += dt
-            if config.person_gives_way:
-                goal = sim.get_agent_position(self._person).to_tuple()
-            else:
-                sim.set_agent_position(self._person, goal)
-            where = self._positions = self._where()
-            rows.append([goal, *where])
-        return np.array(rows, dtype=float).reshape(k, 1 + m, 2)
-
-    def _preferred(self, position: tuple[float, float], walk: Pedestrian, goal: _Walk,
-                   t: float, dt: float) -> tuple[float, float]:
-        """The velocity [m/s] a pedestrian at ``position`` [m] would walk at with nothing in
-        its way."""
-        if t < walk.delay:
-            return (0.0, 0.0)
-        x, y = position
-        gx, gy = walk.waypoints[goal.target]
-        distance = math.hypot(gx - x, gy - y)
-        if distance <= self.config.goal_tolerance:
-            goal.advance(len(walk.waypoints), walk.loop)
-            gx, gy = walk.waypoints[goal.target]
-            distance = math.hypot(gx - x, gy - y)
-        if distance < 1e-9:
-            return (0.0, 0.0)
-        speed = min(walk.speed, distance / dt)
-        return ((gx - x) * speed / distance, (gy - y) * speed / distance)
+        robots = np.asarray(robot, dtype=float).reshape(1, 4)
+        return walk_crowds([self], [t0], intervals, robots, [person])[0]
 
     # --------------------------------------------------------------------------- pickling
 
@@ -285,3 +251,94 @@ class Crowd:
         self._goals = [_Walk(target, step) for target, step in state["goals"]]
         self._robot_radius, self._person_radius = state["robot_radius"], state["person_radius"]
         self._build(state["agents"])
+
+
+def preferred_velocities(positions: np.ndarray, goals: np.ndarray, speeds: np.ndarray,
+                         dt: float, waiting: np.ndarray) -> np.ndarray:
+    """The velocities [m/s] walkers at ``positions`` (P, 2) [m] would walk at with nothing in
+    their way, toward ``goals`` (P, 2) [m] at their ``speeds`` (P,) [m/s] (module docstring,
+    "Goals")::
+
+        v = (g - x) min(speed, |g - x| / dt) / |g - x|
+
+    slowed on the last stretch so that a key interval of ``dt`` [s] does not overshoot the
+    goal; 0 for a walker that is ``waiting`` (P,) or already at its goal.
+    """
+    offset = goals - positions
+    distance = np.hypot(offset[:, 0], offset[:, 1])
+    still = waiting | (distance < 1e-9)
+    distance = np.where(still, 1.0, distance)
+    speed = np.where(still, 0.0, np.minimum(speeds, distance / dt))
+    return offset * speed[:, None] / distance[:, None]
+
+
+def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequence[float],
+                robots: np.ndarray, persons: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Walk the crowds of several worlds through one control period, in lockstep.
+
+    Every key interval, the goals and preferred velocities of all the crowds' pedestrians are
+    found in one pass over arrays (:func:`preferred_velocities`); each crowd's simulator then
+    takes its own ORCA step (the crowds share nothing, so each walks as it would alone).
+
+    Args:
+        crowds: the crowds, one per world.
+        t0: per crowd the world time at the start of the period [s].
+        intervals: the lengths of the period's key intervals [s] (each > 0), the same for all.
+        robots: (M, 4) per crowd ``(x, y, vx, vy)`` of its robot at the period's start
+            [m, m/s].
+        persons: per crowd (k, 2) the person's trajectory points at the key times [m].
+
+    Returns:
+        Per crowd (k, 1 + m, 2): at each key time, the person's point (its trajectory point
+        unless the person gives way) and the pedestrians' points [m].
+    """
+    k, m = len(intervals), len(crowds)
+    sizes = [len(crowd._pedestrians) for crowd in crowds]
+    bounds = np.cumsum([0, *sizes]).tolist()
+    speeds = np.concatenate([crowd._speeds for crowd in crowds])
+    delays = np.concatenate([crowd._delays for crowd in crowds])
+    tolerance = np.repeat([crowd.config.goal_tolerance for crowd in crowds], sizes)
+    t = np.repeat(np.asarray(t0, dtype=float), sizes)  # each pedestrian's world time [s]
+    positions = np.concatenate([crowd._positions for crowd in crowds])  # (P, 2)
+    goals = np.concatenate([crowd._goal_xy for crowd in crowds])
+    for crowd, (x, y, vx, vy) in zip(crowds, np.asarray(robots, dtype=float).tolist()):
+        if crowd._robot is not None:
+            sim = crowd._sim
+            sim.set_agent_position(crowd._robot, (x, y))
+            sim.set_agent_velocity(crowd._robot, (vx, vy))
+            sim.set_agent_pref_velocity(crowd._robot, (vx, vy))
+    person_points = np.empty((k, m, 2))
+    pedestrian_points = np.empty((k, positions.shape[0], 2))
+    for j, dt in enumerate(intervals):
+        waiting = t < delays
+        offset = goals - positions
+        reached = ~waiting & (np.hypot(offset[:, 0], offset[:, 1]) <= tolerance)
+        for p in np.flatnonzero(reached).tolist():  # on to the next waypoint of the walk
+            c = bisect.bisect_right(bounds, p) - 1
+            goals[p] = crowds[c]._next_goal(p - bounds[c])
+        preferred = preferred_velocities(positions, goals, speeds, dt, waiting).tolist()
+        where: list[tuple[float, float]] = []
+        for c, crowd in enumerate(crowds):
+            sim, gives_way = crowd._sim, crowd.config.person_gives_way
+            px, py = sim.get_agent_position(crowd._person).to_tuple()
+            goal = (float(persons[c][j, 0]), float(persons[c][j, 1]))
+            person_velocity = ((goal[0] - px) / dt, (goal[1] - py) / dt)
+            if not gives_way:
+                sim.set_agent_velocity(crowd._person, person_velocity)
+            sim.set_agent_pref_velocity(crowd._person, person_velocity)
+            for agent, velocity in zip(crowd._pedestrians, preferred[bounds[c]:bounds[c + 1]]):
+                sim.set_agent_pref_velocity(agent, velocity)
+            sim.set_time_step(dt)
+            sim.do_step()
+            if gives_way:
+                goal = sim.get_agent_position(crowd._person).to_tuple()
+            else:
+                sim.set_agent_position(crowd._person, goal)
+            person_points[j, c] = goal
+            where += [sim.get_agent_position(a).to_tuple() for a in crowd._pedestrians]
+        positions = pedestrian_points[j] = np.array(where, dtype=float).reshape(-1, 2)
+        t = t + dt
+    for c, crowd in enumerate(crowds):
+        crowd._positions = positions[bounds[c]:bounds[c + 1]].copy()
+    return [np.concatenate((person_points[:, c:c + 1], pedestrian_points[:, lo:hi]), axis=1)
+            for c, (lo, hi) in enumerate(zip(bounds, bounds[1:]))]

@@ -67,7 +67,7 @@ from follow_env.sensors.snapshot import WorldSnapshot
 from follow_env.world import physics
 from follow_env.world.agents import KinematicAgent
 from follow_env.world.config import CollisionType, WorldConfig
-from follow_env.world.crowd import Crowd
+from follow_env.world.crowd import Crowd, walk_crowds
 from follow_env.world.drive import WheelDrive
 from follow_env.world.obstacles import add_static_obstacles, smallest_feature
 from follow_env.world.robot_body import RobotBody, body_twists, forward_matrix
@@ -250,24 +250,23 @@ class _KeyTable:
     """The walkers' trajectory points at the key times of the coming control periods.
 
     Period ``p`` starts at world time ``starts[p]`` [s] (the float sums ``t0 + duration + ...``
-    the world clock makes); ``points[p][j][a]`` is agent ``a``'s ``[x, y]`` [m] at the
-    period's key ``j``; ``bad[p][j]`` is the first agent whose point is not finite (-1: none).
-    ``array`` holds the same points as a float64 array ``(periods, keys, agents, 2)`` [m] (what
-    the compiled loop reads); ``circles[p]`` is the pedestrians' ``(m, 3)`` circles ``(cx, cy,
-    radius)`` [m] at the end of period ``p`` (read-only; ``None`` without pedestrians).
-    With an ORCA crowd the pedestrians' points of a period are the scripted ones until the
-    crowd walks that period, at its start (:meth:`World._walk_crowd`).
+    the world clock makes); ``array[p, j, a]`` is agent ``a``'s ``(x, y)`` [m] at the period's
+    key ``j``, a float64 array ``(periods, keys, agents, 2)`` (what the compiled loop reads);
+    ``circles[p]`` is the pedestrians' ``(m, 3)`` circles ``(cx, cy, radius)`` [m] at the end
+    of period ``p`` (read-only; ``None`` without scripted pedestrians).
+    With an ORCA crowd the pedestrians' points of a period are written when the crowd walks
+    that period, at its start (:func:`walk_world_crowds`), and their circles at its end are
+    ``walked_circles``; until then the table holds their positions at the table's start.
     """
 
     duration: float
     revision: int
     starts: list[float]
-    points: list[list[list[list[float]]]]
-    bad: list[list[int]]
     array: np.ndarray
     circles: np.ndarray | None
     next: int = 0
     crowd_walked: int = -1  # the period whose pedestrian points the crowd wrote
+    walked_circles: np.ndarray | None = None  # the pedestrians' circles at its end
 
 
 class World:
@@ -714,11 +713,15 @@ class World:
         The table holds the key points of the next ``_KEY_PERIODS`` periods, one
         ``positions`` call per agent for all of them, and is refilled when they are used up;
         it is rebuilt when the period's duration changes, the clock is not at the next
-        period's start, or an agent's trajectory was replaced.
+        period's start, or an agent's trajectory was replaced. An ORCA crowd walks its
+        period first (:func:`walk_world_crowds`).
         """
         table = self._current_keys(duration)
-        index = table.next
-        return table.points[index], table.bad[index]
+        walk_world_crowds([self], duration)
+        points = table.array[table.next]  # (keys, agents, 2)
+        finite = np.isfinite(points).all(axis=2)
+        bad = np.where(finite.all(axis=1), -1, np.argmin(finite, axis=1))
+        return points.tolist(), bad.tolist()
 
     def _current_keys(self, duration: float) -> _KeyTable:
         """The key table whose period ``next`` starts now (rebuilt when stale, see
@@ -728,34 +731,14 @@ class World:
         if (table is None or table.duration != duration or table.revision != revision
                 or table.next >= len(table.starts) or table.starts[table.next] != self.t):
             table = self._keys = self._key_table(duration, revision)
-        if self.crowd is not None and table.crowd_walked != table.next:
-            self._walk_crowd(table, duration)
         return table
-
-    def _walk_crowd(self, table: _KeyTable, duration: float) -> None:
-        """Replace the pedestrians' scripted points of the table's period ``next`` by where
-        the crowd walks them in that period (and the person's too when it gives way)."""
-        _, h, keys = self._schedule(duration)
-        index = table.next
-        intervals = [(key - start) * h for start, key in zip((0, *keys), keys)]
-        x, y, _, vx, vy = self._shared.kinematics[self._row, :5].tolist()
-        walked = self.crowd.advance(self.t, intervals, (x, y, vx, vy), table.array[index, :, 0])
-        table.array[index] = walked
-        table.points[index] = walked.tolist()
-        if not np.isfinite(walked).all():
-            finite = np.isfinite(walked).all(axis=2)  # (keys, agents)
-            table.bad[index] = np.where(finite.all(axis=1), -1,
-                                        np.argmin(finite, axis=1)).tolist()
-        circles = table.circles.copy()  # read-only once handed out
-        circles[index, :, :2] = walked[-1, 1:]
-        circles.setflags(write=False)
-        table.circles = circles
-        table.crowd_walked = index
 
     def _key_table(self, duration: float, revision: int) -> _KeyTable:
         """Key points of the next ``_KEY_PERIODS`` periods from the current time on (of the
         next period only when a walker's trajectory is ``live``: steered as the episode runs,
-        as ``follow-play``'s hand-walked person)."""
+        as ``follow-play``'s hand-walked person). With an ORCA crowd only the person's points
+        come from its trajectory; the pedestrians' are their current positions until the
+        crowd walks each period."""
         _, h, keys = self._schedule(duration)
         live = any(getattr(agent.trajectory, "live", False) for agent in self._agents)
         n_periods = 1 if live else _KEY_PERIODS
@@ -764,19 +747,21 @@ class World:
             starts.append(starts[-1] + duration)  # the clock's own float sums
         offsets = np.array(keys, dtype=float) * h
         times = (np.array(starts)[:, None] + offsets[None, :]).reshape(-1)
-        points = np.stack([agent.positions_at(times) for agent in self._agents])  # (a, m, 2)
-        finite = np.isfinite(points).all(axis=2)  # (a, m)
-        first_bad = np.where(finite.all(axis=0), -1, np.argmin(finite, axis=0))
+        scripted = self._agents if self.crowd is None else self._agents[:1]
+        points = np.empty((len(self._agents), times.size, 2))  # (a, m, 2)
+        for a, agent in enumerate(scripted):
+            points[a] = agent.positions_at(times)
+        if self.crowd is not None:
+            points[1:] = self.crowd.positions()[:, None, :]
         shape = (n_periods, len(keys))
         array = np.ascontiguousarray(points.transpose(1, 0, 2).reshape(*shape, -1, 2))
         circles = None
-        if self.pedestrians:  # where the pedestrians stand after each period
+        if self.pedestrians and self.crowd is None:  # where they stand after each period
             circles = np.empty((n_periods, len(self.pedestrians), 3))
             circles[:, :, :2] = array[:, -1, 1:]
             circles[:, :, 2] = [agent.radius for agent in self.pedestrians]
             circles.setflags(write=False)
-        return _KeyTable(duration, revision, starts, array.tolist(),
-                         first_bad.reshape(shape).tolist(), array, circles)
+        return _KeyTable(duration, revision, starts, array, circles)
 
     def _advance(self, twists: list, keys: tuple[int, ...], points: list, bad: list[int],
                  t0: float, h: float) -> str | None:
@@ -927,6 +912,36 @@ def _move_heads(worlds: Sequence[World], heads: np.ndarray, rows: list[int],
     heads[index, :dof] = angles + move
 
 
+def walk_world_crowds(worlds: Sequence[World], duration: float) -> None:
+    """Walk the ORCA crowds of ``worlds`` through the control period about to start, in one
+    :func:`~follow_env.world.crowd.walk_crowds` call, and write the walked points into each
+    world's key table (the person's too when it gives way); worlds without a crowd, or whose
+    crowd already walked this period, are left alone.
+
+    The worlds must share the period's physics schedule (one group of :func:`step_worlds`)
+    and have current key tables (:meth:`World._current_keys`).
+    """
+    due = [w for w in worlds if w.crowd is not None and w._keys.crowd_walked != w._keys.next]
+    if not due:
+        return
+    _, h, keys = due[0]._schedule(duration)
+    intervals = [(key - start) * h for start, key in zip((0, *keys), keys)]
+    tables = [w._keys for w in due]
+    rows = [w._row for w in due]
+    robots = due[0]._shared.kinematics[rows][:, [0, 1, 3, 4]]  # x, y, vx, vy
+    walked = walk_crowds([w.crowd for w in due], [w.t for w in due], intervals, robots,
+                         [table.array[table.next, :, 0] for table in tables])
+    for world, table, points in zip(due, tables, walked):
+        index = table.next
+        table.array[index] = points
+        circles = np.empty((len(world.pedestrians), 3))
+        circles[:, :2] = points[-1, 1:]
+        circles[:, 2] = [agent.radius for agent in world.pedestrians]
+        circles.setflags(write=False)
+        table.walked_circles = circles
+        table.crowd_walked = index
+
+
 def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndarray,
                 duration: float, active: np.ndarray | None = None) -> None:
     """Advance the active worlds of one batch by one control period, in lockstep.
@@ -970,6 +985,10 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     kernel = physics.kernel()
     done: list[int] = []
     for (n_steps, h, keys), members in groups.items():
+        group = [worlds[i] for i in members]
+        for world in group:
+            world._current_keys(duration)
+        walk_world_crowds(group, duration)
         if kernel is None:
             slow, fast = members, []
         else:  # a space with pending pymunk work (bodies just added, ...) steps in Python
@@ -1086,8 +1105,8 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
     members = [worlds[i] for i in rows]
     pack = _pack(members, rows)
     tables, index, starts = [], [], []
-    for world in members:
-        table = world._current_keys(duration)
+    for world in members:  # current tables, crowds walked (step_worlds)
+        table = world._keys
         tables.append(table.array)
         index.append(table.next)
         starts.append(world.t)
@@ -1106,7 +1125,9 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
         if code == 0:
             world.t = t0 + duration
             table = world._keys
-            if table.circles is not None:
+            if table.walked_circles is not None:
+                circles[i] = table.walked_circles
+            elif table.circles is not None:
                 circles[i] = table.circles[table.next]
             table.next += 1
             person_lengths[i] = world.person.path_length
