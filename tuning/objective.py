@@ -29,7 +29,10 @@ With the defaults (``w_tracking = 0.06``, ``tracking_ref = 2 m``, ``w_jerk = 0.0
 successful episode in a batch of up to 11 episodes, so success rate comes first, then tracking
 error, then jerk.
 
-Multi-objective mode minimises ``(collision_rate, tracking_error_m, rms_jerk)``.
+Multi-objective mode minimises ``(collision_rate, tracking_error_m, rms_jerk)``; with racing
+each of the three is the trial's paired, family-balanced difference to the template on the
+episodes it played (:func:`episode_objectives` per episode, :mod:`tuning.racing`), without
+racing the batch means (:func:`multi_objective_values`).
 """
 
 from __future__ import annotations
@@ -123,6 +126,16 @@ def multi_objective_values(summary: Mapping[str, float]) -> tuple[float, float, 
     """``(collision_rate, tracking_error_m, rms_jerk)``; a missing value becomes a large one."""
     return tuple(float(summary[k]) if math.isfinite(summary[k]) else 1e3
                  for k in MULTI_OBJECTIVES)  # type: ignore[return-value]
+
+
+def episode_objectives(rows: Sequence[Mapping[str, Any]]) -> dict[str, list[float]]:
+    """Each of :data:`MULTI_OBJECTIVES` per episode, in ``rows`` order: ``collision_rate`` is
+    1.0 for an episode with a collision, else 0.0 (its mean is the batch's collision rate);
+    ``tracking_error_m`` [m] and ``rms_jerk`` [m/s^3] as the episode's metrics (``nan`` for an
+    episode without steps)."""
+    return {"collision_rate": [float(r["collisions"] > 0) for r in rows],
+            "tracking_error_m": [float(r["tracking_error_m"]) for r in rows],
+            "rms_jerk": [float(r["rms_jerk"]) for r in rows]}
 
 
 def interleave(specs: Sequence[EpisodeSpec]) -> list[EpisodeSpec]:

@@ -9,13 +9,15 @@ independent means would carry:
 * the mean paired difference ``mean(d)`` and its interval from ``scipy.stats.bootstrap``
   (BCa, episodes resampled as pairs, ``resamples`` draws from a fixed seed, so a report is
   reproducible); when every ``d_i`` is equal the interval is that value;
-* for success (0/1), McNemar's exact test: under "no difference" the discordant episodes
-  (one controller succeeded, the other failed) split 50/50, so the p-value is the two-sided
-  ``scipy.stats.binomtest`` of ``b``'s wins among them.
+* for a 0/1 metric (:data:`BINARY_METRICS`: success, and collision as the tuner's
+  multi-objective mode counts it), McNemar's exact test: under "no difference" the discordant
+  episodes (one controller succeeded, the other failed) split 50/50, so the p-value is the
+  two-sided ``scipy.stats.binomtest`` of ``b``'s wins among them.
 
-A difference is *above zero* when its whole interval is and, for success, McNemar's test
-rejects "no difference" at the same level too (a few discordant episodes all one way can put
-a bootstrap interval of 0/1 data above zero while the exact test does not reject).
+A difference is *above zero* (or *below zero*) when its whole interval is and, for a 0/1
+metric, McNemar's test rejects "no difference" at the same level too (a few discordant
+episodes all one way can put a bootstrap interval of 0/1 data above zero while the exact test
+does not reject).
 """
 
 from __future__ import annotations
@@ -28,7 +30,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-__all__ = ["PairedDifference", "mcnemar_p", "paired_difference"]
+__all__ = ["BINARY_METRICS", "PairedDifference", "mcnemar_p", "paired_difference"]
+
+BINARY_METRICS = ("success", "collision_rate")
+"""Metrics that are 0/1 per episode: their paired difference also gets McNemar's p-value."""
 
 
 @dataclass(frozen=True)
@@ -41,7 +46,7 @@ class PairedDifference:
         mean: mean paired difference (in the metric's unit).
         low, high: its confidence interval.
         confidence: the interval's level, e.g. 0.95.
-        p_value: McNemar's exact p-value (success only), else ``None``.
+        p_value: McNemar's exact p-value (:data:`BINARY_METRICS` only), else ``None``.
     """
 
     metric: str
@@ -69,7 +74,7 @@ class PairedDifference:
         return self.n > 0 and self.high < 0.0 and self.significant
 
     def text(self, digits: int = 2) -> str:
-        """``+0.05 [+0.01, +0.09]`` (and ``p=0.03`` for success)."""
+        """``+0.05 [+0.01, +0.09]`` (and ``p=0.03`` for a 0/1 metric)."""
         if self.n == 0:
             return "n/a"
         out = f"{self.mean:+.{digits}f} [{self.low:+.{digits}f}, {self.high:+.{digits}f}]"
@@ -94,7 +99,7 @@ def paired_difference(a: Sequence[float], b: Sequence[float], metric: str = "suc
 
     Args:
         a, b: the metric per episode, same length and episode order.
-        metric: its name; ``"success"`` adds McNemar's p-value.
+        metric: its name; one of :data:`BINARY_METRICS` adds McNemar's p-value.
         confidence: interval level in (0, 1).
         resamples: bootstrap resamples.
         seed: the bootstrap's random seed.
@@ -110,7 +115,7 @@ def paired_difference(a: Sequence[float], b: Sequence[float], metric: str = "suc
         raise ValueError(f"confidence: must be in (0, 1), got {confidence}")
     keep = np.isfinite(x) & np.isfinite(y)
     d = y[keep] - x[keep]
-    p = mcnemar_p(x[keep], y[keep]) if metric == "success" else None
+    p = mcnemar_p(x[keep], y[keep]) if metric in BINARY_METRICS else None
     if d.size == 0:
         return PairedDifference(metric, 0, math.nan, math.nan, math.nan, confidence, p)
     mean = float(d.mean())

@@ -26,6 +26,37 @@ where ``cvar_alpha`` is the mean of the worst ``alpha`` fraction of the families
 (:func:`cvar`). The template's own value is 0 at every rung; it is a competitor at every
 rung of :class:`RacingPruner`, and a trial below ``racing.min_difference`` (0: worse than the
 template) stops at the rung where it is.
+
+**Multi-objective mode** (NSGA-II) races on the same rungs, episodes and template cache.
+Each of the three minimised objectives (:data:`tuning.objective.MULTI_OBJECTIVES`) is the
+same paired, family-balanced difference, of that metric instead of the score
+(:func:`paired_objectives`)::
+
+    v_j = mean_f mean_{i in f} ( m_ij(trial) - m_ij(template) )      j: collision, tracking, jerk
+
+(``objective.aggregate = cvar``: the mean of the worst, i.e. largest, ``alpha`` fraction of
+the family means), so a trial stopped at rung 0 and one that played every rung are compared
+on one scale, the template at ``(0, 0, 0)``. Optuna has no ``trial.report`` or
+``should_prune`` for several objectives, so :class:`MultiObjectiveRacing` applies the rule
+itself and stops a trial by raising ``optuna.TrialPruned``: at the end of every rung but
+the last, a trial goes on only if
+
+1. the template does not dominate it (worse or equal on every objective, worse on one;
+   ``racing.min_difference: null`` drops this test), and
+2. it is among the best ``ceil(n / eta)`` of the ``n`` points at that rung (its own, every
+   other trial's that reached the rung, complete, stopped or running, and the template's),
+   ordered as NSGA-II orders a population (Deb et al., "A fast and elitist multiobjective
+   genetic algorithm: NSGA-II", IEEE TEC 6(2), 2002): by non-dominated rank, then by
+   crowding distance, larger first (:func:`promoted`). Ties go on.
+
+This is asynchronous successive halving with the single value replaced by non-dominated
+sorting, the NSGA-II variant of multi-objective ASHA (Schmucker et al., "Multi-objective
+Asynchronous Successive Halving", arXiv:2106.12639, 2021). Optuna records a stopped trial as
+``PRUNED`` with no values (it has no intermediate values to copy); ``NSGAIISampler`` (optuna
+5.1) builds its generations from ``COMPLETE`` trials only, so a stopped trial neither fills a
+generation nor becomes a parent: the parents are drawn from the trials that survived every
+rung. Each rung's values, per-family means, the number of competitors and the decision are
+kept in the trial's :data:`RACE_ATTR`.
 """
 
 from __future__ import annotations
@@ -43,7 +74,9 @@ from optuna.trial import FrozenTrial, TrialState
 from follow_env.config import ConfigError, require, to_mapping
 from follow_env.evaluation import EpisodeSpec, env_seed, episode_specs
 from tuning.objective import (
+    MULTI_OBJECTIVES,
     ScoreConfig,
+    episode_objectives,
     episode_scores,
     interleave,
     play_proposal,
@@ -54,7 +87,8 @@ from tuning.search_space import Proposal, SearchSpace, sample_proposal
 TEMPLATE_ATTR = "racing_template"
 """Study user attribute: the template curves' per-episode scores on every racing episode."""
 RACE_ATTR = "race"
-"""Trial user attribute: per rung the episodes played, the value and the per-family means."""
+"""Trial user attribute: per rung the episodes played, the value (multi-objective: the three
+``values`` and whether it ``goes_on``) and the per-family means."""
 EPISODES_ATTR = "race_episodes"
 """Trial user attribute: ``[family, scenario seed, env seed]`` of every episode played, in
 play order (rung ``k``'s are the first ``F r_k``)."""
@@ -68,13 +102,15 @@ class RacingConfig:
     """Successive halving over episodes (module docstring).
 
     Attributes:
-        enabled: race the trials (single-objective mode); False = every trial plays its
-            ``episodes`` in chunks, scored on its own (the median pruner's mode).
+        enabled: race the trials (both modes); False = every trial plays its ``episodes``
+            in chunks, scored on its own (the median pruner's mode; multi-objective: the
+            batch means, no stopping).
         min_episodes: episodes per family of rung 0.
         eta: each rung plays ``eta`` times the episodes of the one before (the last is
             ``episodes``) and keeps the best ``1 / eta`` of the trials that reached it.
         min_difference: a trial whose paired difference to the template is below this at
             a rung stops there (0 = not worse than the template); None = by rank only.
+            Multi-objective mode takes 0 (a trial the template dominates stops) or None.
     """
 
     enabled: bool = True
@@ -167,6 +203,34 @@ def paired_value(trial_scores: Sequence[float], template_scores: Sequence[float]
     return aggregate(by_family, weights), by_family
 
 
+def paired_objectives(trial_metrics: Mapping[str, Sequence[float]],
+                      template_metrics: Mapping[str, Sequence[float]],
+                      families: Sequence[str], weights: ScoreConfig
+                      ) -> tuple[tuple[float, ...], dict[str, dict[str, float]]]:
+    """``(values, per-objective per-family means)``: each of :data:`MULTI_OBJECTIVES` as the
+    paired family-balanced difference of the trial's episodes to the template's (module
+    docstring), minimised.
+
+    Episodes where either value is not finite are left out of that objective (a family left
+    with none drops out of its mean); an objective left with no episode is ``nan``.
+    ``objective.aggregate = cvar`` takes the mean of the worst (largest) ``cvar_alpha``
+    fraction of the family means.
+    """
+    values, by_objective = [], {}
+    for name in MULTI_OBJECTIVES:
+        d = (np.asarray(trial_metrics[name], dtype=float)
+             - np.asarray(template_metrics[name], dtype=float))
+        keep = np.isfinite(d)
+        by_family = family_means(d[keep], [f for f, k in zip(families, keep) if k])
+        by_objective[name] = by_family
+        if not by_family:
+            values.append(math.nan)
+            continue
+        # the worst families of a minimised objective are its largest means
+        values.append(-aggregate({f: -v for f, v in by_family.items()}, weights))
+    return tuple(values), by_objective
+
+
 # ------------------------------------------------------------- template cache
 def template_identity(env_id: str, env_kwargs: Mapping[str, Any], reference: Proposal,
                       space: SearchSpace, seed: int) -> dict[str, Any]:
@@ -186,7 +250,29 @@ def compute_template(env_id: str, env_kwargs: Mapping[str, Any], reference: Prop
             "episodes": episode_keys(specs, seed),
             "score": [round(float(v), 12) for v in episode_scores(rows, weights)],
             "success": [float(r["success"]) for r in rows],
+            "metrics": {name: [_finite_or_none(v) for v in values]
+                        for name, values in episode_objectives(rows).items()},
             "summary": train_summary(rows)}
+
+
+def template_metrics(template: Mapping[str, Any]) -> dict[str, list[float]]:
+    """The template's :data:`MULTI_OBJECTIVES` per racing episode from its cache record
+    (``nan`` where the episode had none).
+
+    Raises:
+        RuntimeError: the cache predates them (a study begun in single-objective mode).
+    """
+    stored = template.get("metrics")
+    if not stored or any(name not in stored for name in MULTI_OBJECTIVES):
+        raise RuntimeError("the cached template results hold no per-episode objectives; "
+                           "start the multi-objective study under another --study-name")
+    return {name: [math.nan if v is None else float(v) for v in stored[name]]
+            for name in MULTI_OBJECTIVES}
+
+
+def _finite_or_none(value: float) -> float | None:
+    """JSON-safe: a storage keeps ``None``, not ``nan``."""
+    return float(value) if math.isfinite(value) else None
 
 
 def ensure_template(study: optuna.Study, env_id: str, env_kwargs: Mapping[str, Any],
@@ -286,6 +372,115 @@ class RacingPruner(BasePruner):
         return value < threshold
 
 
+# ------------------------------------------ multi-objective promotion (module docstring)
+def dominates(a: Sequence[float], b: Sequence[float]) -> bool:
+    """``a`` dominates ``b`` (all objectives minimised): no worse on any, better on one."""
+    return (all(x <= y for x, y in zip(a, b, strict=True))
+            and any(x < y for x, y in zip(a, b)))
+
+
+def nondominated_ranks(points: Sequence[Sequence[float]]) -> np.ndarray:
+    """Non-dominated rank of each point, shape ``(n,)``: 0 for the points no other
+    dominates, 1 for those only rank-0 points dominate, ... (NSGA-II's fronts)."""
+    x = np.asarray(points, dtype=float).reshape(len(points), -1)
+    # beats[i, j]: point i dominates point j
+    beats = (np.all(x[:, None, :] <= x[None, :, :], axis=2)
+             & np.any(x[:, None, :] < x[None, :, :], axis=2))
+    ranks = np.full(len(x), -1)
+    left = np.ones(len(x), dtype=bool)
+    rank = 0
+    while left.any():
+        front = _front(beats, left)
+        ranks[front] = rank
+        left &= ~front
+        rank += 1
+    return ranks
+
+
+def _front(beats: np.ndarray, left: np.ndarray) -> np.ndarray:
+    """The points of ``left`` that no other point of ``left`` dominates."""
+    dominated = np.any(beats & left[:, None], axis=0)
+    return left & ~dominated
+
+
+def crowding_distances(points: Sequence[Sequence[float]]) -> np.ndarray:
+    """NSGA-II's crowding distance of each point within its set, shape ``(n,)``: per
+    objective, the gap between the nearest *distinct* values below and above the point's,
+    over that objective's range, summed; a point at an objective's smallest or largest value
+    gets ``inf``, an objective with one value adds nothing. (Tied values share their
+    neighbours, so the distance does not depend on the order of the points.)"""
+    x = np.asarray(points, dtype=float).reshape(len(points), -1)
+    out = np.zeros(len(x))
+    for j in range(x.shape[1]):
+        distinct = np.unique(x[:, j])
+        if distinct.size < 2:
+            continue
+        span = distinct[-1] - distinct[0]
+        at = np.searchsorted(distinct, x[:, j])
+        edge = (at == 0) | (at == distinct.size - 1)
+        inner = ~edge
+        out[edge] = np.inf
+        out[inner] += (distinct[at[inner] + 1] - distinct[at[inner] - 1]) / span
+    return out
+
+
+def nsga2_order(points: Sequence[Sequence[float]]) -> list[tuple[int, float]]:
+    """``(rank, -crowding)`` of each point, smaller first: NSGA-II's order of a population
+    (crowding computed within each rank's front)."""
+    ranks = nondominated_ranks(points)
+    crowd = np.zeros(len(points))
+    for r in np.unique(ranks):
+        idx = np.flatnonzero(ranks == r)
+        crowd[idx] = crowding_distances([points[i] for i in idx])
+    return [(int(r), -float(c)) for r, c in zip(ranks, crowd)]
+
+
+def promoted(values: Sequence[float], others: Sequence[Sequence[float]], keep: float,
+             template: bool = True, stop_dominated: bool = True) -> tuple[bool, int]:
+    """The multi-objective promotion rule at one rung (module docstring).
+
+    Args:
+        values: the trial's objectives at the rung (minimised; the template is at 0).
+        others: those of every other trial that reached the rung (not the template trial).
+        keep: fraction of the points that go on, in (0, 1].
+        template: the template's point ``(0, ..., 0)`` competes (False for the template's
+            own trial, so it is counted once).
+        stop_dominated: a trial the template dominates stops (``racing.min_difference: 0``).
+
+    Returns:
+        ``(goes on, number of competing points)``.
+    """
+    own = tuple(float(v) for v in values)
+    if not all(math.isfinite(v) for v in own):
+        return False, 1 + len(others) + int(template)
+    zero = (0.0,) * len(own)
+    points = [own, *(tuple(map(float, o)) for o in others
+                     if all(math.isfinite(v) for v in o))]
+    if template:
+        points.append(zero)
+    if template and stop_dominated and dominates(zero, own):
+        return False, len(points)
+    kept = max(1, math.ceil(keep * len(points) - 1e-9))
+    order = nsga2_order(points)
+    return order[0] <= sorted(order)[kept - 1], len(points)
+
+
+def rung_values(trial: FrozenTrial, episodes: int) -> tuple[float, ...] | None:
+    """A multi-objective trial's values at the rung of ``episodes`` (its :data:`RACE_ATTR`
+    record), or None if it did not reach it."""
+    for rung in trial.user_attrs.get(RACE_ATTR) or ():
+        if rung.get("episodes") == episodes and "values" in rung:
+            return tuple(float(v) for v in rung["values"])
+    return None
+
+
+def reached(trial: FrozenTrial) -> list[int]:
+    """Total episodes at the end of every rung a raced trial finished, either mode."""
+    if trial.intermediate_values:
+        return sorted(trial.intermediate_values)
+    return [int(r["episodes"]) for r in trial.user_attrs.get(RACE_ATTR) or ()]
+
+
 # ------------------------------------------------------------------ objective
 class RacingObjective:
     """The Optuna objective with racing: rung by rung, the paired family-balanced difference
@@ -319,47 +514,149 @@ class RacingObjective:
         if template.get("episodes") != keys:
             raise RuntimeError("the cached template results cover other episodes than this "
                                "worker's rungs; the study and the config disagree")
-        self.template_scores = [float(v) for v in template["score"]]
+        self.template = self.template_results(template)
         self.template_summary = dict(template.get("summary") or {})
 
-    def __call__(self, trial: optuna.trial.Trial) -> float:
+    # ---------------------------------------------------- what a mode measures
+    def template_results(self, template: Mapping[str, Any]) -> dict[str, list[float]]:
+        """The template's per-episode results this mode compares (from the cache)."""
+        return {"score": [float(v) for v in template["score"]]}
+
+    def results(self, rows: Sequence[Mapping[str, Any]]) -> dict[str, list[float]]:
+        """A trial's per-episode results, the same keys as :meth:`template_results`."""
+        return {"score": episode_scores(rows, self.weights)}
+
+    def rung_record(self, results: Mapping[str, Sequence[float]],
+                    families: Sequence[str]) -> dict[str, Any]:
+        """The value at a rung of the trial's results on its first ``len(families)``
+        episodes against the template's."""
+        n = len(families)
+        value, by_family = paired_value(results["score"], self.template["score"][:n],
+                                        families, self.weights)
+        return {"episodes": n, "value": value, "families": by_family}
+
+    def goes_on(self, trial: optuna.trial.Trial, record: dict[str, Any], last: bool) -> bool:
+        """Report the rung to Optuna and ask its pruner (:class:`RacingPruner`)."""
+        trial.report(record["value"], step=record["episodes"])
+        return last or not trial.should_prune()
+
+    def stopped(self, record: Mapping[str, Any]) -> str:
+        """The message of the ``TrialPruned`` that stops a trial after ``record``'s rung."""
+        return f"paired difference {record['value']:+.4f} after {record['episodes']} episodes"
+
+    def returned(self, record: Mapping[str, Any]) -> Any:
+        """What the objective returns after the last rung."""
+        return record["value"]
+
+    # ---------------------------------------------------------------- the race
+    def __call__(self, trial: optuna.trial.Trial) -> Any:
         proposal = sample_proposal(trial, self.space)
         is_template = (proposal.form == self.reference.form
                        and proposal.curves == self.reference.curves)
         if is_template:
             trial.set_user_attr(IS_TEMPLATE_ATTR, True)
             trial.set_user_attr("train", self.template_summary)
-        scores: list[float] = []
+        results: dict[str, list[float]] = {name: [] for name in self.template}
         specs: list[EpisodeSpec] = []
         rows: list[dict[str, Any]] = []
         record: list[dict[str, Any]] = []
-        value = math.nan
         for k, new in enumerate(self.rungs):
+            done = len(specs)
             if is_template:
-                got = self.template_scores[len(scores):len(scores) + len(new)]
+                got = {name: v[done:done + len(new)] for name, v in self.template.items()}
             else:
                 played = play_proposal(self.env_id, self.env_kwargs, proposal, self.space,
                                        new, self.seed)
                 rows += played
-                got = episode_scores(played, self.weights)
-            scores += got
+                got = self.results(played)
+            for name, values in got.items():
+                results[name] += values
             specs += new
-            n = len(scores)
-            value, by_family = paired_value(scores, self.template_scores[:n],
-                                            [s.family for s in specs], self.weights)
-            record.append({"episodes": n, "value": value, "families": by_family})
+            rung = self.rung_record(results, [s.family for s in specs])
+            record.append(rung)
             trial.set_user_attr(RACE_ATTR, record)
             trial.set_user_attr(EPISODES_ATTR, episode_keys(specs, self.seed))
-            trial.report(value, step=n)
-            if k < len(self.rungs) - 1 and trial.should_prune():
+            on = self.goes_on(trial, rung, k == len(self.rungs) - 1)
+            if "goes_on" in rung:  # the decision, where the mode keeps it
+                trial.set_user_attr(RACE_ATTR, record)
+            if not on:
                 self._finish(trial, rows)
-                raise optuna.TrialPruned(f"paired difference {value:+.4f} after {n} episodes")
+                raise optuna.TrialPruned(self.stopped(rung))
         self._finish(trial, rows)
-        return value
+        return self.returned(record[-1])
 
     def _finish(self, trial: optuna.trial.Trial, rows: Sequence[Mapping[str, Any]]) -> None:
         if rows:
             trial.set_user_attr("train", train_summary(rows))
+
+
+class MultiObjectiveRacing(RacingObjective):
+    """Racing in multi-objective mode: the three paired objectives at every rung
+    (:func:`paired_objectives`), the promotion rule :func:`promoted` against the points of
+    the other trials at the rung (their :data:`RACE_ATTR`), a stop by ``TrialPruned``.
+
+    Args:
+        (those of :class:`RacingObjective`, and)
+        keep: fraction of the points at a rung that go on (``1 / racing.eta``).
+        stop_dominated: a trial the template dominates stops (``racing.min_difference: 0``).
+    """
+
+    def __init__(self, env_id: str, env_kwargs: Mapping[str, Any], reference: Proposal,
+                 space: SearchSpace, rungs: Sequence[Sequence[EpisodeSpec]], seed: int,
+                 weights: ScoreConfig, template: Mapping[str, Any], keep: float,
+                 stop_dominated: bool = True) -> None:
+        if not 0.0 < keep <= 1.0:
+            raise ValueError(f"keep: must be in (0, 1], got {keep}")
+        self.keep = float(keep)
+        self.stop_dominated = stop_dominated
+        super().__init__(env_id, env_kwargs, reference, space, rungs, seed, weights, template)
+
+    def template_results(self, template: Mapping[str, Any]) -> dict[str, list[float]]:
+        return template_metrics(template)
+
+    def results(self, rows: Sequence[Mapping[str, Any]]) -> dict[str, list[float]]:
+        return episode_objectives(rows)
+
+    def rung_record(self, results: Mapping[str, Sequence[float]],
+                    families: Sequence[str]) -> dict[str, Any]:
+        n = len(families)
+        values, by_objective = paired_objectives(
+            results, {k: v[:n] for k, v in self.template.items()}, families, self.weights)
+        return {"episodes": n, "values": list(values), "families": by_objective}
+
+    def goes_on(self, trial: optuna.trial.Trial, record: dict[str, Any], last: bool) -> bool:
+        """The promotion rule (:func:`promoted`); its decision is kept in ``record``."""
+        if last:
+            return True
+        n = record["episodes"]
+        is_template = bool(trial.user_attrs.get(IS_TEMPLATE_ATTR))
+        states = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING)
+        others = []
+        for t in trial.study.get_trials(deepcopy=False, states=states):
+            if t.number == trial.number or t.user_attrs.get(IS_TEMPLATE_ATTR):
+                continue
+            v = rung_values(t, n)
+            if v is not None:
+                others.append(v)
+        on, competing = promoted(record["values"], others, self.keep,
+                                 template=not is_template,
+                                 stop_dominated=self.stop_dominated)
+        record["goes_on"], record["competitors"] = on, competing
+        record["dominated_by_template"] = (self.stop_dominated and not is_template and dominates(
+            (0.0,) * len(MULTI_OBJECTIVES), record["values"]))
+        return on
+
+    def stopped(self, record: Mapping[str, Any]) -> str:
+        text = ", ".join(f"{name} {v:+.4f}" for name, v in zip(MULTI_OBJECTIVES,
+                                                               record["values"]))
+        why = ("dominated by the template" if record.get("dominated_by_template")
+               else f"not among the best of {record['competitors']} at the rung")
+        return f"paired differences {text} after {record['episodes']} episodes: {why}"
+
+    def returned(self, record: Mapping[str, Any]) -> tuple[float, ...]:
+        """The three objectives after the last rung; an undefined one (no finite episode)
+        becomes a large value (``1e3``), as without racing."""
+        return tuple(float(v) if math.isfinite(v) else 1e3 for v in record["values"])
 
 
 def highest_rung(trial: FrozenTrial) -> tuple[int, float]:

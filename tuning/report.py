@@ -14,7 +14,8 @@ file                        content
 ``summary.json``            study, trial counts by state, timing (trials/min), racing
                             (rungs, trials per rung), best trial (parameters, action,
                             training metrics), selection, guard, Pareto front
-                            (multi-objective), validation and test summaries, files
+                            (multi-objective; with racing each member re-scored on
+                            the fresh batch), validation and test summaries, files
 ``validation.csv``          the table: metric, default, tuned, change, standard errors
 ``validation.json``         both summaries, the episode specs and env seeds, every episode,
                             the counts of failure causes per label (``failures``; also in
@@ -26,8 +27,9 @@ file                        content
 =========================  ===========================================================
 
 The best curves are chosen by :func:`select`: the best trials (with racing: by the highest
-rung reached, then the value there) and the template curves are re-played on one fresh
-batch of training scenarios, the best paired difference to the template there is chosen,
+rung reached, then the value there; multi-objective racing: the whole Pareto front,
+:func:`race_front`) and the template curves are re-played on one fresh batch of training
+scenarios, the best paired difference to the template there is chosen,
 and it ships only if it beats the template there, paired by episode (:func:`template_guard`:
 significantly more successes by McNemar's test, or as many and a better score on the other
 terms); otherwise ``best_curves.yaml`` holds the template curves and one line says so. The
@@ -35,6 +37,13 @@ validation (and the test split) then compare the result with the template (defau
 curves -- never searched on -- with identical scenarios and env seeds for both: a metric
 table, the failure causes, and per family and overall the paired score and success
 differences with 95 % intervals (:func:`paired_rows`).
+
+In multi-objective racing the fresh batch also re-scores every front member on each
+objective (:func:`rescore_front`): its paired, family-balanced difference to the template
+there, the paired 95 % interval (McNemar's p for the collision rate), whether the whole
+interval lies below 0 (it beats the template on that objective) and whether it stays
+non-dominated among the re-scored members and the template; ``summary.json``
+(``pareto_front``) and the printed front table hold them.
 """
 
 from __future__ import annotations
@@ -63,13 +72,14 @@ from tuning.objective import (
     MULTI_OBJECTIVES,
     SUMMARY_KEYS,
     env_kwargs_of,
+    episode_objectives,
     episode_scores,
     evaluate_curves,
     evaluate_job,
     score,
     spec_dicts,
 )
-from tuning.paired import paired_difference
+from tuning.paired import PairedDifference, paired_difference
 from tuning.search_space import ACTION_ATTR, Proposal
 from tuning.storage import redact, warn
 
@@ -99,6 +109,21 @@ def pareto_front(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
 
     return sorted((t for t in done if not any(dominates(o, t) for o in done)),
                   key=lambda t: tuple(t.values))
+
+
+def race_front(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
+    """The Pareto front of multi-objective racing: complete trials (every rung played) other
+    than the template's own, dominated neither by another of them nor by the template, whose
+    values are the paired differences to it (the point 0); by collision rate, then tracking
+    error, then jerk."""
+    from tuning.racing import IS_TEMPLATE_ATTR, dominates
+
+    done = [t for t in trials if t.state == TrialState.COMPLETE and t.values
+            and not t.user_attrs.get(IS_TEMPLATE_ATTR)]
+    zero = (0.0,) * len(MULTI_OBJECTIVES)
+    front = [t for t in done if not dominates(zero, t.values)
+             and not any(dominates(o.values, t.values) for o in done)]
+    return sorted(front, key=lambda t: (tuple(t.values), t.number))
 
 
 def counts(trials: Sequence[FrozenTrial]) -> dict[str, int]:
@@ -178,10 +203,13 @@ def candidates(study: optuna.Study, multi_objective: bool, k: int,
     """The ``k`` best trials: with racing, complete or pruned trials other than the template
     itself by the highest rung reached, then the value there
     (:func:`tuning.racing.highest_rung`); else complete trials by score; multi-objective:
-    the Pareto front by collision rate, then tracking error, then jerk."""
+    the first ``k`` of the Pareto front by collision rate, then tracking error, then jerk;
+    multi-objective racing: the whole :func:`race_front`."""
     from tuning.racing import IS_TEMPLATE_ATTR, highest_rung
 
     trials = study.get_trials(deepcopy=False)
+    if multi_objective and racing:
+        return race_front(trials)
     if multi_objective:
         return pareto_front(trials)[:k]
     if racing:
@@ -281,11 +309,70 @@ def select(cfg: Any, space: Any, study: optuna.Study, base: GainCurves
                         "selection_difference": value, "selection_families": by_family,
                         "selection_score": score(summary, cfg.objective),
                         "selection": {k: summary[k] for k in SUMMARY_KEYS if k in summary}})
+    if cfg.multi_objective and cfg.racing_active:
+        rescore_front(records, rows, families, cfg.objective)
     best = max(records, key=lambda r: (r["selection_difference"], -r["trial"]))
     chosen = next(t for t in found if t.number == best["trial"])
     guard = template_guard(rows[TEMPLATE], rows[str(chosen.number)], cfg.objective)
     guard["template_score"] = score(summarize(rows[TEMPLATE]), cfg.objective)
     return chosen, records, guard
+
+
+def rescore_front(records: list[dict[str, Any]], rows: Mapping[str, Sequence[Mapping]],
+                  families: Sequence[str], weights: Any, confidence: float = 0.95) -> None:
+    """Add to each front member's selection record its objectives on the fresh batch.
+
+    Per member (``records``: :func:`select`'s, rows by trial number and :data:`TEMPLATE`):
+    ``fresh`` the three paired, family-balanced differences to the template
+    (:func:`tuning.racing.paired_objectives`, the racing objectives); ``paired`` per
+    objective the paired difference with its ``confidence`` interval
+    (:func:`tuning.paired.paired_difference` over the episodes; the batch has equal
+    episodes per family, so its mean is the family-balanced one when no value is missing);
+    ``beats_template`` per objective, the whole interval below 0 (for the collision rate
+    McNemar's test rejecting as well); ``non_dominated``: no other member and not the
+    template dominates its ``fresh`` values.
+    """
+    from tuning.racing import dominates, paired_objectives
+
+    base = episode_objectives(rows[TEMPLATE])
+    for r in records:
+        mine = episode_objectives(rows[str(r["trial"])])
+        values, _ = paired_objectives(mine, base, families, weights)
+        paired = {name: paired_difference(base[name], mine[name], name, confidence)
+                  for name in MULTI_OBJECTIVES}
+        r["fresh"] = list(values)
+        r["paired"] = {name: asdict(d) for name, d in paired.items()}
+        r["beats_template"] = {name: d.below_zero for name, d in paired.items()}
+    zero = (0.0,) * len(MULTI_OBJECTIVES)
+    for r in records:
+        r["non_dominated"] = not dominates(zero, r["fresh"]) and not any(
+            dominates(o["fresh"], r["fresh"]) for o in records if o is not r)
+
+
+def format_front(records: Sequence[Mapping[str, Any]], race_episodes: int,
+                 fresh_episodes: int) -> str:
+    """The re-scored Pareto front (:func:`rescore_front`) as fixed-width text: the racing
+    values, then per objective the fresh batch's paired difference and interval, then
+    whether the member stays non-dominated there."""
+    widths = (36, 28, 28)
+    lines = [f"Pareto front: {len(records)} trials, member - template on the {race_episodes} "
+             f"racing episodes and on {fresh_episodes} fresh training episodes (mean [95 % "
+             "interval]; * = the whole interval below 0: beats the template)",
+             f"{'':<7}{'racing episodes':<30}| fresh training episodes",
+             f"{'trial':<7}{'collision':>10}{'track [m]':>10}{'jerk':>10} | "
+             + "".join(f"{h:<{w}}" for h, w in zip(
+                 ("collision", "tracking [m]", "jerk [m/s^3]"), widths))
+             + "non-dominated"]
+    for r in records:
+        race = "".join(f"{v:>+10.4f}" for v in r["values"])
+        fresh = ""
+        for name, w in zip(MULTI_OBJECTIVES, widths):
+            d = PairedDifference(**r["paired"][name])
+            cell = d.text(digits=3) + (" *" if r["beats_template"][name] else "")
+            fresh += f"{cell:<{w - 1}} "  # a long p-value still leaves a space
+        lines.append(f"#{r['trial']:<6}{race} | {fresh}"
+                     + ("yes" if r["non_dominated"] else "no"))
+    return "\n".join(lines)
 
 
 def paired_rows(default: Sequence[Mapping[str, Any]], tuned: Sequence[Mapping[str, Any]],
@@ -520,12 +607,14 @@ def plot_curves(base: GainCurves, best: GainCurves, active: Sequence[str], path:
     plt.close(fig)
 
 
-def plot_pareto(study: optuna.Study, path: Path, chosen: FrozenTrial | None) -> None:
-    """Collision rate vs tracking error of every trial, coloured by jerk; front marked."""
+def plot_pareto(study: optuna.Study, path: Path, chosen: FrozenTrial | None,
+                racing: bool = False) -> None:
+    """Collision rate vs tracking error of every complete trial, coloured by jerk; front
+    marked (with racing: the paired differences to the template, which sits at 0)."""
     plt = _pyplot()
     done = [t for t in study.get_trials(deepcopy=False)
             if t.state == TrialState.COMPLETE and t.values]
-    front = pareto_front(done)
+    front = race_front(done) if racing else pareto_front(done)
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     sc = ax.scatter([t.values[1] for t in done], [t.values[0] for t in done],
                     c=[t.values[2] for t in done], cmap="viridis", s=22)
@@ -535,9 +624,13 @@ def plot_pareto(study: optuna.Study, path: Path, chosen: FrozenTrial | None) -> 
     if chosen is not None:
         ax.plot([chosen.values[1]], [chosen.values[0]], "*", color="C3", ms=16,
                 label=f"best_curves.yaml (trial {chosen.number})")
-    ax.set_xlabel("tracking_error_m [m]")
-    ax.set_ylabel("collision_rate")
-    ax.set_title("multi-objective trials (all minimised)")
+    if racing:
+        ax.plot([0.0], [0.0], "s", color="0.3", ms=8, label="template")
+    minus = " - template" if racing else ""
+    ax.set_xlabel(f"tracking_error_m{minus} [m]")
+    ax.set_ylabel(f"collision_rate{minus}")
+    ax.set_title("multi-objective trials (all minimised)"
+                 + (", paired on the racing episodes" if racing else ""))
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right")
     fig.tight_layout()
@@ -559,7 +652,7 @@ def make_plots(study: optuna.Study, out: Path, base: GainCurves, best: GainCurve
     plot_curves(base, best, active, plots / "curves.png")
     written.append("plots/curves.png")
     if multi_objective:
-        plot_pareto(study, plots / "pareto_front.png", chosen)
+        plot_pareto(study, plots / "pareto_front.png", chosen, racing)
         written.append("plots/pareto_front.png")
     return written
 
@@ -643,15 +736,26 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
               "command when they are done to rewrite them from the whole study",
               file=sys.stderr)
     chosen, selection, guard = select(cfg, space, study, setup.base)
-    if chosen is None:
+    mo_race = cfg.multi_objective and cfg.racing_active
+    # multi-objective racing with every complete trial dominated by the template: it ships
+    no_front = chosen is None and mo_race and by_state["complete"] > 0
+    if chosen is None and not no_front:
         write_json(out / "summary.json", summary)
         print("follow-tune: error: no trial completed; see the warnings above", file=sys.stderr)
         return 1
     default = Proposal(setup.base, space.template_form)
-    best = space.proposal(chosen.params)
-    header = (f"follow-tune best curves: study {cfg.study_name!r}, trial {chosen.number}, "
-              f"{_values_text(chosen, cfg.multi_objective, cfg.racing_active)}\n"
-              "load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)")
+    if no_front:
+        best = default
+        header = ("follow-tune result: the template curves; it dominates every trial that "
+                  "played all racing episodes\n"
+                  "load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)")
+        print("follow-tune: the template curves dominate every trial that played all racing "
+              "episodes (empty Pareto front); best_curves.yaml holds the template curves")
+    else:
+        best = space.proposal(chosen.params)
+        header = (f"follow-tune best curves: study {cfg.study_name!r}, trial {chosen.number}, "
+                  f"{_values_text(chosen, cfg.multi_objective, cfg.racing_active)}\n"
+                  "load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)")
     if guard is not None and not guard["ships"]:
         best = default
         header = (f"follow-tune result: the template curves; no trial beat them on the "
@@ -665,7 +769,7 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
     if space.forms:
         write_best_env(out / "best_env.yaml", cfg.env_kwargs, best.form, space.template_form)
         summary["files"].append("best_env.yaml")
-    summary["best_trial"] = trial_record(chosen)
+    summary["best_trial"] = trial_record(chosen) if chosen is not None else None
     summary["best_form"] = best.form
     summary["selection"] = selection
     summary["guard"] = guard
@@ -674,16 +778,37 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
         print(f"racing: rungs of {', '.join(str(n) for n in summary['racing']['steps'])} "
               "episodes; trials per rung reached: "
               + ", ".join(str(n) for n in summary["racing"]["reached"]))
-    if cfg.multi_objective:
+    if mo_race:
+        by_trial = {r["trial"]: r for r in selection}
+        summary["pareto_front"] = [
+            trial_record(t) | {"rescored": {k: by_trial[t.number][k] for k in (
+                "fresh", "paired", "beats_template", "non_dominated")}
+                if t.number in by_trial else None}
+            for t in race_front(trials)]
+        if selection:
+            print(format_front(selection, summary["racing"]["steps"][-1],
+                               len(selection_specs(cfg))))
+        else:
+            print(f"Pareto front: {len(summary['pareto_front'])} trials, not re-scored "
+                  "(selection.episodes = 0)")
+    elif cfg.multi_objective:
         summary["pareto_front"] = [trial_record(t) for t in pareto_front(trials)]
+    if isinstance(study.sampler, optuna.samplers.NSGAIISampler):
+        summary["nsga2"] = nsga2_summary(study)
+        g = summary["nsga2"]
+        print(f"NSGA-II: {g['generations']} generation(s) of {g['population_size']} complete "
+              f"trials begun (complete trials per generation: {g['complete_per_generation']}; "
+              "a stopped trial neither fills a generation nor becomes a parent)")
     if selection:
         n = len(selection_specs(cfg))
         ranked = sorted(selection, key=lambda r: -r["selection_difference"])
-        print(f"selection: the {len(selection)} best trials and the template re-played on "
+        who = "Pareto-front members" if mo_race else "best trials"
+        print(f"selection: the {len(selection)} {who} and the template re-played on "
               f"{n} fresh training episodes, paired difference to the template: "
               + ", ".join(f"#{r['trial']} {r['selection_difference']:+.4f}" for r in ranked)
               + (" -> ships" if guard["ships"] else " -> the template ships"))
-    _print_best(chosen, space, cfg.multi_objective, cfg.racing_active)
+    if chosen is not None:
+        _print_best(chosen, space, cfg.multi_objective, cfg.racing_active)
 
     same = best.form == default.form and best.curves == default.curves
     for key, part in (("validation", cfg.validation), ("test", cfg.test)):
@@ -729,12 +854,29 @@ def split_specs(cfg: Any, part: Any) -> list[EpisodeSpec]:
 
 def racing_summary(cfg: Any, study: optuna.Study) -> dict[str, Any]:
     """Rung steps (total episodes) and how many trials reached each."""
+    from tuning.racing import reached
+
     steps = [n * len(cfg.families) for n in cfg.rungs]
     done = [t for t in study.get_trials(deepcopy=False)
             if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
     return {"rungs_per_family": list(cfg.rungs), "steps": steps, "keep": cfg.racing.keep,
             "min_difference": cfg.racing.min_difference,
-            "reached": [sum(step in t.intermediate_values for t in done) for step in steps]}
+            "reached": [sum(step in reached(t) for t in done) for step in steps]}
+
+
+def nsga2_summary(study: optuna.Study) -> dict[str, Any]:
+    """NSGA-II's progress: population size, generations begun, complete trials in each
+    (its generations fill with complete trials only)."""
+    sampler = study.sampler
+    key = sampler._get_generation_key()
+    per: dict[int, int] = {}
+    for t in study.get_trials(deepcopy=False):
+        g = t.system_attrs.get(key)
+        if g is not None:
+            per.setdefault(int(g), 0)
+            per[int(g)] += t.state == TrialState.COMPLETE
+    return {"population_size": sampler.population_size, "generations": len(per),
+            "complete_per_generation": [per[g] for g in sorted(per)]}
 
 
 def write_best_env(path: Path, env_kwargs: Mapping[str, Any], form: str,
@@ -760,6 +902,13 @@ def _diff_text(d: Mapping[str, Any]) -> str:
 
 
 def _values_text(t: FrozenTrial, multi_objective: bool, racing: bool = False) -> str:
+    if multi_objective and racing:
+        from tuning.racing import reached
+
+        steps = reached(t)
+        return ("paired differences to the template "
+                + ", ".join(f"{n} {v:+.4f}" for n, v in zip(MULTI_OBJECTIVES, t.values))
+                + f" over {steps[-1] if steps else 0} episodes")
     if multi_objective:
         return ", ".join(f"{n} {v:.4f}" for n, v in zip(MULTI_OBJECTIVES, t.values))
     if racing and t.intermediate_values:

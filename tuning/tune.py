@@ -149,8 +149,9 @@ class SelectionConfig:
 
     Attributes:
         candidates: how many of the best trials (with racing: by the highest rung reached,
-            then the value there; the Pareto front in multi-objective mode) are re-scored
-            with the template curves; 1 = take the best trial as it is.
+            then the value there; without racing in multi-objective mode, the first Pareto
+            members) are re-scored with the template curves; 1 = take the best trial as it
+            is. Multi-objective racing re-scores the whole Pareto front.
         episodes: episodes per family of that fresh batch (training split, scenarios no
             trial played); 0 = take the best trial as it is, unguarded.
     """
@@ -180,7 +181,8 @@ class TuneConfig:
         difficulty: fixed difficulty in [0, 1]; None = drawn per scenario from its seed.
         episodes: episodes per family per trial (with racing: of the last rung).
         racing: successive halving over common episodes, paired to the template
-            (:class:`tuning.racing.RacingConfig`; single-objective mode only).
+            (:class:`tuning.racing.RacingConfig`; in multi-objective mode by non-dominated
+            rank and crowding, :class:`tuning.racing.MultiObjectiveRacing`).
         chunk: without racing, episodes between two pruning points; None = one per family.
         batches: without racing, the number of distinct scenario batches the trials cycle
             through (trial slot ``k`` plays batch ``k % batches``); None = a new batch for
@@ -193,7 +195,8 @@ class TuneConfig:
         study_name: the study to create or resume.
         sampler: auto (tpe, or nsga2 with multi_objective), tpe, cmaes, random or nsga2.
         sampler_options: keyword arguments of the sampler class.
-        pruner: auto (racing with racing on, median without, none with multi_objective),
+        pruner: auto (racing with racing on, median without, none with multi_objective:
+            Optuna prunes no multi-objective trial, the racing rule stops them itself),
             racing (:class:`tuning.racing.RacingPruner`), median, halving or none.
         pruner_options: keyword arguments of the pruner class (racing: none, its settings
             are ``racing.*``).
@@ -302,6 +305,11 @@ class TuneConfig:
             require(self.pruner in ("auto", "none"), "pruner",
                     f"Optuna cannot prune multi-objective trials; use none or auto, "
                     f"got {self.pruner!r}")
+            require(not self.racing_active or self.racing.min_difference in (0.0, None),
+                    "racing.min_difference",
+                    "multi-objective racing stops the trials the template dominates (0) or "
+                    f"ranks only (null); a margin of one unit cannot apply to collision rate, "
+                    f"tracking error and jerk alike, got {self.racing.min_difference}")
 
     # ----------------------------------------------------------- derived values
     @property
@@ -313,8 +321,8 @@ class TuneConfig:
 
     @property
     def racing_active(self) -> bool:
-        """Trials race (racing enabled, single-objective mode)."""
-        return self.racing.enabled and not self.multi_objective
+        """Trials race (racing enabled; either mode)."""
+        return self.racing.enabled
 
     @property
     def rungs(self) -> tuple[int, ...]:
@@ -384,9 +392,14 @@ racing (default, single objective): every trial plays rung 0 (racing.min_episode
 without racing (racing.enabled=false): a trial's value is the score of its own batch, with
   a report after each chunk (median pruner).
 multi-objective (--multi-objective): minimise (collision_rate, tracking_error_m, rms_jerk)
-  with NSGA-II; the Pareto front is kept (summary.json, plots/pareto_front.png).
+  with NSGA-II on the same racing episodes, each objective the paired, family-balanced
+  difference to the template (the template at 0). At each rung a trial goes on only if the
+  template does not dominate it and it is among the best 1/eta of the trials at that rung
+  by non-dominated rank, then crowding distance. The Pareto front of the trials that played
+  every rung is re-scored with the template on the fresh selection batch (paired 95 %
+  intervals per objective; summary.json, plots/pareto_front.png).
 best_curves.yaml: the selection.candidates best trials (by the highest rung reached, then
-  the value there; Pareto members in multi-objective mode) and the template curves are
+  the value there; the whole Pareto front in multi-objective mode) and the template curves are
   re-played on a fresh batch of training scenarios (selection.episodes per family); the
   best paired difference there is chosen, and ships only if the template guard says it
   beats the template on those episodes (else best_curves.yaml holds the template)."""
@@ -778,11 +791,17 @@ def _diff(stored: Mapping[str, Any], value: Mapping[str, Any]) -> str:
 
 def build_objective(setup: Setup, study: Any) -> Any:
     """The trial objective of this process: racing (the template cache read from
-    ``study``) or per-trial batches in chunks."""
+    ``study``; multi-objective: :class:`tuning.racing.MultiObjectiveRacing`) or per-trial
+    batches in chunks."""
     from tuning.objective import CurveObjective
-    from tuning.racing import RacingObjective, load_template
+    from tuning.racing import MultiObjectiveRacing, RacingObjective, load_template
 
     cfg = setup.config
+    if cfg.racing_active and cfg.multi_objective:
+        return MultiObjectiveRacing(cfg.env_id, cfg.env_kwargs, reference_of(setup),
+                                    setup.space, racing_rungs(cfg), cfg.seed, cfg.objective,
+                                    load_template(study), cfg.racing.keep,
+                                    stop_dominated=cfg.racing.min_difference is not None)
     if cfg.racing_active:
         return RacingObjective(cfg.env_id, cfg.env_kwargs, reference_of(setup), setup.space,
                                racing_rungs(cfg), cfg.seed, cfg.objective,
