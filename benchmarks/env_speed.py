@@ -1,7 +1,9 @@
 """Env steps per second of every follow-env id, as ratios to gymnasium references in this run.
 
 The machines are shared and noisy, so absolute numbers mean little: each figure is measured
-in the same process as ``CartPole-v1`` and ``BipedalWalker-v3`` and printed as a ratio to them.
+in the same process as ``CartPole-v1`` and ``BipedalWalker-v3`` and printed as a ratio to them,
+by wall time and by the CPU time of this thread (``/BipedalWalker (CPU)``: the ratio that the
+load of other jobs on the machine moves least).
 
 What it prints:
 
@@ -65,41 +67,44 @@ class BusyEnv(gym.Env):
         return self._obs.copy(), 0.0, False, False, {}
 
 
-def steps_per_second(env_id: str, seconds: float, **kwargs) -> float:
-    """Random-action steps/s of one env over ``seconds`` of wall time (resets included)."""
+def steps_per_second(env_id: str, seconds: float, cpu: bool = False, **kwargs) -> float:
+    """Random-action steps/s of one env over ``seconds`` of wall time (resets included); per
+    second of this thread's CPU time instead with ``cpu``."""
     env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
     env.action_space.seed(0)
     actions = [env.action_space.sample() for _ in range(256)]
-    n, start = 0, time.perf_counter()
+    n, start, cpu_start = 0, time.perf_counter(), time.thread_time()
     while time.perf_counter() - start < seconds:
         _, _, terminated, truncated, _ = env.step(actions[n % 256])
         n += 1
         if terminated or truncated:
             env.reset()
-    elapsed = time.perf_counter() - start
+    elapsed = time.thread_time() - cpu_start if cpu else time.perf_counter() - start
     env.close()
     return n / elapsed
 
 
 def vector_steps_per_second(env_id: str, seconds: float, n_envs: int, mode: str,
-                            **kwargs) -> float:
-    """Env steps/s (summed over sub-envs) of ``gymnasium.make_vec`` (autoreset included)."""
+                            **kwargs) -> tuple[float, float]:
+    """Env steps/s (summed over sub-envs) of ``gymnasium.make_vec`` (autoreset included):
+    per second of wall time and per second of this thread's CPU time."""
     envs = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode=mode, **kwargs)
     envs.reset(seed=0)
     envs.action_space.seed(0)
     actions = [envs.action_space.sample() for _ in range(64)]
-    n, start = 0, time.perf_counter()
+    n, start, cpu_start = 0, time.perf_counter(), time.thread_time()
     while time.perf_counter() - start < seconds:
         envs.step(actions[(n // n_envs) % 64])
         n += n_envs
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, time.thread_time() - cpu_start
     envs.close()
-    return n / elapsed
+    return n / elapsed, n / cpu
 
 
-def native_steps_per_second(env_id: str, seconds: float, n_envs: int, **kwargs) -> float:
-    """Aggregate env steps/s of the native vector env with ``n_envs`` sub-envs."""
+def native_steps_per_second(env_id: str, seconds: float, n_envs: int,
+                            **kwargs) -> tuple[float, float]:
+    """Aggregate env steps/s of the native vector env with ``n_envs`` sub-envs (wall, CPU)."""
     return vector_steps_per_second(env_id, seconds, n_envs, "vector_entry_point", **kwargs)
 
 
@@ -257,12 +262,13 @@ def main(argv: list[str] | None = None) -> int:
 
     env_id = args.ids[0]
     print(f"\nnative vector env of {env_id} (one process, one core):")
+    walker_cpu = steps_per_second("BipedalWalker-v3", args.seconds, cpu=True)
     print(f"  {'N':>5s} {'steps/s':>10s} {'/BipedalWalker':>15s} {'/single env':>12s} "
-          f"{'us/step/sub-env':>16s}")
+          f"{'us/step/sub-env':>16s} {'/BipedalWalker (CPU)':>21s}")
     for n in args.sizes:
-        sps = native_steps_per_second(env_id, args.seconds, n)
+        sps, cpu_sps = native_steps_per_second(env_id, args.seconds, n)
         print(f"  {n:5d} {sps:10.0f} {sps / walker:15.2f} {sps / single[env_id]:12.2f} "
-              f"{1e6 / sps:16.1f}")
+              f"{1e6 / sps:16.1f} {cpu_sps / walker_cpu:21.2f}")
     if not args.no_memory and len(args.sizes) > 1:
         lo, hi = min(args.sizes), max(args.sizes)
         small, large = rss_kib(env_id, lo), rss_kib(env_id, hi)
@@ -288,11 +294,11 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.async_:
         one_env = single[env_id]
-        one = vector_steps_per_second(env_id, args.seconds, 1, "async")
-        two = vector_steps_per_second(env_id, args.seconds, 2, "async")
+        one, _ = vector_steps_per_second(env_id, args.seconds, 1, "async")
+        two, _ = vector_steps_per_second(env_id, args.seconds, 2, "async")
         work = calibrate_busy(one_env, args.seconds)
         busy_single = steps_per_second(BUSY_ID, args.seconds, work=work)
-        busy_two = vector_steps_per_second(BUSY_ID, args.seconds, 2, "async", work=work)
+        busy_two, _ = vector_steps_per_second(BUSY_ID, args.seconds, 2, "async", work=work)
         print(f"\nmake_vec(vectorization_mode='async') of {env_id}:")
         print(f"  one env in this process {one_env:8.0f} steps/s")
         print(f"  async, 1 worker         {one:8.0f} steps/s")
@@ -305,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
         for micros in (60, 225, 500, 1000, 2000, 4000):
             work = calibrate_busy(1e6 / micros, args.seconds)
             one_env = steps_per_second(BUSY_ID, args.seconds, work=work)
-            two = vector_steps_per_second(BUSY_ID, args.seconds, 2, "async", work=work)
+            two, _ = vector_steps_per_second(BUSY_ID, args.seconds, 2, "async", work=work)
             print(f"  step {1e6 / one_env:6.0f} us: {two / one_env:.2f}x one env")
     print(f"\ncores: {os.cpu_count()}")
     return 0
