@@ -3,10 +3,12 @@
 NSGA-II on the racing rungs: every trial plays the common episodes, each of (collision
 rate, tracking error, RMS jerk) is its paired, family-balanced difference to the template,
 and a trial goes on at a rung only if the template does not dominate it and it is among the
-best ``1 / eta`` by non-dominated rank and crowding. Fast tests pin the rule on hand-built
-points and the objectives on episode rows whose metrics are known; the ``slow`` ones run
-tiny real studies (the front re-scored on the fresh batch, a resume after SIGKILL, two
-workers on a journal file).
+best ``1 / eta`` by non-dominated rank and crowding; a stopped trial completes with its
+values at that rung, so it fills NSGA-II's generation, and the parents are chosen by the
+rung reached first. Fast tests pin the rule on hand-built points, the objectives on episode
+rows whose metrics are known and NSGA-II's generations on a race with fake play; the
+``slow`` ones run tiny real studies (the front re-scored on the fresh batch, a resume after
+SIGKILL, two workers on a journal file).
 """
 
 from __future__ import annotations
@@ -188,17 +190,23 @@ def test_mo_race_common_episodes_paired_values_and_stops(monkeypatch) -> None:
     assert t[1].values == pytest.approx([0.5, -0.4, 0.8])
     assert t[3].state == TrialState.COMPLETE
     assert t[3].values == pytest.approx([0.0, -0.1, -0.4])  # dominates the template
-    # T2 (tracking 1.1 m, jerk 12.4): the template dominates it, stopped at rung 0
-    assert t[2].state == TrialState.PRUNED and t[2].values is None
+    # T2 (tracking 1.1 m, jerk 12.4): the template dominates it, stopped at rung 0; it
+    # completes with its values there, the rung marked
+    assert t[2].state == TrialState.COMPLETE
+    assert t[2].user_attrs[racing.STOPPED_ATTR] == 2
     assert [r["episodes"] for r in t[2].user_attrs["race"]] == [2]
     stop = t[2].user_attrs["race"][0]
-    assert stop["values"] == pytest.approx([0.0, 0.5, 2.0])
+    assert stop["values"] == pytest.approx([0.0, 0.5, 2.0]) == t[2].values
     assert stop["goes_on"] is False and stop["dominated_by_template"] is True
+    assert "dominated by the template" in t[2].user_attrs["race_stop"]
     # T4 (dominated by T1 only): a tie at rung 0 (3 of 5 go on), stopped at rung 1 (2 of 4)
-    assert t[4].state == TrialState.PRUNED
+    assert t[4].state == TrialState.COMPLETE and t[4].user_attrs[racing.STOPPED_ATTR] == 4
+    assert t[4].values == pytest.approx(t[4].user_attrs["race"][-1]["values"])
     assert [(r["episodes"], r["goes_on"], r["competitors"]) for r in t[4].user_attrs["race"]
             ] == [(2, True, 5), (4, False, 4)]
     assert t[4].user_attrs["race"][1]["dominated_by_template"] is False
+    assert [racing.played_every_rung(trial) for trial in t] == [True, True, False, True,
+                                                                 False]
     # every trial played the same episodes and env seeds, rung by rung, as batches
     for trial in t:
         keys = trial.user_attrs[racing.EPISODES_ATTR]
@@ -218,35 +226,147 @@ def test_mo_race_common_episodes_paired_values_and_stops(monkeypatch) -> None:
     assert [tr.number for tr in race_front(study.trials)] == [3, 1]
 
 
-def test_nsga2_builds_generations_from_complete_trials_only(monkeypatch) -> None:
-    """Stopped trials end PRUNED without values; NSGA-II counts only complete trials into a
-    generation (population 2 here) and draws parents from them."""
-    sampler = optuna.samplers.NSGAIISampler(population_size=2, seed=3)
-    study, _ = _mo_race(monkeypatch, [], sampler=sampler)
+def _trial(number: int, values, stopped_at: int | None = None,
+           rungs: tuple[int, ...] = (2, 4, 8)) -> optuna.trial.FrozenTrial:
+    """A complete raced trial with ``values`` at its last rung: ``stopped_at`` (episodes)
+    or, if None, every rung of ``rungs``."""
+    last = rungs[-1] if stopped_at is None else stopped_at
+    race = [{"episodes": n, "values": list(values)} for n in rungs if n <= last]
+    attrs = {"race": race} | ({} if stopped_at is None else {racing.STOPPED_ATTR: stopped_at})
+    t = optuna.trial.create_trial(values=list(values), user_attrs=attrs)
+    t.number = number
+    return t
+
+
+def test_front_holds_only_trials_that_played_every_rung() -> None:
+    """A stopped trial is complete with better-looking values than every finished one (a
+    lucky rung 0): it is never a front member, so never re-scored or shipped."""
+    from tuning.report import candidates, race_front
+
+    lucky = _trial(0, (-0.5, -0.5, -5.0), stopped_at=2)
+    mid = _trial(1, (-0.1, -0.1, -1.0), stopped_at=4)
+    a, b = _trial(2, (-0.05, 0.1, -0.2)), _trial(3, (0.0, -0.2, 0.3))
+    dominated, worse = _trial(4, (0.0, 0.1, 0.3)), _trial(5, (0.1, 0.2, 0.1))  # by a; template
+    trials = [lucky, mid, a, b, dominated, worse]
+    assert [racing.played_every_rung(t) for t in trials] == [False, False, True, True, True,
+                                                             True]
+    assert [t.number for t in race_front(trials)] == [2, 3]
+
+    class Study:
+        def get_trials(self, deepcopy: bool = True) -> list:
+            return trials
+
+    assert [t.number for t in candidates(Study(), True, 3, racing=True)] == [2, 3]
+
+
+def test_race_elitism_orders_by_rung_reached_then_nsga2() -> None:
+    """Parents: the trials that reached the last rung first (by rank, then crowding among
+    themselves), then those stopped at the rung below, ...; a stopped trial's values never
+    compete with those of a longer rung."""
+    full = [_trial(0, (0.0, 0.0, 0.0)), _trial(1, (0.1, 0.1, 0.1)),   # 1: dominated by 0
+            _trial(2, (-0.1, 0.2, 0.0))]
+    at4 = [_trial(3, (-0.5, -0.5, -5.0), stopped_at=4), _trial(4, (0.3, 0.3, 3.0),
+                                                               stopped_at=4)]
+    at2 = [_trial(5, (-1.0, -1.0, -9.0), stopped_at=2)]
+    pool = [*at2, *at4, *full]
+    elite = racing.RaceElitism(4)
+    assert [t.number for t in elite(None, pool)] == [0, 2, 1, 3]
+    assert [t.number for t in racing.RaceElitism(2)(None, pool)] == [0, 2]
+    assert [t.number for t in racing.RaceElitism(10)(None, pool)] == [0, 2, 1, 3, 4, 5]
+    assert [t.number for t in elite(None, [*pool, full[0]])] == [0, 2, 1, 3]  # no twice
+
+
+def test_nsga2_forms_generations_from_raced_trials(monkeypatch) -> None:
+    """With population 2, every finished trial -- stopped or not -- fills its generation:
+    trial n (one worker) is of generation n // 2; the parents of every generation are the
+    trials that reached the highest rung first (RaceElitism, as follow-tune builds it), and
+    stopped trials become parents too."""
+    from tuning.tune import sampler_of
     from tuning.workers import top_up
 
+    cfg = config_from_mapping({"multi_objective": True, "families": ["pillars", "open"],
+                               "episodes": 4, "sampler_options": {"population_size": 2}})
+    sampler = sampler_of(cfg, 3)
+    assert isinstance(sampler, racing.RaceNSGAIISampler)
+    assert isinstance(sampler._elite_population_selection_strategy, racing.RaceElitism)
+    study, _ = _mo_race(monkeypatch, [], sampler=sampler)
     top_up(study, 14)
     space = preset_space(default_curves(), ACTIVE, "small")
     objective = MultiObjectiveRacing(ENV, {}, Proposal(default_curves(), "patent"), space,
                                      rung_specs("train", ["pillars", "open"], (1, 2, 4), None),
                                      0, WEIGHTS, racing.load_template(study), keep=0.5)
     run_worker(study, objective)
+    trials = study.trials
+    assert len(trials) == 14 and all(t.state == TrialState.COMPLETE for t in trials)
+    stopped = [t for t in trials if not racing.played_every_rung(t)]
+    assert stopped and all(t.values == pytest.approx(t.user_attrs["race"][-1]["values"])
+                           and t.user_attrs[racing.STOPPED_ATTR] == racing.reached(t)[-1] < 8
+                           for t in stopped)
     key = sampler._get_generation_key()
-    states = {s: [t for t in study.trials if t.state == s] for s in TrialState}
-    assert len(states[TrialState.COMPLETE]) + len(states[TrialState.PRUNED]) == 14
-    assert states[TrialState.PRUNED] and all(t.values is None
-                                             for t in states[TrialState.PRUNED])
-    for trial in study.trials:
-        g = trial.system_attrs[key]
-        # a trial of generation g was sampled after generation g - 1 held 2 complete trials
-        before = [o for o in study.trials[:trial.number]
-                  if o.state == TrialState.COMPLETE and o.system_attrs[key] == g - 1]
-        assert g == 0 or len(before) >= 2
-    by_id = {t._trial_id: t for t in study.trials}
+    assert [t.system_attrs[key] for t in trials] == [n // 2 for n in range(14)]
+    # the parents NSGA-II cached for generations 1 .. 6 (study system attributes)
+    prefix = sampler._get_parent_cache_key_prefix()
     attrs = study._storage.get_study_system_attrs(study._study_id)
-    parents = {v for k, ids in attrs.items() if k.startswith(
-        sampler._get_parent_cache_key_prefix()) for v in ids}
-    assert parents and all(by_id[i].state == TrialState.COMPLETE for i in parents)
+    by_id = {t._trial_id: t for t in trials}
+    parents = {int(k[len(prefix):]): [by_id[i] for i in ids]
+               for k, ids in attrs.items() if k.startswith(prefix)}
+    assert sorted(parents) == list(range(1, 7))
+    for g, chosen in parents.items():
+        assert len(chosen) == 2
+        pool = [t for t in trials if t.system_attrs[key] == g - 1] + parents.get(g - 1, [])
+        left = [t for t in pool if t.number not in {c.number for c in chosen}]
+        # nobody left out went further in the race than a parent
+        assert max((racing.reached(t)[-1] for t in left), default=0) <= min(
+            racing.reached(t)[-1] for t in chosen)
+    assert {t.number for g in parents for t in parents[g]} & {t.number for t in stopped}
+    # generations 1 on are children: most of their parameters are a parent's value
+    # (uniform crossover, mutation about one parameter in three); a random draw never is
+    inherited = [any(v == q.params[name] for q in parents[t.system_attrs[key]])
+                 for t in trials[2:] for name, v in t.params.items()]
+    assert np.mean(inherited) > 0.5
+
+
+def _conditional(trial: optuna.trial.Trial) -> tuple[float, float]:
+    """A curve of family ``power`` (a, b) or ``constant`` (value) and two parameters every
+    trial has, as the medium space."""
+    d0, w = trial.suggest_float("d0", 0.6, 1.2), trial.suggest_float("w", 0.05, 0.4)
+    family = trial.suggest_categorical("k.family", ["power", "constant"])
+    if family == "power":
+        a, b = trial.suggest_float("k.a", 0.0, 1.0), trial.suggest_float("k.b", 1.0, 4.0)
+        return a + 0.1 * b + w, (1.0 - a) + 0.1 * b + abs(d0 - 0.8)
+    v = trial.suggest_float("k.value", 0.0, 1.0)
+    return v + 0.5 + w, 1.5 - v + abs(d0 - 0.8)
+
+
+@pytest.mark.parametrize("cls", [optuna.samplers.NSGAIISampler, racing.RaceNSGAIISampler])
+def test_children_inherit_a_curve_family_parameters(cls) -> None:
+    """Optuna's NSGA-II crosses over only the parameters every complete trial has, so a
+    family's own parameters are drawn at random in every generation; RaceNSGAIISampler
+    copies them from a parent, a curve's (a, b) from one parent."""
+    sampler = cls(population_size=6, seed=5)
+    study = optuna.create_study(directions=["minimize"] * 2, sampler=sampler)
+    study.optimize(_conditional, n_trials=60)
+    key = sampler._get_generation_key()
+    prefix = sampler._get_parent_cache_key_prefix()
+    attrs = study._storage.get_study_system_attrs(study._study_id)
+    by_id = {t._trial_id: t for t in study.trials}
+    parents = {int(k[len(prefix):]): [by_id[i] for i in ids]
+               for k, ids in attrs.items() if k.startswith(prefix)}
+    copied, together = [], []
+    for t in study.trials:
+        mine = parents.get(t.system_attrs[key], [])
+        names = [n for n in t.params if n.startswith("k.") and n != "k.family"]
+        if not mine or not names:
+            continue
+        donors = [{q.number for q in mine if q.params.get(n) == t.params[n]} for n in names]
+        copied += [bool(d) for d in donors]
+        if len(names) == 2 and all(donors):
+            together.append(bool(donors[0] & donors[1]))
+    assert len(parents) >= 5 and len(copied) > 40
+    if cls is optuna.samplers.NSGAIISampler:
+        assert not any(copied)  # a random float never repeats a parent's
+    else:
+        assert np.mean(copied) > 0.6 and together and all(together)
 
 
 def test_mo_config_races_and_refuses_a_margin() -> None:
@@ -284,7 +404,10 @@ def _assert_common_episodes(study: optuna.Study) -> None:
         keys = t.user_attrs[racing.EPISODES_ATTR]
         assert keys == cache["episodes"][:len(keys)]
         assert racing.reached(t) in ([2], [2, 4])
-        assert (t.state == TrialState.COMPLETE) == (racing.reached(t) == [2, 4])
+        assert t.state == TrialState.COMPLETE and t.values  # stopped ones too
+        assert racing.played_every_rung(t) == (racing.reached(t) == [2, 4])
+        assert t.user_attrs.get(racing.STOPPED_ATTR) == (None if racing.played_every_rung(t)
+                                                         else 2)
 
 
 @pytest.mark.slow
@@ -306,7 +429,16 @@ def test_mo_study_rescores_the_front_on_the_fresh_batch(tmp_path: Path, monkeypa
     from tuning.report import race_front
 
     front = race_front(study.trials)
-    assert front  # seed 0, one worker: trials 1, 2 and 4 (the template trial is the reference)
+    assert front  # seed 0, one worker (the template trial is the reference, not a member)
+    # only trials that played every rung are members, re-scored and shippable
+    assert summary["played_every_rung"] == summary["racing"]["reached"][-1]
+    assert all(racing.played_every_rung(study.trials[m["number"]])
+               for m in summary["pareto_front"])
+    assert racing.played_every_rung(study.trials[summary["best_trial"]["number"]])
+    # every sampled trial filled its NSGA-II generation (population 2, one worker; trial 0,
+    # the template's warm start, has every parameter fixed: no sampling, no generation)
+    assert summary["nsga2"]["complete_per_generation"] == [2, 2, 1]
+    assert len(summary["nsga2"]["parents"]) == 2
     assert [m["number"] for m in summary["pareto_front"]] == [t.number for t in front]
     assert {r["trial"] for r in summary["selection"]} == {t.number for t in front}
     for member, record in zip(summary["pareto_front"], summary["selection"]):

@@ -38,8 +38,8 @@ same paired, family-balanced difference, of that metric instead of the score
 the family means), so a trial stopped at rung 0 and one that played every rung are compared
 on one scale, the template at ``(0, 0, 0)``. Optuna has no ``trial.report`` or
 ``should_prune`` for several objectives, so :class:`MultiObjectiveRacing` applies the rule
-itself and stops a trial by raising ``optuna.TrialPruned``: at the end of every rung but
-the last, a trial goes on only if
+itself and stops a trial (below: it ends complete at that rung): at the end of every rung
+but the last, a trial goes on only if
 
 1. the template does not dominate it (worse or equal on every objective, worse on one;
    ``racing.min_difference: null`` drops this test), and
@@ -51,12 +51,30 @@ the last, a trial goes on only if
 
 This is asynchronous successive halving with the single value replaced by non-dominated
 sorting, the NSGA-II variant of multi-objective ASHA (Schmucker et al., "Multi-objective
-Asynchronous Successive Halving", arXiv:2106.12639, 2021). Optuna records a stopped trial as
-``PRUNED`` with no values (it has no intermediate values to copy); ``NSGAIISampler`` (optuna
-5.1) builds its generations from ``COMPLETE`` trials only, so a stopped trial neither fills a
-generation nor becomes a parent: the parents are drawn from the trials that survived every
-rung. Each rung's values, per-family means, the number of competitors and the decision are
-kept in the trial's :data:`RACE_ATTR`.
+Asynchronous Successive Halving", arXiv:2106.12639, 2021). Each rung's values, per-family
+means, the number of competitors and the decision are kept in the trial's :data:`RACE_ATTR`.
+
+**A stopped trial is complete at its rung.** ``NSGAIISampler`` (optuna 5.1,
+``BaseGASampler``) fills a generation with ``COMPLETE`` trials only (a new trial is of
+generation ``g + 1`` once ``population_size`` complete trials are of generation ``g``) and
+draws the parents of ``g + 1`` from the complete trials of ``g`` and the parents of ``g``.
+A trial ended by ``TrialPruned`` has no values and would be neither: with racing most trials
+stop, so the generations would barely close and NSGA-II would be random search. So a
+stopped trial returns its values at the rung where it stopped (paired differences to the
+template on the common episodes, every rung's scale), with that rung in
+:data:`STOPPED_ATTR`: Optuna records it ``COMPLETE``, it fills its generation and can be a
+parent. :class:`RaceElitism` chooses the parents: NSGA-II's elite selection, ordered first
+by the rung reached (the race's verdict: a trial that went further was among the best
+``1 / eta`` at every rung before), then by non-dominated rank and crowding among the trials
+whose last rung is the same, i.e. on the same episodes (values of 9 episodes are never set
+against values of 72). Only trials that played every rung (:func:`played_every_rung`) are
+results: the Pareto front, its re-scoring and what ships.
+
+Optuna's NSGA-II also crosses over only the parameters *every* complete trial has (its
+``IntersectionSearchSpace``); a curve family's own parameters (``k_rz.a``, ``k_rz.b`` of a
+``power`` curve) exist only in the trials that chose that family, so every child drew them
+at random (in the medium space 4 of a trial's 6-8 parameters were inherited).
+:class:`RaceNSGAIISampler` copies them from a parent that has them.
 """
 
 from __future__ import annotations
@@ -92,6 +110,10 @@ RACE_ATTR = "race"
 EPISODES_ATTR = "race_episodes"
 """Trial user attribute: ``[family, scenario seed, env seed]`` of every episode played, in
 play order (rung ``k``'s are the first ``F r_k``)."""
+STOPPED_ATTR = "race_stopped_at"
+"""Trial user attribute of a multi-objective trial the race stopped: total episodes of the
+rung where it stopped (its values are those of that rung); absent when it played every
+rung."""
 IS_TEMPLATE_ATTR = "is_template"
 """Trial user attribute: the trial's curves and form are the template's (its results are the
 cached ones; the pruner counts the template once, not twice)."""
@@ -541,7 +563,7 @@ class RacingObjective:
         return last or not trial.should_prune()
 
     def stopped(self, record: Mapping[str, Any]) -> str:
-        """The message of the ``TrialPruned`` that stops a trial after ``record``'s rung."""
+        """Why a trial stops after ``record``'s rung (the ``TrialPruned`` message)."""
         return f"paired difference {record['value']:+.4f} after {record['episodes']} episodes"
 
     def returned(self, record: Mapping[str, Any]) -> Any:
@@ -581,9 +603,14 @@ class RacingObjective:
                 trial.set_user_attr(RACE_ATTR, record)
             if not on:
                 self._finish(trial, rows)
-                raise optuna.TrialPruned(self.stopped(rung))
+                return self.stop(trial, rung)
         self._finish(trial, rows)
         return self.returned(record[-1])
+
+    def stop(self, trial: optuna.trial.Trial, record: Mapping[str, Any]) -> Any:
+        """End a trial the race stopped after ``record``'s rung: pruned (Optuna's
+        intermediate values hold its rungs)."""
+        raise optuna.TrialPruned(self.stopped(record))
 
     def _finish(self, trial: optuna.trial.Trial, rows: Sequence[Mapping[str, Any]]) -> None:
         if rows:
@@ -593,7 +620,8 @@ class RacingObjective:
 class MultiObjectiveRacing(RacingObjective):
     """Racing in multi-objective mode: the three paired objectives at every rung
     (:func:`paired_objectives`), the promotion rule :func:`promoted` against the points of
-    the other trials at the rung (their :data:`RACE_ATTR`), a stop by ``TrialPruned``.
+    the other trials at the rung (their :data:`RACE_ATTR`); a stopped trial completes
+    with its values at that rung (:meth:`stop`).
 
     Args:
         (those of :class:`RacingObjective`, and)
@@ -654,9 +682,98 @@ class MultiObjectiveRacing(RacingObjective):
         return f"paired differences {text} after {record['episodes']} episodes: {why}"
 
     def returned(self, record: Mapping[str, Any]) -> tuple[float, ...]:
-        """The three objectives after the last rung; an undefined one (no finite episode)
+        """The three objectives at ``record``'s rung; an undefined one (no finite episode)
         becomes a large value (``1e3``), as without racing."""
         return tuple(float(v) if math.isfinite(v) else 1e3 for v in record["values"])
+
+    def stop(self, trial: optuna.trial.Trial, record: Mapping[str, Any]) -> tuple[float, ...]:
+        """A stopped trial completes with its objectives at the rung where it stopped, that
+        rung's episodes kept in :data:`STOPPED_ATTR` (module docstring: so that it fills
+        NSGA-II's generation and can be a parent); :meth:`stopped` says why."""
+        trial.set_user_attr(STOPPED_ATTR, int(record["episodes"]))
+        trial.set_user_attr("race_stop", self.stopped(record))
+        return self.returned(record)
+
+
+def played_every_rung(trial: FrozenTrial) -> bool:
+    """A multi-objective raced trial that is a result: complete with values and not stopped
+    at a rung (:data:`STOPPED_ATTR`)."""
+    return (trial.state == TrialState.COMPLETE and bool(trial.values)
+            and trial.user_attrs.get(STOPPED_ATTR) is None)
+
+
+class RaceNSGAIISampler(optuna.samplers.NSGAIISampler):
+    """``NSGAIISampler`` whose children inherit conditional parameters as well.
+
+    A parameter outside NSGA-II's relative search space (the intersection of the complete
+    trials' parameters), asked for by a trial of generation 1 on, is copied from one of the
+    generation's parents that has it with the same distribution: among those, the parent
+    the child's earlier parameters of the same group (the name up to the first ``.``: one
+    curve) were copied from, so a curve's parameters come from one parent; at random if
+    several qualify. With the mutation probability ``1 / n`` (``n`` the parent's number of
+    parameters, Optuna's default) or no such parent it is drawn at random, as before. The
+    parameters of the relative search space are NSGA-II's (crossover and mutation).
+    """
+
+    def sample_independent(self, study: optuna.Study, trial: FrozenTrial, param_name: str,
+                           param_distribution: Any) -> Any:
+        generation = self.get_trial_generation(study, trial)
+        if generation > 0 and param_name not in self.infer_relative_search_space(study, trial):
+            parent = self._donor(study, trial, generation, param_name, param_distribution)
+            if parent is not None and self._rng.rng.rand() >= 1.0 / len(parent.params):
+                return parent.params[param_name]
+        return super().sample_independent(study, trial, param_name, param_distribution)
+
+    def _donor(self, study: optuna.Study, trial: FrozenTrial, generation: int,
+               param_name: str, distribution: Any) -> FrozenTrial | None:
+        """The parent to copy ``param_name`` from, or None."""
+        having = [p for p in self.get_parent_population(study, generation)
+                  if param_name in p.params and p.distributions[param_name] == distribution]
+        if not having:
+            return None
+        group = param_name.split(".")[0]
+        siblings = {k: v for k, v in trial.params.items() if k.split(".")[0] == group}
+        same = [p for p in having
+                if all(p.params.get(k, object()) == v for k, v in siblings.items())]
+        pool = same or having
+        return pool[self._rng.rng.randint(len(pool))]
+
+
+class RaceElitism:
+    """NSGA-II's elite selection for raced trials (``NSGAIISampler``'s
+    ``elite_population_selection_strategy``; module docstring).
+
+    Of the candidates (the complete trials of a generation and that generation's parents)
+    keep ``population_size``: those that reached the highest rung first, then the next
+    rung's, ...; within the trials whose last rung is the same (the same episodes), by
+    non-dominated rank, then crowding distance, larger first (:func:`nsga2_order`, the
+    promotion rule's order), then trial number.
+
+    Args:
+        population_size: parents kept (the sampler's ``population_size``).
+    """
+
+    def __init__(self, population_size: int) -> None:
+        self.population_size = int(population_size)
+
+    def __call__(self, study: optuna.Study, population: list[FrozenTrial]) -> list[FrozenTrial]:
+        by_rung: dict[int, list[FrozenTrial]] = {}
+        seen: set[int] = set()
+        for t in population:
+            if t.values is None or t.number in seen:
+                continue
+            seen.add(t.number)
+            steps = reached(t)
+            by_rung.setdefault(steps[-1] if steps else 0, []).append(t)
+        elite: list[FrozenTrial] = []
+        for n in sorted(by_rung, reverse=True):
+            group = by_rung[n]
+            order = nsga2_order([t.values for t in group])
+            ranked = sorted(range(len(group)), key=lambda i: (order[i], group[i].number))
+            elite += [group[i] for i in ranked[:self.population_size - len(elite)]]
+            if len(elite) >= self.population_size:
+                break
+        return elite
 
 
 def highest_rung(trial: FrozenTrial) -> tuple[int, float]:

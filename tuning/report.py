@@ -112,13 +112,14 @@ def pareto_front(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
 
 
 def race_front(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
-    """The Pareto front of multi-objective racing: complete trials (every rung played) other
-    than the template's own, dominated neither by another of them nor by the template, whose
-    values are the paired differences to it (the point 0); by collision rate, then tracking
-    error, then jerk."""
-    from tuning.racing import IS_TEMPLATE_ATTR, dominates
+    """The Pareto front of multi-objective racing: trials that played every rung
+    (:func:`tuning.racing.played_every_rung`; a stopped trial is complete with the values of
+    a shorter rung and is never a member) other than the template's own, dominated neither
+    by another of them nor by the template, whose values are the paired differences to it
+    (the point 0); by collision rate, then tracking error, then jerk."""
+    from tuning.racing import IS_TEMPLATE_ATTR, dominates, played_every_rung
 
-    done = [t for t in trials if t.state == TrialState.COMPLETE and t.values
+    done = [t for t in trials if played_every_rung(t)
             and not t.user_attrs.get(IS_TEMPLATE_ATTR)]
     zero = (0.0,) * len(MULTI_OBJECTIVES)
     front = [t for t in done if not dominates(zero, t.values)
@@ -529,12 +530,21 @@ def plot_history(study: optuna.Study, path: Path, multi_objective: bool,
     done = [t for t in trials if t.state == TrialState.COMPLETE and t.values]
     if multi_objective:
         fig, axes = plt.subplots(len(MULTI_OBJECTIVES), 1, figsize=(7, 7), sharex=True)
+        from tuning.racing import played_every_rung
+
+        full = [t for t in done if not racing or played_every_rung(t)]
+        stopped = [t for t in done if racing and not played_every_rung(t)]
         for i, (ax, name) in enumerate(zip(axes, MULTI_OBJECTIVES)):
-            ax.plot([t.number for t in done], [t.values[i] for t in done], "o", ms=4)
+            ax.plot([t.number for t in stopped], [t.values[i] for t in stopped], ".",
+                    color="0.75", ms=3, label="stopped at a rung (its values there)")
+            ax.plot([t.number for t in full], [t.values[i] for t in full], "o", ms=4,
+                    label="every rung played" if racing else None)
             ax.set_ylabel(name)
             ax.grid(alpha=0.3)
         axes[-1].set_xlabel("trial")
         axes[0].set_title("objectives per trial (minimised)")
+        if stopped:
+            axes[0].legend(loc="upper right", fontsize=8)
     else:
         fig, ax = plt.subplots(figsize=(7, 4))
         xs = [t.number for t in done]
@@ -558,10 +568,18 @@ def plot_history(study: optuna.Study, path: Path, multi_objective: bool,
     plt.close(fig)
 
 
-def plot_importances(study: optuna.Study, path: Path, multi_objective: bool) -> bool:
+def plot_importances(study: optuna.Study, path: Path, multi_objective: bool,
+                     racing: bool = False) -> bool:
     """Parameter importances (Optuna's default evaluator, PED-ANOVA: which parameters matter
-    for reaching the best scores; per objective in multi-objective mode)."""
+    for reaching the best scores; per objective in multi-objective mode, with racing over
+    the trials that played every rung: a stopped trial's values are of fewer episodes)."""
     plt = _pyplot()
+    if multi_objective and racing:
+        from tuning.racing import played_every_rung
+
+        full = optuna.create_study(directions=study.directions)
+        full.add_trials([t for t in study.get_trials(deepcopy=False) if played_every_rung(t)])
+        study = full
     targets = ([(n, (lambda t, i=i: t.values[i])) for i, n in enumerate(MULTI_OBJECTIVES)]
                if multi_objective else [("score", None)])
     results = []
@@ -612,10 +630,17 @@ def plot_pareto(study: optuna.Study, path: Path, chosen: FrozenTrial | None,
     """Collision rate vs tracking error of every complete trial, coloured by jerk; front
     marked (with racing: the paired differences to the template, which sits at 0)."""
     plt = _pyplot()
+    from tuning.racing import played_every_rung
+
     done = [t for t in study.get_trials(deepcopy=False)
             if t.state == TrialState.COMPLETE and t.values]
     front = race_front(done) if racing else pareto_front(done)
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    if racing:  # stopped trials: values of a shorter rung, drawn apart, never members
+        stopped = [t for t in done if not played_every_rung(t)]
+        done = [t for t in done if played_every_rung(t)]
+        ax.plot([t.values[1] for t in stopped], [t.values[0] for t in stopped], ".",
+                color="0.75", ms=4, label="stopped at a rung (its values there)")
     sc = ax.scatter([t.values[1] for t in done], [t.values[0] for t in done],
                     c=[t.values[2] for t in done], cmap="viridis", s=22)
     fig.colorbar(sc, ax=ax, label="rms_jerk [m/s^3]")
@@ -647,7 +672,7 @@ def make_plots(study: optuna.Study, out: Path, base: GainCurves, best: GainCurve
     written = []
     plot_history(study, plots / "optimization_history.png", multi_objective, racing)
     written.append("plots/optimization_history.png")
-    if plot_importances(study, plots / "param_importances.png", multi_objective):
+    if plot_importances(study, plots / "param_importances.png", multi_objective, racing):
         written.append("plots/param_importances.png")
     plot_curves(base, best, active, plots / "curves.png")
     written.append("plots/curves.png")
@@ -720,9 +745,18 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
         "command": ["follow-tune", *argv],
         "files": ["best_curves.yaml", "summary.json", "config.yaml", "command.txt"],
     }
+    mo_race = cfg.multi_objective and cfg.racing_active
     print(f"follow-tune: study {cfg.study_name!r} ({redact(setup.storage_url)}): "
           f"{by_state['complete']} complete, {by_state['pruned']} pruned, "
           f"{by_state['fail']} failed" + (f", {waiting} still queued" if waiting else ""))
+    if mo_race:
+        from tuning.racing import played_every_rung
+
+        full = sum(played_every_rung(t) for t in trials)
+        summary["played_every_rung"] = full
+        print(f"  of the complete trials {full} played every rung, "
+              f"{by_state['complete'] - full} stopped at a rung (complete with that rung's "
+              "values)")
     took = f"{elapsed:.0f} s" if elapsed < 120 else f"{elapsed / 60.0:.1f} min"
     print(f"  this run: {len(this_run)} trials in {took} with "
           f"{cfg.workers} worker{'s' if cfg.workers > 1 else ''} ({rate:.1f} trials/min)")
@@ -736,9 +770,8 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
               "command when they are done to rewrite them from the whole study",
               file=sys.stderr)
     chosen, selection, guard = select(cfg, space, study, setup.base)
-    mo_race = cfg.multi_objective and cfg.racing_active
-    # multi-objective racing with every complete trial dominated by the template: it ships
-    no_front = chosen is None and mo_race and by_state["complete"] > 0
+    # multi-objective racing, every trial that played all rungs dominated by the template
+    no_front = chosen is None and mo_race and summary["played_every_rung"] > 0
     if chosen is None and not no_front:
         write_json(out / "summary.json", summary)
         print("follow-tune: error: no trial completed; see the warnings above", file=sys.stderr)
@@ -797,8 +830,10 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
         summary["nsga2"] = nsga2_summary(study)
         g = summary["nsga2"]
         print(f"NSGA-II: {g['generations']} generation(s) of {g['population_size']} complete "
-              f"trials begun (complete trials per generation: {g['complete_per_generation']}; "
-              "a stopped trial neither fills a generation nor becomes a parent)")
+              f"trials begun (complete trials per generation: {g['complete_per_generation']}"
+              + (f"; of them played every rung: {g['every_rung_per_generation']}; parents "
+                 f"that played every rung, generation 1 on: {g['every_rung_parents']}"
+                 if mo_race else "") + ")")
     if selection:
         n = len(selection_specs(cfg))
         ranked = sorted(selection, key=lambda r: -r["selection_difference"])
@@ -866,17 +901,32 @@ def racing_summary(cfg: Any, study: optuna.Study) -> dict[str, Any]:
 
 def nsga2_summary(study: optuna.Study) -> dict[str, Any]:
     """NSGA-II's progress: population size, generations begun, complete trials in each
-    (its generations fill with complete trials only)."""
+    (its generations fill with complete trials only); of them, and of each generation's
+    parents (the sampler's cache in the study's system attributes), how many played every
+    racing rung (:func:`tuning.racing.played_every_rung`)."""
+    from tuning.racing import played_every_rung
+
     sampler = study.sampler
     key = sampler._get_generation_key()
+    trials = study.get_trials(deepcopy=False)
     per: dict[int, int] = {}
-    for t in study.get_trials(deepcopy=False):
+    full: dict[int, int] = {}
+    for t in trials:
         g = t.system_attrs.get(key)
         if g is not None:
-            per.setdefault(int(g), 0)
-            per[int(g)] += t.state == TrialState.COMPLETE
+            per[int(g)] = per.get(int(g), 0) + (t.state == TrialState.COMPLETE)
+            full[int(g)] = full.get(int(g), 0) + played_every_rung(t)
+    prefix = sampler._get_parent_cache_key_prefix()
+    cached = study._storage.get_study_system_attrs(study._study_id)
+    by_id = {t._trial_id: t for t in trials}
+    parents = {int(k[len(prefix):]): [by_id[i] for i in ids if i in by_id]
+               for k, ids in cached.items() if k.startswith(prefix)}
     return {"population_size": sampler.population_size, "generations": len(per),
-            "complete_per_generation": [per[g] for g in sorted(per)]}
+            "complete_per_generation": [per[g] for g in sorted(per)],
+            "every_rung_per_generation": [full[g] for g in sorted(full)],
+            "parents": {str(g): [t.number for t in parents[g]] for g in sorted(parents)},
+            "every_rung_parents": [sum(played_every_rung(t) for t in parents[g])
+                                   for g in sorted(parents)]}
 
 
 def write_best_env(path: Path, env_kwargs: Mapping[str, Any], form: str,

@@ -395,9 +395,12 @@ multi-objective (--multi-objective): minimise (collision_rate, tracking_error_m,
   with NSGA-II on the same racing episodes, each objective the paired, family-balanced
   difference to the template (the template at 0). At each rung a trial goes on only if the
   template does not dominate it and it is among the best 1/eta of the trials at that rung
-  by non-dominated rank, then crowding distance. The Pareto front of the trials that played
-  every rung is re-scored with the template on the fresh selection batch (paired 95 %
-  intervals per objective; summary.json, plots/pareto_front.png).
+  by non-dominated rank, then crowding distance. A stopped trial is complete with its
+  values at that rung (race_stopped_at: its episodes), so it fills NSGA-II's generation;
+  parents are chosen by the rung reached, then NSGA-II's order among trials of that rung.
+  The Pareto front of the trials that played every rung is re-scored with the template on
+  the fresh selection batch (paired 95 % intervals per objective; summary.json,
+  plots/pareto_front.png).
 best_curves.yaml: the selection.candidates best trials (by the highest rung reached, then
   the value there; the whole Pareto front in multi-objective mode) and the template curves are
   re-played on a fresh batch of training scenarios (selection.episodes per family); the
@@ -553,7 +556,7 @@ def check_env(cfg: TuneConfig, template: GainCurves) -> tuple[tuple[str, ...], s
 
 def check_sampler_and_pruner(cfg: TuneConfig) -> None:
     """Build the sampler and pruner once, so a bad option fails now (exit 2)."""
-    make_sampler(cfg.sampler_name, cfg.seed, cfg.sampler_options)
+    sampler_of(cfg, cfg.seed)
     pruner_of(cfg)
 
 
@@ -643,6 +646,22 @@ def make_sampler(name: str, seed: int, options: Mapping[str, Any]) -> Any:
     return _build("sampler", classes[name], merged)
 
 
+def sampler_of(cfg: TuneConfig, seed: int) -> Any:
+    """The run's sampler (:func:`make_sampler`). NSGA-II in multi-objective racing is
+    :class:`tuning.racing.RaceNSGAIISampler` (children inherit a curve family's own
+    parameters too) choosing its parents with :class:`tuning.racing.RaceElitism` (the rung
+    reached first: stopped trials complete with a shorter rung's values)."""
+    if not (cfg.multi_objective and cfg.racing_active and cfg.sampler_name == "nsga2"):
+        return make_sampler(cfg.sampler_name, seed, cfg.sampler_options)
+    from tuning.racing import RaceElitism, RaceNSGAIISampler
+
+    merged = {**SAMPLER_DEFAULTS["nsga2"], **cfg.sampler_options, "seed": seed}
+    size = merged.get("population_size")
+    if isinstance(size, int) and not isinstance(size, bool):
+        merged["elite_population_selection_strategy"] = RaceElitism(size)
+    return _build("sampler", RaceNSGAIISampler, merged)
+
+
 def make_pruner(name: str, options: Mapping[str, Any], chunk: int,
                 reduction_factor: int = 3) -> Any:
     """String -> Optuna pruner (``median``, ``halving``, ``none``); steps are episodes.
@@ -701,8 +720,7 @@ def open_study(setup: Setup, worker: int, repair: bool) -> Any:
             raise ConfigError(f"study_name: no study {cfg.study_name!r} in "
                               f"{setup.storage_url}") from None
     existing = len(study.get_trials(deepcopy=False))
-    study.sampler = make_sampler(cfg.sampler_name, sampler_seed(cfg.seed, worker, existing),
-                                 cfg.sampler_options)
+    study.sampler = sampler_of(cfg, sampler_seed(cfg.seed, worker, existing))
     return study
 
 
