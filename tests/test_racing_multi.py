@@ -257,6 +257,11 @@ def test_front_holds_only_trials_that_played_every_rung() -> None:
             return trials
 
     assert [t.number for t in candidates(Study(), True, 3, racing=True)] == [2, 3]
+    # the progress bar counts the same front, and the stopped trials as pruned
+    from tuning.workers import best_so_far
+
+    assert best_so_far(trials, multi_objective=True) == "2 on Pareto front"
+    assert best_so_far([lucky, mid], multi_objective=True) == "-"
 
 
 def test_race_elitism_orders_by_rung_reached_then_nsga2() -> None:

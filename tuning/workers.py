@@ -30,6 +30,7 @@ from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning.objective import BATCH_ATTR
+from tuning.racing import STOPPED_ATTR, played_every_rung
 from tuning.storage import (
     fail_stale_trials,
     heartbeat_interval,
@@ -319,8 +320,11 @@ def wait_for_others(study: optuna.Study, run_queued: Callable[[], Any],
 
 # -------------------------------------------------------------------- progress
 def best_so_far(trials: Sequence[FrozenTrial], multi_objective: bool) -> str:
-    """Short text of the best score so far (or the Pareto-front size)."""
+    """Short text of the best score so far (or the Pareto-front size: of the trials that
+    played every rung, when the multi-objective mode races)."""
     complete = [t for t in trials if t.state == TrialState.COMPLETE]
+    if multi_objective:
+        complete = [t for t in complete if played_every_rung(t)]
     if not complete:
         return "-"
     if multi_objective:
@@ -354,7 +358,11 @@ class Progress:
         mine = [t for t in trials if isinstance(t.user_attrs.get(BATCH_ATTR), int)
                 and t.user_attrs[BATCH_ATTR] < self.trials]
         done = sum(t.state in DONE_STATES for t in mine)
-        pruned = sum(t.state == TrialState.PRUNED for t in mine)
+        # a multi-objective raced trial stopped at a rung completes (its values fill the
+        # NSGA-II generation) but counts as pruned here
+        pruned = sum(t.state == TrialState.PRUNED
+                     or (t.state == TrialState.COMPLETE and STOPPED_ATTR in t.user_attrs)
+                     for t in mine)
         failed = sum(t.state == TrialState.FAIL for t in mine)
         running = sum(t.state == TrialState.RUNNING for t in mine)
         self.bar.n = min(done, self.trials)
