@@ -389,8 +389,9 @@ def test_each_space_preset_on_a_tiny_budget(tmp_path: Path, space: str) -> None:
 @pytest.mark.slow
 def test_a_study_whose_trials_are_all_worse_ships_the_template(tmp_path: Path, capsys) -> None:
     """k_rz searched in a = [0, 0.01] (almost no turn away from obstacles; the template has
-    a = 0.3) on pillars: a trial below the template at rung 0 stops there, and no trial
-    beats the hand-set curves on the selection episodes: the racing study ships them."""
+    a = 0.3) on pillars: a trial below the template at rung 0 stops there; every trial ends
+    its race behind the hand-set curves, so none is a selection candidate and the racing
+    study ships them."""
     out = tmp_path / "out"
     code = main(["--out", str(out), "--families", "pillars", "--episodes", "2", "--trials", "3",
                  "--validation-episodes", "0", "--test-episodes", "0", "--space", "small",
@@ -400,9 +401,11 @@ def test_a_study_whose_trials_are_all_worse_ships_the_template(tmp_path: Path, c
                  "--set", "curves.parameterisation={k_rz: {bounds: {a: [0.0, 0.01]}}}"])
     assert code == 0
     text = capsys.readouterr().out
-    assert "no trial beat the template curves on 4 common training episodes" in text
+    assert "every trial finished its race behind the template curves" in text
     summary = json.loads((out / "summary.json").read_text())
     assert summary["guard"]["ships"] is False and summary["racing"]["steps"] == [1, 2]
+    behind = summary["guard"]["behind"]
+    assert behind["value"] < 0.0 and summary["selection"] == []
     assert GainCurves.from_yaml(out / "best_curves.yaml") == default_curves()
     assert "the template curves" in (out / "best_curves.yaml").read_text().splitlines()[0]
     study = optuna.load_study(study_name="follow-tune", storage=f"sqlite:///{out}/study.db")
@@ -413,4 +416,4 @@ def test_a_study_whose_trials_are_all_worse_ships_the_template(tmp_path: Path, c
         if t.intermediate_values[1] < 0.0:  # below the template at rung 0: stopped there
             assert t.state == optuna.trial.TrialState.PRUNED
             assert list(t.intermediate_values) == [1]
-    assert {r["trial"] for r in summary["selection"]} == {0, 1, 2}
+    assert behind["trial"] in {t.number for t in study.trials}

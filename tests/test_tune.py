@@ -288,7 +288,7 @@ def test_help_shows_every_default(capsys) -> None:
                           ("--study-name", "follow-tune"), ("--sampler", "auto"),
                           ("--pruner", "auto"), ("--seed", "0"), ("--out", "runs/tune"),
                           ("--timeout", "none"), ("--validation-episodes", "8"),
-                          ("--test-episodes", "30"), ("--space", "medium"),
+                          ("--test-episodes", "30"), ("--space", "large"),
                           ("--env-id", "FollowEnv/PersonFollow-v0")]:
         assert flag in text
         assert f"(default: {default})" in " ".join(text.split()), flag

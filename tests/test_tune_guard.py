@@ -108,3 +108,38 @@ def test_a_study_that_finds_nothing_better_ships_the_template(tmp_path: Path, ca
     assert summary["best_trial"]["train"]["episodes"] == 1.0
     assert GainCurves.from_yaml(out / "best_curves.yaml") == default_curves()
     assert "the template curves" in (out / "best_curves.yaml").read_text().splitlines()[0]
+
+
+def test_a_trial_that_finished_its_race_behind_the_template_is_no_candidate() -> None:
+    """Selection candidates with racing: by the highest rung reached, then the value there,
+    leaving out trials whose paired difference there is below racing.min_difference; when
+    every raced trial is behind, there is none (the template ships)."""
+    import optuna
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import TrialState, create_trial
+
+    from tuning.report import candidates
+
+    def raced(number: int, values: dict[int, float], state: TrialState) -> object:
+        trial = create_trial(
+            state=state, value=values[max(values)] if state == TrialState.COMPLETE else None,
+            params={"x": 0.5}, distributions={"x": FloatDistribution(0.0, 1.0)},
+            intermediate_values=values)
+        trial.number = number
+        return trial
+
+    behind_at_last = raced(0, {9: 0.02, 18: 0.01, 36: 0.005, 72: -0.05}, TrialState.COMPLETE)
+    ahead_at_last = raced(1, {9: 0.01, 18: 0.02, 36: 0.01, 72: 0.004}, TrialState.COMPLETE)
+    stopped_ahead = raced(2, {9: 0.03, 18: 0.01}, TrialState.PRUNED)
+    stopped_behind = raced(3, {9: -0.02}, TrialState.PRUNED)
+    study = optuna.create_study(direction="maximize")
+    for t in (behind_at_last, ahead_at_last, stopped_ahead, stopped_behind):
+        study.add_trial(t)
+    numbers = [t.number for t in candidates(study, False, 3, racing=True, floor=0.0)]
+    assert numbers == [1, 2]
+    # by rank only (min_difference null): the trial behind at the last rung leads
+    assert [t.number for t in candidates(study, False, 3, racing=True)] == [1, 0, 2]
+    losing = optuna.create_study(direction="maximize")
+    for t in (behind_at_last, stopped_behind):
+        losing.add_trial(t)
+    assert candidates(losing, False, 3, racing=True, floor=0.0) == []

@@ -200,12 +200,14 @@ def _play_parallel(cfg: Any, labelled: Mapping[str, Proposal], space: Any,
 
 # ----------------------------------------------------------------- selection
 def candidates(study: optuna.Study, multi_objective: bool, k: int,
-               racing: bool = False) -> list[FrozenTrial]:
+               racing: bool = False, floor: float | None = None) -> list[FrozenTrial]:
     """The ``k`` best trials: with racing, complete or pruned trials other than the template
     itself by the highest rung reached, then the value there
-    (:func:`tuning.racing.highest_rung`); else complete trials by score; multi-objective:
-    the first ``k`` of the Pareto front by collision rate, then tracking error, then jerk;
-    multi-objective racing: the whole :func:`race_front`."""
+    (:func:`tuning.racing.highest_rung`), leaving out those whose value there is below
+    ``floor`` (``racing.min_difference``: a trial that finished its race behind the template
+    is no candidate); else complete trials by score; multi-objective: the first ``k`` of the
+    Pareto front by collision rate, then tracking error, then jerk; multi-objective racing:
+    the whole :func:`race_front`."""
     from tuning.racing import IS_TEMPLATE_ATTR, highest_rung
 
     trials = study.get_trials(deepcopy=False)
@@ -216,6 +218,11 @@ def candidates(study: optuna.Study, multi_objective: bool, k: int,
     if racing:
         raced = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)
                  and t.intermediate_values and not t.user_attrs.get(IS_TEMPLATE_ATTR)]
+        if floor is not None:
+            behind = [t for t in raced if highest_rung(t)[1] < floor]
+            raced = [t for t in raced if highest_rung(t)[1] >= floor]
+            if behind and not raced:
+                return []
         order = sorted(raced, key=lambda t: (-highest_rung(t)[0], -highest_rung(t)[1],
                                              t.number))
         if order:
@@ -286,13 +293,26 @@ def select(cfg: Any, space: Any, study: optuna.Study, base: GainCurves
     ``selection.episodes`` per family that no trial played (never the validation split);
     the best paired, family-balanced difference to the template there
     (:func:`tuning.racing.paired_value`, the racing objective) wins, and the guard says
-    whether it beats the template there, paired by episode. With ``selection.episodes = 0``
-    the best trial is taken as it is, unguarded.
+    whether it beats the template there, paired by episode. With racing, a trial whose
+    paired difference at the highest rung it reached is below ``racing.min_difference`` is
+    no candidate, and when every raced trial is, the template ships without a replay (the
+    guard's ``behind`` names the leader). With ``selection.episodes = 0`` the best trial is
+    taken as it is, unguarded.
     """
-    from tuning.racing import paired_value
+    from tuning.racing import highest_rung, paired_value
 
+    # guarded (selection.episodes > 0): a trial that finished its race behind the template
+    # is no candidate
+    floor = (cfg.racing.min_difference if cfg.racing_active and cfg.selection.episodes > 0
+             else None)
     found = candidates(study, cfg.multi_objective, max(cfg.selection.candidates, 1),
-                       racing=cfg.racing_active)
+                       racing=cfg.racing_active, floor=floor)
+    if not found and floor is not None and not cfg.multi_objective:
+        leader = candidates(study, False, 1, racing=True)
+        if leader:  # every raced trial finished behind the template: it ships
+            episodes, value = highest_rung(leader[0])
+            return leader[0], [], {"ships": False, "episodes": 0, "behind": {
+                "trial": leader[0].number, "episodes": episodes, "value": value}}
     if not found or cfg.selection.episodes == 0:
         return (found[0] if found else None), [], None
     specs = selection_specs(cfg)
@@ -789,7 +809,15 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
         header = (f"follow-tune best curves: study {cfg.study_name!r}, trial {chosen.number}, "
                   f"{_values_text(chosen, cfg.multi_objective, cfg.racing_active)}\n"
                   "load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)")
-    if guard is not None and not guard["ships"]:
+    if guard is not None and not guard["ships"] and "behind" in guard:
+        best, behind = default, guard["behind"]
+        header = (f"follow-tune result: the template curves; every trial finished its race "
+                  f"behind them (best: trial {chosen.number})\n"
+                  "load with GainCurves.from_yaml(PATH) or gym.make(..., curves=PATH)")
+        print(f"follow-tune: every trial finished its race behind the template curves (the "
+              f"leader, trial #{behind['trial']}: {behind['value']:+.4f} over "
+              f"{behind['episodes']} episodes); best_curves.yaml holds the template curves")
+    elif guard is not None and not guard["ships"]:
         best = default
         header = (f"follow-tune result: the template curves; no trial beat them on the "
                   f"{guard['episodes']} selection episodes (best: trial {chosen.number})\n"

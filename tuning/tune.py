@@ -217,7 +217,7 @@ class TuneConfig:
 
     env_id: str = "FollowEnv/PersonFollow-v0"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
-    space: Literal["small", "medium", "large"] = "medium"
+    space: Literal["small", "medium", "large"] = "large"
     curves: CurvesConfig = field(default_factory=CurvesConfig)
     families: tuple[str, ...] = ("open", "pillars", "corridor", "doorway", "u_trap", "clutter",
                                  "crossing", "slalom", "crowd")

@@ -6,7 +6,7 @@
 env_id: FollowEnv/PersonFollow-v0   # differential base, yaw head, lidar
 env_kwargs: {}                      # gym.make kwargs, deep-merged into the env defaults
 
-space: medium             # search-space preset (parameters a trial draws on this env):
+space: large              # search-space preset (parameters a trial draws on this env):
                           #   small:  the template's families: k_x constant, k_rz power (3)
                           #   medium: + d0, vanish_width, each curve constant or power (6-8)
                           #   large:  + piecewise_linear / monotone curves with `knots` knots,
