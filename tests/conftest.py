@@ -99,3 +99,31 @@ def play_template(env: Any, scene: Scenario, options: dict | None = None,
     finally:
         env.close()
     raise AssertionError(f"the episode did not end in {max_steps} steps")
+
+
+def wait_for_running(storage: str, name: str, proc: Any, timeout: float = 120.0) -> Any:
+    """Wait until the study ``name`` at ``storage`` (a ``follow-tune`` storage URL) holds a
+    finished trial and a running one with its worker recorded, while the tuning process
+    ``proc`` (a ``subprocess.Popen``) lives; returns the running trial (the one to kill)."""
+    import time
+
+    import optuna
+    from optuna.trial import TrialState
+
+    from follow_env.config import ConfigError
+    from tuning.storage import make_storage
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        assert proc.poll() is None, proc.communicate()
+        try:
+            study = optuna.load_study(study_name=name,
+                                      storage=make_storage(storage, repair=False))
+            trials = study.get_trials()
+        except (KeyError, ConfigError, ValueError):
+            trials = []
+        running = [t for t in trials if t.state == TrialState.RUNNING and "worker" in t.user_attrs]
+        if running and any(t.state in (TrialState.COMPLETE, TrialState.PRUNED) for t in trials):
+            return running[0]
+        time.sleep(0.02)
+    raise AssertionError("no running trial appeared")

@@ -19,12 +19,12 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import optuna
 import pytest
+from conftest import wait_for_running
 from optuna.trial import TrialState
 
 from follow_env.controller.curves import default_curves
@@ -472,25 +472,6 @@ def test_mo_study_rescores_the_front_on_the_fresh_batch(tmp_path: Path, monkeypa
     _assert_common_episodes(again)
 
 
-def _wait_for_running(storage: str, name: str, proc: subprocess.Popen,
-                      timeout: float = 120.0) -> optuna.trial.FrozenTrial:
-    """Until one trial is finished and another is running with its worker recorded."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        assert proc.poll() is None, proc.communicate()
-        try:
-            trials = _load(storage, name).get_trials()
-        except (KeyError, ValueError):
-            trials = []
-        running = [t for t in trials if t.state == TrialState.RUNNING
-                   and "worker" in t.user_attrs]
-        if running and any(t.state in (TrialState.COMPLETE, TrialState.PRUNED)
-                           for t in trials):
-            return running[0]
-        time.sleep(0.02)
-    raise AssertionError("no running trial appeared")
-
-
 @pytest.mark.slow
 def test_mo_race_resumes_after_sigkill(tmp_path: Path, monkeypatch, capsys) -> None:
     storage = f"journal:{tmp_path}/study.journal"
@@ -500,7 +481,7 @@ def test_mo_race_resumes_after_sigkill(tmp_path: Path, monkeypatch, capsys) -> N
     proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        victim = _wait_for_running(storage, "mo-fault", proc)
+        victim = wait_for_running(storage, "mo-fault", proc)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(30)
     finally:

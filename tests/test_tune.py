@@ -15,7 +15,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 import uuid
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import numpy as np
 import optuna
 import pytest
 import yaml
+from conftest import wait_for_running
 from optuna.trial import TrialState
 
 from follow_env.config import ConfigError
@@ -547,23 +547,6 @@ def test_two_workers_on_postgresql(tmp_path: Path, capsys) -> None:
     _two_workers(tmp_path, url, f"pg-{uuid.uuid4().hex[:8]}", capsys)
 
 
-def _wait_for_running(storage: str, name: str, proc: subprocess.Popen,
-                      timeout: float = 120.0) -> optuna.trial.FrozenTrial:
-    """Wait until one trial is done and another is running with its worker recorded."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        assert proc.poll() is None, proc.communicate()
-        try:
-            trials = load(storage, name).get_trials()
-        except (KeyError, ConfigError, ValueError):
-            trials = []
-        running = [t for t in trials if t.state == TrialState.RUNNING and "worker" in t.user_attrs]
-        if running and finished_count(trials) >= 1:
-            return running[0]
-        time.sleep(0.02)
-    raise AssertionError("no running trial appeared")
-
-
 def finished_count(trials) -> int:
     return sum(t.state in (TrialState.COMPLETE, TrialState.PRUNED) for t in trials)
 
@@ -582,7 +565,7 @@ def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str, ca
     proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        victim = _wait_for_running(storage, "fault", proc)
+        victim = wait_for_running(storage, "fault", proc)
         assert victim.user_attrs["worker"]["pid"] == proc.pid
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(30)
@@ -641,7 +624,7 @@ def test_a_killed_worker_process_is_replaced_within_the_run(tmp_path: Path) -> N
     proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        victim = _wait_for_running(storage, "kill1", proc)
+        victim = wait_for_running(storage, "kill1", proc)
         child = victim.user_attrs["worker"]["pid"]
         assert child != proc.pid
         os.kill(child, signal.SIGKILL)
