@@ -127,3 +127,26 @@ def wait_for_running(storage: str, name: str, proc: Any, timeout: float = 120.0)
             return running[0]
         time.sleep(0.02)
     raise AssertionError("no running trial appeared")
+
+
+def sigkill_mid_trial(argv: Sequence[str], storage: str, name: str, cwd: Any) -> Any:
+    """Run ``python -m tuning.tune *argv`` in ``cwd``, SIGKILL it while a trial runs (see
+    :func:`wait_for_running`); returns ``(that trial as it was seen running, the killed
+    process id)``."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        victim = wait_for_running(storage, name, proc)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    return victim, proc.pid

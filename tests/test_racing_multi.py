@@ -15,16 +15,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import optuna
 import pytest
-from conftest import wait_for_running
+from conftest import sigkill_mid_trial
 from optuna.trial import TrialState
 
 from follow_env.controller.curves import default_curves
@@ -478,17 +474,7 @@ def test_mo_race_resumes_after_sigkill(tmp_path: Path, monkeypatch, capsys) -> N
     argv = ["--out", str(tmp_path / "out"), "--trials", "5", "--storage", storage,
             "--study-name", "mo-fault", *TINY, "--set", "plots=false",
             "--set", "selection.episodes=0"]
-    proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        victim = wait_for_running(storage, "mo-fault", proc)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    victim, _ = sigkill_mid_trial(argv, storage, "mo-fault", REPO)
     killed = _load(storage, "mo-fault")
     cache = killed.user_attrs[racing.TEMPLATE_ATTR]
     before = {t.number: (t.state, t.values, t.user_attrs["race"]) for t in _finished(killed)}

@@ -22,7 +22,7 @@ import numpy as np
 import optuna
 import pytest
 import yaml
-from conftest import wait_for_running
+from conftest import sigkill_mid_trial, wait_for_running
 from optuna.trial import TrialState
 
 from follow_env.config import ConfigError
@@ -562,18 +562,8 @@ def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str, ca
             "--validation-episodes", "0", "--test-episodes", "0",
             "--no-progress", "--set", "plots=false",
             "--workers", "1", *NO_RESCORING]
-    proc = subprocess.Popen([sys.executable, "-m", "tuning.tune", *argv], cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        victim = wait_for_running(storage, "fault", proc)
-        assert victim.user_attrs["worker"]["pid"] == proc.pid
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    victim, pid = sigkill_mid_trial(argv, storage, "fault", REPO)
+    assert victim.user_attrs["worker"]["pid"] == pid
     killed = load(storage, "fault")
     assert killed.get_trials()[victim.number].state == TrialState.RUNNING
     cache = killed.user_attrs["racing_template"]  # stored before the first trial ran
