@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import pytest
 
 from follow_env.controller.config import ControllerConfig
 from follow_env.controller.follow_path import robot_to_camera
@@ -150,3 +151,16 @@ def sigkill_mid_trial(argv: Sequence[str], storage: str, name: str, cwd: Any) ->
             proc.wait()
     assert proc.returncode == -signal.SIGKILL
     return victim, proc.pid
+
+
+@pytest.fixture
+def template_plays(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """A list that grows by one each time ``tuning.racing.compute_template`` plays the
+    template curves (which it still does)."""
+    from tuning import racing
+
+    calls: list[int] = []
+    real = racing.compute_template
+    monkeypatch.setattr(racing, "compute_template",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    return calls

@@ -332,11 +332,8 @@ TINY = ["--families", "pillars", "open", "--episodes", "2", "--validation-episod
 
 @pytest.mark.slow
 def test_a_raced_study_plays_common_episodes_and_caches_the_template_once(
-        tmp_path: Path, monkeypatch, capsys) -> None:
-    calls = []
-    real = racing.compute_template
-    monkeypatch.setattr(racing, "compute_template",
-                        lambda *a, **k: calls.append(1) or real(*a, **k))
+        tmp_path: Path, template_plays, capsys) -> None:
+    calls = template_plays
     out = tmp_path / "out"
     argv = ["--out", str(out), "--trials", "4", *TINY, "--set", "selection.episodes=1"]
     assert main(argv) == 0

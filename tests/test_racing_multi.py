@@ -412,12 +412,9 @@ def _assert_common_episodes(study: optuna.Study) -> None:
 
 
 @pytest.mark.slow
-def test_mo_study_rescores_the_front_on_the_fresh_batch(tmp_path: Path, monkeypatch,
+def test_mo_study_rescores_the_front_on_the_fresh_batch(tmp_path: Path, template_plays,
                                                        capsys) -> None:
-    calls = []
-    real = racing.compute_template
-    monkeypatch.setattr(racing, "compute_template",
-                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    calls = template_plays
     out = tmp_path / "out"
     argv = ["--out", str(out), "--trials", "6", *TINY, "--set", "selection.episodes=2"]
     assert main(argv) == 0

@@ -208,7 +208,7 @@ def test_a_space_with_pending_pymunk_work_steps_in_python():
 
 def test_chipmunk_functions_and_pymunk_properties_agree():
     """The compiled loop reads and writes bodies with the functions the properties call."""
-    from pymunk._chipmunk import lib
+    from pymunk import cp as lib
 
     world = World(scenario(2), ROBOT, CONFIG)
     for _ in range(5):

@@ -79,6 +79,8 @@ at random (in the medium space 4 of a trial's 6-8 parameters were inherited).
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -715,12 +717,22 @@ class RaceNSGAIISampler(optuna.samplers.NSGAIISampler):
     parameters of the relative search space are NSGA-II's (crossover and mutation).
     """
 
+    @functools.wraps(optuna.samplers.NSGAIISampler.__init__)  # its options, its signature
+    def __init__(self, *args: Any, **options: Any) -> None:
+        super().__init__(*args, **options)
+        seed = inspect.signature(super().__init__).bind(*args, **options).arguments.get("seed")
+        self._inherit_rng = np.random.RandomState(seed)  # which parent, whether to mutate
+
+    def reseed_rng(self) -> None:
+        super().reseed_rng()
+        self._inherit_rng.seed()
+
     def sample_independent(self, study: optuna.Study, trial: FrozenTrial, param_name: str,
                            param_distribution: Any) -> Any:
         generation = self.get_trial_generation(study, trial)
         if generation > 0 and param_name not in self.infer_relative_search_space(study, trial):
             parent = self._donor(study, trial, generation, param_name, param_distribution)
-            if parent is not None and self._rng.rng.rand() >= 1.0 / len(parent.params):
+            if parent is not None and self._inherit_rng.rand() >= 1.0 / len(parent.params):
                 return parent.params[param_name]
         return super().sample_independent(study, trial, param_name, param_distribution)
 
@@ -736,7 +748,7 @@ class RaceNSGAIISampler(optuna.samplers.NSGAIISampler):
         same = [p for p in having
                 if all(p.params.get(k, object()) == v for k, v in siblings.items())]
         pool = same or having
-        return pool[self._rng.rng.randint(len(pool))]
+        return pool[self._inherit_rng.randint(len(pool))]
 
 
 class RaceElitism:

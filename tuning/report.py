@@ -80,6 +80,15 @@ from tuning.objective import (
     spec_dicts,
 )
 from tuning.paired import PairedDifference, paired_difference
+from tuning.racing import (
+    IS_TEMPLATE_ATTR,
+    dominates,
+    highest_rung,
+    paired_objectives,
+    paired_value,
+    played_every_rung,
+    reached,
+)
 from tuning.search_space import ACTION_ATTR, Proposal
 from tuning.storage import redact, warn
 
@@ -103,11 +112,7 @@ TABLE_METRICS: tuple[tuple[str, str], ...] = (
 def pareto_front(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
     """Complete trials not dominated by another (all objectives minimised)."""
     done = [t for t in trials if t.state == TrialState.COMPLETE and t.values]
-
-    def dominates(a: FrozenTrial, b: FrozenTrial) -> bool:
-        return all(x <= y for x, y in zip(a.values, b.values)) and a.values != b.values
-
-    return sorted((t for t in done if not any(dominates(o, t) for o in done)),
+    return sorted((t for t in done if not any(dominates(o.values, t.values) for o in done)),
                   key=lambda t: tuple(t.values))
 
 
@@ -117,7 +122,6 @@ def race_front(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
     a shorter rung and is never a member) other than the template's own, dominated neither
     by another of them nor by the template, whose values are the paired differences to it
     (the point 0); by collision rate, then tracking error, then jerk."""
-    from tuning.racing import IS_TEMPLATE_ATTR, dominates, played_every_rung
 
     done = [t for t in trials if played_every_rung(t)
             and not t.user_attrs.get(IS_TEMPLATE_ATTR)]
@@ -208,7 +212,6 @@ def candidates(study: optuna.Study, multi_objective: bool, k: int,
     is no candidate); else complete trials by score; multi-objective: the first ``k`` of the
     Pareto front by collision rate, then tracking error, then jerk; multi-objective racing:
     the whole :func:`race_front`."""
-    from tuning.racing import IS_TEMPLATE_ATTR, highest_rung
 
     trials = study.get_trials(deepcopy=False)
     if multi_objective and racing:
@@ -299,7 +302,6 @@ def select(cfg: Any, space: Any, study: optuna.Study, base: GainCurves
     guard's ``behind`` names the leader). With ``selection.episodes = 0`` the best trial is
     taken as it is, unguarded.
     """
-    from tuning.racing import highest_rung, paired_value
 
     # guarded (selection.episodes > 0): a trial that finished its race behind the template
     # is no candidate
@@ -353,7 +355,6 @@ def rescore_front(records: list[dict[str, Any]], rows: Mapping[str, Sequence[Map
     McNemar's test rejecting as well); ``non_dominated``: no other member and not the
     template dominates its ``fresh`` values.
     """
-    from tuning.racing import dominates, paired_objectives
 
     base = episode_objectives(rows[TEMPLATE])
     for r in records:
@@ -550,7 +551,6 @@ def plot_history(study: optuna.Study, path: Path, multi_objective: bool,
     done = [t for t in trials if t.state == TrialState.COMPLETE and t.values]
     if multi_objective:
         fig, axes = plt.subplots(len(MULTI_OBJECTIVES), 1, figsize=(7, 7), sharex=True)
-        from tuning.racing import played_every_rung
 
         full = [t for t in done if not racing or played_every_rung(t)]
         stopped = [t for t in done if racing and not played_every_rung(t)]
@@ -595,7 +595,6 @@ def plot_importances(study: optuna.Study, path: Path, multi_objective: bool,
     the trials that played every rung: a stopped trial's values are of fewer episodes)."""
     plt = _pyplot()
     if multi_objective and racing:
-        from tuning.racing import played_every_rung
 
         full = optuna.create_study(directions=study.directions)
         full.add_trials([t for t in study.get_trials(deepcopy=False) if played_every_rung(t)])
@@ -650,7 +649,6 @@ def plot_pareto(study: optuna.Study, path: Path, chosen: FrozenTrial | None,
     """Collision rate vs tracking error of every complete trial, coloured by jerk; front
     marked (with racing: the paired differences to the template, which sits at 0)."""
     plt = _pyplot()
-    from tuning.racing import played_every_rung
 
     done = [t for t in study.get_trials(deepcopy=False)
             if t.state == TrialState.COMPLETE and t.values]
@@ -770,7 +768,6 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
           f"{by_state['complete']} complete, {by_state['pruned']} pruned, "
           f"{by_state['fail']} failed" + (f", {waiting} still queued" if waiting else ""))
     if mo_race:
-        from tuning.racing import played_every_rung
 
         full = sum(played_every_rung(t) for t in trials)
         summary["played_every_rung"] = full
@@ -917,7 +914,6 @@ def split_specs(cfg: Any, part: Any) -> list[EpisodeSpec]:
 
 def racing_summary(cfg: Any, study: optuna.Study) -> dict[str, Any]:
     """Rung steps (total episodes) and how many trials reached each."""
-    from tuning.racing import reached
 
     steps = [n * len(cfg.families) for n in cfg.rungs]
     done = [t for t in study.get_trials(deepcopy=False)
@@ -932,7 +928,6 @@ def nsga2_summary(study: optuna.Study) -> dict[str, Any]:
     (its generations fill with complete trials only); of them, and of each generation's
     parents (the sampler's cache in the study's system attributes), how many played every
     racing rung (:func:`tuning.racing.played_every_rung`)."""
-    from tuning.racing import played_every_rung
 
     sampler = study.sampler
     key = sampler._get_generation_key()
@@ -981,7 +976,6 @@ def _diff_text(d: Mapping[str, Any]) -> str:
 
 def _values_text(t: FrozenTrial, multi_objective: bool, racing: bool = False) -> str:
     if multi_objective and racing:
-        from tuning.racing import reached
 
         steps = reached(t)
         return ("paired differences to the template "
@@ -990,7 +984,6 @@ def _values_text(t: FrozenTrial, multi_objective: bool, racing: bool = False) ->
     if multi_objective:
         return ", ".join(f"{n} {v:.4f}" for n, v in zip(MULTI_OBJECTIVES, t.values))
     if racing and t.intermediate_values:
-        from tuning.racing import highest_rung
 
         step, value = highest_rung(t)
         return f"paired difference to the template {value:+.4f} over {step} episodes"

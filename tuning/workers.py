@@ -30,7 +30,7 @@ from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning.objective import BATCH_ATTR
-from tuning.racing import STOPPED_ATTR, played_every_rung
+from tuning.racing import STOPPED_ATTR, dominates, played_every_rung
 from tuning.storage import (
     fail_stale_trials,
     heartbeat_interval,
@@ -328,15 +328,10 @@ def best_so_far(trials: Sequence[FrozenTrial], multi_objective: bool) -> str:
     if not complete:
         return "-"
     if multi_objective:
-        return f"{len(_pareto(complete))} on Pareto front"
+        front = [t for t in complete
+                 if not any(dominates(o.values, t.values) for o in complete)]
+        return f"{len(front)} on Pareto front"
     return f"{max(t.value for t in complete):.4f}"
-
-
-def _pareto(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
-    def dominates(a: FrozenTrial, b: FrozenTrial) -> bool:
-        return all(x <= y for x, y in zip(a.values, b.values)) and a.values != b.values
-
-    return [t for t in trials if not any(dominates(o, t) for o in trials)]
 
 
 class Progress:

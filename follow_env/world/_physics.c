@@ -5,7 +5,7 @@
  * bit-identical.
  *
  * Chipmunk is called directly, through the addresses of the functions of pymunk's own cffi
- * module (pymunk._chipmunk), handed over once by init(); the spaces and bodies are the
+ * module (pymunk.cp), handed over once by init(); the spaces and bodies are the
  * Chipmunk pointers of the pymunk objects (Space._space, Body._body). No Chipmunk header and
  * no link against Chipmunk: cpVect is struct {double x, y;} passed by value and cpFloat is
  * double (follow_env.world.physics checks both sizes before calling init).

@@ -182,7 +182,9 @@ class Crowd:
         self._robot = ids.pop(0) if config.see_robot else None
         self._person = ids.pop(0)
         self._pedestrians = ids
-        self._positions = self._where()
+        self._positions = np.array(self._where(), dtype=float).reshape(-1, 2)
+        # (m,) the pedestrians' radii [m]: their circles in the physics, without the margin
+        self.radii = np.array([walk.radius for walk in self.walks], dtype=float)
         self._speeds = np.array([walk.speed for walk in self.walks], dtype=float)
         self._delays = np.array([walk.delay for walk in self.walks], dtype=float)
         self._goal_xy = np.array([walk.waypoints[g.target]
@@ -195,12 +197,11 @@ class Crowd:
         """(m, 2) the pedestrians' current positions [m]."""
         return self._positions.copy()
 
-    def _where(self) -> np.ndarray:
-        """(m, 2) the pedestrians' current positions, read from the simulator [m] (only ORCA
-        moves them: read once after each of its steps and kept in ``_positions``)."""
+    def _where(self) -> list[tuple[float, float]]:
+        """The pedestrians' current positions, read from the simulator [m] (only ORCA moves
+        them: read once after each of its steps and kept in ``_positions``)."""
         sim = self._sim
-        points = [sim.get_agent_position(a).to_tuple() for a in self._pedestrians]
-        return np.array(points, dtype=float).reshape(-1, 2)
+        return [sim.get_agent_position(a).to_tuple() for a in self._pedestrians]
 
     def _next_goal(self, i: int) -> tuple[float, float]:
         """Pedestrian ``i`` reached its waypoint: the next waypoint of its walk [m]."""
@@ -335,7 +336,7 @@ def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequenc
             else:
                 sim.set_agent_position(crowd._person, goal)
             person_points[j, c] = goal
-            where += [sim.get_agent_position(a).to_tuple() for a in crowd._pedestrians]
+            where += crowd._where()
         positions = pedestrian_points[j] = np.array(where, dtype=float).reshape(-1, 2)
         t = t + dt
     for c, crowd in enumerate(crowds):

@@ -45,7 +45,8 @@ def _load_extension():
         message = (f"follow_env.world._physics is stale (ABI {getattr(_physics, 'ABI', None)}, "
                    f"need {_ABI}); rebuild it with pip install -e .")
     else:
-        from pymunk._chipmunk import ffi, lib
+        from pymunk import cp as lib
+        from pymunk import ffi
 
         # the C side declares cpFloat as double and cpVect as {double x, y}
         if ffi.sizeof("cpFloat") != 8 or ffi.sizeof("cpVect") != 16:

@@ -20,7 +20,7 @@ into the world frame. An obstacle therefore really pushes back: the joints can o
 base as hard as traction allows, and the wheels keep spinning (slip) while the base is held.
 
 The per-physics-step accessors (:meth:`steer`, :meth:`clamp_speed`, :meth:`position`) call
-Chipmunk through pymunk's own cffi ``lib`` (``pymunk._chipmunk_cffi``) instead of the
+Chipmunk through pymunk's own cffi ``lib`` (``pymunk.cp``) instead of the
 ``Body`` properties: the same C functions the properties call, without the Python wrappers
 (a third of the cost of a physics step). ``tests/test_world.py`` checks them against the
 properties. They are the reference of the compiled period loop (``follow_env/world/_physics.c``),
@@ -33,11 +33,12 @@ import math
 
 import numpy as np
 import pymunk
-from pymunk._chipmunk_cffi import lib as _cp
 
 from follow_env.controller.motion import make_kinematics
 from follow_env.controller.robot import BaseConfig, OutlineConfig, RobotConfig
 from follow_env.world.config import CollisionType, G
+
+_cp = pymunk.cp  # Chipmunk's C functions through pymunk's cffi lib
 
 __all__ = [
     "RobotBody",

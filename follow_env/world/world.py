@@ -706,18 +706,18 @@ class World:
         array.setflags(write=False)
         return (n_steps, h, keys), array
 
-    def _key_points(self, duration: float) -> tuple[list[list[list[float]]], list[int]]:
+    def _key_points(self) -> tuple[list[list[list[float]]], list[int]]:
         """The walkers' points at this period's keys (from the key table) and the first bad
         agent per key (-1: all finite).
 
         The table holds the key points of the next ``_KEY_PERIODS`` periods, one
         ``positions`` call per agent for all of them, and is refilled when they are used up;
         it is rebuilt when the period's duration changes, the clock is not at the next
-        period's start, or an agent's trajectory was replaced. An ORCA crowd walks its
-        period first (:func:`walk_world_crowds`).
+        period's start, or an agent's trajectory was replaced (:meth:`_current_keys`); an
+        ORCA crowd walks its period first (:func:`walk_world_crowds`). :func:`step_worlds`
+        does both before it asks.
         """
-        table = self._current_keys(duration)
-        walk_world_crowds([self], duration)
+        table = self._keys  # current, its crowd walked (step_worlds)
         points = table.array[table.next]  # (keys, agents, 2)
         finite = np.isfinite(points).all(axis=2)
         bad = np.where(finite.all(axis=1), -1, np.argmin(finite, axis=1))
@@ -936,7 +936,7 @@ def walk_world_crowds(worlds: Sequence[World], duration: float) -> None:
         table.array[index] = points
         circles = np.empty((len(world.pedestrians), 3))
         circles[:, :2] = points[-1, 1:]
-        circles[:, 2] = [agent.radius for agent in world.pedestrians]
+        circles[:, 2] = world.crowd.radii
         circles.setflags(write=False)
         table.walked_circles = circles
         table.crowd_walked = index
@@ -1016,7 +1016,7 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
         for i, twist, state in zip(slow, twists.transpose(1, 0, 2).tolist(), saved):
             world = worlds[i]
             t0 = world.t
-            points, bad = world._key_points(duration)
+            points, bad = world._key_points()
             message = world._advance(twist, keys, points, bad, t0, h)
             if message is not None:
                 world._restore(state)
