@@ -480,8 +480,26 @@ def test_validation_and_test_split_tables_pair_the_result_with_the_template(
         assert paired[-1]["score"]["mean"] == pytest.approx(np.mean(np.subtract(scores, base)))
         rows = (out / f"{key}.csv").read_text().splitlines()
         assert rows[0].startswith("metric,better,default,tuned,change") and len(rows) == 12
-        assert f"{split} split: 2 episodes (1 each of pillars, open)" in text
+        # the privileged reference driver plays the test episodes too (test.ceiling: true by
+        # default), on the same scenarios and env seeds; validation.ceiling is false
+        if key == "test":
+            assert [(r["family"], r["seed"]) for r in ep["ceiling"]] == [
+                (r["family"], r["seed"]) for r in ep["default"]]
+            ceiling = summary["test"]["ceiling"]
+            assert [r["family"] for r in ceiling] == ["pillars", "open", "overall"]
+            for r, a, b, c in zip(ceiling, ep["default"], ep["tuned"], ep["ceiling"]):
+                assert (r["default"], r["tuned"], r["ceiling"]) == (
+                    a["success"], b["success"], c["success"])
+            assert ceiling[-1]["ceiling"] == np.mean([r["success"] for r in ep["ceiling"]])
+            assert f"{split} split: 2 episodes (1 each of pillars, open), identical scenarios " \
+                   "and env seeds for the default and tuned curves and the reference driver" \
+                   in text
+        else:
+            assert "ceiling" not in ep and "ceiling" not in summary[key]
+            assert f"{split} split: 2 episodes (1 each of pillars, open), identical scenarios " \
+                   "and env seeds for default and tuned curves" in text
     assert text.count("tuned - default  episodes   score [95 % interval]") == 2
+    assert text.count("failures of the tuned curves") == 1
     assert "success_rate" in text
 
 

@@ -21,7 +21,10 @@ file                        content
                             the counts of failure causes per label (``failures``; also in
                             ``summary.json`` and printed under the table) and the paired
                             differences per family (``paired``)
-``test.csv``, ``test.json`` the same on the test split (``test.episodes > 0``)
+``test.csv``, ``test.json`` the same on the test split (``test.episodes > 0``), with the
+                            privileged reference driver's episodes (``ceiling``: what
+                            each family allows) and, in ``summary.json``, per family the
+                            success left below it and the family that blocks most
 ``plots/*.png``             optimisation history, parameter importances, best vs default
                             ``k(d)`` curves, Pareto front (multi-objective)
 =========================  ===========================================================
@@ -62,6 +65,7 @@ import numpy as np
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
+from follow_env.baselines import ReferenceController
 from follow_env.config import merge
 from follow_env.controller.curves import CURVE_NAMES, GainCurves
 from follow_env.evaluation import EpisodeSpec, env_seed, episode_specs, summarize
@@ -106,6 +110,8 @@ TABLE_METRICS: tuple[tuple[str, str], ...] = (
     ("oscillation_per_m", "lower"),
 )
 """Rows of the validation table and which direction is better."""
+CEILING = "ceiling"
+"""Label of the privileged reference driver in a final comparison (its ``ceiling`` key)."""
 
 
 # ------------------------------------------------------------------ selection
@@ -147,39 +153,36 @@ def validation_specs(cfg: Any) -> list[EpisodeSpec]:
                          difficulty=v.difficulty)
 
 
-def validate(cfg: Any, base: Proposal, best: Proposal, space: Any,
-             specs: Sequence[EpisodeSpec], progress: bool, desc: str = "validation"
-             ) -> dict[str, list[dict[str, Any]]]:
-    """Episode rows of the default and the tuned curves (each with its form) on ``specs``
-    (same env seeds)."""
-    return play_many(cfg, {"default": base, "tuned": best}, space, specs, desc, progress)
-
-
 def play_many(cfg: Any, labelled: Mapping[str, Proposal], space: Any,
-              specs: Sequence[EpisodeSpec], desc: str, progress: bool
+              specs: Sequence[EpisodeSpec], desc: str, progress: bool,
+              drivers: Mapping[str, Mapping[str, Any]] | None = None
               ) -> dict[str, list[dict[str, Any]]]:
     """Episode rows of every labelled proposal (curves and form) on the same ``specs`` and
-    env seeds.
+    env seeds; ``drivers`` maps a label to env kwargs merged over that proposal's (e.g.
+    ``{"driver": "reference"}``: the privileged driver plays instead of the controller).
 
     With ``cfg.workers > 1`` the episodes are spread over that many ``spawn`` processes.
     """
     from tqdm import tqdm
 
+    kwargs = {label: merge(env_kwargs_of(cfg.env_kwargs, p.form, space.template_form),
+                           (drivers or {}).get(label))
+              for label, p in labelled.items()}
     bar = tqdm(total=len(labelled) * len(specs), desc=desc, unit="episode",
                disable=not progress, dynamic_ncols=True)
     try:
         if cfg.workers <= 1:
             return {label: evaluate_curves(
-                        cfg.env_id, env_kwargs_of(cfg.env_kwargs, p.form, space.template_form),
-                        p.curves, space.active, specs, cfg.seed,
+                        cfg.env_id, kwargs[label], p.curves, space.active, specs, cfg.seed,
                         on_episode=lambda _row: bar.update(), num_envs=MAX_BATCH)
                     for label, p in labelled.items()}
-        return _play_parallel(cfg, labelled, space, specs, bar)
+        return _play_parallel(cfg, labelled, kwargs, space, specs, bar)
     finally:
         bar.close()
 
 
-def _play_parallel(cfg: Any, labelled: Mapping[str, Proposal], space: Any,
+def _play_parallel(cfg: Any, labelled: Mapping[str, Proposal],
+                   kwargs: Mapping[str, Mapping[str, Any]], space: Any,
                    specs: Sequence[EpisodeSpec], bar: Any) -> dict[str, list[dict]]:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -188,9 +191,8 @@ def _play_parallel(cfg: Any, labelled: Mapping[str, Proposal], space: Any,
     chunks = [list(c) for c in np.array_split(np.arange(len(specs)), parts) if len(c)]
     jobs, keys = [], []
     for label, p in labelled.items():
-        kwargs = env_kwargs_of(cfg.env_kwargs, p.form, space.template_form)
         for chunk in chunks:
-            jobs.append((cfg.env_id, kwargs, p.curves.to_dict(), list(space.active),
+            jobs.append((cfg.env_id, kwargs[label], p.curves.to_dict(), list(space.active),
                          spec_dicts([specs[i] for i in chunk]), cfg.seed))
             keys.append(label)
     out: dict[str, list[dict]] = {label: [] for label in labelled}
@@ -200,6 +202,58 @@ def _play_parallel(cfg: Any, labelled: Mapping[str, Proposal], space: Any,
             out[label] += rows
             bar.update(len(rows))
     return out
+
+
+# ------------------------------------------------------------------- ceiling
+def ceiling_rows(episodes: Mapping[str, Sequence[Mapping[str, Any]]]
+                 ) -> list[dict[str, Any]]:
+    """Per family and overall, on the same episodes: the success rates of the template
+    (``default``), the result (``tuned``) and the privileged reference driver (``ceiling``:
+    what the family allows, :class:`follow_env.baselines.ReferenceController`), the success
+    ``left`` below the ceiling (``ceiling - tuned``), the share of the template's gap the
+    result ``closed`` (``(tuned - default) / (ceiling - default)``; None where the template
+    is at the ceiling already) and the result's failure causes (docs/design.md §7.1)."""
+    default, tuned, top = episodes["default"], episodes["tuned"], episodes[CEILING]
+    families = list(dict.fromkeys(r["family"] for r in default))
+    rows = []
+    for family in [*families, "overall"]:
+        idx = [i for i, r in enumerate(default) if family in ("overall", r["family"])]
+        a, b, c = (float(np.mean([rows_[i]["success"] for i in idx]))
+                   for rows_ in (default, tuned, top))
+        causes = count_causes(tuned[i].get("failure") for i in idx)
+        rows.append({"family": family, "episodes": len(idx), "default": a, "tuned": b,
+                     "ceiling": c, "left": c - b,
+                     "closed": (b - a) / (c - a) if c - a > 1e-12 else None,
+                     "failures": {k: n for k, n in causes.items() if n and k != "none"}})
+    return rows
+
+
+def blocking_family(rows: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
+    """The :func:`ceiling_rows` row of the family with the most success left below its
+    ceiling (the first of equals), None when the result reaches every family's ceiling."""
+    left = [r for r in rows if r["family"] != "overall" and r["left"] > 1e-12]
+    return max(left, key=lambda r: r["left"]) if left else None
+
+
+def format_ceiling(rows: Sequence[Mapping[str, Any]]) -> str:
+    """:func:`ceiling_rows` as fixed-width text, with the line naming the blocking family."""
+    lines = [f"{'success':<16}{'episodes':>9}{'default':>9}{'tuned':>9}{'ceiling':>9}"
+             f"{'left':>8}{'closed':>8}   failures of the tuned curves"]
+    for r in rows:
+        closed = "-" if r["closed"] is None else f"{100 * r['closed']:.0f} %"
+        causes = ", ".join(f"{k} {n}" for k, n in r["failures"].items()) or "-"
+        lines.append(f"{r['family']:<16}{r['episodes']:>9}{r['default']:>9.3f}"
+                     f"{r['tuned']:>9.3f}{r['ceiling']:>9.3f}{r['left']:>8.3f}{closed:>8}"
+                     f"   {causes}")
+    block = blocking_family(rows)
+    if block is None:
+        lines.append("blocks: none (the tuned curves reach the ceiling in every family)")
+    else:
+        causes = ", ".join(f"{n} {k}" for k, n in block["failures"].items())
+        lines.append(f"blocks most: {block['family']} (tuned {block['tuned']:.3f}, ceiling "
+                     f"{block['ceiling']:.3f}, {block['left']:.3f} left"
+                     + (f"; failures: {causes})" if causes else ")"))
+    return "\n".join(lines)
 
 
 # ----------------------------------------------------------------- selection
@@ -879,7 +933,11 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
             print(f"{part.split} split: skipped, the result is the template curves")
             continue
         specs = split_specs(cfg, part)
-        episodes = validate(cfg, default, best, space, specs, cfg.progress, desc=key)
+        labelled = {"default": default, "tuned": best} | ({CEILING: default}
+                                                          if part.ceiling else {})
+        episodes = play_many(cfg, labelled, space, specs, key, cfg.progress,
+                             drivers={CEILING: ReferenceController({}, CEILING, "reference")
+                                      .env_kwargs()})
         summaries = _summaries(episodes, cfg.objective)
         rows = table(summaries)
         failures = failure_counts(episodes)
@@ -890,13 +948,19 @@ def finish(setup: Any, study: optuna.Study, out: Path, started: float, elapsed: 
         summary[key] = {"split": part.split, "episodes": len(specs),
                         "families": list(part.families or cfg.families),
                         "table": rows, "failures": failures, "paired": paired}
+        if part.ceiling:
+            summary[key]["ceiling"] = ceiling_rows(episodes)
         summary["files"] += [f"{key}.csv", f"{key}.json"]
         fams = ", ".join(part.families or cfg.families)
+        who = ("the default and tuned curves and the reference driver" if part.ceiling
+               else "default and tuned curves")
         print(f"{part.split} split: {len(specs)} episodes ({part.episodes} each of "
-              f"{fams}), identical scenarios and env seeds for default and tuned curves")
+              f"{fams}), identical scenarios and env seeds for {who}")
         print(format_table(rows))
         print(format_failures(failures))
         print(format_paired(paired))
+        if part.ceiling:
+            print(format_ceiling(summary[key]["ceiling"]))
     if cfg.plots:
         summary["files"] += make_plots(study, out, setup.base, best.curves, space.active,
                                        chosen, cfg.multi_objective, cfg.racing_active)

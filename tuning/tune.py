@@ -117,12 +117,17 @@ class ValidationConfig:
         episodes: episodes per family (0 = no validation).
         families: None = the families of the search.
         difficulty: fixed difficulty in [0, 1]; None = drawn per scenario from its seed.
+        ceiling: also play the privileged reference driver on the same episodes
+            (:class:`follow_env.baselines.ReferenceController`: what each family allows)
+            and report per family how much of the gap to it the result closed and which
+            family blocks it most.
     """
 
     split: Literal["train", "validation", "test"] = "validation"
     episodes: int = 8
     families: tuple[str, ...] | None = None
     difficulty: float | None = None
+    ceiling: bool = False
 
     def __post_init__(self) -> None:
         require(self.episodes >= 0, "validation.episodes", f"must be >= 0, got {self.episodes}")
@@ -133,10 +138,11 @@ class ValidationConfig:
 class TestSplitConfig(ValidationConfig):
     """The end-of-run scoring of ``best_curves.yaml`` against the template on the test split
     (paired by episode, per family and overall; nothing is chosen by it); same keys as
-    :class:`ValidationConfig` (0 episodes: skipped)."""
+    :class:`ValidationConfig` (0 episodes: skipped), the ceiling on by default."""
 
     split: Literal["train", "validation", "test"] = "test"
     episodes: int = 30
+    ceiling: bool = True
 
     def __post_init__(self) -> None:
         require(self.episodes >= 0, "test.episodes", f"must be >= 0, got {self.episodes}")

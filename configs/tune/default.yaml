@@ -75,12 +75,15 @@ validation:               # best vs template curves, same scenarios and env seed
   episodes: 8             # per family; 0 = skip
   families: null          # null = the search families
   difficulty: null
+  ceiling: false          # true: the privileged reference driver plays them too (below)
 
 test:                     # the result vs the template on the test split, paired by episode
   split: test             # (a report only: nothing is chosen by it)
   episodes: 30            # per family (270: enough to see +0.05); 0 = skip (--test-episodes N)
   families: null
   difficulty: null
+  ceiling: true           # the privileged reference driver on the same episodes: what each
+                          # family allows, the gap the result closed, the family that blocks
 
 warm_start: true          # run the template curves as the first trial
 heartbeat_interval: 10    # [s] database storages

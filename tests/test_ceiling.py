@@ -1,0 +1,57 @@
+"""The ceiling table of a final comparison: the template, the result and the privileged
+reference driver on the same episodes, by hand."""
+
+from __future__ import annotations
+
+import pytest
+
+from tuning.report import CEILING, blocking_family, ceiling_rows, format_ceiling
+
+
+def row(family: str, success: float, failure: str = "none") -> dict:
+    return {"family": family, "success": success, "failure": failure}
+
+
+# two families, two episodes each; the ceiling succeeds everywhere
+EPISODES = {
+    "default": [row("u_trap", 1), row("u_trap", 0, "hit_static"),
+                row("slalom", 0, "stuck"), row("slalom", 0, "hit_static")],
+    "tuned": [row("u_trap", 1), row("u_trap", 1),
+              row("slalom", 0, "hit_static"), row("slalom", 1)],
+    CEILING: [row("u_trap", 1), row("u_trap", 1), row("slalom", 1), row("slalom", 1)],
+}
+
+
+def test_ceiling_rows_by_hand() -> None:
+    rows = {r["family"]: r for r in ceiling_rows(EPISODES)}
+    assert list(rows) == ["u_trap", "slalom", "overall"]
+    u, s, o = rows["u_trap"], rows["slalom"], rows["overall"]
+    assert (u["default"], u["tuned"], u["ceiling"], u["left"]) == (0.5, 1.0, 1.0, 0.0)
+    assert u["closed"] == 1.0 and u["failures"] == {}
+    # slalom: 0 -> 0.5 of a gap of 1: half closed, 0.5 left, one wall hit
+    assert (s["default"], s["tuned"], s["ceiling"], s["left"]) == (0.0, 0.5, 1.0, 0.5)
+    assert s["closed"] == 0.5 and s["failures"] == {"hit_static": 1}
+    # overall: 0.25 -> 0.75 of a gap of 0.75: two thirds closed
+    assert (o["default"], o["tuned"], o["ceiling"], o["episodes"]) == (0.25, 0.75, 1.0, 4)
+    assert o["closed"] == pytest.approx(2 / 3) and o["left"] == 0.25
+
+
+def test_the_family_with_most_left_below_its_ceiling_blocks() -> None:
+    rows = ceiling_rows(EPISODES)
+    assert blocking_family(rows)["family"] == "slalom"
+    text = format_ceiling(rows)
+    assert text.splitlines()[-1] == ("blocks most: slalom (tuned 0.500, ceiling 1.000, "
+                                     "0.500 left; failures: 1 hit_static)")
+    assert "  67 %" in text.splitlines()[3]  # overall: two thirds of the gap closed
+
+
+def test_no_family_blocks_at_the_ceiling_and_closed_is_undefined_without_a_gap() -> None:
+    at_top = {label: [row("open", 1), row("open", 1)]
+              for label in ("default", "tuned", CEILING)}
+    rows = ceiling_rows(at_top)
+    assert blocking_family(rows) is None
+    assert rows[0]["closed"] is None and rows[0]["left"] == 0.0
+    text = format_ceiling(rows)
+    assert text.splitlines()[-1] == ("blocks: none (the tuned curves reach the ceiling in "
+                                     "every family)")
+    assert text.splitlines()[1].split()[6] == "-"
