@@ -55,3 +55,47 @@ def test_no_family_blocks_at_the_ceiling_and_closed_is_undefined_without_a_gap()
     assert text.splitlines()[-1] == ("blocks: none (the tuned curves reach the ceiling in "
                                      "every family)")
     assert text.splitlines()[1].split()[6] == "-"
+
+
+@pytest.mark.slow
+def test_fresh_scenes_replays_a_run_with_its_form_against_the_template(tmp_path) -> None:
+    """``benchmarks/fresh_scenes.py`` on a run folder (its config, curves and form): the
+    template, the run's curves with the run's field form and the ceiling play the same
+    episodes; the run's success is what its curves and form give on those episodes alone."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import numpy as np
+    import yaml
+
+    from follow_env.controller.curves import GainCurves
+    from follow_env.evaluation import episode_specs
+    from tuning.objective import evaluate_curves
+    from tuning.tune import TuneConfig, write_run_files
+
+    repo = Path(__file__).resolve().parents[1]
+    run = tmp_path / "run"
+    cfg = TuneConfig(out=str(run), families=("pillars", "slalom"))
+    write_run_files(cfg, [])
+    curves = GainCurves.from_yaml(repo / "configs/curves/default.yaml")
+    (run / "best_curves.yaml").write_text(curves.to_yaml())
+    form = {"controller": {"avoidance": {"form": "directional"}}}
+    (run / "best_env.yaml").write_text(yaml.safe_dump({"env_kwargs": form}))
+    out = subprocess.run(
+        [sys.executable, str(repo / "benchmarks/fresh_scenes.py"), str(run), "--episodes",
+         "2", "--workers", "1", "--ceiling"], capture_output=True, text=True, check=True,
+        cwd=repo).stdout
+    lines = out.splitlines()
+    assert lines[0].startswith("4 episodes (2 each of pillars, slalom; validation seeds "
+                               "from index 0, env seeds offset 0)")
+    specs = episode_specs("validation", ["pillars", "slalom"], 2)
+    alone = evaluate_curves(cfg.env_id, form, curves, ["k_x", "k_rz"], specs, 0)
+    expected = np.mean([r["success"] for r in alone])
+    row = next(line for line in lines if line.startswith(str(run)))
+    assert float(row.split()[1]) == pytest.approx(expected)
+    # on these episodes the form decides (patent 3 of 4, directional 4 of 4), so the run's
+    # row proves its best_env.yaml was applied and the template's that it was not
+    assert float(lines[2].split()[1]) == pytest.approx(0.75) and expected == 1.0
+    assert [line.split()[0] for line in lines[2:5]] == ["template", str(run), "ceiling"]
+    assert "success by family" in lines and "failure causes" in lines
