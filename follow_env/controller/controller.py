@@ -319,6 +319,8 @@ class PatentController:
         if params.shape != self._curve_batch.params.shape:
             raise ValueError(f"set_curve_params: expected shape "
                              f"{self._curve_batch.params.shape}, got {params.shape}")
+        if np.array_equal(params, self._curve_batch.params):
+            return  # the curves in use already (a fixed-curve controller, every tick)
         self._curve_batch = CurveBatch(self._curve_batch.template, params)
         self._curves = None
 

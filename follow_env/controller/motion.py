@@ -154,6 +154,8 @@ class PID:
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Clear the integral, the derivative filter and the previous error of the loops in
         ``mask`` (``(n,)`` bool; ``None`` = all)."""
+        if mask is not None and not np.any(mask):
+            return  # no loop to clear (most ticks of a batch)
         self.integral = _where(mask, 0.0, self.integral)
         self.derivative = _where(mask, 0.0, self.derivative)
         self._prev_error = _where(mask, 0.0, self._prev_error)
