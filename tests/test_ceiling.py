@@ -99,3 +99,25 @@ def test_fresh_scenes_replays_a_run_with_its_form_against_the_template(tmp_path)
     assert float(lines[2].split()[1]) == pytest.approx(0.75) and expected == 1.0
     assert [line.split()[0] for line in lines[2:5]] == ["template", str(run), "ceiling"]
     assert "success by family" in lines and "failure causes" in lines
+
+
+def _paired(family: str, mean: float, low: float, high: float) -> dict:
+    return {"family": family, "success": {"mean": mean, "low": low, "high": high,
+                                          "p_value": 0.5}}
+
+
+def test_paired_verdict_names_the_overall_interval_and_families_worse_beyond_theirs() -> None:
+    from tuning.report import paired_verdict
+
+    rows = [_paired("pillars", 0.2, 0.1, 0.37), _paired("clutter", -0.033, -0.167, 0.0),
+            _paired("overall", 0.044, 0.015, 0.081)]
+    assert paired_verdict(rows) == (
+        "the tuned curves succeed more often: +0.044 [+0.015, +0.081] p=0.5 overall; no "
+        "family worse beyond its interval (the lowest: clutter -0.033 [-0.167, +0.000] p=0.5)")
+    rows[1] = _paired("clutter", -0.2, -0.3, -0.05)
+    rows[2] = _paired("overall", 0.01, -0.02, 0.04)
+    assert paired_verdict(rows) == (
+        "no success difference at 95 %: +0.010 [-0.020, +0.040] p=0.5 overall; worse beyond "
+        "the interval in clutter -0.200 [-0.300, -0.050] p=0.5")
+    rows[2] = _paired("overall", -0.1, -0.2, -0.01)
+    assert paired_verdict(rows).startswith("the tuned curves succeed less often: -0.100")

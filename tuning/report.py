@@ -482,7 +482,31 @@ def format_paired(rows: Sequence[Mapping[str, Any]]) -> str:
     for r in rows:
         lines.append(f"{r['family']:<16}{r['episodes']:>9}   {_diff_text(r['score']):<30}"
                      f"{_diff_text(r['success'])}")
-    return "\n".join(lines)
+    return "\n".join([*lines, paired_verdict(rows)])
+
+
+def paired_verdict(rows: Sequence[Mapping[str, Any]]) -> str:
+    """One line on :func:`paired_rows`' success differences: overall, whether its 95 %
+    interval lies above 0, below 0 or across it, and the families whose whole interval lies
+    below 0 (worse by more than their interval), else the worst family."""
+    overall = next(r["success"] for r in rows if r["family"] == "overall")
+    families = [r for r in rows if r["family"] != "overall"]
+    if overall["low"] > 0.0:
+        head = "the tuned curves succeed more often"
+    elif overall["high"] < 0.0:
+        head = "the tuned curves succeed less often"
+    else:
+        head = "no success difference at 95 %"
+    text = f"{head}: {_diff_text(overall)} overall"
+    worse = [r for r in families if r["success"]["high"] < 0.0]
+    if worse:
+        return text + "; worse beyond the interval in " + ", ".join(
+            f"{r['family']} {_diff_text(r['success'])}" for r in worse)
+    if not families:
+        return text
+    worst = min(families, key=lambda r: r["success"]["mean"])
+    return (text + "; no family worse beyond its interval (the lowest: "
+            f"{worst['family']} {_diff_text(worst['success'])})")
 
 
 def table(summaries: Mapping[str, Mapping[str, float]]) -> list[dict[str, Any]]:
