@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from tuning.report import CEILING, blocking_family, ceiling_rows, format_ceiling
+from tuning.report import CEILING, blocking_families, ceiling_rows, format_ceiling
 
 
 def row(family: str, success: float, failure: str = "none") -> dict:
@@ -38,18 +38,31 @@ def test_ceiling_rows_by_hand() -> None:
 
 def test_the_family_with_most_left_below_its_ceiling_blocks() -> None:
     rows = ceiling_rows(EPISODES)
-    assert blocking_family(rows)["family"] == "slalom"
+    assert [r["family"] for r in blocking_families(rows)] == ["slalom"]
     text = format_ceiling(rows)
     assert text.splitlines()[-1] == ("blocks most: slalom (tuned 0.500, ceiling 1.000, "
                                      "0.500 left; failures: 1 hit_static)")
     assert "  67 %" in text.splitlines()[3]  # overall: two thirds of the gap closed
 
 
+def test_families_that_leave_equal_success_below_the_ceiling_block_together() -> None:
+    tied = {"default": [row("u_trap", 0, "hit_static"), row("slalom", 1)],
+            "tuned": [row("u_trap", 0, "hit_static"), row("slalom", 0, "lost_out_of_view")],
+            CEILING: [row("u_trap", 1), row("slalom", 1)]}
+    rows = ceiling_rows(tied)
+    assert [r["family"] for r in blocking_families(rows)] == ["u_trap", "slalom"]
+    assert format_ceiling(rows).splitlines()[-2:] == [
+        "blocks most: u_trap (tuned 0.000, ceiling 1.000, 1.000 left; failures: 1 hit_static)",
+        "blocks most: slalom (tuned 0.000, ceiling 1.000, 1.000 left; failures: 1 "
+        "lost_out_of_view)"]
+    assert rows[1]["closed"] is None  # the template was at the ceiling in slalom
+
+
 def test_no_family_blocks_at_the_ceiling_and_closed_is_undefined_without_a_gap() -> None:
     at_top = {label: [row("open", 1), row("open", 1)]
               for label in ("default", "tuned", CEILING)}
     rows = ceiling_rows(at_top)
-    assert blocking_family(rows) is None
+    assert blocking_families(rows) == []
     assert rows[0]["closed"] is None and rows[0]["left"] == 0.0
     text = format_ceiling(rows)
     assert text.splitlines()[-1] == ("blocks: none (the tuned curves reach the ceiling in "

@@ -228,11 +228,13 @@ def ceiling_rows(episodes: Mapping[str, Sequence[Mapping[str, Any]]]
     return rows
 
 
-def blocking_family(rows: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
-    """The :func:`ceiling_rows` row of the family with the most success left below its
-    ceiling (the first of equals), None when the result reaches every family's ceiling."""
+def blocking_families(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """The :func:`ceiling_rows` rows of the families with the most success left below their
+    ceiling (several when they leave equal success), in table order; empty when the result
+    reaches every family's ceiling."""
     left = [r for r in rows if r["family"] != "overall" and r["left"] > 1e-12]
-    return max(left, key=lambda r: r["left"]) if left else None
+    most = max((r["left"] for r in left), default=0.0)
+    return [r for r in left if r["left"] >= most - 1e-12]
 
 
 def format_ceiling(rows: Sequence[Mapping[str, Any]]) -> str:
@@ -245,10 +247,10 @@ def format_ceiling(rows: Sequence[Mapping[str, Any]]) -> str:
         lines.append(f"{r['family']:<16}{r['episodes']:>9}{r['default']:>9.3f}"
                      f"{r['tuned']:>9.3f}{r['ceiling']:>9.3f}{r['left']:>8.3f}{closed:>8}"
                      f"   {causes}")
-    block = blocking_family(rows)
-    if block is None:
+    blocks = blocking_families(rows)
+    if not blocks:
         lines.append("blocks: none (the tuned curves reach the ceiling in every family)")
-    else:
+    for block in blocks:
         causes = ", ".join(f"{n} {k}" for k, n in block["failures"].items())
         lines.append(f"blocks most: {block['family']} (tuned {block['tuned']:.3f}, ceiling "
                      f"{block['ceiling']:.3f}, {block['left']:.3f} left"
