@@ -238,7 +238,7 @@ def blocking_families(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, An
 
 
 def format_ceiling(rows: Sequence[Mapping[str, Any]]) -> str:
-    """:func:`ceiling_rows` as fixed-width text, with the line naming the blocking family."""
+    """:func:`ceiling_rows` as fixed-width text, with a line naming each blocking family."""
     lines = [f"{'success':<16}{'episodes':>9}{'default':>9}{'tuned':>9}{'ceiling':>9}"
              f"{'left':>8}{'closed':>8}   failures of the tuned curves"]
     for r in rows:
