@@ -1,7 +1,7 @@
 """Declares the optional C extensions; all metadata is in pyproject.toml.
 
-``follow_env._geometry`` (the geometry kernels) and ``follow_env.world._physics`` (the period
-loop of the world). Both are optional: without a working C compiler the install still
+``follow_env.geometry_native`` (the geometry kernels) and ``follow_env.world.physics_native``
+(the period loop of the world). Both are optional: without a working C compiler the install still
 succeeds, ``follow_env.geometry`` uses its numpy implementation and ``follow_env.world`` its
 Python loop (``follow_env.geometry.NATIVE`` and ``follow_env.world.physics.NATIVE`` are False).
 """
@@ -25,10 +25,10 @@ class BuildExt(build_ext):
 
 setup(
     ext_modules=[
-        Extension("follow_env._geometry", ["follow_env/_geometry.c"], optional=True,
+        Extension("follow_env.geometry_native", ["follow_env/geometry_native.c"], optional=True,
                   extra_compile_args=["-O2"]),
-        Extension("follow_env.world._physics", ["follow_env/world/_physics.c"], optional=True,
-                  extra_compile_args=["-O2"]),
+        Extension("follow_env.world.physics_native", ["follow_env/world/physics_native.c"],
+                  optional=True, extra_compile_args=["-O2"]),
     ],
     cmdclass={"build_ext": BuildExt},
 )

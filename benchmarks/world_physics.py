@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--block", type=int, default=20, help="periods per alternating block")
     args = parser.parse_args(argv)
     if not physics.NATIVE:
-        print("follow_env.world._physics is not built (or FOLLOW_ENV_NATIVE=0): nothing to "
+        print("follow_env.world.physics_native is not built (or FOLLOW_ENV_NATIVE=0): nothing to "
               "compare")
         return 1
     print("WorldBatch.step, CPU time per world per control period [us]")

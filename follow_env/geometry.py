@@ -16,16 +16,17 @@ Moving obstacles (pedestrians, and the person for the range sensors) are passed 
 ``dynamic_circles``: an ``(m, 3)`` array of ``(cx, cy, radius)``.
 
 Two implementations: the numpy functions here (``_ray_cast_numpy`` and friends) are the
-reference; the compiled extension ``follow_env._geometry`` (``follow_env/_geometry.c``, built by
-``pip install``) runs the same formulas as plain C loops, which is much cheaper for the small
-scenes of one env step. The public functions use the extension when it is built
-(:data:`NATIVE`), else numpy. ``FOLLOW_ENV_NATIVE=0`` in the environment forces numpy at
-import, ``FOLLOW_ENV_NATIVE=1`` makes a missing extension an ImportError; :func:`use_native`
-switches inside a ``with`` block (tests, benchmarks). The two agree to rounding (numpy's
-matrix products use BLAS): distances to ~1e-15 m, except that a ray or sight line grazing an
-obstacle within rounding (a tangent, a vertex) may come out either way; the compiled ray test
-is watertight at polygon vertices, where numpy's rounded quotients can let a ray through.
-``distance_to_geometry`` and the circle clearance agree bit for bit.
+reference; the compiled extension ``follow_env.geometry_native``
+(``follow_env/geometry_native.c``, built by ``pip install``) runs the same formulas as plain
+C loops, which is much cheaper for the small scenes of one env step. The public functions
+use the extension when it is built (:data:`NATIVE`), else numpy. ``FOLLOW_ENV_NATIVE=0`` in
+the environment forces numpy at import, ``FOLLOW_ENV_NATIVE=1`` makes a missing extension an
+ImportError; :func:`use_native` switches inside a ``with`` block (tests, benchmarks). The
+two agree to rounding (numpy's matrix products use BLAS): distances to ~1e-15 m, except that
+a ray or sight line grazing an obstacle within rounding (a tangent, a vertex) may come out
+either way; the compiled ray test is watertight at polygon vertices, where numpy's rounded
+quotients can let a ray through. ``distance_to_geometry`` and the circle clearance agree bit
+for bit.
 
 N worlds in lockstep (docs/batching.md): :class:`GeometryBatch` packs the N worlds' static
 obstacles once per reset and :class:`CircleBatch` their moving circles per step;
@@ -66,25 +67,26 @@ def _load_extension():
         return None
     required = setting in ("1", "true", "yes", "on")
     try:
-        from follow_env import _geometry
+        from follow_env import geometry_native
     except ImportError:
         if required:
             raise
         return None
-    layout = getattr(_geometry, "PACK_LAYOUT", None)
+    layout = getattr(geometry_native, "PACK_LAYOUT", None)
     if layout != _PACK_LAYOUT:
-        message = (f"follow_env._geometry is stale (layout {layout}, need {_PACK_LAYOUT}); "
+        message = (f"follow_env.geometry_native is stale (layout {layout}, need {_PACK_LAYOUT}); "
                    "rebuild it with pip install -e .")
         if required:
             raise ImportError(message)
         warnings.warn(message + "; using numpy", RuntimeWarning, stacklevel=2)
         return None
-    return _geometry
+    return geometry_native
 
 
 _EXTENSION = _load_extension()
 NATIVE: bool = _EXTENSION is not None
-"""True when the compiled kernels ``follow_env._geometry`` loaded (and are used by default)."""
+"""True when the compiled kernels ``follow_env.geometry_native`` loaded (and are used by
+default)."""
 
 _kernels = _EXTENSION  # what the public functions call; None: the numpy reference
 
@@ -98,7 +100,7 @@ def use_native(enabled: bool = True) -> Iterator[None]:
     """
     global _kernels
     if enabled and _EXTENSION is None:
-        raise RuntimeError("follow_env._geometry is not loaded (not built, or "
+        raise RuntimeError("follow_env.geometry_native is not loaded (not built, or "
                            "FOLLOW_ENV_NATIVE=0)")
     previous = _kernels
     _kernels = _EXTENSION if enabled else None
@@ -314,7 +316,7 @@ def _pack_static(circles: np.ndarray, segments: np.ndarray, e: np.ndarray, e_len
     """:attr:`StaticGeometry.packed`, float64 bytes ``[nc, ns, npoly, circles (nc, 3),
     edges (ns, 8) as (x0, y0, x1, y1, ex, ey, e_len2, p0_cross_e), polygons (npoly, 4) as
     (end, cx, cy, radius)]``: each polygon's edges end before edge ``end`` and its vertices lie
-    in the circle ``(cx, cy, radius)`` (layout ``_PACK_LAYOUT``, see _geometry.c)."""
+    in the circle ``(cx, cy, radius)`` (layout ``_PACK_LAYOUT``, see geometry_native.c)."""
     ns = segments.shape[0]
     polygons = np.zeros((poly_starts.size, 4))
     if poly_starts.size:

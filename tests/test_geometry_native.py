@@ -1,4 +1,4 @@
-"""The compiled geometry kernels (``follow_env._geometry``) against the numpy reference.
+"""The compiled geometry kernels (``follow_env.geometry_native``) against the numpy reference.
 
 ``follow_env.geometry`` keeps its numpy implementations (``_ray_cast_numpy`` and friends) as
 the reference; the public functions call the C kernels when they are built. The two run the
@@ -55,7 +55,7 @@ from follow_env.geometry import (
 
 requires_native = pytest.mark.skipif(
     not geometry.NATIVE,
-    reason="follow_env._geometry is not built (pip install -e . needs a C compiler) or "
+    reason="follow_env.geometry_native is not built (pip install -e . needs a C compiler) or "
            "FOLLOW_ENV_NATIVE=0: only the numpy reference is available")
 
 CIRCLE = OutlineConfig(shape="circle", radius=0.25)
@@ -204,7 +204,7 @@ def test_switching_and_environment_variable():
     env.pop("FOLLOW_ENV_NATIVE")
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                          text=True, check=True)
-    built = importlib.util.find_spec("follow_env._geometry") is not None
+    built = importlib.util.find_spec("follow_env.geometry_native") is not None
     assert out.stdout.strip() == str(built)  # used automatically when built
     with geometry.use_native(False):
         assert geometry._kernels is None
@@ -689,7 +689,7 @@ def test_batch_shapes_are_checked(native):
 
 @requires_native
 def test_native_batch_kernels_validate_their_buffers():
-    from follow_env import _geometry as kernels
+    from follow_env import geometry_native as kernels
     static, dynamic = pillars()
     batch = GeometryBatch.of([static, static])
     out, org, dirs = np.empty((2, 3)), np.zeros((2, 2)), np.zeros((2, 3))

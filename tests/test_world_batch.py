@@ -152,7 +152,7 @@ def assert_snapshot_is_the_worlds(batch: WorldBatch) -> None:
 @pytest.mark.parametrize("native", [False, True], ids=["python", "compiled"])
 def test_batch_snapshot_is_exactly_every_worlds_own_snapshot(native):
     if native and not physics.NATIVE:
-        pytest.skip("follow_env.world._physics is not built or FOLLOW_ENV_NATIVE=0")
+        pytest.skip("follow_env.world.physics_native is not built or FOLLOW_ENV_NATIVE=0")
     n = 16
     with physics.use_native(native):
         batch = WorldBatch(ROBOT, CONFIG, n)

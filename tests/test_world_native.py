@@ -1,4 +1,4 @@
-"""The compiled period loop (``follow_env.world._physics``) against the Python reference.
+"""The compiled period loop (``follow_env.world.physics_native``) against the Python reference.
 
 ``step_worlds`` runs the physics steps of a period either as the Python loop
 ``World._advance`` (the reference) or as one call of the compiled loop for all the batch's
@@ -31,7 +31,7 @@ from follow_env.world import World, WorldBatch, WorldConfig, physics
 
 requires_native = pytest.mark.skipif(
     not physics.NATIVE,
-    reason="follow_env.world._physics is not built (pip install -e . needs a C compiler) or "
+    reason="follow_env.world.physics_native is not built (pip install -e . needs a C compiler) or "
            "FOLLOW_ENV_NATIVE=0: only the Python loop is available")
 
 DT = 0.05  # control period [s]
@@ -256,7 +256,7 @@ def test_reference_fallback_without_the_extension():
                          text=True, check=True)
     assert out.stdout.strip() == "False False None 0.15"
     # the extension missing altogether (an import that fails): the Python loop, silently
-    absent = "import sys; sys.modules['follow_env.world._physics'] = None; " + script
+    absent = "import sys; sys.modules['follow_env.world.physics_native'] = None; " + script
     env.pop("FOLLOW_ENV_NATIVE")
     out = subprocess.run([sys.executable, "-c", absent], env=env, capture_output=True,
                          text=True, check=True)
@@ -265,11 +265,11 @@ def test_reference_fallback_without_the_extension():
     env["FOLLOW_ENV_NATIVE"] = "1"
     out = subprocess.run([sys.executable, "-c", absent], env=env, capture_output=True,
                          text=True)
-    assert out.returncode != 0 and "follow_env.world._physics" in out.stderr
+    assert out.returncode != 0 and "follow_env.world.physics_native" in out.stderr
     env.pop("FOLLOW_ENV_NATIVE")
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                          text=True, check=True)
-    built = importlib.util.find_spec("follow_env.world._physics") is not None
+    built = importlib.util.find_spec("follow_env.world.physics_native") is not None
     assert out.stdout.strip() == f"{built} {built} None 0.15"  # used when built
     if not physics.NATIVE:
         with pytest.raises(RuntimeError, match="not loaded"), physics.use_native(True):

@@ -2,8 +2,8 @@
 
 The physics steps of one control period (walkers aimed at their key points, the control
 body steered, the space stepped, the base's speed clamped, its path length summed) are the
-Python loop ``World._advance``, the reference. The extension ``follow_env.world._physics``
-(``follow_env/world/_physics.c``, built by ``setup.py`` when a C compiler is available) runs
+Python loop ``World._advance``, the reference. The extension ``follow_env.world.physics_native``
+(``follow_env/world/physics_native.c``, built by ``setup.py`` when a C compiler is available) runs
 the same arithmetic in the same order for every world of a batch in one call, calling
 Chipmunk directly through the addresses of pymunk's own cffi functions, so a world's state
 after a period is bit-identical whichever loop ran it (``tests/test_world_native.py``).
@@ -35,36 +35,38 @@ def _load_extension():
         return None
     required = setting in ("1", "true", "yes", "on")
     try:
-        from follow_env.world import _physics
+        from follow_env.world import physics_native
     except ImportError:
         if required:
             raise
         return None
     message = None
-    if getattr(_physics, "ABI", None) != _ABI:
-        message = (f"follow_env.world._physics is stale (ABI {getattr(_physics, 'ABI', None)}, "
-                   f"need {_ABI}); rebuild it with pip install -e .")
+    if getattr(physics_native, "ABI", None) != _ABI:
+        abi = getattr(physics_native, "ABI", None)
+        message = (f"follow_env.world.physics_native is stale (ABI {abi}, need {_ABI}); "
+                   "rebuild it with pip install -e .")
     else:
         from pymunk import cp as lib
         from pymunk import ffi
 
         # the C side declares cpFloat as double and cpVect as {double x, y}
         if ffi.sizeof("cpFloat") != 8 or ffi.sizeof("cpVect") != 16:
-            message = "follow_env.world._physics: pymunk's cpFloat is not a double"
+            message = "follow_env.world.physics_native: pymunk's cpFloat is not a double"
         else:
-            _physics.init(tuple(int(ffi.cast("uintptr_t", ffi.addressof(lib, name)))
-                                for name in _physics.FUNCTIONS))
+            physics_native.init(tuple(int(ffi.cast("uintptr_t", ffi.addressof(lib, name)))
+                                for name in physics_native.FUNCTIONS))
     if message is not None:
         if required:
             raise ImportError(message)
         warnings.warn(message + "; using the Python loop", RuntimeWarning, stacklevel=2)
         return None
-    return _physics
+    return physics_native
 
 
 _EXTENSION = _load_extension()
 NATIVE: bool = _EXTENSION is not None
-"""True when the compiled loop ``follow_env.world._physics`` loaded (and is used by default)."""
+"""True when the compiled loop ``follow_env.world.physics_native`` loaded (and is used by
+default)."""
 
 _kernel = _EXTENSION  # what step_worlds calls; None: the Python reference
 
@@ -88,7 +90,7 @@ def use_native(enabled: bool = True) -> Iterator[None]:
     """
     global _kernel
     if enabled and _EXTENSION is None:
-        raise RuntimeError("follow_env.world._physics is not loaded (not built, or "
+        raise RuntimeError("follow_env.world.physics_native is not loaded (not built, or "
                            "FOLLOW_ENV_NATIVE=0)")
     previous = _kernel
     _kernel = _EXTENSION if enabled else None

@@ -20,10 +20,10 @@ into the world frame. An obstacle therefore really pushes back: the joints can o
 base as hard as traction allows, and the wheels keep spinning (slip) while the base is held.
 
 The per-physics-step accessors (:meth:`steer`, :meth:`clamp_speed`, :meth:`position`) call
-Chipmunk through pymunk's own cffi ``lib`` (``pymunk.cp``) instead of the
-``Body`` properties: the same C functions the properties call, without the Python wrappers
-(a third of the cost of a physics step). ``tests/test_world.py`` checks them against the
-properties. They are the reference of the compiled period loop (``follow_env/world/_physics.c``),
+Chipmunk through pymunk's own cffi ``lib`` (``pymunk.cp``) instead of the ``Body``
+properties: the same C functions the properties call, without the Python wrappers (a third
+of the cost of a physics step). ``tests/test_world.py`` checks them against the properties.
+They are the reference of the compiled period loop (``follow_env/world/physics_native.c``),
 which repeats their arithmetic in C (lengths as ``sqrt(x * x + y * y)`` in both).
 """
 

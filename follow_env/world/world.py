@@ -24,7 +24,7 @@ whatever batch it is stepped in, and the same as the world stepped alone.
 
 The physics steps of step 2 are the Python loop :meth:`World._advance` (the reference) or,
 when the extension is built and enabled (:mod:`follow_env.world.physics`), one call of the
-compiled loop ``follow_env.world._physics`` for all the worlds of the batch: the same
+compiled loop ``follow_env.world.physics_native`` for all the worlds of the batch: the same
 arithmetic in the same order on the same Chipmunk functions, so the two are bit-identical
 (``tests/test_world_native.py``). That call also saves each world's start state for the
 rollback of a fault and moves the control body onto the base; the clock, the key table and
@@ -1094,7 +1094,7 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
     bookkeeping: clock and key table moved on, or the fault set and the world rolled back.
 
     Args:
-        kernel: the extension ``follow_env.world._physics``.
+        kernel: the extension ``follow_env.world.physics_native``.
         worlds: the batch's worlds; ``rows``: those to step.
         twists: (M, n_steps, 3) robot-frame body twists ``(vx, vy, wz)`` of every step.
         keys: the step counts at which the walkers reach their next key point.

@@ -1361,7 +1361,7 @@ static PyMethodDef methods[] = {
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT,
-    "follow_env._geometry",
+    "follow_env.geometry_native",
     "Compiled kernels of follow_env.geometry (see that module; numpy is the reference).",
     -1,
     methods,
@@ -1371,7 +1371,7 @@ static struct PyModuleDef module = {
     NULL,
 };
 
-PyMODINIT_FUNC PyInit__geometry(void)
+PyMODINIT_FUNC PyInit_geometry_native(void)
 {
     PyObject *mod = PyModule_Create(&module);
     if (mod != NULL && PyModule_AddIntConstant(mod, "PACK_LAYOUT", PACK_LAYOUT) < 0) {

@@ -619,7 +619,7 @@ static PyMethodDef methods[] = {
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT,
-    "follow_env.world._physics",
+    "follow_env.world.physics_native",
     "Compiled period loop of follow_env.world (see follow_env.world.physics; the Python loop "
     "World._advance is the reference).",
     -1,
@@ -636,7 +636,7 @@ static int intern(PyObject **slot, const char *name)
     return *slot == NULL ? -1 : 0;
 }
 
-PyMODINIT_FUNC PyInit__physics(void)
+PyMODINIT_FUNC PyInit_physics_native(void)
 {
     if (intern(&s_t_physics, "_t_physics") < 0 || intern(&s_x, "x") < 0 ||
         intern(&s_y, "y") < 0 || intern(&s_path_length, "path_length") < 0 ||
