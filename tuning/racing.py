@@ -403,6 +403,14 @@ def dominates(a: Sequence[float], b: Sequence[float]) -> bool:
             and any(x < y for x, y in zip(a, b)))
 
 
+def pareto_front(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
+    """Complete trials not dominated by another (all objectives minimised), by their
+    values."""
+    done = [t for t in trials if t.state == TrialState.COMPLETE and t.values]
+    return sorted((t for t in done if not any(dominates(o.values, t.values) for o in done)),
+                  key=lambda t: tuple(t.values))
+
+
 def nondominated_ranks(points: Sequence[Sequence[float]]) -> np.ndarray:
     """Non-dominated rank of each point, shape ``(n,)``: 0 for the points no other
     dominates, 1 for those only rank-0 points dominate, ... (NSGA-II's fronts)."""

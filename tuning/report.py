@@ -90,6 +90,7 @@ from tuning.racing import (
     highest_rung,
     paired_objectives,
     paired_value,
+    pareto_front,
     played_every_rung,
     reached,
 )
@@ -115,13 +116,6 @@ CEILING = "ceiling"
 
 
 # ------------------------------------------------------------------ selection
-def pareto_front(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
-    """Complete trials not dominated by another (all objectives minimised)."""
-    done = [t for t in trials if t.state == TrialState.COMPLETE and t.values]
-    return sorted((t for t in done if not any(dominates(o.values, t.values) for o in done)),
-                  key=lambda t: tuple(t.values))
-
-
 def race_front(trials: Sequence[FrozenTrial]) -> list[FrozenTrial]:
     """The Pareto front of multi-objective racing: trials that played every rung
     (:func:`tuning.racing.played_every_rung`; a stopped trial is complete with the values of

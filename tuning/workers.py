@@ -30,7 +30,7 @@ from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning.objective import BATCH_ATTR
-from tuning.racing import STOPPED_ATTR, dominates, played_every_rung
+from tuning.racing import STOPPED_ATTR, pareto_front, played_every_rung
 from tuning.storage import (
     fail_stale_trials,
     heartbeat_interval,
@@ -328,9 +328,7 @@ def best_so_far(trials: Sequence[FrozenTrial], multi_objective: bool) -> str:
     if not complete:
         return "-"
     if multi_objective:
-        front = [t for t in complete
-                 if not any(dominates(o.values, t.values) for o in complete)]
-        return f"{len(front)} on Pareto front"
+        return f"{len(pareto_front(complete))} on Pareto front"
     return f"{max(t.value for t in complete):.4f}"
 
 
