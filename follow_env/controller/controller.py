@@ -44,7 +44,7 @@ import numpy as np
 
 from follow_env.controller.apf import khatib_offset
 from follow_env.controller.config import ControllerConfig
-from follow_env.controller.curves import CurveBatch, GainCurves, default_curves
+from follow_env.controller.curves import CurveBatch, GainCurves, MixedCurveBatch, default_curves
 from follow_env.controller.follow_path import FollowPath, camera_to_robot
 from follow_env.controller.motion import (
     PID,
@@ -184,10 +184,10 @@ def _patent_offset(ctrl: PatentController, perception: Perception) -> np.ndarray
                 d = np.array([float(g.d) for g in groups])
                 theta = np.array([float(g.theta) for g in groups])
                 field[i] = potential_field(d, theta, ctrl.curve_batch.row(i), None, dofs,
-                                           cfg.form, cfg.preferred_side).sum(axis=0)
+                                           ctrl.forms[i], cfg.preferred_side).sum(axis=0)
     else:
         field = potential_field(reading.d, reading.theta, ctrl.curve_batch, None, dofs,
-                                cfg.form, cfg.preferred_side)
+                                ctrl.forms, cfg.preferred_side)
     if field.shape[1] == 2:
         return field
     # 1-D [0083]-[0086]: X untouched, the offset acts on the second DOF (Y or Rz)
@@ -272,6 +272,9 @@ class PatentController:
                             "the single-robot hook; batch mode calls avoidance_offset("
                             "perception) -> (N, 2) (or set avoidance.law)")
         self.following_enabled = np.ones(n, dtype=bool)
+        # (N,) the field's form of each robot (avoidance.form unless set_robot_form changed it)
+        self.forms = np.full(n, cfg.avoidance.form, dtype=object)
+        self._own: list[GainCurves | None] = [None] * n  # set_robot_curves
         self._curves: GainCurves | None = None
         self.set_curves(default_curves() if curves is None else curves)
         self.reset()
@@ -290,15 +293,17 @@ class PatentController:
         return self.config.dofs
 
     @property
-    def curve_batch(self) -> CurveBatch:
-        """The curves in use, one row per robot."""
+    def curve_batch(self) -> CurveBatch | MixedCurveBatch:
+        """The curves in use, one row per robot: a :class:`CurveBatch`, or a
+        :class:`MixedCurveBatch` while some robots run their own curves
+        (:meth:`set_robot_curves`)."""
         return self._curve_batch
 
     @property
-    def curves(self) -> GainCurves | CurveBatch:
-        """Batch mode: the :class:`CurveBatch` in use. Single-robot mode: the
-        :class:`GainCurves` last given to :meth:`set_curves` (or row 0 of the parameters set
-        by :meth:`set_curve_params`)."""
+    def curves(self) -> GainCurves | CurveBatch | MixedCurveBatch:
+        """Batch mode: :attr:`curve_batch`. Single-robot mode: the :class:`GainCurves` in
+        use (those last given to :meth:`set_curves`, or row 0 of the parameters set by
+        :meth:`set_curve_params`, or the robot's own)."""
         if not self.single:
             return self._curve_batch
         if self._curves is None:
@@ -307,21 +312,48 @@ class PatentController:
 
     def set_curves(self, curves: GainCurves) -> None:
         """Give every robot the gain curves ``curves`` (the env does this every step for gain
-        scheduling); the next :meth:`act` uses them."""
-        self._curves = curves
-        self._curve_batch = CurveBatch.of(curves, self.n)
+        scheduling) as its parameter row; the next :meth:`act` uses them (robots with their
+        own curves keep those)."""
+        self._shared = CurveBatch.of(curves, self.n)
+        self._use_curves()
+        if self.single and self._own[0] is None:
+            self._curves = curves
 
     def set_curve_params(self, params: np.ndarray) -> None:
         """Give each robot its own curve parameters: ``params`` (N, P) in real units, vector
         order of ``GainCurves.param_names()`` (rows of a :class:`CurveBatch` on the structure
-        of the curves in use)."""
+        of the curves in use; the rows of robots with their own curves are kept for when they
+        return to the shared structure)."""
         params = np.asarray(params, dtype=float)
-        if params.shape != self._curve_batch.params.shape:
+        if params.shape != self._shared.params.shape:
             raise ValueError(f"set_curve_params: expected shape "
-                             f"{self._curve_batch.params.shape}, got {params.shape}")
-        if np.array_equal(params, self._curve_batch.params):
+                             f"{self._shared.params.shape}, got {params.shape}")
+        if np.array_equal(params, self._shared.params):
             return  # the curves in use already (a fixed-curve controller, every tick)
-        self._curve_batch = CurveBatch(self._curve_batch.template, params)
+        self._shared = CurveBatch(self._shared.template, params)
+        self._use_curves()
+
+    def set_robot_curves(self, mask: np.ndarray, curves: GainCurves | None) -> None:
+        """The robots of ``mask`` ((N,) bool) run ``curves``, of any structure (families,
+        knots, ``d0``, taper), instead of their parameter rows, until this is called again;
+        ``None`` returns them to their rows. Each robot evaluates its own curves exactly as a
+        controller built with them does."""
+        mask = np.asarray(mask, dtype=bool).reshape(self.n)
+        if curves is not None and not isinstance(curves, GainCurves):
+            raise TypeError(f"curves: must be GainCurves or None, got {type(curves).__name__}")
+        for i in np.flatnonzero(mask).tolist():
+            self._own[i] = curves
+        self._use_curves()
+
+    def set_robot_form(self, mask: np.ndarray, form: str | None) -> None:
+        """The robots of ``mask`` ((N,) bool) use the field's ``form`` (``"patent"`` or
+        ``"directional"``); ``None``: the configured ``avoidance.form``."""
+        form = self.config.avoidance.form if form is None else check_form(form)
+        self.forms[np.asarray(mask, dtype=bool).reshape(self.n)] = form
+
+    def _use_curves(self) -> None:
+        """The curves in use: the parameter rows, with each robot's own curves in place."""
+        self._curve_batch = MixedCurveBatch.combine(self._shared, self._own)
         self._curves = None
 
     def reset(self, mask: np.ndarray | None = None, pose: np.ndarray | None = None) -> None:

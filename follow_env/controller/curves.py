@@ -33,6 +33,8 @@ and the controller, the env and the evaluator read.
 (families, knots, bounds, ``d0``, ``d_min``, taper) and a parameter matrix ``params (N, P)``,
 one row per robot. Each family writes its formula once (``Curve.formula`` on a parameter
 array); a single curve, :meth:`GainCurves.k` and :meth:`CurveBatch.k` all evaluate it.
+:class:`MixedCurveBatch` holds robots of several structures in one batch, a
+:class:`CurveBatch` per structure.
 """
 
 from __future__ import annotations
@@ -875,6 +877,123 @@ class CurveBatch:
         """Robot ``i``'s curves as a :class:`GainCurves` (the template's structure)."""
         return self.template.with_param_row(self.params[i])
 
+
+
+@dataclass(frozen=True)
+class MixedCurveBatch:
+    """Gain curves for ``N`` robots of several structures: each part a :class:`CurveBatch`
+    over its own robots.
+
+    A batch whose robots run curves of different families, knots, ``d0`` or taper (a tuner
+    playing several proposals in one batch): part ``p`` holds the curves of the robots
+    ``rows[p]``. Robot ``i`` evaluates exactly as its part's row does alone, so exactly as
+    :meth:`row` ``(i)`` does (the same formula on the same numbers).
+
+    Attributes:
+        parts: one :class:`CurveBatch` per structure, ``parts[p].n == len(rows[p])``.
+        rows: ``(n_p,)`` robot indices of each part; together each of ``0 .. N-1`` once.
+
+    Raises:
+        ValueError: a part's size differs from its rows, or the rows do not cover
+            ``0 .. N-1`` exactly once.
+    """
+
+    parts: tuple[CurveBatch, ...]
+    rows: tuple[np.ndarray, ...]
+
+    def __post_init__(self) -> None:
+        rows = tuple(np.asarray(r, dtype=np.intp).reshape(-1) for r in self.rows)
+        if len(rows) != len(self.parts) or not rows:
+            raise ValueError(f"rows: expected one index array per part ({len(self.parts)}), "
+                             f"got {len(rows)}")
+        for p, (part, idx) in enumerate(zip(self.parts, rows)):
+            if part.n != len(idx):
+                raise ValueError(f"rows[{p}]: {len(idx)} robot(s) for a part of {part.n} rows")
+        every = np.sort(np.concatenate(rows))
+        if not np.array_equal(every, np.arange(len(every))):
+            raise ValueError("rows: must hold each robot index 0 .. N-1 exactly once")
+        for idx in rows:
+            idx.setflags(write=False)
+        object.__setattr__(self, "rows", rows)
+
+    @classmethod
+    def combine(cls, shared: CurveBatch, own: Sequence[GainCurves | None]
+                ) -> CurveBatch | MixedCurveBatch:
+        """The curves of ``N`` robots where robot ``i`` runs ``own[i]`` (any structure), or
+        row ``i`` of ``shared`` where ``own[i]`` is ``None``; ``shared`` itself when no robot
+        has its own curves. Robots with equal own curves share a part."""
+        if len(own) != shared.n:
+            raise ValueError(f"own: expected {shared.n} entries (one per robot), got {len(own)}")
+        if all(c is None for c in own):
+            return shared
+        mine = [i for i, c in enumerate(own) if c is None]
+        parts, rows = [], []
+        if mine:
+            parts.append(CurveBatch(shared.template, shared.params[mine]))
+            rows.append(np.array(mine))
+        groups: list[tuple[GainCurves, list[int]]] = []
+        for i, curves in enumerate(own):
+            if curves is None:
+                continue
+            for held, members in groups:
+                if held is curves or held.to_dict() == curves.to_dict():
+                    members.append(i)
+                    break
+            else:
+                groups.append((curves, [i]))
+        for curves, members in groups:
+            parts.append(CurveBatch.of(curves, len(members)))
+            rows.append(np.array(members))
+        return cls(tuple(parts), tuple(rows))
+
+    @property
+    def n(self) -> int:
+        """Number of robots ``N``."""
+        return sum(len(r) for r in self.rows)
+
+    def _per_robot(self, values: Sequence[float]) -> np.ndarray:
+        out = np.empty(self.n)
+        for value, idx in zip(values, self.rows):
+            out[idx] = value
+        return out
+
+    @property
+    def d0(self) -> np.ndarray:
+        """``(N,)`` each robot's avoidance threshold [m] (patent [0081])."""
+        return self._per_robot([part.d0 for part in self.parts])
+
+    @property
+    def d_min(self) -> np.ndarray:
+        """``(N,)`` each robot's clamp distance [m]."""
+        return self._per_robot([part.d_min for part in self.parts])
+
+    def k(self, name: str, d: np.ndarray | float, d0: np.ndarray | float | None = None
+          ) -> np.ndarray:
+        """Each robot's effective ``k(d)`` (:meth:`CurveBatch.k` of its part).
+
+        Args:
+            name: ``"k_x"``, ``"k_y"`` or ``"k_rz"``.
+            d: ``(N,)`` distances [m] (a scalar is shared).
+            d0: ``(N,)`` thresholds [m] (a scalar is shared); defaults to each part's.
+
+        Returns:
+            ``(N,)`` gains.
+        """
+        n = self.n
+        d = np.broadcast_to(np.asarray(d, dtype=float), (n,))
+        d0s = None if d0 is None else np.broadcast_to(np.asarray(d0, dtype=float), (n,))
+        out = np.empty(n)
+        for part, idx in zip(self.parts, self.rows):
+            out[idx] = part.k(name, d[idx], None if d0s is None else d0s[idx])
+        return out
+
+    def row(self, i: int) -> GainCurves:
+        """Robot ``i``'s curves as a :class:`GainCurves` (its part's structure)."""
+        for part, idx in zip(self.parts, self.rows):
+            (where,) = np.nonzero(idx == i)
+            if len(where):
+                return part.row(int(where[0]))
+        raise IndexError(f"robot {i}: not in a batch of {self.n}")
 
 def default_curves() -> GainCurves:
     """The hand-set curves an engineer would start from (same as ``configs/curves/default.yaml``).

@@ -45,7 +45,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from follow_env.controller.curves import CurveBatch, GainCurves
+from follow_env.controller.curves import CurveBatch, GainCurves, MixedCurveBatch
 
 DOFS = ("xy", "xrz", "y", "rz")
 FORMS = ("patent", "directional")
@@ -67,25 +67,28 @@ def check_dofs(dofs: str) -> str:
     return dofs
 
 
-def check_form(form: str) -> str:
-    """Return ``form`` or raise ``ValueError`` naming the allowed values."""
-    if form not in FORMS:
-        raise ValueError(f"form: unknown value {form!r}; choose from {list(FORMS)}")
+def check_form(form: str | np.ndarray) -> str | np.ndarray:
+    """Return ``form`` (a name, or an array of names: one per robot) or raise ``ValueError``
+    naming the allowed values."""
+    values = [form] if isinstance(form, str) else set(np.asarray(form, dtype=object).ravel())
+    for value in values:
+        if value not in FORMS:
+            raise ValueError(f"form: unknown value {value!r}; choose from {list(FORMS)}")
     return form
 
 
 def f_x(d: ArrayLike, theta: ArrayLike, k_x: ArrayLike, d0: ArrayLike,
-        form: str = "patent") -> np.ndarray:
+        form: str | np.ndarray = "patent") -> np.ndarray:
     """X offset [m] (patent [0077]): ``k_x(d) * (sgn(-cos theta) * d * cos theta + d0)``;
     0 where ``|d cos theta| >= d0``. ``"directional"`` multiplies by ``sgn(cos theta)``.
 
-    Elementwise over broadcastable arrays (``(N,)``: one robot per row); a numpy float for
-    scalar inputs.
+    Elementwise over broadcastable arrays (``(N,)``: one robot per row; ``form`` a name or
+    one per robot); a numpy float for scalar inputs.
     """
     cos = np.cos(theta)
     rx = d * cos
     magnitude = _sgn(-cos) * rx + d0  # == d0 - |rx|
-    direction = _sgn(cos) if form == "directional" else 1.0
+    direction = np.where(np.asarray(form, dtype=object) == "directional", _sgn(cos), 1.0)
     return np.where(np.abs(rx) >= d0, 0.0, k_x * direction * magnitude)[()]
 
 
@@ -112,10 +115,10 @@ def side_sign(theta: ArrayLike, preferred_side: ArrayLike = 1.0,
 def potential_field(
     d: ArrayLike,
     theta: ArrayLike,
-    curves: GainCurves | CurveBatch,
+    curves: GainCurves | CurveBatch | MixedCurveBatch,
     d0: ArrayLike | None = None,
     dofs: str = "xy",
-    form: str = "patent",
+    form: str | np.ndarray = "patent",
     preferred_side: ArrayLike = 1.0,
     dead_ahead: float = 0.05,
 ) -> np.ndarray:
@@ -127,13 +130,15 @@ def potential_field(
             clamped to it.
         theta: angle of ``r`` (obstacle -> robot) to the robot X axis [rad], shaped as ``d``.
             Ignored by the 1-D modes except for choosing the side; non-finite: no offset.
-        curves: the gain curves ``k_x, k_y, k_rz``: a ``GainCurves`` (all robots) or a
-            ``CurveBatch`` (row ``i`` for robot ``i``).
+        curves: the gain curves ``k_x, k_y, k_rz``: a ``GainCurves`` (all robots), a
+            ``CurveBatch`` (row ``i`` for robot ``i``) or a ``MixedCurveBatch`` (robots of
+            several structures).
         d0: avoidance threshold [m]; defaults to ``curves.d0``. The field is on for
             ``d <= d0`` and 0 for ``d > d0`` [0081].
         dofs: ``"xy"`` -> ``[f_x, f_y]`` (omni, 2-D), ``"xrz"`` -> ``[f_x, f_rz]``
             (differential, 2-D), ``"y"`` -> ``[f_y]``, ``"rz"`` -> ``[f_rz]`` (1-D).
-        form: ``"patent"`` or ``"directional"`` (see the module docstring); affects ``f_x``.
+        form: ``"patent"`` or ``"directional"`` (see the module docstring), or ``(N,)`` one
+            per robot; affects ``f_x``.
         preferred_side: +1 (left) or -1 (right), the 1-D side when the obstacle is dead ahead
             (a scalar or one per robot).
         dead_ahead: ``|sin theta|`` below which the obstacle counts as dead ahead (1-D only).
@@ -167,10 +172,10 @@ def potential_field(
 
 def potential_field_sum(
     obstacles: Iterable[tuple[ArrayLike, ArrayLike]],
-    curves: GainCurves | CurveBatch,
+    curves: GainCurves | CurveBatch | MixedCurveBatch,
     d0: ArrayLike | None = None,
     dofs: str = "xy",
-    form: str = "patent",
+    form: str | np.ndarray = "patent",
     preferred_side: ArrayLike = 1.0,
     dead_ahead: float = 0.05,
 ) -> np.ndarray:

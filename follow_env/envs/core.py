@@ -34,7 +34,7 @@ from follow_env.config import ConfigError, from_mapping
 from follow_env.controller import GainCurves, default_curves
 from follow_env.controller.controller import PatentController
 from follow_env.controller.obstacle import sector_minima
-from follow_env.controller.potential import DOF_CURVES
+from follow_env.controller.potential import DOF_CURVES, FORMS
 from follow_env.controller.presets import preset
 from follow_env.envs.config import EnvConfig
 from follow_env.envs.observation import build_observation, observation_space
@@ -54,8 +54,16 @@ _CONTACT_CODES = {CollisionType.OBSTACLE: Contact.STATIC,
                   CollisionType.PERSON: Contact.PERSON}
 """The world's kind of a contact's other shape -> the episode log's contact code."""
 
-RESET_OPTIONS = ("scenario", "family", "scenario_seed", "difficulty", "person_trajectory")
-"""Keys ``reset(options=...)`` accepts for one episode."""
+RESET_OPTIONS = ("scenario", "family", "scenario_seed", "difficulty", "person_trajectory",
+                 "curves", "form")
+"""Keys ``reset(options=...)`` accepts for one episode.
+
+``curves`` (a :class:`GainCurves` or a curve-file mapping) are the episode's own gain curves,
+of any structure, held for the whole episode: the episode plays exactly what an env built
+with ``curves=`` those curves plays under the constant action of their vector, and its action
+is not read (its observation's action entries keep the template's vector). ``form``
+(``"patent"`` / ``"directional"``) is the field's form for the episode (default: the env's
+``controller.avoidance.form``). An episode without them runs the env's own."""
 
 
 def load_curves(curves: Any) -> GainCurves:
@@ -74,7 +82,8 @@ def load_curves(curves: Any) -> GainCurves:
 
 def check_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
     """``options`` of one episode, checked: only :data:`RESET_OPTIONS`, an integer
-    ``scenario_seed``, a known ``family``, a ``difficulty`` in [0, 1], a ``Scenario``.
+    ``scenario_seed``, a known ``family``, a ``difficulty`` in [0, 1], a ``Scenario``, valid
+    ``curves`` (returned as :class:`GainCurves`) and a known ``form``.
 
     Raises:
         ValueError: naming the key and the allowed values.
@@ -92,7 +101,7 @@ def check_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
         if not isinstance(options["scenario"], Scenario):
             raise ValueError("options['scenario']: must be a follow_env.scenarios.Scenario, "
                              f"got {type(options['scenario']).__name__}")
-        extra = sorted(set(options) - {"scenario", "person_trajectory"})
+        extra = sorted(set(options) - {"scenario", "person_trajectory", "curves", "form"})
         if extra:
             raise ValueError(f"options: {extra} cannot be combined with 'scenario' (the "
                              "scenario is complete)")
@@ -108,6 +117,18 @@ def check_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
         if (isinstance(value, bool) or not isinstance(value, (int, float, np.number))
                 or not 0.0 <= float(value) <= 1.0):
             raise ValueError(f"options['difficulty']: must be a number in [0, 1], got {value!r}")
+    if "curves" in options:
+        curves = options["curves"]
+        if not isinstance(curves, (GainCurves, dict)):
+            raise ValueError("options['curves']: must be GainCurves or a curve-file mapping, "
+                             f"got {type(curves).__name__}")
+        try:
+            options["curves"] = load_curves(curves)
+        except ConfigError as err:
+            raise ValueError(f"options['curves']: {err}") from None
+    if "form" in options and options["form"] not in FORMS:
+        raise ValueError(f"options['form']: unknown value {options['form']!r}; choose from "
+                         f"{list(FORMS)}")
     return options
 
 
@@ -176,6 +197,7 @@ class FollowEpisodes:
         self.scenarios: list[Scenario | None] = [None] * n
         self.durations = np.full(n, math.inf)  # [s] each slot's scenario duration
         self.started = np.zeros(n, dtype=bool)
+        self.held = np.zeros(n, dtype=bool)  # slots playing their own curves (options)
         self.params = np.tile(self.template_params, (n, 1))
         self.previous_action = np.tile(self.template_action, (n, 1))
         self.lost_time = np.zeros(n)
@@ -231,19 +253,28 @@ class FollowEpisodes:
 
     # ------------------------------------------------------------------- the tick
     def begin(self, mask: np.ndarray, scenarios: list[Scenario | None],
-              person_trajectories: list[Any] | None = None) -> None:
+              options: list[dict[str, Any] | None] | None = None) -> None:
         """Start new episodes in the slots of ``mask`` on ``scenarios[i]`` (their worlds,
         controller rows, sensors and logs start afresh); call :meth:`sense` next.
 
-        ``person_trajectories[i]``, when given, replaces the scenario's walk of the person
-        (anything with ``state(t) -> (position, velocity)``; ``follow-play`` steers one by
-        hand; one whose ``live`` attribute is true is read one control period ahead only).
+        ``options[i]``, when given, are slot ``i``'s checked reset options
+        (:func:`check_reset_options`): its ``person_trajectory`` replaces the scenario's walk
+        of the person (anything with ``state(t) -> (position, velocity)``; ``follow-play``
+        steers one by hand; one whose ``live`` attribute is true is read one control period
+        ahead only); its ``curves`` and ``form`` are the episode's own (:data:`RESET_OPTIONS`).
         """
         for i in np.flatnonzero(mask):
             scenario = scenarios[i]
             world = self.world.reset(int(i), scenario)
-            if person_trajectories is not None and person_trajectories[i] is not None:
-                world.person.trajectory = person_trajectories[i]
+            slot = (options[i] if options is not None else None) or {}
+            if slot.get("person_trajectory") is not None:
+                world.person.trajectory = slot["person_trajectory"]
+            held = slot.get("curves")
+            one = np.arange(self.n) == i
+            if held is not None or self.held[i]:
+                self.controller.set_robot_curves(one, held)
+            self.held[i] = held is not None
+            self.controller.set_robot_form(one, slot.get("form"))
             self.scenarios[i] = scenario
             self.durations[i] = scenario.duration
             if self.reference is not None:
@@ -293,6 +324,8 @@ class FollowEpisodes:
 
         The curves applied are the actions low-passed by ``action_filter``
         (:class:`~follow_env.envs.config.EnvConfig`); with 0, the actions themselves."""
+        if self.held.any():  # a slot playing its own curves does not read its action
+            actions = np.where(self.held[:, None], self.previous_action, actions)
         f = self.config.action_filter
         if f:
             actions = np.where(mask[:, None],
@@ -464,7 +497,7 @@ class FollowEpisodes:
             camera_hfov=self.sensor_config.camera.hfov,
             camera_range=self.sensor_config.camera.range_max,
             outline=self.controller_config.robot.outline,
-            d0=float(self.controller.curves.d0),
+            d0=float(np.broadcast_to(self.controller.curve_batch.d0, (self.n,))[i]),
             obstacle_point=np.asarray(obstacle.point)[i],
             obstacle_r=np.asarray(obstacle.r)[i],
             p1=None if command is None else command.p1[i],

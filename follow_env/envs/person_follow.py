@@ -149,7 +149,7 @@ class PersonFollowEnv(gym.Env):
             scenario = core.pick_scenario(options, self.np_random)
         core.rngs[0] = self.np_random
         everyone = np.ones(1, dtype=bool)
-        core.begin(everyone, [scenario], [options.get("person_trajectory")])
+        core.begin(everyone, [scenario], [options])
         result = core.sense(everyone, ~everyone)
         self.scenario = scenario
         self._done = False

@@ -120,7 +120,7 @@ class PersonFollowVectorEnv(VectorEnv):
                 if i == 0:
                     self._np_random_seed = used
             scenarios[i] = core.pick_scenario(per_env[i], core.rngs[i])
-        core.begin(mask, scenarios, [o.get("person_trajectory") for o in per_env])
+        core.begin(mask, scenarios, per_env)
         result = core.sense(mask, np.zeros(n, dtype=bool))
         self._ended[mask] = False
         return result.observation, self._reset_info(mask)
