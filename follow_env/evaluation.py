@@ -15,7 +15,9 @@ and is not empty when every episode succeeds or fails.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -155,20 +157,135 @@ def run_episode(env: Any, policy: Policy, spec: EpisodeSpec, seed: int = 0,
     return metrics
 
 
+class EpisodeRunner:
+    """Episodes played on the slots of a vector env as they are submitted: a queue that
+    keeps the N sub-envs busy.
+
+    The N sub-envs of ``envs`` (a ``PersonFollowVectorEnv`` made with
+    ``autoreset_mode="Disabled"``) start on the first N episodes submitted; whenever an
+    episode ends, its row goes to the episode's ``on_done`` (which may submit more episodes)
+    and its slot takes the next episode of the queue (episodes are of unequal length). An
+    episode of ``spec`` is played with env seed :func:`env_seed` ``(spec, seed)`` and the
+    reset options ``spec.options()`` plus its own ``options`` (e.g. ``curves`` and ``form``,
+    the episode's own controller); a sub-env plays exactly what a single env plays with that
+    seed and those options, so each row equals :func:`run_episode`'s, whatever N, whatever
+    else shares the batch and whatever the order.
+
+    Args:
+        envs: the vector env (Disabled autoreset).
+        policy: SB3-style predictor; it gets the (N, n_obs) observations and returns (N, n)
+            actions (rows of idle slots, and of episodes with their own ``curves``, are not
+            read).
+        seed: base of the env seeds.
+
+    Raises:
+        ValueError: the env is not in Disabled autoreset mode.
+    """
+
+    def __init__(self, envs: Any, policy: Policy, seed: int = 0) -> None:
+        mode = getattr(envs, "autoreset_mode", None)
+        if mode is None or getattr(mode, "value", mode) != "Disabled":
+            raise ValueError("EpisodeRunner: the vector env must be made with "
+                             "autoreset_mode='Disabled' (slots are refilled from the queue)")
+        self.envs = envs
+        self.policy = policy
+        self.seed = int(seed)
+        self.queue: deque[tuple[EpisodeSpec, dict[str, Any], Callable[[dict], None]]] = deque()
+        self.episodes = 0  # episodes played to their end
+
+    def submit(self, spec: EpisodeSpec, on_done: Callable[[dict[str, Any]], None],
+               options: dict[str, Any] | None = None) -> None:
+        """Queue one episode of ``spec`` (with reset ``options`` added to the spec's own);
+        ``on_done(row)`` gets its row (:func:`run_episode`'s keys) when it ends."""
+        self.queue.append((spec, dict(options or {}), on_done))
+
+    def run(self) -> None:
+        """Play until the queue is empty and every slot is idle.
+
+        Raises:
+            ValueError: fewer episodes are queued at the start than the env has sub-envs
+                (every world of a batch must have begun before its first step).
+        """
+        envs = self.envs
+        n = envs.num_envs
+        if len(self.queue) < n:
+            raise ValueError(f"run_episodes: {len(self.queue)} episode(s) for a vector env of "
+                             f"{n} sub-envs; make it with num_envs <= {len(self.queue)}")
+        slots: list[tuple[EpisodeSpec, Callable[[dict], None]] | None] = [None] * n
+        returns = np.zeros(n)
+        steps = np.zeros(n, dtype=np.int64)
+        starts = np.ones(n, dtype=bool)
+
+        def refill(free: np.ndarray) -> np.ndarray | None:
+            mask = np.zeros(n, dtype=bool)
+            seeds: list[int | None] = [None] * n
+            options: list[dict[str, Any] | None] = [None] * n
+            for i in np.flatnonzero(free):
+                if not self.queue:
+                    slots[i] = None
+                    continue
+                spec, extra, on_done = self.queue.popleft()
+                slots[i] = (spec, on_done)
+                mask[i] = True
+                seeds[i] = env_seed(spec, self.seed)
+                options[i] = {**spec.options(), **extra}
+            if not mask.any():
+                return None
+            obs, _ = envs.reset(seed=seeds, options={"reset_mask": mask, "episodes": options})
+            returns[mask] = 0.0
+            steps[mask] = 0
+            starts[mask] = True
+            return obs
+
+        obs = refill(np.ones(n, dtype=bool))
+        state = None
+        while obs is not None:
+            action, state = self.policy.predict(obs, state=state, episode_start=starts.copy(),
+                                                deterministic=True)
+            starts[:] = False
+            obs, reward, terminated, truncated, info = envs.step(action)
+            active = np.array([slot is not None for slot in slots])
+            returns += np.where(active, reward, 0.0)
+            steps += active
+            ended = active & (terminated | truncated)
+            if not ended.any():
+                continue
+            metrics = info.get("episode_metrics", {})
+            faults = info.get("sim_fault")
+            fault_mask = info.get("_sim_fault")
+            done = []
+            for i in np.flatnonzero(ended):
+                spec, on_done = slots[i]
+                row = {name: values[i] if values.dtype == object else float(values[i])
+                       for name, values in metrics.items() if not name.startswith("_")}
+                row.update(asdict(spec))
+                row["return"] = float(returns[i])
+                row["steps"] = int(steps[i])
+                row["sim_fault"] = faults[i] if fault_mask is not None and fault_mask[i] else None
+                slots[i] = None
+                done.append((on_done, row))
+            for on_done, row in done:  # may queue more episodes before the slots refill
+                self.episodes += 1
+                on_done(row)
+            # every idle slot: the callbacks may have queued episodes for slots idle before
+            new_obs = refill(np.array([slot is None for slot in slots]))
+            if new_obs is not None:
+                obs = new_obs
+            elif not any(slot is not None for slot in slots):
+                break
+
+
 def run_episodes(envs: Any, policy: Policy, specs: Sequence[EpisodeSpec], seed: int = 0,
                  on_episode: Callable[[int, dict[str, Any]], None] | None = None
                  ) -> list[dict[str, Any]]:
-    """Roll ``policy`` out on every spec, many at a time on a vector env; one row per spec.
-
-    The specs are a queue: the N sub-envs of ``envs`` (a ``PersonFollowVectorEnv`` made with
-    ``autoreset_mode="Disabled"``) start on the first N; whenever an episode ends its slot is
-    refilled with the next spec (episodes are of unequal length). Spec ``k`` is played with
-    env seed :func:`env_seed` ``(spec, seed)``, and a sub-env plays exactly what a single env
-    plays with that seed, so each row equals :func:`run_episode`'s for the same spec and seed,
-    whatever N and whatever the order.
+    """Roll ``policy`` out on every spec, many at a time on a vector env; one row per spec
+    (an :class:`EpisodeRunner` of the specs: slots refilled from the queue, spec ``k``
+    played with env seed :func:`env_seed` ``(spec, seed)``, each row equal to
+    :func:`run_episode`'s for the same spec and seed, whatever N and whatever the order).
 
     Args:
-        envs: the vector env (Disabled autoreset), of at most ``len(specs)`` sub-envs.
+        envs: the vector env (``autoreset_mode="Disabled"``), of at most ``len(specs)``
+            sub-envs.
         policy: SB3-style predictor; it gets the (N, n_obs) observations and returns (N, n)
             actions (rows of idle slots are ignored).
         specs: the episodes to play.
@@ -182,72 +299,17 @@ def run_episodes(envs: Any, policy: Policy, specs: Sequence[EpisodeSpec], seed: 
         ValueError: the env is not in Disabled autoreset mode, or has more sub-envs than
             there are specs.
     """
-    n = envs.num_envs
-    mode = getattr(envs, "autoreset_mode", None)
-    if mode is None or getattr(mode, "value", mode) != "Disabled":
-        raise ValueError("run_episodes: the vector env must be made with "
-                         "autoreset_mode='Disabled' (slots are refilled from the queue)")
-    if len(specs) < n:  # every world of a batch must have begun before its first step
-        raise ValueError(f"run_episodes: {len(specs)} episode(s) for a vector env of "
-                         f"{n} sub-envs; make it with num_envs <= {len(specs)}")
-    queue = list(enumerate(specs))[::-1]
-    slots: list[tuple[int, EpisodeSpec] | None] = [None] * n
+    runner = EpisodeRunner(envs, policy, seed)
     rows: list[dict[str, Any] | None] = [None] * len(specs)
-    returns = np.zeros(n)
-    steps = np.zeros(n, dtype=np.int64)
-    starts = np.ones(n, dtype=bool)
 
-    def refill(free: np.ndarray) -> np.ndarray | None:
-        mask = np.zeros(n, dtype=bool)
-        seeds: list[int | None] = [None] * n
-        options: list[dict[str, Any] | None] = [None] * n
-        for i in np.flatnonzero(free):
-            if not queue:
-                slots[i] = None
-                continue
-            slots[i] = queue.pop()
-            spec = slots[i][1]
-            mask[i] = True
-            seeds[i] = env_seed(spec, seed)
-            options[i] = spec.options()
-        if not mask.any():
-            return None
-        obs, _ = envs.reset(seed=seeds, options={"reset_mask": mask, "episodes": options})
-        returns[mask] = 0.0
-        steps[mask] = 0
-        starts[mask] = True
-        return obs
+    def done(index: int, row: dict[str, Any]) -> None:
+        rows[index] = row
+        if on_episode is not None:
+            on_episode(index, row)
 
-    obs = refill(np.ones(n, dtype=bool))
-    state = None
-    while obs is not None and any(slot is not None for slot in slots):
-        action, state = policy.predict(obs, state=state, episode_start=starts.copy(),
-                                       deterministic=True)
-        starts[:] = False
-        obs, reward, terminated, truncated, info = envs.step(action)
-        active = np.array([slot is not None for slot in slots])
-        returns += np.where(active, reward, 0.0)
-        steps += active
-        ended = active & (terminated | truncated)
-        if not ended.any():
-            continue
-        metrics = info.get("episode_metrics", {})
-        faults = info.get("sim_fault")
-        fault_mask = info.get("_sim_fault")
-        for i in np.flatnonzero(ended):
-            index, spec = slots[i]
-            row = {name: values[i] if values.dtype == object else float(values[i])
-                   for name, values in metrics.items() if not name.startswith("_")}
-            row.update(asdict(spec))
-            row["return"] = float(returns[i])
-            row["steps"] = int(steps[i])
-            row["sim_fault"] = faults[i] if fault_mask is not None and fault_mask[i] else None
-            rows[index] = row
-            if on_episode is not None:
-                on_episode(index, row)
-        new_obs = refill(ended)
-        if new_obs is not None:
-            obs = new_obs
+    for index, spec in enumerate(specs):
+        runner.submit(spec, functools.partial(done, index))
+    runner.run()
     return [row for row in rows if row is not None]
 
 

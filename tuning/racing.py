@@ -82,7 +82,7 @@ from __future__ import annotations
 import functools
 import inspect
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Generator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -135,18 +135,27 @@ class RacingConfig:
         min_difference: a trial whose paired difference to the template is below this at
             a rung stops there (0 = not worse than the template); None = by rank only.
             Multi-objective mode takes 0 (a trial the template dominates stops) or None.
+        concurrent: trials each worker races at once, their episodes in one batch
+            (:class:`tuning.workers.RaceBatch`; 1 = one trial at a time, each rung its own
+            batch). A trial's results do not depend on it; the trials in flight decide
+            before the ones they would have seen finish, as with more workers.
     """
 
     enabled: bool = True
     min_episodes: int = 1
     eta: int = 2
     min_difference: float | None = 0.0
+    concurrent: int = 1
 
     def __post_init__(self) -> None:
         require(isinstance(self.min_episodes, int) and self.min_episodes >= 1,
                 "racing.min_episodes", f"must be an integer >= 1, got {self.min_episodes!r}")
         require(isinstance(self.eta, int) and self.eta >= 2, "racing.eta",
                 f"must be an integer >= 2, got {self.eta!r}")
+        require(isinstance(self.concurrent, int) and not isinstance(self.concurrent, bool)
+                and self.concurrent >= 1, "racing.concurrent",
+                f"must be an integer >= 1 (trials a worker races at once), got "
+                f"{self.concurrent!r}")
         require(self.min_difference is None or math.isfinite(self.min_difference),
                 "racing.min_difference", f"must be a number or null, got {self.min_difference}")
 
@@ -513,6 +522,22 @@ def reached(trial: FrozenTrial) -> list[int]:
     return [int(r["episodes"]) for r in trial.user_attrs.get(RACE_ATTR) or ()]
 
 
+Race = Generator[tuple[Proposal, list[EpisodeSpec]], list[dict[str, Any]], Any]
+"""A trial's race (:meth:`RacingObjective.race`): yields ``(proposal, specs)`` to play, is
+sent their rows, returns the objective's value (or raises ``optuna.TrialPruned``)."""
+
+
+def run_race(race: Race, play: Callable[[Proposal, Sequence[EpisodeSpec]],
+                                        list[dict[str, Any]]]) -> Any:
+    """Drive ``race`` to its end, playing each request with ``play``; its value."""
+    try:
+        request = next(race)
+        while True:
+            request = race.send(play(*request))
+    except StopIteration as stop:
+        return stop.value
+
+
 # ------------------------------------------------------------------ objective
 class RacingObjective:
     """The Optuna objective with racing: rung by rung, the paired family-balanced difference
@@ -582,6 +607,20 @@ class RacingObjective:
 
     # ---------------------------------------------------------------- the race
     def __call__(self, trial: optuna.trial.Trial) -> Any:
+        """Race ``trial`` alone: each rung's episodes played as one batch on a vector env of
+        the trial's curves and form (:func:`tuning.objective.play_proposal`)."""
+        def play(proposal: Proposal, specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
+            return play_proposal(self.env_id, self.env_kwargs, proposal, self.space, specs,
+                                 self.seed)
+
+        return run_race(self.race(trial), play)
+
+    def race(self, trial: optuna.trial.Trial) -> Race:
+        """The race of ``trial`` as a generator: it yields ``(proposal, specs)``, the
+        episodes each rung adds, and is sent their metrics rows (in ``specs`` order, as
+        :func:`tuning.objective.play_proposal` plays them); it returns the objective's value
+        or raises ``optuna.TrialPruned``. :meth:`__call__` plays it alone,
+        :func:`tuning.workers.run_worker` several at once in one batch (``concurrent``)."""
         proposal = sample_proposal(trial, self.space)
         is_template = (proposal.form == self.reference.form
                        and proposal.curves == self.reference.curves)
@@ -597,8 +636,7 @@ class RacingObjective:
             if is_template:
                 got = {name: v[done:done + len(new)] for name, v in self.template.items()}
             else:
-                played = play_proposal(self.env_id, self.env_kwargs, proposal, self.space,
-                                       new, self.seed)
+                played = yield proposal, list(new)
                 rows += played
                 got = self.results(played)
             for name, values in got.items():

@@ -331,6 +331,11 @@ class TuneConfig:
         return self.racing.enabled
 
     @property
+    def concurrent(self) -> int:
+        """Trials a worker races at once (``racing.concurrent``; 1 without racing)."""
+        return self.racing.concurrent if self.racing_active else 1
+
+    @property
     def rungs(self) -> tuple[int, ...]:
         """Episodes per family at each rung (one rung of ``episodes`` without racing)."""
         return self.racing.rungs(self.episodes) if self.racing_active else (self.episodes,)
@@ -859,7 +864,7 @@ def worker_main(raw: dict[str, Any], index: int, deadline: float | None,
     objective = build_objective(setup, study)
     try:
         run_worker(study, objective, deadline, cfg.max_retry, should_stop=parent_watch(),
-                   run_id=run_id)
+                   run_id=run_id, concurrent=cfg.concurrent)
     except KeyboardInterrupt:
         raise SystemExit(EXIT_INTERRUPTED) from None
     raise SystemExit(EXIT_OK)  # failed trials were reported one line each
@@ -914,7 +919,7 @@ def run(cfg: TuneConfig, argv: Sequence[str]) -> int:
         if not objective:
             objective.append(build_objective(setup, study))
         run_worker(study, objective[0], deadline, cfg.max_retry, on_trial=progress.update,
-                   run_id=run_id)
+                   run_id=run_id, concurrent=cfg.concurrent)
 
     def announce(running: list[int]) -> None:
         warn(f"waiting for trial(s) {running} that other processes are running, so that the "

@@ -17,6 +17,7 @@ or simulator state shared by ``fork``); each opens the storage and loads the stu
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import threading
@@ -152,33 +153,42 @@ def run_worker(study: optuna.Study, objective: Callable[[optuna.trial.Trial], An
                deadline: float | None = None, max_retry: int | None = 3,
                on_trial: Callable[[FrozenTrial], None] | None = None,
                should_stop: Callable[[], bool] | None = None,
-               run_id: str | None = None) -> WorkerStats:
+               run_id: str | None = None, concurrent: int = 1) -> WorkerStats:
     """Run queued trials of ``study`` until the queue is empty or ``deadline`` (epoch [s]).
 
     A trial whose objective raises ends FAIL with a one-line warning; an interrupt
-    (Ctrl-C) fails the running trial, re-queues it and re-raises. Every trial records this
+    (Ctrl-C) fails the running trials, re-queues them and re-raises. Every trial records this
     process and ``run_id`` (the ``follow-tune`` invocation, see
-    :func:`tuning.storage.record_worker`).
+    :func:`tuning.storage.record_worker`). With ``concurrent > 1`` (a
+    :class:`~tuning.racing.RacingObjective`) that many trials race at once, their episodes
+    sharing one batch (:class:`RaceBatch`); each trial's rows are those it gets alone.
     """
     stats = WorkerStats()
     heartbeat = heartbeat_interval(study._storage) is not None
-    while True:
-        if deadline is not None and time.time() >= deadline:
-            break
-        if should_stop is not None and should_stop():
-            break
-        if heartbeat:
-            fail_stale_trials(study)
-        trial = claim(study)
-        if trial is None:
-            break
-        other = duplicate_of(study, trial)
-        if other is not None:
+
+    def next_trial() -> optuna.trial.Trial | None:
+        while True:
+            if deadline is not None and time.time() >= deadline:
+                return None
+            if should_stop is not None and should_stop():
+                return None
+            if heartbeat:
+                fail_stale_trials(study)
+            trial = claim(study)
+            if trial is None:
+                return None
+            other = duplicate_of(study, trial)
+            if other is None:
+                record_worker(trial, run_id)
+                return trial
             trial.set_user_attr("duplicate_of", other)
             study.tell(trial, state=TrialState.FAIL)
             stats.duplicates += 1
-            continue
-        record_worker(trial, run_id)
+
+    if concurrent > 1:
+        RaceBatch(study, objective, concurrent, next_trial, max_retry, stats, on_trial).run()
+        return stats
+    while (trial := next_trial()) is not None:
         frozen = _run_one(study, trial, objective, max_retry, stats)
         if on_trial is not None:
             on_trial(frozen)
@@ -201,9 +211,18 @@ def _run_one(study: optuna.Study, trial: optuna.trial.Trial,
             raise
         except Exception as err:
             state = TrialState.FAIL
-            message = f"trial {trial.number} failed: {type(err).__name__}: {err}"
-            stats.errors.append(message)
-            warn(message)
+            _failed(trial, err, stats)
+    return _tell(study, trial, values, state, stats)
+
+
+def _failed(trial: optuna.trial.Trial, err: BaseException, stats: WorkerStats) -> None:
+    message = f"trial {trial.number} failed: {type(err).__name__}: {err}"
+    stats.errors.append(message)
+    warn(message)
+
+
+def _tell(study: optuna.Study, trial: optuna.trial.Trial, values: Any,
+          state: TrialState | None, stats: WorkerStats) -> FrozenTrial:
     frozen = study.tell(trial, values=values, state=state)
     if frozen.state == TrialState.COMPLETE:
         stats.complete += 1
@@ -212,6 +231,142 @@ def _run_one(study: optuna.Study, trial: optuna.trial.Trial,
     else:
         stats.failed += 1
     return frozen
+
+
+@dataclass
+class _Flight:
+    """One trial of a :class:`RaceBatch`: its race, its heartbeat, the rows of its request."""
+
+    trial: optuna.trial.Trial
+    race: Any
+    heartbeat: Heartbeat
+    rows: list[dict[str, Any] | None] = field(default_factory=list)
+    missing: int = 0
+
+
+class RaceBatch:
+    """Several trials raced at once by one worker, their episodes in one vector env.
+
+    Up to ``concurrent`` trials are in flight. Each trial's race
+    (:meth:`tuning.racing.RacingObjective.race`) asks for a rung's episodes; they join one
+    queue of an :class:`~follow_env.evaluation.EpisodeRunner` on a vector env of the
+    template's curves, each episode with its trial's curves and form as reset options (the
+    env's ``curves`` / ``form`` options: the episode plays exactly what it plays on an env
+    built with them, so a trial's rows do not depend on what shares the batch). When a
+    rung's last episode ends, the race decides (report, prune) and asks for the next rung or
+    ends; an ended trial is told to the study and a new one is claimed, its rung-0 episodes
+    joining the queue while the others play. The Python cost of a control tick is shared by
+    the episodes of all the trials in flight, not paid for one trial's rung 0 alone.
+
+    Args:
+        study: the study.
+        objective: the racing objective.
+        concurrent: trials in flight.
+        next_trial: claims the next queued trial (None: no more to start).
+        max_retry: passed to the retry callback on an interrupt.
+        stats: counts of the worker.
+        on_trial: called with each finished trial.
+    """
+
+    def __init__(self, study: optuna.Study, objective: Any, concurrent: int,
+                 next_trial: Callable[[], optuna.trial.Trial | None], max_retry: int | None,
+                 stats: WorkerStats, on_trial: Callable[[FrozenTrial], None] | None) -> None:
+        self.study = study
+        self.objective = objective
+        self.concurrent = concurrent
+        self.next_trial = next_trial
+        self.max_retry = max_retry
+        self.stats = stats
+        self.on_trial = on_trial
+        self.flights: dict[int, _Flight] = {}
+        self.waiting: list[tuple[Any, Callable[[dict[str, Any]], None], dict[str, Any]]] = []
+        self.runner: Any = None
+
+    def run(self) -> None:
+        """Race until no trial is left to start and none is in flight."""
+        from follow_env.evaluation import ConstantPolicy, EpisodeRunner
+        from tuning.objective import MAX_BATCH, make_envs
+
+        objective = self.objective
+        space = objective.space
+        policy = ConstantPolicy(space.action(space.template))
+        while True:
+            self._fill()
+            if not self.flights:
+                return
+            size = max(1, min(MAX_BATCH, len(self.waiting)))
+            envs = make_envs(objective.env_id, objective.env_kwargs, space.template,
+                             space.active, size)
+            try:
+                self.runner = EpisodeRunner(envs, policy, objective.seed)
+                for spec, on_done, options in self.waiting:
+                    self.runner.submit(spec, on_done, options)
+                self.waiting = []
+                self.runner.run()
+            except KeyboardInterrupt:
+                for flight in list(self.flights.values()):
+                    flight.heartbeat.__exit__(None, None, None)
+                    frozen = self.study.tell(flight.trial, state=TrialState.FAIL)
+                    retry_callback(self.max_retry)(self.study, frozen)
+                raise
+            except Exception as err:  # the batch broke: its trials fail, the worker goes on
+                for flight in list(self.flights.values()):
+                    self._finish(flight, None, TrialState.FAIL, err, refill=False)
+                self.waiting = []
+            finally:
+                self.runner = None
+                envs.close()
+
+    def _fill(self) -> None:
+        while len(self.flights) < self.concurrent:
+            trial = self.next_trial()
+            if trial is None:
+                return
+            heartbeat = Heartbeat(self.study._storage, trial._trial_id).__enter__()
+            flight = self.flights[trial.number] = _Flight(trial, self.objective.race(trial),
+                                                          heartbeat)
+            self._advance(flight, None)
+
+    def _advance(self, flight: _Flight, rows: list[dict[str, Any]] | None) -> None:
+        """Send the race its rows (None: start it); queue what it asks for next, or end it."""
+        try:
+            request = next(flight.race) if rows is None else flight.race.send(rows)
+        except StopIteration as stop:
+            self._finish(flight, stop.value, None)
+            return
+        except optuna.TrialPruned:
+            self._finish(flight, None, TrialState.PRUNED)
+            return
+        except Exception as err:
+            self._finish(flight, None, TrialState.FAIL, err)
+            return
+        proposal, specs = request
+        flight.rows, flight.missing = [None] * len(specs), len(specs)
+        options = {"curves": proposal.curves, "form": proposal.form}
+        for j, spec in enumerate(specs):
+            on_done = functools.partial(self._collect, flight, j)
+            if self.runner is None:
+                self.waiting.append((spec, on_done, options))
+            else:
+                self.runner.submit(spec, on_done, options)
+
+    def _collect(self, flight: _Flight, j: int, row: dict[str, Any]) -> None:
+        flight.rows[j] = row
+        flight.missing -= 1
+        if flight.missing == 0:
+            self._advance(flight, list(flight.rows))  # type: ignore[arg-type]
+
+    def _finish(self, flight: _Flight, values: Any, state: TrialState | None,
+                err: BaseException | None = None, refill: bool = True) -> None:
+        flight.heartbeat.__exit__(None, None, None)
+        del self.flights[flight.trial.number]
+        if err is not None:
+            _failed(flight.trial, err, self.stats)
+        frozen = _tell(self.study, flight.trial, values, state, self.stats)
+        if self.on_trial is not None:
+            self.on_trial(frozen)
+        if refill:
+            self._fill()
 
 
 # ------------------------------------------------------------------ processes

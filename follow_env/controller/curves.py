@@ -902,7 +902,7 @@ class MixedCurveBatch:
     rows: tuple[np.ndarray, ...]
 
     def __post_init__(self) -> None:
-        rows = tuple(np.asarray(r, dtype=np.intp).reshape(-1) for r in self.rows)
+        rows = tuple(np.array(r, dtype=np.intp).reshape(-1) for r in self.rows)  # copies
         if len(rows) != len(self.parts) or not rows:
             raise ValueError(f"rows: expected one index array per part ({len(self.parts)}), "
                              f"got {len(rows)}")
