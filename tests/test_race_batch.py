@@ -129,6 +129,6 @@ def test_concurrent_must_be_a_positive_integer() -> None:
     from follow_env.config import ConfigError
 
     for bad in (0, -1, 1.5, True):
-        with pytest.raises(ConfigError, match="racing.concurrent"):
+        with pytest.raises(ConfigError, match=r"racing\.concurrent"):
             RacingConfig(concurrent=bad)
     assert RacingConfig(concurrent=3).concurrent == 3

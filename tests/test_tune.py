@@ -284,7 +284,7 @@ def test_auto_sampler_and_pruner() -> None:
 def test_help_shows_every_default(capsys) -> None:
     assert main(["--help"]) == 0
     text = capsys.readouterr().out
-    for flag, default in [("--trials", "150"), ("--episodes", "8"), ("--workers", "2"),
+    for flag, default in [("--trials", "200"), ("--episodes", "8"), ("--workers", "2"),
                           ("--study-name", "follow-tune"), ("--sampler", "auto"),
                           ("--pruner", "auto"), ("--seed", "0"), ("--out", "runs/tune"),
                           ("--timeout", "none"), ("--validation-episodes", "8"),

@@ -9,6 +9,7 @@ autoresets, for every id.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import pickle
 import subprocess
@@ -20,8 +21,17 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import follow_env
+from follow_env.controller.curves import Power, default_curves
 from follow_env.envs.vector import PersonFollowVectorEnv
-from follow_env.evaluation import ConstantPolicy, env_seed, episode_specs, run_episode, run_episodes
+from follow_env.evaluation import (
+    ConstantPolicy,
+    EpisodeRunner,
+    EpisodeSpec,
+    env_seed,
+    episode_specs,
+    run_episode,
+    run_episodes,
+)
 from follow_env.scenarios import generate
 
 IDS = sorted(follow_env.ENV_IDS)
@@ -290,3 +300,50 @@ def test_determinism_across_processes() -> None:
     other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                            check=True).stdout
     assert other == _rollout_digest() + "\n"
+
+
+def test_episode_runner_refills_every_idle_slot_with_episodes_queued_later() -> None:
+    """A slot that fell idle (nothing queued when its episode ended) takes an episode that an
+    ``on_done`` queues later, together with the slot that just ended; every row is the single
+    env's, with the episode's own reset options (its curves) applied."""
+    specs = episode_specs("validation", ["pillars", "crossing"], 2)
+    env = gym.make("FollowEnv/PersonFollow-v0")
+    policy = ConstantPolicy(env.unwrapped.template.to_vector(env.unwrapped.active_curves))
+    lengths = {spec: run_episode(env, policy, spec, seed=env_seed(spec, 0))["steps"]
+               for spec in specs[:2]}
+    short, long = sorted(specs[:2], key=lengths.get)
+    assert lengths[short] < lengths[long]
+    envs = make_native("FollowEnv/PersonFollow-v0", 2, autoreset_mode="Disabled")
+    masks: list[list[bool]] = []
+    reset = envs.reset
+
+    def recording(*, seed=None, options=None):
+        masks.append(options["reset_mask"].tolist())
+        return reset(seed=seed, options=options)
+
+    envs.reset = recording
+    runner = EpisodeRunner(envs, policy, seed=0)
+    weak = dataclasses.replace(default_curves(), k_rz=Power(a=0.0, b=1.0))
+    rows: dict[EpisodeSpec, dict] = {}
+
+    def done(spec: EpisodeSpec, row: dict) -> None:
+        rows[spec] = row
+        if spec == long:  # queued after the short episode's slot fell idle
+            runner.submit(specs[2], functools.partial(done, specs[2]), {"curves": weak})
+            runner.submit(specs[3], functools.partial(done, specs[3]))
+
+    runner.submit(short, functools.partial(done, short))
+    runner.submit(long, functools.partial(done, long))
+    runner.run()
+    assert masks == [[True, True], [True, True]]  # both slots refilled at once
+    assert runner.episodes == 4 and set(rows) == set(specs)
+    for spec in specs:
+        options = {"curves": weak} if spec == specs[2] else {}
+        alone_env = gym.make("FollowEnv/PersonFollow-v0", **(
+            {"curves": weak.to_dict()} if options else {}))
+        alone_policy = ConstantPolicy(alone_env.unwrapped.template.to_vector(
+            alone_env.unwrapped.active_curves))
+        assert rows[spec] == run_episode(alone_env, alone_policy, spec,
+                                         seed=env_seed(spec, 0))
+    # the held curves changed that episode (the option did reach it)
+    assert rows[specs[2]] != run_episode(env, policy, specs[2], seed=env_seed(specs[2], 0))

@@ -145,7 +145,7 @@ class RacingConfig:
     min_episodes: int = 1
     eta: int = 2
     min_difference: float | None = 0.0
-    concurrent: int = 1
+    concurrent: int = 4
 
     def __post_init__(self) -> None:
         require(isinstance(self.min_episodes, int) and self.min_episodes >= 1,

@@ -233,7 +233,7 @@ class TuneConfig:
     racing: RacingConfig = field(default_factory=RacingConfig)
     chunk: int | None = None
     batches: int | None = 1
-    trials: int = 150
+    trials: int = 200
     timeout: float | None = None
     workers: int = 2
     storage: str | None = None

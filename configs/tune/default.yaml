@@ -32,11 +32,13 @@ racing:                   # successive halving over common episodes (single obje
   eta: 2                  # rung k+1 plays eta x rung k's episodes, keeps the best 1/eta
   min_difference: 0.0     # a trial below the template (paired difference < 0) at a rung
                           # stops there; null = by rank only
+  concurrent: 4           # trials each worker races at once, their episodes in one batch
+                          # (a trial's results are the same as raced alone; 1 = one at a time)
 chunk: null               # without racing: episodes between two pruning points
 batches: 1                # without racing: distinct batches the trials cycle through
                           # (1 = every trial on the same scenarios; null = a new one each)
 
-trials: 150               # total finished (complete + pruned) trials of the study
+trials: 200               # total finished (complete + pruned) trials of the study
 timeout: null             # [s] stop starting new trials after this long; null = no limit
 workers: 2                # worker processes (1 = run in this process)
 storage: null             # null = OUT/study.db (1 worker) or journal:OUT/study.journal (more)
