@@ -192,6 +192,12 @@ class EpisodeRunner:
         self.seed = int(seed)
         self.queue: deque[tuple[EpisodeSpec, dict[str, Any], Callable[[dict], None]]] = deque()
         self.episodes = 0  # episodes played to their end
+        self.busy = 0  # slots playing an episode
+
+    @property
+    def spare(self) -> int:
+        """Slots that the queue will not fill at the next refill (idle capacity)."""
+        return max(0, self.envs.num_envs - self.busy - len(self.queue))
 
     def submit(self, spec: EpisodeSpec, on_done: Callable[[dict[str, Any]], None],
                options: dict[str, Any] | None = None) -> None:
@@ -231,6 +237,7 @@ class EpisodeRunner:
                 options[i] = {**spec.options(), **extra}
             if not mask.any():
                 return None
+            self.busy += int(mask.sum())
             obs, _ = envs.reset(seed=seeds, options={"reset_mask": mask, "episodes": options})
             returns[mask] = 0.0
             steps[mask] = 0
@@ -263,6 +270,7 @@ class EpisodeRunner:
                 row["steps"] = int(steps[i])
                 row["sim_fault"] = faults[i] if fault_mask is not None and fault_mask[i] else None
                 slots[i] = None
+                self.busy -= 1
                 done.append((on_done, row))
             for on_done, row in done:  # may queue more episodes before the slots refill
                 self.episodes += 1

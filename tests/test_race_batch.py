@@ -132,3 +132,37 @@ def test_concurrent_must_be_a_positive_integer() -> None:
         with pytest.raises(ConfigError, match=r"racing\.concurrent"):
             RacingConfig(concurrent=bad)
     assert RacingConfig(concurrent=3).concurrent == 3
+
+
+def test_trials_beyond_concurrent_are_claimed_only_while_the_batch_has_room() -> None:
+    """``concurrent`` trials always; up to twice as many while the runner's spare slots
+    (idle, and not wanted by the queue) hold a whole rung 0."""
+    from types import SimpleNamespace
+
+    from tuning.workers import RaceBatch, WorkerStats, claim
+
+    study = optuna.create_study()
+    for _ in range(10):
+        study.enqueue_trial({})
+    spec = rung_specs("train", FAMILIES, (1,), None)[0]  # rung 0: 2 episodes
+    proposal = Proposal(default_curves(), "patent")
+
+    class Waiting:  # every trial asks for its rung 0 and waits
+        rungs = [spec]
+
+        def race(self, trial):
+            yield proposal, list(spec)
+
+    submitted: list = []
+    runner = SimpleNamespace(spare=0, submit=lambda *job: submitted.append(job))
+    batch = RaceBatch(study, Waiting(), 2, lambda: claim(study), None, WorkerStats(), None)
+    batch.runner = runner
+    batch._fill()
+    assert len(batch.flights) == 2 and len(submitted) == 4  # concurrent, room or not
+    runner.spare = 1  # less than a rung 0: no more
+    batch._fill()
+    assert len(batch.flights) == 2
+    runner.spare = 2  # a rung 0 fits: one more (the fake runner's room stays)
+    batch._fill()
+    assert len(batch.flights) == 4  # ... up to twice concurrent, never beyond
+    assert len(submitted) == 8

@@ -135,10 +135,11 @@ class RacingConfig:
         min_difference: a trial whose paired difference to the template is below this at
             a rung stops there (0 = not worse than the template); None = by rank only.
             Multi-objective mode takes 0 (a trial the template dominates stops) or None.
-        concurrent: trials each worker races at once, their episodes in one batch
-            (:class:`tuning.workers.RaceBatch`; 1 = one trial at a time, each rung its own
-            batch). A trial's results do not depend on it; the trials in flight decide
-            before the ones they would have seen finish, as with more workers.
+        concurrent: trials each worker races at once, their episodes in one batch (up to
+            twice as many while the batch has idle room; :class:`tuning.workers.RaceBatch`;
+            1 = one trial at a time, each rung its own batch). A trial's results do not
+            depend on it; the trials in flight decide before the ones they would have seen
+            finish, as with more workers.
     """
 
     enabled: bool = True

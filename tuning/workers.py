@@ -247,7 +247,9 @@ class _Flight:
 class RaceBatch:
     """Several trials raced at once by one worker, their episodes in one vector env.
 
-    Up to ``concurrent`` trials are in flight. Each trial's race
+    ``concurrent`` trials are in flight, and up to twice as many while the batch has room
+    for a rung 0 that nothing queued would fill (the others wait for their rungs' slowest
+    episodes). Each trial's race
     (:meth:`tuning.racing.RacingObjective.race`) asks for a rung's episodes; they join one
     queue of an :class:`~follow_env.evaluation.EpisodeRunner` on a vector env of the
     template's curves, each episode with its trial's curves and form as reset options (the
@@ -318,7 +320,13 @@ class RaceBatch:
                 envs.close()
 
     def _fill(self) -> None:
-        while len(self.flights) < self.concurrent:
+        """Claim trials while fewer than ``concurrent`` are in flight, and beyond (up to
+        twice as many) while the batch has room for a rung 0 that nothing queued would
+        fill (the trials in flight wait for their rungs' last episodes)."""
+        rung0 = len(self.objective.rungs[0])
+        while len(self.flights) < self.concurrent or (
+                len(self.flights) < 2 * self.concurrent and self.runner is not None
+                and self.runner.spare >= rung0):
             trial = self.next_trial()
             if trial is None:
                 return
@@ -355,6 +363,7 @@ class RaceBatch:
         flight.missing -= 1
         if flight.missing == 0:
             self._advance(flight, list(flight.rows))  # type: ignore[arg-type]
+        self._fill()
 
     def _finish(self, flight: _Flight, values: Any, state: TrialState | None,
                 err: BaseException | None = None, refill: bool = True) -> None:

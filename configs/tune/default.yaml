@@ -33,7 +33,8 @@ racing:                   # successive halving over common episodes (single obje
   min_difference: 0.0     # a trial below the template (paired difference < 0) at a rung
                           # stops there; null = by rank only
   concurrent: 4           # trials each worker races at once, their episodes in one batch
-                          # (a trial's results are the same as raced alone; 1 = one at a time)
+                          # (up to 2x while the batch has idle room; a trial's results are
+                          # the same as raced alone; 1 = one at a time)
 chunk: null               # without racing: episodes between two pruning points
 batches: 1                # without racing: distinct batches the trials cycle through
                           # (1 = every trial on the same scenarios; null = a new one each)
