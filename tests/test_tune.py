@@ -287,7 +287,7 @@ def test_help_shows_every_default(capsys) -> None:
     for flag, default in [("--trials", "200"), ("--episodes", "8"), ("--workers", "2"),
                           ("--study-name", "follow-tune"), ("--sampler", "auto"),
                           ("--pruner", "auto"), ("--seed", "0"), ("--out", "runs/tune"),
-                          ("--timeout", "200"), ("--validation-episodes", "8"),
+                          ("--timeout", "150"), ("--validation-episodes", "8"),
                           ("--test-episodes", "30"), ("--space", "large"),
                           ("--env-id", "FollowEnv/PersonFollow-v0")]:
         assert flag in text

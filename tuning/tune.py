@@ -234,7 +234,7 @@ class TuneConfig:
     chunk: int | None = None
     batches: int | None = 1
     trials: int = 200
-    timeout: float | None = 200
+    timeout: float | None = 150
     workers: int = 2
     storage: str | None = None
     study_name: str = "follow-tune"

@@ -40,7 +40,7 @@ batches: 1                # without racing: distinct batches the trials cycle th
                           # (1 = every trial on the same scenarios; null = a new one each)
 
 trials: 200               # total finished (complete + pruned) trials of the study
-timeout: 200              # [s] stop starting new trials after this long (the default's
+timeout: 150              # [s] stop starting new trials after this long (the default's
                           # 5-minute budget on a slow machine; the queued rest runs on
                           # a rerun of the same command); null = no limit
 workers: 2                # worker processes (1 = run in this process)
