@@ -19,8 +19,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import strategies as st
 
 from follow_env.controller.config import ControllerConfig
+from follow_env.controller.curves import Constant, Curve, Monotone, PiecewiseLinear, Power
 from follow_env.controller.follow_path import robot_to_camera
 from follow_env.controller.readings import CameraDetection, LidarScan, Readings
 from follow_env.scenarios import FAMILIES, Scenario, generate
@@ -164,3 +166,18 @@ def template_plays(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     monkeypatch.setattr(racing, "compute_template",
                         lambda *a, **k: calls.append(1) or real(*a, **k))
     return calls
+
+
+def any_curve(draw: st.DrawFn, knots: tuple[float, float, float]) -> Curve:
+    """A gain curve of any family, drawn by hypothesis: constant or power (values in [-5, 5],
+    ``b`` in [0.25, 4]), or piecewise linear / monotone on the three ``knots`` [m]."""
+    family = draw(st.sampled_from(["constant", "piecewise", "power", "monotone"]))
+    if family == "constant":
+        return Constant(draw(st.floats(-5, 5)))
+    if family == "power":
+        return Power(draw(st.floats(-5, 5)), draw(st.floats(0.25, 4)))
+    values = draw(st.lists(st.floats(-5, 5), min_size=3, max_size=3))
+    if family == "monotone":
+        ratios = draw(st.lists(st.floats(0, 1), min_size=2, max_size=2))
+        return Monotone(knots, (0.0,) * 3).with_params([values[0], *ratios])
+    return PiecewiseLinear(knots, tuple(values))

@@ -7,15 +7,16 @@ import math
 
 import numpy as np
 import pytest
+from conftest import any_curve
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from follow_env.controller.curves import (
     Constant,
+    Curve,
     CurveBatch,
     GainCurves,
     Monotone,
-    PiecewiseLinear,
     Power,
     default_curves,
 )
@@ -298,17 +299,8 @@ _distance = st.one_of(st.floats(-0.1, 1.0), st.sampled_from([0.0, 0.05, 0.1, 0.3
 
 @st.composite
 def gain_curves(draw: st.DrawFn) -> GainCurves:
-    def one() -> Constant | PiecewiseLinear | Monotone | Power:
-        family = draw(st.sampled_from(["constant", "piecewise", "power", "monotone"]))
-        if family == "constant":
-            return Constant(draw(st.floats(-5, 5)))
-        if family == "power":
-            return Power(draw(st.floats(-5, 5)), draw(st.floats(0.25, 4)))
-        values = draw(st.lists(st.floats(-5, 5), min_size=3, max_size=3))
-        if family == "monotone":
-            ratios = draw(st.lists(st.floats(0, 1), min_size=2, max_size=2))
-            return Monotone((0.1, 0.3, 0.6), (0.0,) * 3).with_params([values[0], *ratios])
-        return PiecewiseLinear((0.1, 0.3, 0.6), tuple(values))
+    def one() -> Curve:
+        return any_curve(draw, (0.1, 0.3, 0.6))
 
     return GainCurves(one(), one(), one(), d0=0.8, d_min=0.05,
                       vanish_at_d0=draw(st.booleans()), vanish_width=0.2)

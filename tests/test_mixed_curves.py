@@ -12,6 +12,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import any_curve
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -254,16 +255,7 @@ def some_curves(draw: st.DrawFn) -> GainCurves:
     knots = tuple(round(f * d0, 4) for f in (0.15, 0.5, 0.9))
 
     def one():
-        family = draw(st.sampled_from(["constant", "power", "piecewise", "monotone"]))
-        if family == "constant":
-            return Constant(draw(st.floats(-5, 5)))
-        if family == "power":
-            return Power(draw(st.floats(-5, 5)), draw(st.floats(0.25, 4)))
-        values = draw(st.lists(st.floats(-5, 5), min_size=3, max_size=3))
-        if family == "monotone":
-            ratios = draw(st.lists(st.floats(0, 1), min_size=2, max_size=2))
-            return Monotone(knots, (0.0,) * 3).with_params([values[0], *ratios])
-        return PiecewiseLinear(knots, tuple(values))
+        return any_curve(draw, knots)
 
     width = draw(st.floats(0.05, 1.0)) * (d0 - d_min)
     return GainCurves(one(), one(), one(), d0=d0, d_min=d_min,
