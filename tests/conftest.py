@@ -181,3 +181,13 @@ def any_curve(draw: st.DrawFn, knots: tuple[float, float, float]) -> Curve:
         ratios = draw(st.lists(st.floats(0, 1), min_size=2, max_size=2))
         return Monotone(knots, (0.0,) * 3).with_params([values[0], *ratios])
     return PiecewiseLinear(knots, tuple(values))
+
+
+def requeued_of_dead_workers(err: str) -> list[int]:
+    """The trial numbers of ``follow-tune``'s "trial(s) [...] of dead workers failed" line
+    (every trial a killed worker held: it races several at once)."""
+    import re
+
+    found = re.search(r"trial\(s\) \[([0-9, ]+)\] of dead workers failed", err)
+    assert found, err
+    return [int(n) for n in found.group(1).split(",")]

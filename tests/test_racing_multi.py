@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import optuna
 import pytest
-from conftest import sigkill_mid_trial
+from conftest import requeued_of_dead_workers, sigkill_mid_trial
 from optuna.trial import TrialState
 
 from follow_env.controller.curves import default_curves
@@ -416,7 +416,10 @@ def test_mo_study_rescores_the_front_on_the_fresh_batch(tmp_path: Path, template
                                                        capsys) -> None:
     calls = template_plays
     out = tmp_path / "out"
-    argv = ["--out", str(out), "--trials", "6", *TINY, "--set", "selection.episodes=2"]
+    # one trial at a time: the generations below are those of one sequential worker (with
+    # trials raced in one batch they fill as with several workers)
+    argv = ["--out", str(out), "--trials", "6", *TINY, "--set", "selection.episodes=2",
+            "--set", "racing.concurrent=1"]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert len(calls) == 1
@@ -482,7 +485,7 @@ def test_mo_race_resumes_after_sigkill(tmp_path: Path, monkeypatch, capsys) -> N
     monkeypatch.setattr(racing, "compute_template", no_replay)
     capsys.readouterr()
     assert main(argv) == 0
-    assert f"trial(s) [{victim.number}] of dead workers failed" in capsys.readouterr().err
+    assert victim.number in requeued_of_dead_workers(capsys.readouterr().err)
     study = _load(storage, "mo-fault")
     assert study.user_attrs[racing.TEMPLATE_ATTR] == cache
     assert study.trials[victim.number].state == TrialState.FAIL

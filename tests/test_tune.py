@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -22,7 +23,7 @@ import numpy as np
 import optuna
 import pytest
 import yaml
-from conftest import sigkill_mid_trial, wait_for_running
+from conftest import requeued_of_dead_workers, sigkill_mid_trial, wait_for_running
 from optuna.trial import TrialState
 
 from follow_env.config import ConfigError
@@ -598,7 +599,8 @@ def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str, ca
     capsys.readouterr()
     assert main(argv) == 0
     err = capsys.readouterr().err
-    assert f"trial(s) [{victim.number}] of dead workers failed and re-queued" in err
+    requeued = requeued_of_dead_workers(err)
+    assert victim.number in requeued and "and re-queued" in err
     study = load(storage, "fault")
     trials = study.get_trials()
     assert trials[victim.number].state == TrialState.FAIL
@@ -609,7 +611,7 @@ def test_sigkilled_worker_trial_fails_and_is_rerun(tmp_path: Path, kind: str, ca
     assert trials[victim.number].params.items() <= retries[0].params.items()
     assert retries[0].user_attrs["slot"] == victim.user_attrs["slot"]
     assert_exact_budget(study, 4)
-    assert [t.number for t in trials if t.state == TrialState.FAIL] == [victim.number]
+    assert [t.number for t in trials if t.state == TrialState.FAIL] == requeued
     # racing state intact: the same cache, the trials finished before the kill unchanged,
     # every trial (the retry too) on the cached episodes, rungs of 1 and 2 episodes
     assert study.user_attrs["racing_template"] == cache
@@ -642,10 +644,15 @@ def test_a_killed_worker_process_is_replaced_within_the_run(tmp_path: Path) -> N
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, stderr
-    assert f"(pid {child}) ended with signal 9; re-queued trial(s) [{victim.number}]" in stderr
+    # the worker raced several trials at once: every one it held is failed and re-queued
+    found = re.search(rf"\(pid {child}\) ended with signal 9; re-queued trial\(s\) \[([0-9, ]+)\]",
+                      stderr)
+    assert found, stderr
+    requeued = [int(n) for n in found.group(1).split(",")]
+    assert victim.number in requeued
     study = load(storage, "kill1")
     assert_exact_budget(study, 6)
-    assert [t.number for t in study.get_trials() if t.state == TrialState.FAIL] == [victim.number]
+    assert [t.number for t in study.get_trials() if t.state == TrialState.FAIL] == requeued
 
 
 @pytest.mark.slow

@@ -23,6 +23,9 @@ whose pid now belongs to a younger process) and re-queues them through the same 
 callback. It runs at start-up for every storage kind, so a local worker killed on a database
 storage is also recovered at once instead of after the grace period. A trial run on another
 host is left to that host's next start (journal files are meant for one machine).
+:func:`recover_orphans` fails the RUNNING trials that stay without any worker record for a
+second (a worker killed between claiming a trial and recording itself; a worker racing
+several trials claims often), at start-up and when a worker of the run dies.
 
 A crash in the middle of an append can leave the journal's last line without its newline; the
 next append would then glue a valid record to the torn one and make the file unreadable.
@@ -35,6 +38,7 @@ from __future__ import annotations
 import json
 import os
 import socket
+import time
 import warnings
 from collections.abc import Callable
 from datetime import datetime, timezone
@@ -359,6 +363,37 @@ def recover_dead_trials(study: optuna.Study, max_retry: int | None = 3,
             continue  # another process finished or failed it first
         callback(study, frozen)
         failed.append(trial.number)
+    return failed
+
+
+def recover_orphans(study: optuna.Study, max_retry: int | None = 3, settle: float = 1.0,
+                    callback: Callable[[optuna.Study, FrozenTrial], None] | None = None
+                    ) -> list[int]:
+    """Fail and re-queue the RUNNING trials that stay without a worker record for ``settle``
+    seconds: called when one of this run's worker processes has died, they are the trials it
+    claimed and was killed before recording itself (a live worker records itself right after
+    claiming, within milliseconds; no clocks are compared).
+
+    Returns:
+        The numbers of the trials that were failed.
+    """
+    def orphans() -> set[int]:
+        return {t.number for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+                if t.user_attrs.get(WORKER_ATTR) is None}
+
+    first = orphans()
+    if not first:
+        return []
+    time.sleep(settle)
+    callback = callback or retry_callback(max_retry)
+    failed = []
+    for number in sorted(first & orphans()):
+        try:
+            frozen = study.tell(number, state=TrialState.FAIL)
+        except (optuna.exceptions.UpdateFinishedTrialError, ValueError, RuntimeError):
+            continue
+        callback(study, frozen)
+        failed.append(number)
     return failed
 
 

@@ -750,7 +750,12 @@ def coordinate(setup: Setup, study: Any) -> tuple[int, list[int]]:
     Returns:
         (slots queued, numbers of the trials failed and re-queued).
     """
-    from tuning.storage import fail_stale_trials, heartbeat_interval, recover_dead_trials
+    from tuning.storage import (
+        fail_stale_trials,
+        heartbeat_interval,
+        recover_dead_trials,
+        recover_orphans,
+    )
     from tuning.workers import top_up
 
     cfg = setup.config
@@ -768,7 +773,8 @@ def coordinate(setup: Setup, study: Any) -> tuple[int, list[int]]:
             raise ConfigError(f"study_name: study {cfg.study_name!r} was created with another "
                               f"{key.replace('_', ' ')} ({_diff(stored, value)}); use another "
                               "--study-name to start a new study")
-    recovered = recover_dead_trials(study, cfg.max_retry)
+    recovered = sorted(recover_dead_trials(study, cfg.max_retry)
+                       + recover_orphans(study, cfg.max_retry))
     if heartbeat_interval(study._storage):
         fail_stale_trials(study)
     if cfg.racing_active:
