@@ -30,7 +30,9 @@ from tuning.storage import (
     journal_path,
     make_storage,
     process_start,
+    record_worker,
     recover_dead_trials,
+    recover_orphans,
     redact,
     repair_journal,
     storage_kind,
@@ -299,3 +301,30 @@ def test_rdb_heartbeat_fails_a_stale_trial_and_retries_it(tmp_path: Path) -> Non
     assert trials[trial.number].state == TrialState.FAIL
     assert trials[-1].state == TrialState.WAITING
     assert trials[-1].system_attrs["failed_trial"] == trial.number
+
+
+def test_orphans_claimed_but_never_recorded_are_failed_and_requeued(tmp_path: Path) -> None:
+    """A RUNNING trial that stays without a worker record (its worker died between claiming
+    and recording itself) is failed and re-queued with its parameters; a recorded one, or
+    one recorded within the settle time, is left running."""
+    import threading
+
+    from tuning.workers import claim
+
+    storage = JournalStorage(JournalFileBackend(str(tmp_path / "j.journal")))
+    study = optuna.create_study(storage=storage)
+    for x in (1.0, 2.0, 3.0):
+        study.enqueue_trial({"x": x})
+    orphan, recorded, late = claim(study), claim(study), claim(study)
+    for trial in (orphan, recorded, late):
+        trial.suggest_float("x", 0.0, 5.0)
+    record_worker(recorded, "run")
+    threading.Timer(0.05, record_worker, (late, "run")).start()  # records while settling
+    assert recover_orphans(study, max_retry=3, settle=0.3) == [orphan.number]
+    states = {t.number: t.state for t in study.get_trials()}
+    assert states[orphan.number] == TrialState.FAIL
+    assert states[recorded.number] == states[late.number] == TrialState.RUNNING
+    retry = [t for t in study.get_trials() if t.system_attrs.get("failed_trial") == orphan.number]
+    assert len(retry) == 1 and retry[0].state == TrialState.WAITING
+    assert retry[0].params == {"x": 1.0}
+    assert recover_orphans(study, settle=0.0) == []  # none left: no wait, nothing failed
