@@ -314,7 +314,7 @@ class RaceBatch:
                 raise
             except Exception as err:  # the batch broke: its trials fail, the worker goes on
                 for flight in list(self.flights.values()):
-                    self._finish(flight, None, TrialState.FAIL, err, refill=False)
+                    self._finish(flight, None, TrialState.FAIL, err)
                 self.waiting = []
             finally:
                 self.runner = None
@@ -367,7 +367,8 @@ class RaceBatch:
         self._fill()
 
     def _finish(self, flight: _Flight, values: Any, state: TrialState | None,
-                err: BaseException | None = None, refill: bool = True) -> None:
+                err: BaseException | None = None) -> None:
+        """Tell the study how the trial ended; the callers' :meth:`_fill` claims the next."""
         flight.heartbeat.__exit__(None, None, None)
         del self.flights[flight.trial.number]
         if err is not None:
@@ -375,8 +376,6 @@ class RaceBatch:
         frozen = _tell(self.study, flight.trial, values, state, self.stats)
         if self.on_trial is not None:
             self.on_trial(frozen)
-        if refill:
-            self._fill()
 
 
 # ------------------------------------------------------------------ processes

@@ -931,17 +931,16 @@ class MixedCurveBatch:
         if mine:
             parts.append(CurveBatch(shared.template, shared.params[mine]))
             rows.append(np.array(mine))
-        groups: list[tuple[GainCurves, list[int]]] = []
+        by_object: dict[int, tuple[GainCurves, list[int]]] = {}
         for i, curves in enumerate(own):
-            if curves is None:
-                continue
-            for held, members in groups:
-                if held is curves or held.to_dict() == curves.to_dict():
-                    members.append(i)
-                    break
-            else:
-                groups.append((curves, [i]))
-        for curves, members in groups:
+            if curves is not None:
+                by_object.setdefault(id(curves), (curves, []))[1].append(i)
+        groups: dict[str, tuple[GainCurves, list[int]]] = {}  # equal curves, other objects
+        for curves, members in by_object.values():
+            key = repr(curves.to_dict())
+            groups.setdefault(key, (curves, []))[1].extend(members)
+        for curves, members in groups.values():
+            members.sort()
             parts.append(CurveBatch.of(curves, len(members)))
             rows.append(np.array(members))
         return cls(tuple(parts), tuple(rows))
