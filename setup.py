@@ -1,13 +1,15 @@
 """Declares the optional C extensions; all metadata is in pyproject.toml.
 
 ``follow_env.geometry_native`` (the geometry kernels) and ``follow_env.world.physics_native``
-(the period loop of the world). Both are optional: without a working C compiler the install still
+(the period loop of the world), which share ``follow_env/native_buffers.h``. Both are optional: without a working C compiler the install still
 succeeds, ``follow_env.geometry`` uses its numpy implementation and ``follow_env.world`` its
 Python loop (``follow_env.geometry.NATIVE`` and ``follow_env.world.physics.NATIVE`` are False).
 """
 
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
+
+BUFFERS = "follow_env/native_buffers.h"  # buffer helpers both extensions include
 
 
 class BuildExt(build_ext):
@@ -25,10 +27,10 @@ class BuildExt(build_ext):
 
 setup(
     ext_modules=[
-        Extension("follow_env.geometry_native", ["follow_env/geometry_native.c"], optional=True,
-                  extra_compile_args=["-O2"]),
+        Extension("follow_env.geometry_native", ["follow_env/geometry_native.c"],
+                  depends=[BUFFERS], optional=True, extra_compile_args=["-O2"]),
         Extension("follow_env.world.physics_native", ["follow_env/world/physics_native.c"],
-                  optional=True, extra_compile_args=["-O2"]),
+                  depends=[BUFFERS], optional=True, extra_compile_args=["-O2"]),
     ],
     cmdclass={"build_ext": BuildExt},
 )

@@ -37,6 +37,8 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "native_buffers.h"
+
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
 #elif defined(_MSC_VER)
@@ -68,42 +70,11 @@ typedef struct {
     Py_ssize_t n; /* number of doubles */
 } F64;
 
-static void f64_release(F64 *b)
-{
-    if (b->held) {
-        PyBuffer_Release(&b->view);
-        b->held = 0;
-    }
-}
+static void f64_release(F64 *b) { view_release(&b->view, &b->held); }
 
-static int is_f64_format(const char *fmt)
-{
-    if (fmt == NULL) {
-        return 0; /* unsigned bytes: not float64 */
-    }
-    if (*fmt == '@' || *fmt == '=') {
-        fmt++;
-    }
-    else if (*fmt == '<' || *fmt == '>') {
-        const uint16_t one = 1;
-        const int little = *(const unsigned char *)&one == 1;
-        if ((*fmt == '<') != little) {
-            return 0;
-        }
-        fmt++;
-    }
-    return fmt[0] == 'd' && fmt[1] == '\0';
-}
+static int is_f64_format(const char *fmt) { return format_char(fmt) == 'd'; }
 
 /* A C-contiguous, aligned float64 buffer; TypeError otherwise (the caller converts). */
-/* The pending error says only that the object is not the buffer asked for (not a buffer,
- * not C-contiguous, read-only): the caller may replace it with its own TypeError. */
-static int conversion_error(void)
-{
-    return PyErr_ExceptionMatches(PyExc_TypeError) || PyErr_ExceptionMatches(PyExc_BufferError) ||
-           PyErr_ExceptionMatches(PyExc_ValueError);
-}
-
 static int f64_get(PyObject *obj, F64 *b, int writable, const char *name)
 {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -987,41 +958,9 @@ typedef struct {
     Py_ssize_t n;
 } U8;
 
-static void i64_release(I64 *b)
-{
-    if (b->held) {
-        PyBuffer_Release(&b->view);
-        b->held = 0;
-    }
-}
+static void i64_release(I64 *b) { view_release(&b->view, &b->held); }
 
-static void u8_release(U8 *b)
-{
-    if (b->held) {
-        PyBuffer_Release(&b->view);
-        b->held = 0;
-    }
-}
-
-/* The format character of a native-size, native-order buffer format ("l", "=q", ...). */
-static char format_char(const char *fmt)
-{
-    if (fmt == NULL) {
-        return 'B';
-    }
-    if (*fmt == '@' || *fmt == '=') {
-        fmt++;
-    }
-    else if (*fmt == '<' || *fmt == '>') {
-        const uint16_t one = 1;
-        const int little = *(const unsigned char *)&one == 1;
-        if ((*fmt == '<') != little) {
-            return '\0';
-        }
-        fmt++;
-    }
-    return fmt[0] != '\0' && fmt[1] == '\0' ? fmt[0] : '\0';
-}
+static void u8_release(U8 *b) { view_release(&b->view, &b->held); }
 
 /* A C-contiguous, aligned int64 buffer (numpy int64: format 'l' or 'q'); TypeError otherwise. */
 static int i64_get(PyObject *obj, I64 *b, const char *name)

@@ -28,6 +28,8 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "../native_buffers.h"
+
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
 #elif defined(_MSC_VER)
@@ -80,33 +82,7 @@ typedef struct {
     int held;
 } Buf;
 
-static void buf_release(Buf *b)
-{
-    if (b->held) {
-        PyBuffer_Release(&b->view);
-        b->held = 0;
-    }
-}
-
-/* The format character of a native-size, native-order buffer format ("l", "=q", ...). */
-static char format_char(const char *fmt)
-{
-    if (fmt == NULL) {
-        return 'B';
-    }
-    if (*fmt == '@' || *fmt == '=') {
-        fmt++;
-    }
-    else if (*fmt == '<' || *fmt == '>') {
-        const uint16_t one = 1;
-        const int little = *(const unsigned char *)&one == 1;
-        if ((*fmt == '<') != little) {
-            return '\0';
-        }
-        fmt++;
-    }
-    return fmt[0] != '\0' && fmt[1] == '\0' ? fmt[0] : '\0';
-}
+static void buf_release(Buf *b) { view_release(&b->view, &b->held); }
 
 /* A C-contiguous, aligned 8-byte buffer of kind 'd' (float64), 'u' (uint64) or 'i' (int64)
  * with ndim dimensions; shape[k] >= 0 must match, -1 is anything. TypeError for the wrong
@@ -119,9 +95,7 @@ static int buf_get(PyObject *obj, Buf *b, char kind, int writable, int ndim,
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
     b->held = 0;
     if (PyObject_GetBuffer(obj, &b->view, flags) < 0) {
-        if (!(PyErr_ExceptionMatches(PyExc_TypeError) ||
-              PyErr_ExceptionMatches(PyExc_BufferError) ||
-              PyErr_ExceptionMatches(PyExc_ValueError))) {
+        if (!conversion_error()) {
             return -1; /* MemoryError, KeyboardInterrupt, ...: keep it */
         }
         PyErr_Clear();
