@@ -1,9 +1,11 @@
 """Declares the optional C extensions; all metadata is in pyproject.toml.
 
 ``follow_env.geometry_native`` (the geometry kernels) and ``follow_env.world.physics_native``
-(the period loop of the world), which share ``follow_env/native_buffers.h``. Both are optional: without a working C compiler the install still
-succeeds, ``follow_env.geometry`` uses its numpy implementation and ``follow_env.world`` its
-Python loop (``follow_env.geometry.NATIVE`` and ``follow_env.world.physics.NATIVE`` are False).
+(the period loop of the world), which share the buffer helpers of
+``follow_env/native_buffers.h``. Both are optional: without a working C compiler the install
+still succeeds, ``follow_env.geometry`` uses its numpy implementation and ``follow_env.world``
+its Python loop (``follow_env.geometry.NATIVE`` and ``follow_env.world.physics.NATIVE`` are
+False).
 """
 
 from setuptools import Extension, setup
