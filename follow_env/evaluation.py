@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -74,6 +74,16 @@ class EpisodeSpec:
         if self.scenario_file is not None:
             return {"scenario": _load_scenario_file(self.scenario_file)}
         return {"family": self.family, "scenario_seed": self.seed, "difficulty": self.difficulty}
+
+    def scenario(self) -> Any:
+        """The :class:`~follow_env.scenarios.Scenario` this spec names: the one
+        ``reset(options=self.options())`` plays (``reset(options={"scenario": ...})`` with it
+        plays the same episode)."""
+        if self.scenario_file is not None:
+            return _load_scenario_file(self.scenario_file)
+        from follow_env.scenarios import generate
+
+        return generate(self.family, self.seed, self.difficulty)
 
 
 def _load_scenario_file(path: str) -> Any:
@@ -165,11 +175,16 @@ class EpisodeRunner:
     ``autoreset_mode="Disabled"``) start on the first N episodes submitted; whenever an
     episode ends, its row goes to the episode's ``on_done`` (which may submit more episodes)
     and its slot takes the next episode of the queue (episodes are of unequal length). An
-    episode of ``spec`` is played with env seed :func:`env_seed` ``(spec, seed)`` and the
-    reset options ``spec.options()`` plus its own ``options`` (e.g. ``curves`` and ``form``,
-    the episode's own controller); a sub-env plays exactly what a single env plays with that
-    seed and those options, so each row equals :func:`run_episode`'s, whatever N, whatever
-    else shares the batch and whatever the order.
+    episode of ``spec`` is played with env seed :func:`env_seed` ``(spec, seed)``, the spec's
+    scenario (reset option ``scenario``, what ``spec.options()`` plays) and its own
+    ``options`` (e.g. ``curves`` and ``form``, the episode's own controller); a sub-env plays
+    exactly what a single env plays with that seed and those options, so each row equals
+    :func:`run_episode`'s, whatever N, whatever else shares the batch and whatever the order.
+
+    A runner builds the scenario of each spec once (:meth:`EpisodeSpec.scenario`, kept for
+    the last :attr:`SCENARIOS_KEPT` distinct specs) and starts its episodes with
+    ``{"scenario": ...}``: a tuner's racing replays the same common episodes for every trial,
+    and a scenario costs a few milliseconds to generate and check for feasibility.
 
     Args:
         envs: the vector env (Disabled autoreset).
@@ -182,6 +197,9 @@ class EpisodeRunner:
         ValueError: the env is not in Disabled autoreset mode.
     """
 
+    SCENARIOS_KEPT = 4096
+    """Distinct specs whose scenarios a runner keeps (the least recently played go first)."""
+
     def __init__(self, envs: Any, policy: Policy, seed: int = 0) -> None:
         mode = getattr(envs, "autoreset_mode", None)
         if mode is None or getattr(mode, "value", mode) != "Disabled":
@@ -193,6 +211,18 @@ class EpisodeRunner:
         self.queue: deque[tuple[EpisodeSpec, dict[str, Any], Callable[[dict], None]]] = deque()
         self.episodes = 0  # episodes played to their end
         self.busy = 0  # slots playing an episode
+        self.scenarios: OrderedDict[EpisodeSpec, Any] = OrderedDict()  # spec -> its scenario
+
+    def scenario(self, spec: EpisodeSpec) -> Any:
+        """The scenario of ``spec``, built the first time it is asked for."""
+        scenario = self.scenarios.get(spec)
+        if scenario is None:
+            scenario = self.scenarios[spec] = spec.scenario()
+            while len(self.scenarios) > self.SCENARIOS_KEPT:
+                self.scenarios.popitem(last=False)
+        else:
+            self.scenarios.move_to_end(spec)
+        return scenario
 
     @property
     def spare(self) -> int:
@@ -234,7 +264,7 @@ class EpisodeRunner:
                 slots[i] = (spec, on_done)
                 mask[i] = True
                 seeds[i] = env_seed(spec, self.seed)
-                options[i] = {**spec.options(), **extra}
+                options[i] = {"scenario": self.scenario(spec), **extra}
             if not mask.any():
                 return None
             self.busy += int(mask.sum())

@@ -347,3 +347,46 @@ def test_episode_runner_refills_every_idle_slot_with_episodes_queued_later() -> 
                                          seed=env_seed(spec, 0))
     # the held curves changed that episode (the option did reach it)
     assert rows[specs[2]] != run_episode(env, policy, specs[2], seed=env_seed(specs[2], 0))
+
+
+def test_episode_spec_scenario_is_the_one_its_options_play() -> None:
+    env = gym.make("FollowEnv/PersonFollow-v0")
+    for spec in episode_specs("validation", ["u_trap", "crowd"], 2):
+        env.reset(seed=0, options=spec.options())
+        assert env.unwrapped.scenario == spec.scenario()
+
+
+def test_episode_runner_builds_each_scenario_once(monkeypatch) -> None:
+    """Episodes of a spec played again (a race's common episodes) reuse the scenario built
+    the first time, and play what the single env plays; the runner keeps at most
+    ``SCENARIOS_KEPT`` scenarios, dropping the least recently played."""
+    built: list[EpisodeSpec] = []
+    original = EpisodeSpec.scenario
+
+    def counting(self: EpisodeSpec):
+        built.append(self)
+        return original(self)
+
+    monkeypatch.setattr(EpisodeSpec, "scenario", counting)
+    a, b = episode_specs("validation", ["pillars"], 2)
+    env = gym.make("FollowEnv/PersonFollow-v0")
+    policy = ConstantPolicy(env.unwrapped.template.to_vector(env.unwrapped.active_curves))
+    envs = make_native("FollowEnv/PersonFollow-v0", 2, autoreset_mode="Disabled")
+    runner = EpisodeRunner(envs, policy, seed=3)
+    rows: list[tuple[EpisodeSpec, dict]] = []
+    for spec in (a, b, a, a):
+        runner.submit(spec, lambda row, spec=spec: rows.append((spec, row)))
+    runner.run()
+    assert built == [a, b]
+    assert len(rows) == 4
+    for spec, row in rows:
+        assert row == run_episode(env, policy, spec, seed=env_seed(spec, 3))
+
+    bounded = EpisodeRunner(envs, policy, seed=3)
+    bounded.SCENARIOS_KEPT = 1  # this runner's bound
+    built.clear()
+    for spec in (a, b, a):
+        bounded.submit(spec, lambda row: None)
+    bounded.run()
+    assert built == [a, b, a]  # b's scenario pushed a's out
+    assert list(bounded.scenarios) == [a]
