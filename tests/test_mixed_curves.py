@@ -529,3 +529,28 @@ def test_bad_curves_and_form_options_name_the_option(options, message):
     finally:
         env.close()
         envs.close()
+
+
+def test_k_runs_one_formula_call_per_structure_of_each_curve():
+    """Robots of parts with different d0 and taper but one structure of a curve share one
+    CurveGroup of it, with each robot's own d0, d_min and taper width in its row; the
+    robots' values are those of their own curves (hand-computed for the power k_x)."""
+    a = power_curves()  # k_x power, no taper, d0 1.0, d_min 0.1
+    b = dataclasses.replace(power_curves(), k_x=Power(1.0, 1.0), d0=0.5, d_min=0.05)
+    c = constant_curves(2.0)  # constant everywhere, d0 0.8
+    shared = shared_batch(4, seed=2)
+    mixed = MixedCurveBatch.combine(shared, [b, c, a, None])
+    assert len(mixed.parts) == 4
+    (k_x_power,) = [g for g in mixed.groups["k_x"] if isinstance(g.curve, Power)]
+    assert k_x_power.rows.tolist() == [0, 2]
+    assert k_x_power.d0.tolist() == [0.5, 1.0] and k_x_power.d_min.tolist() == [0.05, 0.1]
+    assert k_x_power.taper_width is None
+    assert not k_x_power.params.flags.writeable
+    # the shared default row (k_x constant, tapered) and c (constant, no taper) differ in taper
+    assert sorted(len(g.rows) for g in mixed.groups["k_x"]) == [1, 1, 2]
+    d = np.array([0.3, 0.3, 0.3, 0.3])
+    k = mixed.k("k_x", d, mixed.d0)
+    assert k[0] == pytest.approx(1.0 * (0.2 / 0.5) ** 1.0)  # b: a (d0 - d) / d0 ** b
+    assert k[2] == pytest.approx(0.5 * (0.7 / 1.0) ** 2.0)  # a
+    assert k[1] == 2.0
+    assert same_bits(k[3], shared.k("k_x", d)[3])

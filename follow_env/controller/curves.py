@@ -879,6 +879,76 @@ class CurveBatch:
 
 
 
+def curve_structure(curve: Curve) -> tuple[Any, ...]:
+    """What a curve's formula depends on besides its parameters: its family and, for the
+    knot families, its knots (curves of one structure evaluate as rows of one array)."""
+    return (type(curve), getattr(curve, "knots", None))
+
+
+@dataclass(frozen=True, eq=False)
+class CurveGroup:
+    """The robots of a :class:`MixedCurveBatch` whose curve ``k_*`` has one structure
+    (:func:`curve_structure`), whatever their other curves, ``d0`` and taper: one formula
+    call evaluates them all, each row with its own numbers.
+
+    Attributes:
+        curve: a curve of that structure (its own parameter values are not used).
+        rows: ``(n_g,)`` the robots, ascending.
+        params: ``(n_g, P)`` each robot's parameters of that curve.
+        d0, d_min: ``(n_g,)`` each robot's threshold and clamp distance [m].
+        taper_width: ``(n_g,)`` each robot's taper width [m], or ``None`` (no taper for any).
+    """
+
+    curve: Curve
+    rows: np.ndarray
+    params: np.ndarray
+    d0: np.ndarray
+    d_min: np.ndarray
+    taper_width: np.ndarray | None
+
+    def __post_init__(self) -> None:
+        for array in (self.rows, self.params, self.d0, self.d_min, self.taper_width):
+            if array is not None:
+                array.setflags(write=False)  # the batch is a value
+
+    def k(self, d: np.ndarray, d0: np.ndarray) -> np.ndarray:
+        """The group's effective gains at ``d`` ``(n_g,)`` [m] with thresholds ``d0``
+        ``(n_g,)`` [m] (:func:`_effective_k`, per row as :meth:`CurveBatch.k`)."""
+        curve, params = self.curve, self.params
+        return _effective_k(lambda dc: curve.formula(params, dc, d0), d, d0, self.d_min,
+                            self.taper_width)
+
+
+def _curve_groups(parts: Sequence[CurveBatch], rows: Sequence[np.ndarray], name: str
+                  ) -> tuple[CurveGroup, ...]:
+    """The :class:`CurveGroup` s of curve ``name`` over ``parts`` (robots ``rows[p]``)."""
+    members: dict[tuple[Any, ...], list[int]] = {}
+    for p, part in enumerate(parts):
+        t = part.template
+        key = (*curve_structure(t.curve(name)), t.taper_width is None)
+        members.setdefault(key, []).append(p)
+    groups = []
+    for indices in members.values():
+        chosen = [parts[p] for p in indices]
+        robots = np.concatenate([rows[p] for p in indices])
+        order = np.argsort(robots, kind="stable")
+
+        def per_robot(values: list[Any], chosen: list[CurveBatch] = chosen,
+                      order: np.ndarray = order) -> np.ndarray:
+            """One value per part -> one per robot of the group, in robot order."""
+            return np.concatenate([np.full(part.n, v) for part, v in zip(chosen, values)])[order]
+
+        params = np.concatenate([part.params[:, part.template.param_slice(name)]
+                                 for part in chosen])[order]
+        widths = [part.template.taper_width for part in chosen]
+        groups.append(CurveGroup(
+            curve=chosen[0].template.curve(name), rows=robots[order], params=params,
+            d0=per_robot([part.d0 for part in chosen]),
+            d_min=per_robot([part.d_min for part in chosen]),
+            taper_width=None if widths[0] is None else per_robot(widths)))
+    return tuple(groups)
+
+
 @dataclass(frozen=True)
 class MixedCurveBatch:
     """Gain curves for ``N`` robots of several structures: each part a :class:`CurveBatch`
@@ -887,11 +957,14 @@ class MixedCurveBatch:
     A batch whose robots run curves of different families, knots, ``d0`` or taper (a tuner
     playing several proposals in one batch): part ``p`` holds the curves of the robots
     ``rows[p]``. Robot ``i`` evaluates exactly as its part's row does alone, so exactly as
-    :meth:`row` ``(i)`` does (the same formula on the same numbers).
+    :meth:`row` ``(i)`` does (the same formula on the same numbers). :meth:`k` evaluates one
+    curve of all robots with one formula call per structure of that curve
+    (:class:`CurveGroup`), not one per part.
 
     Attributes:
         parts: one :class:`CurveBatch` per structure, ``parts[p].n == len(rows[p])``.
         rows: ``(n_p,)`` robot indices of each part; together each of ``0 .. N-1`` once.
+        groups: per curve name, its :class:`CurveGroup` s (derived from the parts).
 
     Raises:
         ValueError: a part's size differs from its rows, or the rows do not cover
@@ -900,6 +973,7 @@ class MixedCurveBatch:
 
     parts: tuple[CurveBatch, ...]
     rows: tuple[np.ndarray, ...]
+    groups: dict[str, tuple[CurveGroup, ...]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         rows = tuple(np.array(r, dtype=np.intp).reshape(-1) for r in self.rows)  # copies
@@ -915,6 +989,8 @@ class MixedCurveBatch:
         for idx in rows:
             idx.setflags(write=False)
         object.__setattr__(self, "rows", rows)
+        object.__setattr__(self, "groups", {
+            name: _curve_groups(self.parts, rows, name) for name in CURVE_NAMES})
 
     @classmethod
     def combine(cls, shared: CurveBatch, own: Sequence[GainCurves | None]
@@ -978,12 +1054,15 @@ class MixedCurveBatch:
         Returns:
             ``(N,)`` gains.
         """
+        if name not in _CURVE_SET:
+            choice(name, "curve", CURVE_NAMES)
         n = self.n
         d = np.broadcast_to(np.asarray(d, dtype=float), (n,))
         d0s = None if d0 is None else np.broadcast_to(np.asarray(d0, dtype=float), (n,))
         out = np.empty(n)
-        for part, idx in zip(self.parts, self.rows):
-            out[idx] = part.k(name, d[idx], None if d0s is None else d0s[idx])
+        for group in self.groups[name]:
+            rows = group.rows
+            out[rows] = group.k(d[rows], group.d0 if d0s is None else d0s[rows])
         return out
 
     def row(self, i: int) -> GainCurves:
