@@ -554,3 +554,16 @@ def test_k_runs_one_formula_call_per_structure_of_each_curve():
     assert k[2] == pytest.approx(0.5 * (0.7 / 1.0) ** 2.0)  # a
     assert k[1] == 2.0
     assert same_bits(k[3], shared.k("k_x", d)[3])
+
+
+def test_power_curve_of_one_robot_has_the_bits_of_gain_curves_k():
+    """A power curve evaluates through the same power loop for a batch of one, a batch row and
+    a scalar GainCurves.k (numpy's vectorised and scalar pow may differ by an ulp: before,
+    this batch of one gave 0.9671604302950783 and GainCurves.k 0.9671604302950784)."""
+    c = GainCurves(Constant(0.0), Power(1.0, 2.0), Constant(0.0), d0=1.1533068997265004,
+                   d_min=0.019095128748660865, vanish_at_d0=False, vanish_width=1.0)
+    expected = c.k("k_y", 0.0)
+    assert same_bits(CurveBatch.of(c, 1).k("k_y", np.array([0.0]))[0], expected)
+    assert same_bits(CurveBatch.of(c, 5).k("k_y", np.zeros(5)), np.full(5, expected))
+    mixed = MixedCurveBatch.combine(shared_batch(2), [c, None])
+    assert same_bits(mixed.k("k_y", np.zeros(2))[0], expected)

@@ -390,8 +390,14 @@ class Power(Curve):
         """``a * ((d0 - d) / d0) ** b``: ``params (..., 2)`` = ``(a, b)`` ->
         ``broadcast(params.shape[:-1], shape(d))``."""
         a, b = params[..., 0], params[..., 1]
-        # np.power, not **: the ufunc gives the same bits for one robot as for a batch row
-        return a * np.power(np.maximum(d0 - np.asarray(d, dtype=float), 0.0) / d0, b)
+        base = np.maximum(d0 - np.asarray(d, dtype=float), 0.0) / d0
+        # np.power on contiguous arrays of at least one element, never on scalars: numpy's
+        # vectorised loop and its scalar pow may differ by an ulp, and one robot must get
+        # the bits of its batch row
+        shape = np.broadcast_shapes(np.shape(base), np.shape(b))
+        power = np.power(np.ascontiguousarray(np.broadcast_to(base, shape).reshape(-1)),
+                         np.ascontiguousarray(np.broadcast_to(b, shape).reshape(-1)))
+        return a * power.reshape(shape)
 
     def params(self) -> list[float]:
         return [self.a, self.b]
@@ -931,21 +937,16 @@ def _curve_groups(parts: Sequence[CurveBatch], rows: Sequence[np.ndarray], name:
     for indices in members.values():
         chosen = [parts[p] for p in indices]
         robots = np.concatenate([rows[p] for p in indices])
-        order = np.argsort(robots, kind="stable")
-
-        def per_robot(values: list[Any], chosen: list[CurveBatch] = chosen,
-                      order: np.ndarray = order) -> np.ndarray:
-            """One value per part -> one per robot of the group, in robot order."""
-            return np.concatenate([np.full(part.n, v) for part, v in zip(chosen, values)])[order]
-
+        order = np.argsort(robots, kind="stable")  # the group's rows in robot order
+        sizes = [part.n for part in chosen]
         params = np.concatenate([part.params[:, part.template.param_slice(name)]
                                  for part in chosen])[order]
         widths = [part.template.taper_width for part in chosen]
         groups.append(CurveGroup(
             curve=chosen[0].template.curve(name), rows=robots[order], params=params,
-            d0=per_robot([part.d0 for part in chosen]),
-            d_min=per_robot([part.d_min for part in chosen]),
-            taper_width=None if widths[0] is None else per_robot(widths)))
+            d0=np.repeat([part.d0 for part in chosen], sizes)[order],
+            d_min=np.repeat([part.d_min for part in chosen], sizes)[order],
+            taper_width=None if widths[0] is None else np.repeat(widths, sizes)[order]))
     return tuple(groups)
 
 
