@@ -612,11 +612,13 @@ def _pruner_classes() -> dict[str, Any]:
 
 
 SAMPLER_DEFAULTS: dict[str, dict[str, Any]] = {
-    "tpe": {"multivariate": True, "group": True, "n_startup_trials": 10},
+    "tpe": {"multivariate": True, "group": True, "n_startup_trials": 30},
     "nsga2": {"population_size": 16},
 }
 """Options used unless ``sampler_options`` says otherwise (TPE's ``group``: the conditional
-parameters of a curve's family are modelled together; it needs ``multivariate``)."""
+parameters of a curve's family are modelled together; it needs ``multivariate``; 30 random
+trials before TPE models the space: with 10 a 200-trial study of the large space sometimes
+settled near the template and shipped little or nothing, README "follow-tune")."""
 
 
 def _build(kind: str, cls: Any, options: Mapping[str, Any]) -> Any:

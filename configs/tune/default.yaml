@@ -49,7 +49,7 @@ study_name: follow-tune
 
 sampler: auto             # auto (tpe; nsga2 with multi_objective), tpe, cmaes, random, nsga2
 sampler_options: {}       # kwargs of the sampler class (tpe defaults: multivariate, group,
-                          # 10 startup trials)
+                          # 30 startup trials)
 pruner: auto              # auto (racing; median without racing; none with multi_objective),
                           # racing, median, halving, none
 pruner_options: {}        # kwargs of the pruner class (steps are episodes played; racing: none)
