@@ -502,10 +502,12 @@ def test_mo_race_resumes_after_sigkill(tmp_path: Path, monkeypatch, capsys) -> N
 
 @pytest.mark.slow
 def test_mo_race_two_workers_on_a_journal_file(tmp_path: Path, capsys) -> None:
+    """Two workers share a multi-objective race, each one trial at a time (with several in
+    flight the first worker up could claim all six before the other starts)."""
     storage = f"journal:{tmp_path}/study.journal"
     argv = ["--out", str(tmp_path / "out"), "--trials", "6", "--storage", storage,
             "--study-name", "mo-2", *TINY, "--workers", "2", "--set", "plots=false",
-            "--set", "selection.episodes=0"]
+            "--set", "selection.episodes=0", "--set", "racing.concurrent=1"]
     assert main(argv) == 0
     assert "2 workers" in capsys.readouterr().out
     study = _load(storage, "mo-2")

@@ -534,9 +534,12 @@ def test_multi_objective_keeps_the_pareto_front(tmp_path: Path) -> None:
 def _two_workers(tmp_path: Path, storage: str, name: str, capsys) -> optuna.Study:
     """Two worker processes race 6 trials (rungs of 1 and 2 episodes): the template's
     results were computed once by the coordinator, before the workers, and every trial of
-    either worker played the same episodes and env seeds."""
+    either worker played the same episodes and env seeds. Each worker races one trial at a
+    time (with several in flight the first worker up can claim all six before the other
+    starts)."""
     argv = tune(tmp_path, "--trials", "6", "--workers", "2", "--storage", storage,
-                "--study-name", name, "--episodes", "2", *NO_RESCORING)
+                "--study-name", name, "--episodes", "2", "--set", "racing.concurrent=1",
+                *NO_RESCORING)
     assert main(argv) == 0
     assert "2 workers" in capsys.readouterr().out
     study = load(storage, name)
