@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import any_curve
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -180,23 +181,10 @@ def test_zeros_is_follow_only():
     assert not z.evaluate(np.linspace(0, 1, 11)).any()
 
 
-families = st.sampled_from(["constant", "piecewise", "power", "monotone"])
-
-
 @st.composite
 def gain_curves(draw):
     def one():
-        fam = draw(families)
-        if fam == "constant":
-            return Constant(draw(st.floats(-5, 5)))
-        if fam == "power":
-            return Power(draw(st.floats(-5, 5)), draw(st.floats(0.25, 4)))
-        values = draw(st.lists(st.floats(-5, 5), min_size=3, max_size=3))
-        if fam == "monotone":
-            v0 = values[0]
-            ratios = [draw(st.floats(0, 1)) for _ in range(2)]
-            return Monotone((0.1, 0.3, 0.6), (0.0,) * 3).with_params([v0, *ratios])
-        return PiecewiseLinear((0.1, 0.3, 0.6), tuple(values))
+        return any_curve(draw, (0.1, 0.3, 0.6))
 
     return GainCurves(one(), one(), one(), d0=0.8, d_min=0.05)
 

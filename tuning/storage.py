@@ -25,7 +25,8 @@ storage is also recovered at once instead of after the grace period. A trial run
 host is left to that host's next start (journal files are meant for one machine).
 :func:`recover_orphans` fails the RUNNING trials that stay without any worker record for a
 second (a worker killed between claiming a trial and recording itself; a worker racing
-several trials claims often), at start-up and when a worker of the run dies.
+several trials claims often); :func:`recover_trials` runs both, at start-up and when a
+worker of the run dies.
 
 A crash in the middle of an append can leave the journal's last line without its newline; the
 next append would then glue a valid record to the torn one and make the file unreadable.
@@ -40,7 +41,7 @@ import os
 import socket
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -345,25 +346,17 @@ def recover_dead_trials(study: optuna.Study, max_retry: int | None = 3,
     Returns:
         The numbers of the trials that were failed.
     """
-    callback = callback or retry_callback(max_retry)
     now = datetime.now()
-    failed = []
+    dead = []
     for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         info = trial.user_attrs.get(WORKER_ATTR)
         if info is None:
             start = trial.datetime_start or now
-            dead = (now - start).total_seconds() > orphan_grace
-        else:
-            dead = worker_alive(info) is False
-        if not dead:
-            continue
-        try:
-            frozen = study.tell(trial.number, state=TrialState.FAIL)
-        except (optuna.exceptions.UpdateFinishedTrialError, ValueError, RuntimeError):
-            continue  # another process finished or failed it first
-        callback(study, frozen)
-        failed.append(trial.number)
-    return failed
+            if (now - start).total_seconds() > orphan_grace:
+                dead.append(trial.number)
+        elif worker_alive(info) is False:
+            dead.append(trial.number)
+    return _fail_and_requeue(study, dead, callback or retry_callback(max_retry))
 
 
 def recover_orphans(study: optuna.Study, max_retry: int | None = 3, settle: float = 1.0,
@@ -385,13 +378,27 @@ def recover_orphans(study: optuna.Study, max_retry: int | None = 3, settle: floa
     if not first:
         return []
     time.sleep(settle)
-    callback = callback or retry_callback(max_retry)
+    return _fail_and_requeue(study, sorted(first & orphans()),
+                             callback or retry_callback(max_retry))
+
+
+def recover_trials(study: optuna.Study, max_retry: int | None = 3) -> list[int]:
+    """:func:`recover_dead_trials` and :func:`recover_orphans` (a worker racing several trials
+    may die between claiming one and recording itself): the numbers of the failed trials,
+    ascending."""
+    return sorted(recover_dead_trials(study, max_retry) + recover_orphans(study, max_retry))
+
+
+def _fail_and_requeue(study: optuna.Study, numbers: Iterable[int],
+                      callback: Callable[[optuna.Study, FrozenTrial], None]) -> list[int]:
+    """Fail the trials ``numbers`` and hand each to ``callback`` (the re-queue); a trial that
+    another process finished or failed first is skipped. Returns the failed ones."""
     failed = []
-    for number in sorted(first & orphans()):
+    for number in numbers:
         try:
             frozen = study.tell(number, state=TrialState.FAIL)
         except (optuna.exceptions.UpdateFinishedTrialError, ValueError, RuntimeError):
-            continue
+            continue  # another process finished or failed it first
         callback(study, frozen)
         failed.append(number)
     return failed

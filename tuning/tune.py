@@ -752,12 +752,7 @@ def coordinate(setup: Setup, study: Any) -> tuple[int, list[int]]:
     Returns:
         (slots queued, numbers of the trials failed and re-queued).
     """
-    from tuning.storage import (
-        fail_stale_trials,
-        heartbeat_interval,
-        recover_dead_trials,
-        recover_orphans,
-    )
+    from tuning.storage import fail_stale_trials, heartbeat_interval, recover_trials
     from tuning.workers import top_up
 
     cfg = setup.config
@@ -775,8 +770,7 @@ def coordinate(setup: Setup, study: Any) -> tuple[int, list[int]]:
             raise ConfigError(f"study_name: study {cfg.study_name!r} was created with another "
                               f"{key.replace('_', ' ')} ({_diff(stored, value)}); use another "
                               "--study-name to start a new study")
-    recovered = sorted(recover_dead_trials(study, cfg.max_retry)
-                       + recover_orphans(study, cfg.max_retry))
+    recovered = recover_trials(study, cfg.max_retry)
     if heartbeat_interval(study._storage):
         fail_stale_trials(study)
     if cfg.racing_active:

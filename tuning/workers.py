@@ -37,7 +37,7 @@ from tuning.storage import (
     heartbeat_interval,
     record_worker,
     recover_dead_trials,
-    recover_orphans,
+    recover_trials,
     retry_callback,
     warn,
 )
@@ -429,9 +429,7 @@ def _report_dead(procs: Iterable[Any], reported: set[int], study: optuna.Study,
             continue
         reported.add(i)
         how = f"signal {-p.exitcode}" if p.exitcode < 0 else f"exit code {p.exitcode}"
-        # a worker racing several trials may die between claiming one and recording itself
-        recovered = sorted(recover_dead_trials(study, max_retry)
-                           + recover_orphans(study, max_retry))
+        recovered = recover_trials(study, max_retry)
         again = f"; re-queued trial(s) {recovered}" if recovered else ""
         warn(f"worker {i} (pid {p.pid}) ended with {how}{again}")
 

@@ -394,7 +394,9 @@ class Power(Curve):
         # np.power on contiguous arrays of at least one element, never on scalars: numpy's
         # vectorised loop and its scalar pow may differ by an ulp, and one robot must get
         # the bits of its batch row
-        shape = np.broadcast_shapes(np.shape(base), np.shape(b))
+        if base.ndim and base.shape == b.shape:  # a batch: one distance per row
+            return a * np.power(base, np.ascontiguousarray(b))
+        shape = np.broadcast_shapes(base.shape, b.shape)
         power = np.power(np.ascontiguousarray(np.broadcast_to(base, shape).reshape(-1)),
                          np.ascontiguousarray(np.broadcast_to(b, shape).reshape(-1)))
         return a * power.reshape(shape)
