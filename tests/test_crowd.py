@@ -19,7 +19,7 @@ import pytest
 from follow_env.config import ConfigError, from_mapping
 from follow_env.controller.robot import RobotConfig
 from follow_env.scenarios import Pedestrian, PersonSpec, Scenario, WallObstacle
-from follow_env.world import World, WorldBatch, WorldConfig
+from follow_env.world import World, WorldBatch, WorldConfig, physics
 from follow_env.world.crowd import (
     Crowd,
     CrowdConfig,
@@ -248,3 +248,91 @@ def test_crowds_walked_together_walk_as_each_alone():
             assert single.shape == walked.shape
             assert single.tobytes() == walked.tobytes()
     assert not np.array_equal(together[0].positions(), crowds()[0].positions())  # it walked
+
+
+# ------------------------------------------------------------ the compiled walk (RVO2 direct)
+
+requires_crowd_native = pytest.mark.skipif(not physics.CROWD_NATIVE,
+                                           reason="the compiled crowd walk is not loaded")
+
+
+def walk_both_ways(settings: dict, steps: int, intervals: list[float]) -> list[np.ndarray]:
+    """Walks of the same three crowds through ``steps`` periods by the compiled path and by
+    pyrvo (the reference), each period's key points; asserts they are the same bits."""
+    scenes = [corridor(tuple(walker(s + 3 * k) for s in range(k + 1))) for k in range(3)]
+    scenes.append(corridor(()))  # a crowd of no pedestrians: the person and the robot only
+    robots = np.array([[0.0, 0.0, 0.0, 0.0], [0.5, 0.1, 0.2, 0.0], [-0.5, 0.0, 0.0, 0.3],
+                       [1.0, 0.5, -0.2, 0.1]])
+    walks = {}
+    for native in (False, True):
+        crowds = [Crowd(scene, CrowdConfig(**settings), 0.3, 3.0) for scene in scenes]
+        walks[native] = []
+        with physics.use_native(native):
+            for step in range(steps):
+                t0 = step * sum(intervals)
+                person = np.array([[10.0 - 0.02 * step - 0.01 * j, 0.1 * math.sin(step)]
+                                   for j in range(len(intervals))])
+                moved = robots + 0.01 * step
+                walks[native].append(walk_crowds(crowds, [t0] * 4, intervals, moved,
+                                                 [person] * 4))
+    for step, (ref, fast) in enumerate(zip(walks[False], walks[True])):
+        for c, (a, b) in enumerate(zip(ref, fast)):
+            assert a.tobytes() == b.tobytes(), f"period {step}, crowd {c}"
+    return [np.concatenate(w, axis=1) for w in walks[True]]
+
+
+@requires_crowd_native
+@pytest.mark.parametrize("settings", [{}, {"see_robot": False}, {"person_gives_way": True},
+                                      {"see_robot": False, "person_gives_way": True}],
+                         ids=["default", "unseen_robot", "person_gives_way", "both"])
+def test_the_compiled_walk_matches_pyrvo_bit_for_bit(settings):
+    walks = walk_both_ways(settings, 90, [DT])
+    assert not np.array_equal(walks[0], walks[-1])  # they walked
+
+
+@requires_crowd_native
+def test_the_compiled_walk_matches_pyrvo_with_several_keys_a_period():
+    walk_both_ways({}, 40, [0.02, 0.02, 0.01])
+
+
+@requires_crowd_native
+def test_the_compiled_walk_reads_the_positions_pyrvo_reads():
+    crowd = Crowd(corridor(tuple(walker(s) for s in range(3))), CrowdConfig(), 0.3, 3.0)
+    kernel = physics.crowd_kernel()
+    for agent in (crowd._person, *crowd._pedestrians):
+        assert kernel.agent_position(crowd._sim, agent) == \
+            crowd._sim.get_agent_position(agent).to_tuple()
+
+
+@requires_crowd_native
+def test_the_compiled_walk_rejects_bad_arguments():
+    crowd = Crowd(corridor(tuple(walker(s) for s in range(2))), CrowdConfig(), 0.3, 3.0)
+    kernel = physics.crowd_kernel()
+    agents = np.array([crowd._agent_row], dtype=np.int64)
+    ids, bounds = crowd._pedestrian_ids, np.array([0, 2], dtype=np.int64)
+    good = [[crowd._sim], agents, np.zeros((1, 4)), np.zeros((1, 2)), DT, ids, bounds,
+            np.zeros((2, 2)), np.empty((1, 2)), np.empty((2, 2))]
+    cases = [
+        (0, ["not a simulator"], TypeError, "pyrvo.RVOSimulator"),
+        (0, (crowd._sim,), TypeError, "list"),
+        (1, agents.astype(float), TypeError, "agents"),
+        (2, np.zeros((1, 3)), ValueError, "robots"),
+        (4, 0.0, ValueError, "dt"),
+        (4, math.nan, ValueError, "dt"),
+        (6, np.array([0, 1], dtype=np.int64), ValueError, "bounds"),
+        (7, np.zeros((3, 2)), ValueError, "preferred"),
+        (9, np.empty((2, 2))[::-1], TypeError, "out"),
+        (1, np.array([[-1, -1, 0]], dtype=np.int64), ValueError, "agent numbers"),
+    ]
+    before = crowd._sim.get_agent_position(crowd._pedestrians[0]).to_tuple()
+    for position, value, error, match in cases:
+        arguments = list(good)
+        arguments[position] = value
+        with pytest.raises(error, match=match):
+            kernel.walk_crowds(*arguments)
+    assert crowd._sim.get_agent_position(crowd._pedestrians[0]).to_tuple() == before
+    with pytest.raises(TypeError, match="10 arguments"):
+        kernel.walk_crowds(*good[:9])
+    kernel.walk_crowds(*good)  # the good arguments walk
+    with pytest.raises(ValueError, match="null"):
+        kernel.init_crowd(type(crowd._sim), (0,) * len(kernel.RVO_FUNCTIONS))

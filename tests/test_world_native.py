@@ -393,3 +393,31 @@ def test_init_rejects_bad_addresses():
         kernel.init((0,) * len(kernel.FUNCTIONS))
     with pytest.raises(TypeError):
         kernel.init(5)
+
+
+@requires_native
+def test_the_crowd_walk_is_bound_only_when_it_reads_pyrvo_right():
+    """The compiled crowd walk is used only when RVO2's functions are found and it reads a
+    simulator as pyrvo does; otherwise the crowds walk in Python."""
+    real = physics._EXTENSION
+
+    class Misreads:
+        RVO_FUNCTIONS = real.RVO_FUNCTIONS
+
+        @staticmethod
+        def init_crowd(simulator_type, addresses):
+            assert len(addresses) == len(real.RVO_FUNCTIONS) and all(addresses)
+
+        @staticmethod
+        def agent_position(sim, agent):
+            return (0.0, 0.0)
+
+    class Lacks(Misreads):
+        RVO_FUNCTIONS = (*real.RVO_FUNCTIONS, "_ZN3RVO12RVOSimulator9noSuchOneEv")
+
+    assert "wrongly" in physics._bind_crowd(Misreads)
+    assert "lacks a function" in physics._bind_crowd(Lacks)
+    assert physics._bind_crowd(real) is None and physics.CROWD_NATIVE
+    with physics.use_native(False):
+        assert physics.crowd_kernel() is None
+    assert physics.crowd_kernel() is real

@@ -50,6 +50,7 @@ from follow_env.scenarios.spec import (
     Scenario,
     WallObstacle,
 )
+from follow_env.world import physics
 
 __all__ = ["CROWD_MODELS", "Crowd", "CrowdConfig", "preferred_velocities", "walk_crowds"]
 
@@ -182,6 +183,12 @@ class Crowd:
         self._robot = ids.pop(0) if config.see_robot else None
         self._person = ids.pop(0)
         self._pedestrians = ids
+        # the agent numbers as the compiled walk takes them: (robot or -1, person, gives way)
+        # and the pedestrians' (physics.crowd_kernel)
+        self._agent_row = (-1 if self._robot is None else self._robot, self._person,
+                           int(config.person_gives_way))
+        self._pedestrian_ids = np.array(ids, dtype=np.int64)
+        self._time_step: float | None = None  # what the simulator's time step was set to
         self._positions = np.array(self._where(), dtype=float).reshape(-1, 2)
         # (m,) the pedestrians' radii [m]: their circles in the physics, without the margin
         self.radii = np.array([walk.radius for walk in self.walks], dtype=float)
@@ -209,6 +216,13 @@ class Crowd:
         goal.advance(len(walk.waypoints), walk.loop)
         self._goal_xy[i] = walk.waypoints[goal.target]
         return walk.waypoints[goal.target]
+
+    def _set_time_step(self, dt: float) -> None:
+        """Give the simulator the key interval ``dt`` [s] as its time step (a call into RVO2
+        only when it changes)."""
+        if dt != self._time_step:
+            self._sim.set_time_step(dt)
+            self._time_step = dt
 
     def place_person(self, x: float, y: float) -> None:
         """Put the person agent at ``(x, y)`` [m] at rest (the world's spawn)."""
@@ -273,6 +287,41 @@ def preferred_velocities(positions: np.ndarray, goals: np.ndarray, speeds: np.nd
     return offset * speed[:, None] / distance[:, None]
 
 
+def _walk_key(crowds: Sequence[Crowd], robots: np.ndarray | None, goals: Sequence[np.ndarray],
+              dt: float, bounds: list[int], preferred: np.ndarray, person_out: np.ndarray,
+              out: np.ndarray) -> None:
+    """One key interval of every crowd through pyrvo, the reference of the compiled walk
+    (``physics_native.walk_crowds``, the same calls into RVO2 in the same order): each crowd's
+    robot agent set to ``robots[c]`` = (x, y, vx, vy) unless ``robots`` is None, its person
+    aimed at ``goals[c]`` (2,) [m], its pedestrians given ``preferred`` (P, 2) [m/s] (rows
+    ``bounds[c]:bounds[c + 1]``), one ORCA step of ``dt`` [s] (the time step already set);
+    ``person_out`` (M, 2) gets the person's points and ``out`` (P, 2) the pedestrians'."""
+    velocities = preferred.tolist()
+    rows = [None] * len(crowds) if robots is None else robots.tolist()
+    for c, (crowd, robot, goal) in enumerate(zip(crowds, rows, goals)):
+        sim, gives_way = crowd._sim, crowd.config.person_gives_way
+        if robot is not None and crowd._robot is not None:
+            x, y, vx, vy = robot
+            sim.set_agent_position(crowd._robot, (x, y))
+            sim.set_agent_velocity(crowd._robot, (vx, vy))
+            sim.set_agent_pref_velocity(crowd._robot, (vx, vy))
+        px, py = sim.get_agent_position(crowd._person).to_tuple()
+        aim = (float(goal[0]), float(goal[1]))
+        person_velocity = ((aim[0] - px) / dt, (aim[1] - py) / dt)
+        if not gives_way:
+            sim.set_agent_velocity(crowd._person, person_velocity)
+        sim.set_agent_pref_velocity(crowd._person, person_velocity)
+        for agent, velocity in zip(crowd._pedestrians, velocities[bounds[c]:bounds[c + 1]]):
+            sim.set_agent_pref_velocity(agent, velocity)
+        sim.do_step()
+        if gives_way:
+            aim = sim.get_agent_position(crowd._person).to_tuple()
+        else:
+            sim.set_agent_position(crowd._person, aim)
+        person_out[c] = aim
+        out[bounds[c]:bounds[c + 1]] = np.reshape(crowd._where(), (-1, 2))
+
+
 def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequence[float],
                 robots: np.ndarray, persons: Sequence[np.ndarray]) -> list[np.ndarray]:
     """Walk the crowds of several worlds through one control period, in lockstep.
@@ -302,12 +351,14 @@ def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequenc
     t = np.repeat(np.asarray(t0, dtype=float), sizes)  # each pedestrian's world time [s]
     positions = np.concatenate([crowd._positions for crowd in crowds])  # (P, 2)
     goals = np.concatenate([crowd._goal_xy for crowd in crowds])
-    for crowd, (x, y, vx, vy) in zip(crowds, np.asarray(robots, dtype=float).tolist()):
-        if crowd._robot is not None:
-            sim = crowd._sim
-            sim.set_agent_position(crowd._robot, (x, y))
-            sim.set_agent_velocity(crowd._robot, (vx, vy))
-            sim.set_agent_pref_velocity(crowd._robot, (vx, vy))
+    robots = np.ascontiguousarray(robots, dtype=float)
+    kernel = physics.crowd_kernel()
+    if kernel is not None:
+        sims = [crowd._sim for crowd in crowds]
+        agents = np.array([crowd._agent_row for crowd in crowds], dtype=np.int64)
+        ids = np.concatenate([crowd._pedestrian_ids for crowd in crowds])
+        bounds_array = np.array(bounds, dtype=np.int64)
+        person_goals = np.stack(persons)  # (M, k, 2)
     person_points = np.empty((k, m, 2))
     pedestrian_points = np.empty((k, positions.shape[0], 2))
     for j, dt in enumerate(intervals):
@@ -317,27 +368,17 @@ def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequenc
         for p in np.flatnonzero(reached).tolist():  # on to the next waypoint of the walk
             c = bisect.bisect_right(bounds, p) - 1
             goals[p] = crowds[c]._next_goal(p - bounds[c])
-        preferred = preferred_velocities(positions, goals, speeds, dt, waiting).tolist()
-        where: list[tuple[float, float]] = []
-        for c, crowd in enumerate(crowds):
-            sim, gives_way = crowd._sim, crowd.config.person_gives_way
-            px, py = sim.get_agent_position(crowd._person).to_tuple()
-            goal = (float(persons[c][j, 0]), float(persons[c][j, 1]))
-            person_velocity = ((goal[0] - px) / dt, (goal[1] - py) / dt)
-            if not gives_way:
-                sim.set_agent_velocity(crowd._person, person_velocity)
-            sim.set_agent_pref_velocity(crowd._person, person_velocity)
-            for agent, velocity in zip(crowd._pedestrians, preferred[bounds[c]:bounds[c + 1]]):
-                sim.set_agent_pref_velocity(agent, velocity)
-            sim.set_time_step(dt)
-            sim.do_step()
-            if gives_way:
-                goal = sim.get_agent_position(crowd._person).to_tuple()
-            else:
-                sim.set_agent_position(crowd._person, goal)
-            person_points[j, c] = goal
-            where += crowd._where()
-        positions = pedestrian_points[j] = np.array(where, dtype=float).reshape(-1, 2)
+        preferred = preferred_velocities(positions, goals, speeds, dt, waiting)
+        for crowd in crowds:
+            crowd._set_time_step(dt)
+        if kernel is not None:
+            kernel.walk_crowds(sims, agents, robots if j == 0 else None,
+                               np.ascontiguousarray(person_goals[:, j]), dt, ids, bounds_array,
+                               preferred, person_points[j], pedestrian_points[j])
+        else:
+            _walk_key(crowds, robots if j == 0 else None, [person[j] for person in persons], dt,
+                      bounds, preferred, person_points[j], pedestrian_points[j])
+        positions = pedestrian_points[j]
         t = t + dt
     for c, crowd in enumerate(crowds):
         crowd._positions = positions[bounds[c]:bounds[c + 1]].copy()

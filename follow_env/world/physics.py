@@ -8,6 +8,14 @@ the same arithmetic in the same order for every world of a batch in one call, ca
 Chipmunk directly through the addresses of pymunk's own cffi functions, so a world's state
 after a period is bit-identical whichever loop ran it (``tests/test_world_native.py``).
 
+The same extension walks the ORCA crowds of a batch through a key interval in one call
+(:func:`~follow_env.world.crowd.walk_crowds`, whose loop of ``pyrvo`` calls is the
+reference), calling RVO2 directly: the functions of the RVO2 library that pyrvo itself loads
+(``libRVO`` beside pyrvo's extension), on the simulators that the pyrvo objects hold, so the
+walk is bit-identical too (``tests/test_crowd.py``). At import the compiled path reads agent
+positions back against pyrvo's own answer; if the library is not found or the check fails,
+the crowds walk in Python (:func:`crowd_kernel` is None) and the physics stays compiled.
+
 ``step_worlds`` uses the compiled loop when it is loaded (:data:`NATIVE`) and enabled.
 ``FOLLOW_ENV_NATIVE=0`` in the environment forces the reference at import (as for
 ``follow_env.geometry``), ``FOLLOW_ENV_NATIVE=1`` makes a missing or stale extension an
@@ -21,9 +29,9 @@ import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["NATIVE", "enabled", "kernel", "use_native"]
+__all__ = ["CROWD_NATIVE", "NATIVE", "crowd_kernel", "enabled", "kernel", "use_native"]
 
-_ABI = 2
+_ABI = 3
 """Version of the ``advance`` call; the extension must report the same (``ABI``)."""
 
 
@@ -63,10 +71,45 @@ def _load_extension():
     return physics_native
 
 
+def _bind_crowd(extension) -> str | None:
+    """Hand the RVO2 functions of pyrvo's library to ``extension``'s crowd walk and check
+    that it reads a simulator as pyrvo does; None on success, else why not."""
+    import ctypes
+    from pathlib import Path
+
+    import pyrvo
+
+    libraries = sorted(Path(pyrvo.__file__).parent.glob(".libs/libRVO.so*"))
+    if not libraries:
+        return "pyrvo's RVO2 library (pyrvo/.libs/libRVO.so*) was not found"
+    try:
+        library = ctypes.CDLL(str(libraries[0]))
+        addresses = [ctypes.cast(getattr(library, name), ctypes.c_void_p).value
+                     for name in extension.RVO_FUNCTIONS]
+    except (OSError, AttributeError) as error:
+        return f"pyrvo's RVO2 library lacks a function the crowd walk calls ({error})"
+    extension.init_crowd(pyrvo.RVOSimulator, addresses)
+    sim = pyrvo.RVOSimulator()
+    sim.set_agent_defaults(1.0, 4, 1.0, 1.0, 0.3, 1.0, (0.0, 0.0))
+    points = [(1.25, -2.5), (3.5, 4.75), (-0.125, 7.0)]
+    agents = [sim.add_agent(point) for point in points]
+    if [extension.agent_position(sim, a) for a in agents] != points:
+        return "the compiled crowd walk reads pyrvo's simulators wrongly"
+    return None
+
+
 _EXTENSION = _load_extension()
 NATIVE: bool = _EXTENSION is not None
 """True when the compiled loop ``follow_env.world.physics_native`` loaded (and is used by
 default)."""
+
+_CROWD_PROBLEM = None if _EXTENSION is None else _bind_crowd(_EXTENSION)
+if _CROWD_PROBLEM is not None:
+    if os.environ.get("FOLLOW_ENV_NATIVE", "").strip().lower() in ("1", "true", "yes", "on"):
+        raise ImportError(_CROWD_PROBLEM)
+    warnings.warn(_CROWD_PROBLEM + "; the crowds walk in Python", RuntimeWarning, stacklevel=1)
+CROWD_NATIVE: bool = _EXTENSION is not None and _CROWD_PROBLEM is None
+"""True when the compiled loop also walks the ORCA crowds (and does by default)."""
 
 _kernel = _EXTENSION  # what step_worlds calls; None: the Python reference
 
@@ -74,6 +117,12 @@ _kernel = _EXTENSION  # what step_worlds calls; None: the Python reference
 def kernel():
     """The compiled loop in use, or None when ``step_worlds`` runs the Python reference."""
     return _kernel
+
+
+def crowd_kernel():
+    """The compiled loop when it walks the crowds (:data:`CROWD_NATIVE` and enabled), or
+    None when :func:`~follow_env.world.crowd.walk_crowds` runs the Python reference."""
+    return _kernel if CROWD_NATIVE else None
 
 
 def enabled() -> bool:

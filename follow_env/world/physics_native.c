@@ -36,7 +36,7 @@
 #pragma fp_contract(off)
 #endif
 
-#define ABI 2 /* bump together with follow_env.world.physics._ABI when the call changes */
+#define ABI 3 /* bump together with follow_env.world.physics._ABI when the call changes */
 #define SAVED_ROBOT 10 /* x, y, angle, vx, vy, w, path length, collisions, person, touching */
 #define SAVED_AGENT 7  /* x, y, path length, body x, body y, body vx, body vy */
 #define STATE_COLUMNS 8 /* x, y, angle, vx, vy, w of the base, x, y of the person */
@@ -158,33 +158,43 @@ PyDoc_STRVAR(init_doc,
 "The addresses (ints) of the Chipmunk functions named in FUNCTIONS, in that order, taken from\n"
 "pymunk's cffi module; advance raises RuntimeError until this was called.");
 
-static PyObject *py_init(PyObject *self, PyObject *arg)
+/* The n addresses (ints) of the functions ``names`` from the sequence ``arg``. */
+static int read_addresses(PyObject *arg, void **address, const char *const *names, int n,
+                          const char *who)
 {
-    (void)self;
-    PyObject *seq = PySequence_Fast(arg, "init: expected a sequence of addresses");
+    PyObject *seq = PySequence_Fast(arg, "expected a sequence of addresses");
     if (seq == NULL) {
-        return NULL;
+        return -1;
     }
-    if (PySequence_Fast_GET_SIZE(seq) != N_FUNCTIONS) {
+    if (PySequence_Fast_GET_SIZE(seq) != n) {
         Py_DECREF(seq);
-        PyErr_Format(PyExc_ValueError, "init: expected %d addresses", N_FUNCTIONS);
-        return NULL;
+        PyErr_Format(PyExc_ValueError, "%s: expected %d addresses", who, n);
+        return -1;
     }
-    void *address[N_FUNCTIONS];
-    for (int k = 0; k < N_FUNCTIONS; k++) {
+    for (int k = 0; k < n; k++) {
         unsigned long long a = PyLong_AsUnsignedLongLong(PySequence_Fast_GET_ITEM(seq, k));
         if (a == (unsigned long long)-1 && PyErr_Occurred()) {
             Py_DECREF(seq);
-            return NULL;
+            return -1;
         }
         if (a == 0) {
             Py_DECREF(seq);
-            PyErr_Format(PyExc_ValueError, "init: null address for %s", function_names[k]);
-            return NULL;
+            PyErr_Format(PyExc_ValueError, "%s: null address for %s", who, names[k]);
+            return -1;
         }
         address[k] = (void *)(uintptr_t)a;
     }
     Py_DECREF(seq);
+    return 0;
+}
+
+static PyObject *py_init(PyObject *self, PyObject *arg)
+{
+    (void)self;
+    void *address[N_FUNCTIONS];
+    if (read_addresses(arg, address, function_names, N_FUNCTIONS, "init") < 0) {
+        return NULL;
+    }
     cp.space_step = (SpaceStepFn)address[0];
     cp.get_angle = (GetDoubleFn)address[1];
     cp.set_angle = (SetDoubleFn)address[2];
@@ -583,11 +593,265 @@ done:
     return result;
 }
 
+/* ------------------------------------------------------------------------- ORCA crowds */
+
+/* The ORCA step of the crowds of a batch (follow_env.world.crowd.walk_crowds, whose Python
+ * loop of pyrvo calls is the reference): RVO2 is called directly, through the addresses of
+ * the functions of the RVO2 library that pyrvo ships (libRVO), handed over once by
+ * init_crowd(); the simulators are the RVO::RVOSimulator objects that the pyrvo objects hold.
+ * RVO2's Vector2 is struct {float x, y;} passed by reference; a member function is called as
+ * a function whose first argument is the object (the Itanium C++ ABI of these platforms).
+ * The same library does the same float arithmetic on the same inputs, so the walk is
+ * bit-identical to the reference (tests/test_crowd.py). */
+
+typedef struct {
+    float x, y;
+} rvoVector2;
+
+typedef void (*RvoStepFn)(void *);
+typedef void (*RvoSetVectorFn)(void *, size_t, const rvoVector2 *);
+typedef const rvoVector2 *(*RvoGetVectorFn)(const void *, size_t);
+
+static struct {
+    RvoStepFn do_step;
+    RvoSetVectorFn set_position;
+    RvoSetVectorFn set_velocity;
+    RvoSetVectorFn set_pref_velocity;
+    RvoGetVectorFn get_position;
+    PyTypeObject *type; /* pyrvo.RVOSimulator (a strong reference) */
+    int ready;
+} rvo;
+
+#define N_RVO_FUNCTIONS 5
+static const char *const rvo_function_names[N_RVO_FUNCTIONS] = {
+    "_ZN3RVO12RVOSimulator6doStepEv",                            /* doStep() */
+    "_ZN3RVO12RVOSimulator16setAgentPositionEmRKNS_7Vector2E",     /* setAgentPosition */
+    "_ZN3RVO12RVOSimulator16setAgentVelocityEmRKNS_7Vector2E",     /* setAgentVelocity */
+    "_ZN3RVO12RVOSimulator20setAgentPrefVelocityEmRKNS_7Vector2E", /* setAgentPrefVelocity */
+    "_ZNK3RVO12RVOSimulator16getAgentPositionEm",                /* getAgentPosition */
+};
+
+/* The RVO::RVOSimulator of a pyrvo.RVOSimulator: a pybind11 instance of simple layout keeps
+ * the pointer to its C++ value first after the object header. */
+static void *rvo_simulator(PyObject *sim)
+{
+    if (Py_TYPE(sim) != rvo.type) {
+        PyErr_Format(PyExc_TypeError, "expected a pyrvo.RVOSimulator, got %.100s",
+                     Py_TYPE(sim)->tp_name);
+        return NULL;
+    }
+    void *value = *(void **)((char *)sim + sizeof(PyObject));
+    if (value == NULL) {
+        PyErr_SetString(PyExc_ValueError, "pyrvo.RVOSimulator not initialised");
+    }
+    return value;
+}
+
+PyDoc_STRVAR(init_crowd_doc,
+"init_crowd(simulator_type, addresses) -> None\n\n"
+"pyrvo.RVOSimulator and the addresses (ints) of the RVO2 functions named in RVO_FUNCTIONS,\n"
+"in that order, taken from the library pyrvo loads; walk_crowds raises RuntimeError until\n"
+"this was called.");
+
+static PyObject *py_init_crowd(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 2 || !PyType_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "init_crowd expects (simulator_type, addresses)");
+        return NULL;
+    }
+    void *address[N_RVO_FUNCTIONS];
+    if (read_addresses(args[1], address, rvo_function_names, N_RVO_FUNCTIONS, "init_crowd") < 0) {
+        return NULL;
+    }
+    rvo.do_step = (RvoStepFn)address[0];
+    rvo.set_position = (RvoSetVectorFn)address[1];
+    rvo.set_velocity = (RvoSetVectorFn)address[2];
+    rvo.set_pref_velocity = (RvoSetVectorFn)address[3];
+    rvo.get_position = (RvoGetVectorFn)address[4];
+    Py_INCREF(args[0]);
+    Py_XDECREF((PyObject *)rvo.type);
+    rvo.type = (PyTypeObject *)args[0];
+    rvo.ready = 1;
+    Py_RETURN_NONE;
+}
+
+PyDoc_STRVAR(agent_position_doc,
+"agent_position(simulator, agent) -> (x, y)\n\n"
+"RVOSimulator::getAgentPosition of one agent of a pyrvo.RVOSimulator, read through the\n"
+"compiled path (follow_env.world.physics checks it against pyrvo's own answer at import).");
+
+static PyObject *py_agent_position(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "agent_position expects (simulator, agent)");
+        return NULL;
+    }
+    if (!rvo.ready) {
+        PyErr_SetString(PyExc_RuntimeError, "agent_position: init_crowd() has not been called");
+        return NULL;
+    }
+    void *sim = rvo_simulator(args[0]);
+    if (sim == NULL) {
+        return NULL;
+    }
+    size_t agent = PyLong_AsSize_t(args[1]);
+    if (agent == (size_t)-1 && PyErr_Occurred()) {
+        return NULL;
+    }
+    const rvoVector2 *p = rvo.get_position(sim, agent);
+    return Py_BuildValue("(dd)", (double)p->x, (double)p->y);
+}
+
+static rvoVector2 vector2(double x, double y)
+{
+    rvoVector2 v = {(float)x, (float)y}; /* pybind11's float cast: round to nearest */
+    return v;
+}
+
+PyDoc_STRVAR(walk_crowds_doc,
+"walk_crowds(simulators, agents, robots, goals, dt, pedestrians, bounds, preferred,\n"
+"            person_out, out) -> None\n\n"
+"One key interval of M crowds: per crowd c (simulators[c], a pyrvo.RVOSimulator whose time\n"
+"step is dt already) the robot agent agents[c, 0] (-1: none) set to robots[c] = (x, y, vx,\n"
+"vy) unless robots is None, the person agent agents[c, 1] aimed at goals[c] (given way to\n"
+"the crowd when agents[c, 2] is 1), each pedestrian agent pedestrians[bounds[c]:bounds[c+1]]\n"
+"given its preferred velocity, one RVO2 step; person_out[c] is the person's point after it\n"
+"and out the pedestrians' positions. agents (M, 3) int64, robots (M, 4), goals (M, 2),\n"
+"pedestrians (P,) int64, bounds (M + 1,) int64, preferred (P, 2), person_out (M, 2) and out\n"
+"(P, 2) float64; the agent numbers must be those the simulators gave.");
+
+static PyObject *py_walk_crowds(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 10) {
+        PyErr_SetString(PyExc_TypeError, "walk_crowds expects 10 arguments");
+        return NULL;
+    }
+    if (!rvo.ready) {
+        PyErr_SetString(PyExc_RuntimeError, "walk_crowds: init_crowd() has not been called");
+        return NULL;
+    }
+    if (!PyList_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "simulators: expected a list of pyrvo.RVOSimulator");
+        return NULL;
+    }
+    PyObject *sims = args[0], *result = NULL;
+    Py_ssize_t m = PyList_GET_SIZE(sims);
+    double dt = PyFloat_AsDouble(args[4]);
+    if (dt == -1.0 && PyErr_Occurred()) {
+        return NULL;
+    }
+    if (!(dt > 0.0 && isfinite(dt))) {
+        PyErr_SetString(PyExc_ValueError, "dt: must be finite and > 0");
+        return NULL;
+    }
+    int set_robots = args[2] != Py_None;
+    Buf agents = {0}, robots = {0}, goals = {0}, pedestrians = {0}, bounds = {0};
+    Buf preferred = {0}, person_out = {0}, out = {0};
+    const Py_ssize_t s_agents[2] = {m, 3}, s_robots[2] = {m, 4}, s_m2[2] = {m, 2};
+    const Py_ssize_t s_any[1] = {-1}, s_m1[1] = {m + 1};
+    if (buf_get(args[1], &agents, 'i', 0, 2, s_agents, "agents") < 0 ||
+        (set_robots && buf_get(args[2], &robots, 'd', 0, 2, s_robots, "robots") < 0) ||
+        buf_get(args[3], &goals, 'd', 0, 2, s_m2, "goals") < 0 ||
+        buf_get(args[5], &pedestrians, 'i', 0, 1, s_any, "pedestrians") < 0 ||
+        buf_get(args[6], &bounds, 'i', 0, 1, s_m1, "bounds") < 0) {
+        goto done;
+    }
+    Py_ssize_t p = pedestrians.view.shape[0];
+    const Py_ssize_t s_p2[2] = {p, 2};
+    if (buf_get(args[7], &preferred, 'd', 0, 2, s_p2, "preferred") < 0 ||
+        buf_get(args[8], &person_out, 'd', 1, 2, s_m2, "person_out") < 0 ||
+        buf_get(args[9], &out, 'd', 1, 2, s_p2, "out") < 0) {
+        goto done;
+    }
+    const int64_t *agent = agents.view.buf, *ids = pedestrians.view.buf;
+    const int64_t *bound = bounds.view.buf;
+    if (bound[0] != 0 || bound[m] != p) {
+        PyErr_SetString(PyExc_ValueError, "bounds: must run from 0 to len(pedestrians)");
+        goto done;
+    }
+    for (Py_ssize_t c = 0; c < m; c++) {
+        if (bound[c + 1] < bound[c] || agent[3 * c + 1] < 0 || agent[3 * c + 0] < -1) {
+            PyErr_Format(PyExc_ValueError, "crowd %zd: bad bounds or agent numbers", c);
+            goto done;
+        }
+    }
+    for (Py_ssize_t k = 0; k < p; k++) {
+        if (ids[k] < 0) {
+            PyErr_Format(PyExc_ValueError, "pedestrians[%zd]: negative agent number", k);
+            goto done;
+        }
+    }
+    const double *robot = robots.view.buf, *goal = goals.view.buf;
+    const double *pref = preferred.view.buf;
+    double *person = person_out.view.buf, *where = out.view.buf;
+    for (Py_ssize_t c = 0; c < m; c++) {
+        void *sim = rvo_simulator(PyList_GET_ITEM(sims, c));
+        if (sim == NULL) {
+            goto done;
+        }
+        const int64_t *a = agent + 3 * c;
+        if (set_robots && a[0] >= 0) {
+            const double *r = robot + 4 * c;
+            rvoVector2 position = vector2(r[0], r[1]), velocity = vector2(r[2], r[3]);
+            rvo.set_position(sim, (size_t)a[0], &position);
+            rvo.set_velocity(sim, (size_t)a[0], &velocity);
+            rvo.set_pref_velocity(sim, (size_t)a[0], &velocity);
+        }
+        const rvoVector2 *now = rvo.get_position(sim, (size_t)a[1]);
+        double gx = goal[2 * c], gy = goal[2 * c + 1];
+        rvoVector2 aim = vector2((gx - (double)now->x) / dt, (gy - (double)now->y) / dt);
+        if (!a[2]) {
+            rvo.set_velocity(sim, (size_t)a[1], &aim);
+        }
+        rvo.set_pref_velocity(sim, (size_t)a[1], &aim);
+        for (int64_t k = bound[c]; k < bound[c + 1]; k++) {
+            rvoVector2 v = vector2(pref[2 * k], pref[2 * k + 1]);
+            rvo.set_pref_velocity(sim, (size_t)ids[k], &v);
+        }
+        rvo.do_step(sim);
+        if (a[2]) {
+            const rvoVector2 *moved = rvo.get_position(sim, (size_t)a[1]);
+            gx = (double)moved->x;
+            gy = (double)moved->y;
+        } else {
+            rvoVector2 at = vector2(gx, gy);
+            rvo.set_position(sim, (size_t)a[1], &at);
+        }
+        person[2 * c] = gx;
+        person[2 * c + 1] = gy;
+        for (int64_t k = bound[c]; k < bound[c + 1]; k++) {
+            const rvoVector2 *q = rvo.get_position(sim, (size_t)ids[k]);
+            where[2 * k] = (double)q->x;
+            where[2 * k + 1] = (double)q->y;
+        }
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    buf_release(&agents);
+    buf_release(&robots);
+    buf_release(&goals);
+    buf_release(&pedestrians);
+    buf_release(&bounds);
+    buf_release(&preferred);
+    buf_release(&person_out);
+    buf_release(&out);
+    return result;
+}
+
 /* ----------------------------------------------------------------------- module */
 
 static PyMethodDef methods[] = {
     {"init", (PyCFunction)py_init, METH_O, init_doc},
     {"advance", (PyCFunction)(void (*)(void))py_advance, METH_FASTCALL, advance_doc},
+    {"init_crowd", (PyCFunction)(void (*)(void))py_init_crowd, METH_FASTCALL, init_crowd_doc},
+    {"agent_position", (PyCFunction)(void (*)(void))py_agent_position, METH_FASTCALL,
+     agent_position_doc},
+    {"walk_crowds", (PyCFunction)(void (*)(void))py_walk_crowds, METH_FASTCALL,
+     walk_crowds_doc},
     {NULL, NULL, 0, NULL},
 };
 
@@ -610,6 +874,28 @@ static int intern(PyObject **slot, const char *name)
     return *slot == NULL ? -1 : 0;
 }
 
+/* mod.attribute = the tuple of the n strings names. */
+static int add_names(PyObject *mod, const char *attribute, const char *const *names, int n)
+{
+    PyObject *tuple = PyTuple_New(n);
+    if (tuple == NULL) {
+        return -1;
+    }
+    for (int k = 0; k < n; k++) {
+        PyObject *name = PyUnicode_FromString(names[k]);
+        if (name == NULL) {
+            Py_DECREF(tuple);
+            return -1;
+        }
+        PyTuple_SET_ITEM(tuple, k, name);
+    }
+    if (PyModule_AddObject(mod, attribute, tuple) < 0) {
+        Py_DECREF(tuple);
+        return -1;
+    }
+    return 0;
+}
+
 PyMODINIT_FUNC PyInit_physics_native(void)
 {
     if (intern(&s_t_physics, "_t_physics") < 0 || intern(&s_x, "x") < 0 ||
@@ -625,22 +911,8 @@ PyMODINIT_FUNC PyInit_physics_native(void)
     if (mod == NULL) {
         return NULL;
     }
-    PyObject *names = PyTuple_New(N_FUNCTIONS);
-    if (names == NULL) {
-        Py_DECREF(mod);
-        return NULL;
-    }
-    for (int k = 0; k < N_FUNCTIONS; k++) {
-        PyObject *s = PyUnicode_FromString(function_names[k]);
-        if (s == NULL) {
-            Py_DECREF(names);
-            Py_DECREF(mod);
-            return NULL;
-        }
-        PyTuple_SET_ITEM(names, k, s);
-    }
-    if (PyModule_AddObject(mod, "FUNCTIONS", names) < 0) {
-        Py_DECREF(names);
+    if (add_names(mod, "FUNCTIONS", function_names, N_FUNCTIONS) < 0 ||
+        add_names(mod, "RVO_FUNCTIONS", rvo_function_names, N_RVO_FUNCTIONS) < 0) {
         Py_DECREF(mod);
         return NULL;
     }
