@@ -14,6 +14,7 @@ the excess showing up as a jump at the next key rather than as contact speed.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -47,6 +48,8 @@ class KinematicAgent:
         collision_type: ``CollisionType.PERSON`` or ``CollisionType.PEDESTRIAN``.
         max_speed: clamp on the contact velocity [m/s], > 0.
         time_offset: trajectory time at world time 0 [s] (spawn re-sampling moves it on).
+        on_change: called whenever ``trajectory`` or ``time_offset`` is set (the world's
+            count of its walkers' revisions).
 
     Attributes:
         body: the kinematic body; ``shape``: its circle.
@@ -58,8 +61,9 @@ class KinematicAgent:
 
     def __init__(self, space: pymunk.Space, trajectory: Trajectory, radius: float,
                  collision_type: CollisionType, max_speed: float,
-                 time_offset: float = 0.0) -> None:
+                 time_offset: float = 0.0, on_change: Callable[[], None] | None = None) -> None:
         self.revision = 0
+        self._on_change = on_change
         self.trajectory = trajectory
         self.radius = float(radius)
         self.max_speed = float(max_speed)
@@ -81,7 +85,7 @@ class KinematicAgent:
     @trajectory.setter
     def trajectory(self, trajectory: Trajectory) -> None:
         self._trajectory = trajectory
-        self.revision += 1
+        self._changed()
 
     @property
     def time_offset(self) -> float:
@@ -91,7 +95,12 @@ class KinematicAgent:
     @time_offset.setter
     def time_offset(self, offset: float) -> None:
         self._time_offset = float(offset)
+        self._changed()
+
+    def _changed(self) -> None:
         self.revision += 1
+        if self._on_change is not None:
+            self._on_change()
 
     def positions_at(self, times: np.ndarray) -> np.ndarray:
         """Trajectory positions at the world times ``times`` (n,) [s] -> (n, 2) [m].

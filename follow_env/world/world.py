@@ -386,12 +386,14 @@ class World:
         """The person and the pedestrians as kinematic agents on their trajectories."""
         scenario, max_speed = self.scenario, self.config.max_agent_speed
         spec = scenario.person
+        self._revision = 0  # revisions of the walkers' trajectories (KinematicAgent.revision)
+        changed = self._walker_changed
         self.person = KinematicAgent(self.space, scenario.person_trajectory(), spec.radius,
-                                     CollisionType.PERSON, max_speed)
+                                     CollisionType.PERSON, max_speed, on_change=changed)
         self.person_height = float(spec.torso_height)
         self.pedestrians = [
             KinematicAgent(self.space, trajectory, pedestrian.radius, CollisionType.PEDESTRIAN,
-                           max_speed)
+                           max_speed, on_change=changed)
             for pedestrian, trajectory in zip(scenario.pedestrians,
                                               scenario.pedestrian_trajectories())
         ]
@@ -400,6 +402,11 @@ class World:
         if self.pedestrians and self.config.pedestrians.model == "orca":
             self.crowd = Crowd(scenario, self.config.pedestrians,
                                self.robot.outline.circumradius, max_speed)
+
+    def _walker_changed(self) -> None:
+        """A walker's trajectory or time offset was set: the key points taken from them are
+        stale (:meth:`_current_keys`)."""
+        self._revision += 1
 
     def _reset_state(self) -> None:
         """Clock, fault, path length, wheels and head at their start values."""
@@ -726,10 +733,10 @@ class World:
     def _current_keys(self, duration: float) -> _KeyTable:
         """The key table whose period ``next`` starts now (rebuilt when stale, see
         :meth:`_key_points`)."""
-        revision = sum(agent.revision for agent in self._agents)
+        revision = self._revision
         table = self._keys
         if (table is None or table.duration != duration or table.revision != revision
-                or table.next >= len(table.starts) or table.starts[table.next] != self.t):
+                or table.next >= len(table.starts) or table.starts[table.next] != self._t):
             table = self._keys = self._key_table(duration, revision)
         return table
 
@@ -971,7 +978,8 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     drive, heads, forward = first.drive, first.heads, first.forward
     n = len(worlds)
     candidates = range(n) if active is None else np.flatnonzero(active).tolist()
-    rows = [i for i in candidates if worlds[i].fault is None]
+    faults = first.shared.fault
+    rows = [i for i in candidates if faults[i] is None]
     if not rows:
         return
     good = _input_faults(worlds, rows, setpoints, targets, duration)
@@ -979,22 +987,23 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
         return
     require(duration > 0.0, "duration", f"must be > 0 [s], got {duration}")
     duration = float(duration)
-    groups: dict[tuple[int, float, tuple[int, ...]], list[int]] = {}
-    for i in good:
-        groups.setdefault(worlds[i]._schedule(duration), []).append(i)
     kernel = physics.kernel()
+    groups: dict[tuple[int, float, tuple[int, ...]], list[int]] = {}
+    pending: dict[int, bool] = {}  # a space with pending pymunk work steps in Python
+    for i in good:
+        world = worlds[i]
+        world._current_keys(duration)
+        groups.setdefault(world._schedule(duration), []).append(i)
+        if kernel is not None and _pending(world.space):
+            pending[i] = True
     done: list[int] = []
     for (n_steps, h, keys), members in groups.items():
-        group = [worlds[i] for i in members]
-        for world in group:
-            world._current_keys(duration)
-        walk_world_crowds(group, duration)
+        walk_world_crowds([worlds[i] for i in members], duration)
         if kernel is None:
             slow, fast = members, []
-        else:  # a space with pending pymunk work (bodies just added, ...) steps in Python
-            pending = [_pending(worlds[i].space) for i in members]
-            slow = [i for i, p in zip(members, pending) if p]
-            fast = [i for i, p in zip(members, pending) if not p] if slow else members
+        else:  # bodies just added, ...: the Python loop
+            slow = [i for i in members if i in pending]
+            fast = [i for i in members if i not in pending] if slow else members
         saved = [worlds[i]._save() for i in slow]
         wheels = (drive.wheel_speeds, drive.integral)  # step_many replaces, never writes them
         if len(members) == n:
@@ -1005,14 +1014,14 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
             speeds = drive.step_many(setpoints, h, n_steps, mask)[:, members]
         twists = body_twists(speeds, forward)  # (n_steps, M, 3)
         if fast:
-            fast_twists = twists if not slow else twists[:, [k for k, p in enumerate(pending)
-                                                              if not p]]
+            fast_twists = twists if not slow else twists[:, [k for k, i in enumerate(members)
+                                                              if i not in pending]]
             _advance_native(kernel, worlds, fast, np.ascontiguousarray(
                 fast_twists.transpose(1, 0, 2)), keys, h, duration, wheels, done)
         if not slow:
             continue
         if fast:
-            twists = twists[:, [k for k, p in enumerate(pending) if p]]
+            twists = twists[:, [k for k, i in enumerate(members) if i in pending]]
         for i, twist, state in zip(slow, twists.transpose(1, 0, 2).tolist(), saved):
             world = worlds[i]
             t0 = world.t
