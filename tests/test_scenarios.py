@@ -8,6 +8,7 @@ follow set-point (patent [0060]-[0063]); its timing is checked by hand below.
 from __future__ import annotations
 
 import copy
+import hashlib
 import math
 import pickle
 import subprocess
@@ -44,7 +45,15 @@ from follow_env.scenarios import (
     split_seed,
 )
 from follow_env.scenarios import families as families_module
-from follow_env.scenarios.feasibility import obstacle_clearance, obstacle_gap, route_points
+from follow_env.scenarios.feasibility import (
+    _Clearances,
+    _closest,
+    clearance_lower_bound,
+    gap_lower_bound,
+    obstacle_clearance,
+    obstacle_gap,
+    route_points,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "configs" / "scenarios" / "hall_with_pillars.yaml"
@@ -500,6 +509,73 @@ def test_obstacle_gaps_by_hand():
     assert obstacle_gap(a, wall) == pytest.approx(1.9)
     d = obstacle_clearance(np.array([[0.0, 0.0], [0.0, 2.5], [3.0, 3.0]]), [a, wall])
     np.testing.assert_allclose(d, [[0.0, 2.9], [1.5, 0.4], [math.hypot(2, 2), 2.0]])
+
+
+def test_lower_bounds_by_hand():
+    """Bounding circles for gaps; a box's and a wall's own rectangle for clearances; both
+    less 1e-9 m for rounding."""
+    a = BoxObstacle((0.0, 0.0), (2.0, 2.0))  # circle of radius sqrt(2) round the origin
+    far = CircleObstacle((5.0, 0.0), 1.0)
+    assert gap_lower_bound(a, far) == pytest.approx(5.0 - math.sqrt(2.0) - 1.0 - 1e-9, abs=1e-12)
+    assert gap_lower_bound(a, far) < obstacle_gap(a, far) == pytest.approx(3.0)
+    wall = WallObstacle((-1.0, 3.0), (1.0, 3.0), 0.2)  # y in [2.9, 3.1], x in [-1, 1]
+    points = np.array([[0.0, 5.0], [3.0, 3.0]])
+    assert clearance_lower_bound(points, wall) == pytest.approx(1.9, abs=1e-8)
+    assert clearance_lower_bound(np.array([[0.5, 0.5]]), a) == pytest.approx(0.0, abs=1e-8)
+    assert clearance_lower_bound(points, far) == pytest.approx(math.hypot(2, 3) - 1, abs=1e-8)
+
+
+_coordinate = st.floats(-20.0, 20.0)
+_size = st.floats(0.05, 6.0)
+_obstacle = st.one_of(
+    st.builds(CircleObstacle, st.tuples(_coordinate, _coordinate), _size),
+    st.builds(BoxObstacle, st.tuples(_coordinate, _coordinate), st.tuples(_size, _size),
+              st.floats(-7.0, 7.0)),
+    st.tuples(_coordinate, _coordinate, st.floats(-8.0, 8.0), st.floats(-8.0, 8.0),
+              st.floats(0.1, 0.5)).filter(lambda w: math.hypot(w[2], w[3]) > 0.1).map(
+        lambda w: WallObstacle((w[0], w[1]), (w[0] + w[2], w[1] + w[3]), w[4])),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(a=_obstacle, b=_obstacle, points=st.lists(st.tuples(_coordinate, _coordinate),
+                                                 min_size=1, max_size=8))
+def test_lower_bounds_never_exceed_the_exact_distances(a, b, points):
+    points = np.array(points)
+    assert gap_lower_bound(a, b) <= obstacle_gap(a, b)
+    assert clearance_lower_bound(points, a) <= obstacle_clearance(points, [a]).min()
+
+
+@settings(max_examples=100, deadline=None)
+@given(obstacles=st.lists(_obstacle, min_size=1, max_size=6),
+       points=st.lists(st.tuples(_coordinate, _coordinate), min_size=1, max_size=30),
+       corridor=st.floats(0.0, 5.0))
+def test_the_lazy_clearance_table_answers_as_the_full_table(obstacles, points, corridor):
+    """The closest entry (value, obstacle, point) and the obstacles near the points are
+    those of the full ``obstacle_clearance`` table, bit for bit."""
+    points = np.array(points)
+    full = obstacle_clearance(points, obstacles)
+    least, j, where = _Clearances(points, obstacles).closest()
+    expected = _closest(full, points)
+    assert (least, j, where.tolist()) == (expected[0], expected[1], expected[2].tolist())
+    assert _Clearances(points, obstacles).near(corridor) == \
+        (full.min(axis=0) <= corridor).tolist()
+
+
+def test_generated_scenarios_are_pinned():
+    """What the families generate, and what the feasibility check reports on them, for a few
+    seeds per family: the splits, the README's results and the tuners' episodes rely on the
+    same seed giving the same scenario. Re-pin only for a deliberate change of the
+    generator, and say why."""
+    digest = hashlib.sha256()
+    for family in sorted(FAMILY_NAMES):
+        for seed in (0, 7, 123):
+            for difficulty in (0.2, 0.9):
+                scenario = generate(family, seed, difficulty)
+                digest.update(repr(scenario).encode())
+                digest.update(repr(check_feasible(scenario)).encode())
+    assert digest.hexdigest() == \
+        "3713ab74cdfe1b9c223caff4907d5f617ccf4313a6768c868ebaa1ffafe5dc6d"
 
 
 # --------------------------------------------------------------------------------- families

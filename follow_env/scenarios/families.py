@@ -56,6 +56,8 @@ from follow_env.scenarios.feasibility import (
     MARGIN,
     ROBOT_RADIUS,
     check_feasible,
+    clearance_lower_bound,
+    gap_lower_bound,
     obstacle_clearance,
     obstacle_gap,
     route_points,
@@ -172,12 +174,17 @@ def _along(trajectory: PersonTrajectory, lead: float, s: float
 
 def _fits(candidate: Obstacle, placed: list[Obstacle], route: np.ndarray, clear: float,
           allow_touch: bool) -> bool:
-    """``candidate`` keeps ``clear`` from the route and no slit with the placed obstacles."""
-    if obstacle_clearance(route, [candidate]).min() < clear:
+    """``candidate`` keeps ``clear`` from the route and no slit with the placed obstacles
+    (the exact distances only where the bounding circles' lower bounds do not decide)."""
+    if (clearance_lower_bound(route, candidate) < clear
+            and obstacle_clearance(route, [candidate]).min() < clear):
         return False
+    slit = 2.0 * CLEAR + _SLACK
     for other in placed:
+        if gap_lower_bound(candidate, other) >= slit:
+            continue
         gap = obstacle_gap(candidate, other)
-        if not ((allow_touch and gap == 0.0) or gap >= 2.0 * CLEAR + _SLACK):
+        if not ((allow_touch and gap == 0.0) or gap >= slit):
             return False
     return True
 

@@ -29,6 +29,7 @@ points; they run at scenario generation, never per control step.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
@@ -37,6 +38,7 @@ import numpy as np
 
 from follow_env.config import require
 from follow_env.scenarios.spec import (
+    BoxObstacle,
     CircleObstacle,
     Obstacle,
     Scenario,
@@ -47,6 +49,8 @@ from follow_env.scenarios.trajectory import PersonTrajectory
 __all__ = [
     "FeasibilityReport",
     "check_feasible",
+    "clearance_lower_bound",
+    "gap_lower_bound",
     "obstacle_clearance",
     "obstacle_gap",
     "route_points",
@@ -63,6 +67,7 @@ CORRIDOR = 1.5
 [m]: about how far an avoiding robot strays from the person's path."""
 
 _TOUCH = 1e-9  # [m] obstacles closer than this are one obstacle
+_ROUNDING = 1e-9  # [m] what the lower bounds leave for the rounding of the exact distances
 
 
 STEERED_WALKERS = frozenset({"crossing", "crowd"})
@@ -135,6 +140,51 @@ def _polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
+def _bounding_circle(obstacle: Obstacle) -> tuple[float, float, float]:
+    """``(x, y, r)`` [m]: a circle holding the whole obstacle (a circle itself; a box or a
+    wall: the circle through its corners, round its centre)."""
+    if isinstance(obstacle, CircleObstacle):
+        return (*obstacle.center, obstacle.radius)
+    if isinstance(obstacle, BoxObstacle):
+        (x, y), (w, h) = obstacle.center, obstacle.size
+        return x, y, 0.5 * math.hypot(w, h)
+    (x0, y0), (x1, y1) = obstacle.start, obstacle.end
+    return 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * math.hypot(obstacle.length,
+                                                                obstacle.thickness)
+
+
+def gap_lower_bound(a: Obstacle, b: Obstacle) -> float:
+    """A lower bound of :func:`obstacle_gap` [m] from the obstacles' bounding circles: the
+    distance between the circles, less an allowance for rounding, so that
+    ``obstacle_gap(a, b) >= gap_lower_bound(a, b)`` always holds as computed (a cheap test
+    that rules out pairs far apart before the exact one)."""
+    xa, ya, ra = _bounding_circle(a)
+    xb, yb, rb = _bounding_circle(b)
+    return math.hypot(xa - xb, ya - yb) - ra - rb - _ROUNDING
+
+
+def clearance_lower_bound(points: np.ndarray, obstacle: Obstacle) -> float:
+    """A lower bound of ``obstacle_clearance(points, [obstacle]).min()`` [m] for points
+    (n, 2) [m], n >= 1: the least distance to the obstacle by a cheaper formula (a circle's
+    centre distance; a box's or a wall's offsets from its rectangle in its own frame), less
+    the allowance for rounding of :func:`gap_lower_bound`."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if isinstance(obstacle, CircleObstacle):
+        (x, y), r = obstacle.center, obstacle.radius
+        return float(np.hypot(points[:, 0] - x, points[:, 1] - y).min()) - r - _ROUNDING
+    if isinstance(obstacle, BoxObstacle):
+        (x, y), (w, h) = obstacle.center, obstacle.size
+        c, s = math.cos(obstacle.angle), math.sin(obstacle.angle)
+    else:
+        (x0, y0), (x1, y1) = obstacle.start, obstacle.end
+        w, h = obstacle.length, obstacle.thickness
+        x, y, c, s = 0.5 * (x0 + x1), 0.5 * (y0 + y1), (x1 - x0) / w, (y1 - y0) / w
+    dx, dy = points[:, 0] - x, points[:, 1] - y
+    along = np.maximum(np.abs(c * dx + s * dy) - 0.5 * w, 0.0)
+    across = np.maximum(np.abs(c * dy - s * dx) - 0.5 * h, 0.0)
+    return float(np.hypot(along, across).min()) - _ROUNDING
+
+
 def obstacle_gap(a: Obstacle, b: Obstacle) -> float:
     """Shortest distance between two obstacles [m], 0 if they touch or overlap."""
     if isinstance(a, CircleObstacle) and isinstance(b, CircleObstacle):
@@ -174,29 +224,72 @@ def _closest(distances: np.ndarray, points: np.ndarray) -> tuple[float, int, np.
     return float(distances[i, j]), int(j), points[i]
 
 
-def _check_path(name: str, points: np.ndarray, obstacles: Sequence[Obstacle], need: float,
-                problems: list[str]) -> float:
-    """Append a problem if ``points`` come closer than ``need`` to an obstacle; return the
-    least clearance [m]."""
+class _Clearances:
+    """The distances of points (n, 2) [m] to each of m obstacles (the columns of
+    :func:`obstacle_clearance`), each column computed only when a question needs it: an
+    obstacle whose bounding circle (:func:`clearance_lower_bound`) already answers is never
+    measured exactly, so the answers are those of the full table."""
+
+    def __init__(self, points: np.ndarray, obstacles: Sequence[Obstacle]) -> None:
+        self.points = np.asarray(points, dtype=float).reshape(-1, 2)
+        self.obstacles = obstacles
+        self.bounds = [clearance_lower_bound(self.points, o) for o in obstacles]
+        self._columns: dict[int, np.ndarray] = {}
+
+    def column(self, j: int) -> np.ndarray:
+        """(n,) distances [m] of the points to obstacle ``j``."""
+        if j not in self._columns:
+            self._columns[j] = obstacle_clearance(self.points, [self.obstacles[j]])[:, 0]
+        return self._columns[j]
+
+    def closest(self) -> tuple[float, int, np.ndarray]:
+        """:func:`_closest` of the full table: the obstacles in the order of their lower
+        bounds, until a bound exceeds the least distance found (those obstacles are farther
+        than it, so they neither hold nor tie the least entry)."""
+        best = math.inf
+        for j in sorted(range(len(self.bounds)), key=self.bounds.__getitem__):
+            if self.bounds[j] > best:
+                break
+            best = min(best, float(self.column(j).min()))
+        table = np.full((self.points.shape[0], len(self.obstacles)), np.inf)
+        for j, column in self._columns.items():
+            table[:, j] = column
+        return _closest(table, self.points)
+
+    def near(self, corridor: float) -> list[bool]:
+        """Per obstacle: some point is within ``corridor`` [m] of it."""
+        return [bound <= corridor and float(self.column(j).min()) <= corridor
+                for j, bound in enumerate(self.bounds)]
+
+
+def _check_path(name: str, points: np.ndarray | _Clearances, obstacles: Sequence[Obstacle],
+                need: float, problems: list[str]) -> float:
+    """Append a problem if ``points`` (or the points of a :class:`_Clearances` of these
+    obstacles) come closer than ``need`` to an obstacle; return the least clearance [m]."""
     if not obstacles:
         return float("inf")
-    least, j, where = _closest(obstacle_clearance(points, obstacles), points)
+    clearances = points if isinstance(points, _Clearances) else _Clearances(points, obstacles)
+    least, j, where = clearances.closest()
     if least < need:
         problems.append(f"{name} passes {fmt(round(least, 3))} m from obstacles[{j}] near "
                         f"({where[0]:.2f}, {where[1]:.2f}); needs >= {fmt(need)} m")
     return least
 
 
-def _check_slits(scenario: Scenario, route: np.ndarray, need: float, corridor: float,
+def _check_slits(scenario: Scenario, route: _Clearances, need: float, corridor: float,
                  problems: list[str]) -> float:
-    """Check 4; returns the narrowest non-zero gap near the route [m]."""
+    """Check 4 (``route``: the route's clearances); returns the narrowest non-zero gap near
+    the route [m]."""
     obstacles = scenario.obstacles
     if len(obstacles) < 2:
         return float("inf")
-    near = obstacle_clearance(route, obstacles).min(axis=0) <= corridor
+    near = route.near(corridor)
     narrowest = float("inf")
     for i, j in combinations(range(len(obstacles)), 2):
         if not (near[i] or near[j]):
+            continue
+        bound = gap_lower_bound(obstacles[i], obstacles[j])
+        if bound >= need and bound >= narrowest:  # no problem and not the narrowest
             continue
         gap = obstacle_gap(obstacles[i], obstacles[j])
         if gap <= _TOUCH:
@@ -277,7 +370,7 @@ def check_feasible(scenario: Scenario, robot_radius: float = ROBOT_RADIUS,
     if lead < need:
         problems.append(f"the person starts {fmt(round(lead, 3))} m from the robot; "
                         f"needs >= {fmt(need)} m")
-    route = route_points(scenario.robot_pose, person, spacing)
+    route = _Clearances(route_points(scenario.robot_pose, person, spacing), obstacles)
     route_clearance = _check_path("the robot route", route, obstacles, robot_radius + margin,
                                   problems)
     narrowest = _check_slits(scenario, route, 2.0 * (robot_radius + margin), corridor,
