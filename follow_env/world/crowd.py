@@ -30,6 +30,11 @@ float32 at every step); the same scenario and the same robot motion give bit-ide
 The simulator holds C++ state that cannot be pickled: :class:`Crowd` pickles the agents' state
 (positions, velocities, goals) and builds an equal simulator from it when unpickled.
 
+Speed. :func:`walk_crowds` walks the crowds of a batch together: the goals and preferred
+velocities over arrays, then every crowd's ORCA step in one call of the compiled loop
+(:func:`follow_env.world.physics.crowd_kernel`, the same RVO2 library pyrvo calls), with the
+loop of pyrvo calls :func:`_walk_key` as its bit-identical reference.
+
 Units: metres, seconds, world frame.
 """
 
