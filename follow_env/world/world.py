@@ -989,13 +989,13 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     duration = float(duration)
     kernel = physics.kernel()
     groups: dict[tuple[int, float, tuple[int, ...]], list[int]] = {}
-    pending: dict[int, bool] = {}  # a space with pending pymunk work steps in Python
+    pending: set[int] = set()  # rows whose space has pending pymunk work: the Python loop
     for i in good:
         world = worlds[i]
         world._current_keys(duration)
         groups.setdefault(world._schedule(duration), []).append(i)
         if kernel is not None and _pending(world.space):
-            pending[i] = True
+            pending.add(i)
     done: list[int] = []
     for (n_steps, h, keys), members in groups.items():
         walk_world_crowds([worlds[i] for i in members], duration)
