@@ -512,12 +512,23 @@ def test_obstacle_gaps_by_hand():
 
 
 def test_lower_bounds_by_hand():
-    """Bounding circles for gaps; a box's and a wall's own rectangle for clearances; both
-    less 1e-9 m for rounding."""
+    """Gaps: the bounding circles' distance, and where that falls short of ``need`` the
+    smaller bounding circle against the larger obstacle's rectangle; clearances: a box's and
+    a wall's own rectangle; all less 1e-9 m for rounding."""
     a = BoxObstacle((0.0, 0.0), (2.0, 2.0))  # circle of radius sqrt(2) round the origin
     far = CircleObstacle((5.0, 0.0), 1.0)
-    assert gap_lower_bound(a, far) == pytest.approx(5.0 - math.sqrt(2.0) - 1.0 - 1e-9, abs=1e-12)
+    circles = 5.0 - math.sqrt(2.0) - 1.0 - 1e-9
+    assert gap_lower_bound(a, far, need=2.0) == pytest.approx(circles, abs=1e-12)
+    # below need: far's circle against a's square, 4 m from its centre
+    assert gap_lower_bound(a, far, need=3.0) == pytest.approx(3.0 - 1e-9, abs=1e-12)
+    assert gap_lower_bound(far, a) == gap_lower_bound(a, far) == pytest.approx(3.0 - 1e-9,
+                                                                               abs=1e-12)
     assert gap_lower_bound(a, far) < obstacle_gap(a, far) == pytest.approx(3.0)
+    long_wall = WallObstacle((-5.0, 0.0), (5.0, 0.0), 0.2)  # y in [-0.1, 0.1]
+    post = CircleObstacle((0.0, 2.0), 0.5)
+    assert gap_lower_bound(long_wall, post, need=-math.inf) < 0.0  # the wall's circle: 5 m
+    assert gap_lower_bound(long_wall, post) == pytest.approx(1.4 - 1e-9, abs=1e-12)
+    assert obstacle_gap(long_wall, post) == pytest.approx(1.4)
     wall = WallObstacle((-1.0, 3.0), (1.0, 3.0), 0.2)  # y in [2.9, 3.1], x in [-1, 1]
     points = np.array([[0.0, 5.0], [3.0, 3.0]])
     assert clearance_lower_bound(points, wall) == pytest.approx(1.9, abs=1e-8)
@@ -543,6 +554,7 @@ _obstacle = st.one_of(
 def test_lower_bounds_never_exceed_the_exact_distances(a, b, points):
     points = np.array(points)
     assert gap_lower_bound(a, b) <= obstacle_gap(a, b)
+    assert gap_lower_bound(a, b, need=-math.inf) <= gap_lower_bound(a, b)  # the cheap one
     assert clearance_lower_bound(points, a) <= obstacle_clearance(points, [a]).min()
 
 

@@ -175,13 +175,13 @@ def _along(trajectory: PersonTrajectory, lead: float, s: float
 def _fits(candidate: Obstacle, placed: list[Obstacle], route: np.ndarray, clear: float,
           allow_touch: bool) -> bool:
     """``candidate`` keeps ``clear`` from the route and no slit with the placed obstacles
-    (the exact distances only where the bounding circles' lower bounds do not decide)."""
+    (the exact distances only where the lower bounds do not decide)."""
     if (clearance_lower_bound(route, candidate) < clear
             and obstacle_clearance(route, [candidate]).min() < clear):
         return False
     slit = 2.0 * CLEAR + _SLACK
     for other in placed:
-        if gap_lower_bound(candidate, other) >= slit:
+        if gap_lower_bound(candidate, other, slit) >= slit:
             continue
         gap = obstacle_gap(candidate, other)
         if not ((allow_touch and gap == 0.0) or gap >= slit):

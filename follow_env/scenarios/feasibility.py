@@ -153,14 +153,22 @@ def _bounding_circle(obstacle: Obstacle) -> tuple[float, float, float]:
                                                                 obstacle.thickness)
 
 
-def gap_lower_bound(a: Obstacle, b: Obstacle) -> float:
-    """A lower bound of :func:`obstacle_gap` [m] from the obstacles' bounding circles: the
-    distance between the circles, less an allowance for rounding, so that
+def gap_lower_bound(a: Obstacle, b: Obstacle, need: float = math.inf) -> float:
+    """A lower bound of :func:`obstacle_gap` [m], less an allowance for rounding, so that
     ``obstacle_gap(a, b) >= gap_lower_bound(a, b)`` always holds as computed (a cheap test
-    that rules out pairs far apart before the exact one)."""
+    that rules out pairs far apart before the exact one).
+
+    First the distance between the obstacles' bounding circles; when that is below ``need``
+    [m] and the larger obstacle is a box or a wall (a long wall's circle says little), the
+    tighter distance from the smaller one's bounding circle to the larger one's rectangle
+    (:func:`clearance_lower_bound` of the circle's centre, less its radius)."""
     xa, ya, ra = _bounding_circle(a)
     xb, yb, rb = _bounding_circle(b)
-    return math.hypot(xa - xb, ya - yb) - ra - rb - _ROUNDING
+    bound = math.hypot(xa - xb, ya - yb) - ra - rb - _ROUNDING
+    (x, y, r), large = ((xa, ya, ra), b) if ra <= rb else ((xb, yb, rb), a)
+    if bound < need and not isinstance(large, CircleObstacle):
+        bound = max(bound, clearance_lower_bound(np.array([[x, y]]), large) - r)
+    return bound
 
 
 def clearance_lower_bound(points: np.ndarray, obstacle: Obstacle) -> float:
@@ -288,8 +296,8 @@ def _check_slits(scenario: Scenario, route: _Clearances, need: float, corridor: 
     for i, j in combinations(range(len(obstacles)), 2):
         if not (near[i] or near[j]):
             continue
-        bound = gap_lower_bound(obstacles[i], obstacles[j])
-        if bound >= need and bound >= narrowest:  # no problem and not the narrowest
+        enough = max(need, narrowest)  # a gap at least this wide is no problem, not the narrowest
+        if enough < math.inf and gap_lower_bound(obstacles[i], obstacles[j], enough) >= enough:
             continue
         gap = obstacle_gap(obstacles[i], obstacles[j])
         if gap <= _TOUCH:
@@ -310,8 +318,10 @@ def _check_pedestrians(scenario: Scenario, person: PersonTrajectory, robot_radiu
         return
     trajectories = scenario.pedestrian_trajectories()
     for k, (spec, trajectory) in enumerate(zip(pedestrians, trajectories)):
-        _check_path(f"pedestrians[{k}] path", trajectory.path(spacing), scenario.obstacles,
-                    spec.radius + margin, problems)
+        path = _Clearances(trajectory.path(spacing), scenario.obstacles)
+        if min(path.bounds, default=math.inf) < spec.radius + margin:  # else none comes near
+            _check_path(f"pedestrians[{k}] path", path, scenario.obstacles,
+                        spec.radius + margin, problems)
         gap = np.linalg.norm(trajectory.position(0.0) - np.array(scenario.robot_pose[:2]))
         need = spec.radius + robot_radius + margin
         if gap < need:
