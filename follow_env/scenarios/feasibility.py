@@ -270,13 +270,11 @@ class _Clearances:
                 for j, bound in enumerate(self.bounds)]
 
 
-def _check_path(name: str, points: np.ndarray | _Clearances, obstacles: Sequence[Obstacle],
-                need: float, problems: list[str]) -> float:
-    """Append a problem if ``points`` (or the points of a :class:`_Clearances` of these
-    obstacles) come closer than ``need`` to an obstacle; return the least clearance [m]."""
-    if not obstacles:
+def _check_path(name: str, clearances: _Clearances, need: float, problems: list[str]) -> float:
+    """Append a problem if the points of ``clearances`` come closer than ``need`` [m] to one
+    of its obstacles; return the least clearance [m]."""
+    if not clearances.obstacles:
         return float("inf")
-    clearances = points if isinstance(points, _Clearances) else _Clearances(points, obstacles)
     least, j, where = clearances.closest()
     if least < need:
         problems.append(f"{name} passes {fmt(round(least, 3))} m from obstacles[{j}] near "
@@ -320,8 +318,7 @@ def _check_pedestrians(scenario: Scenario, person: PersonTrajectory, robot_radiu
     for k, (spec, trajectory) in enumerate(zip(pedestrians, trajectories)):
         path = _Clearances(trajectory.path(spacing), scenario.obstacles)
         if min(path.bounds, default=math.inf) < spec.radius + margin:  # else none comes near
-            _check_path(f"pedestrians[{k}] path", path, scenario.obstacles,
-                        spec.radius + margin, problems)
+            _check_path(f"pedestrians[{k}] path", path, spec.radius + margin, problems)
         gap = np.linalg.norm(trajectory.position(0.0) - np.array(scenario.robot_pose[:2]))
         need = spec.radius + robot_radius + margin
         if gap < need:
@@ -371,18 +368,18 @@ def check_feasible(scenario: Scenario, robot_radius: float = ROBOT_RADIUS,
     problems: list[str] = []
     person_path = person.path(spacing)
     obstacles = scenario.obstacles
-    person_clearance = _check_path("the person's path", person_path, obstacles,
+    person_clearance = _check_path("the person's path", _Clearances(person_path, obstacles),
                                    scenario.person.radius + margin, problems)
     start = np.array([scenario.robot_pose[:2]])
-    _check_path("the robot's start disc", start, obstacles, robot_radius + margin, problems)
+    _check_path("the robot's start disc", _Clearances(start, obstacles), robot_radius + margin,
+                problems)
     lead = float(np.linalg.norm(person_path[0] - start[0]))
     need = robot_radius + scenario.person.radius + margin
     if lead < need:
         problems.append(f"the person starts {fmt(round(lead, 3))} m from the robot; "
                         f"needs >= {fmt(need)} m")
     route = _Clearances(route_points(scenario.robot_pose, person, spacing), obstacles)
-    route_clearance = _check_path("the robot route", route, obstacles, robot_radius + margin,
-                                  problems)
+    route_clearance = _check_path("the robot route", route, robot_radius + margin, problems)
     narrowest = _check_slits(scenario, route, 2.0 * (robot_radius + margin), corridor,
                              problems)
     _check_pedestrians(scenario, person, robot_radius, margin, spacing, time_step,
