@@ -1,12 +1,16 @@
 """Declares the optional C extensions; all metadata is in pyproject.toml.
 
-``follow_env.geometry_native`` (the geometry kernels) and ``follow_env.world.physics_native``
-(the period loop of the world), which share the buffer helpers of
-``follow_env/native_buffers.h``. Both are optional: without a working C compiler the install
-still succeeds, ``follow_env.geometry`` uses its numpy implementation and ``follow_env.world``
-its Python loop (``follow_env.geometry.NATIVE`` and ``follow_env.world.physics.NATIVE`` are
-False).
+``follow_env.geometry_native`` (the geometry kernels), ``follow_env.world.physics_native``
+(the period loop of the world) and ``follow_env.sensors.noise_native`` (the sensors' random
+draws, linked against numpy's ``npyrandom``), which share the buffer helpers of
+``follow_env/native_buffers.h``. All are optional: without a working C compiler the install
+still succeeds, ``follow_env.geometry`` uses its numpy implementation, ``follow_env.world``
+its Python loop and the sensors draw through the Generator methods (``NATIVE`` of
+``follow_env.geometry`` and ``follow_env.world.physics``, ``NOISE_NATIVE`` of
+``follow_env.sensors.common``, are False).
 """
+
+import os
 
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
@@ -27,12 +31,29 @@ class BuildExt(build_ext):
         super().build_extensions()
 
 
+
+
+def noise_extension() -> list[Extension]:
+    """The random-draw kernel, built against the numpy of the build (none without numpy)."""
+    try:
+        import numpy
+    except ImportError:
+        return []
+    include = numpy.get_include()
+    libraries = [os.path.join(os.path.dirname(numpy.__file__), "random", "lib"),
+                 os.path.join(os.path.dirname(include), "lib")]
+    return [Extension("follow_env.sensors.noise_native", ["follow_env/sensors/noise_native.c"],
+                      depends=[BUFFERS], optional=True, include_dirs=[include],
+                      library_dirs=libraries, libraries=["npyrandom", "npymath"])]
+
+
 setup(
     ext_modules=[
         Extension("follow_env.geometry_native", ["follow_env/geometry_native.c"],
                   depends=[BUFFERS], optional=True, extra_compile_args=["-O2"]),
         Extension("follow_env.world.physics_native", ["follow_env/world/physics_native.c"],
                   depends=[BUFFERS], optional=True, extra_compile_args=["-O2"]),
+        *noise_extension(),
     ],
     cmdclass={"build_ext": BuildExt},
 )

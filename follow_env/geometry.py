@@ -37,7 +37,6 @@ for all N worlds in one compiled call, row ``i`` exactly the single-world answer
 from __future__ import annotations
 
 import math
-import os
 import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -47,6 +46,7 @@ import numpy as np
 
 from follow_env.config import ConfigError, require
 from follow_env.controller.robot import OutlineConfig
+from follow_env.native import native_setting
 
 NO_CIRCLES = np.zeros((0, 3))
 """An empty ``(0, 3)`` circle array: no dynamic obstacles."""
@@ -62,10 +62,9 @@ _PACK_LAYOUT = 2
 
 def _load_extension():
     """The compiled kernels, or None (not built, stale, or ``FOLLOW_ENV_NATIVE=0``)."""
-    setting = os.environ.get("FOLLOW_ENV_NATIVE", "").strip().lower()
-    if setting in ("0", "false", "no", "off"):
+    required = native_setting()
+    if required is False:
         return None
-    required = setting in ("1", "true", "yes", "on")
     try:
         from follow_env import geometry_native
     except ImportError:

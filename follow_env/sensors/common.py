@@ -1,17 +1,100 @@
 """Pieces shared by the sensors: the device interface, the random draws, frame changes, ring
-mounts and the range noise model (batched over N robots, docs/batching.md)."""
+mounts and the range noise model (batched over N robots, docs/batching.md).
+
+The random draws of a tick (:func:`draw_noise`) are one ``standard_normal`` and one
+``random`` call of each robot's own generator, the reference. The optional extension
+``follow_env.sensors.noise_native`` (``follow_env/sensors/noise_native.c``) makes the same
+fills for every robot in one call, with numpy's own fill functions on each generator's
+``bitgen_t``, so the numbers and the generators' states are bit-identical; at import it is
+checked against the methods, and :data:`NOISE_NATIVE` says whether it is used
+(``FOLLOW_ENV_NATIVE``: :mod:`follow_env.native`; :func:`use_native_draws` switches inside a
+block).
+"""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 
 from follow_env.config import require
 from follow_env.controller.robot import OutlineConfig
+from follow_env.native import native_setting
 from follow_env.sensors.snapshot import SnapshotBatch
+
+_NOISE_ABI = 1
+"""Version of the ``draw`` call; the extension must report the same (``ABI``)."""
+
+
+def _load_noise_kernel():
+    """The compiled draws, checked against the Generator methods, or None (not built, stale,
+    wrong, or ``FOLLOW_ENV_NATIVE=0``)."""
+    required = native_setting()
+    if required is False:
+        return None
+    try:
+        from follow_env.sensors import noise_native
+    except ImportError:
+        if required:
+            raise
+        return None
+    message = None
+    if getattr(noise_native, "ABI", None) != _NOISE_ABI:
+        message = (f"follow_env.sensors.noise_native is stale (ABI "
+                   f"{getattr(noise_native, 'ABI', None)}, need {_NOISE_ABI}); rebuild it with "
+                   "pip install -e .")
+    else:  # the numpy it was built against must fill as the numpy it runs with
+        compiled = [np.random.default_rng(seed) for seed in (11, 12)]
+        methods = [np.random.default_rng(seed) for seed in (11, 12)]
+        got = np.empty((2, 7)), np.empty((2, 5))
+        want = np.empty((2, 7)), np.empty((2, 5))
+        noise_native.draw(compiled, None, *got)
+        for i, rng in enumerate(methods):
+            rng.standard_normal(out=want[0][i])
+            rng.random(out=want[1][i])
+        if not (np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])):
+            message = ("follow_env.sensors.noise_native draws other numbers than this numpy's "
+                       "Generator (built against another numpy?); rebuild it with pip install -e .")
+    if message is not None:
+        if required:
+            raise ImportError(message)
+        warnings.warn(message + "; drawing through the Generator methods", RuntimeWarning,
+                      stacklevel=2)
+        return None
+    return noise_native
+
+
+_NOISE_EXTENSION = _load_noise_kernel()
+NOISE_NATIVE: bool = _NOISE_EXTENSION is not None
+"""True when the compiled draws ``follow_env.sensors.noise_native`` loaded (and are used by
+default)."""
+
+_noise_kernel = _NOISE_EXTENSION  # what draw_noise calls; None: the Generator methods
+
+
+@contextmanager
+def use_native_draws(enabled: bool = True) -> Iterator[None]:
+    """Draw with the compiled fills (``True``) or the Generator methods (``False``) inside
+    the block.
+
+    Raises:
+        RuntimeError: ``enabled`` is True but the extension is not loaded
+            (:data:`NOISE_NATIVE`).
+    """
+    global _noise_kernel
+    if enabled and _NOISE_EXTENSION is None:
+        raise RuntimeError("follow_env.sensors.noise_native is not loaded (not built, or "
+                           "FOLLOW_ENV_NATIVE=0)")
+    previous = _noise_kernel
+    _noise_kernel = _NOISE_EXTENSION if enabled else None
+    try:
+        yield
+    finally:
+        _noise_kernel = previous
 
 
 def check_range_limits(range_min: float, range_max: float) -> None:
@@ -71,13 +154,15 @@ def draw_noise(rngs: Sequence[np.random.Generator], n_normal: int, n_uniform: in
     if mask is None:
         normals = np.empty((n, n_normal))
         uniforms = np.empty((n, n_uniform))
-        for i, rng in enumerate(rngs):
-            rng.standard_normal(out=normals[i])
-            rng.random(out=uniforms[i])
-        return normals, uniforms
-    normals = np.zeros((n, n_normal))
-    uniforms = np.zeros((n, n_uniform))
-    for i in np.flatnonzero(mask).tolist():
+        rows = None
+    else:
+        normals = np.zeros((n, n_normal))
+        uniforms = np.zeros((n, n_uniform))
+        rows = np.flatnonzero(mask).tolist()
+    drawn = 0
+    if _noise_kernel is not None:  # stops early at a generator another thread holds
+        drawn = _noise_kernel.draw(rngs, rows, normals, uniforms)
+    for i in (range(n) if rows is None else rows)[drawn:]:
         rngs[i].standard_normal(out=normals[i])
         rngs[i].random(out=uniforms[i])
     return normals, uniforms

@@ -24,10 +24,11 @@ ImportError; :func:`use_native` switches inside a block (tests and benchmarks).
 
 from __future__ import annotations
 
-import os
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
+
+from follow_env.native import native_setting
 
 __all__ = ["CROWD_NATIVE", "NATIVE", "crowd_kernel", "enabled", "kernel", "use_native"]
 
@@ -38,10 +39,9 @@ _ABI = 3
 def _load_extension():
     """The compiled loop, initialised with pymunk's Chipmunk functions, or None (not built,
     stale, or ``FOLLOW_ENV_NATIVE=0``)."""
-    setting = os.environ.get("FOLLOW_ENV_NATIVE", "").strip().lower()
-    if setting in ("0", "false", "no", "off"):
+    required = native_setting()
+    if required is False:
         return None
-    required = setting in ("1", "true", "yes", "on")
     try:
         from follow_env.world import physics_native
     except ImportError:
@@ -105,7 +105,7 @@ default)."""
 
 _CROWD_PROBLEM = None if _EXTENSION is None else _bind_crowd(_EXTENSION)
 if _CROWD_PROBLEM is not None:
-    if os.environ.get("FOLLOW_ENV_NATIVE", "").strip().lower() in ("1", "true", "yes", "on"):
+    if native_setting():
         raise ImportError(_CROWD_PROBLEM)
     warnings.warn(_CROWD_PROBLEM + "; the crowds walk in Python", RuntimeWarning, stacklevel=1)
 CROWD_NATIVE: bool = _EXTENSION is not None and _CROWD_PROBLEM is None
