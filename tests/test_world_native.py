@@ -52,7 +52,7 @@ def state(world: World) -> tuple:
     body, control = world.robot_body.body, world.robot_body.control
     numbers = np.concatenate([
         [world.t, world.collisions, world.person_collisions, world._touching,
-         world.robot_path_length, world._x, world._y, world._t_physics],
+         *world._shared.path[world._row].tolist(), world._t_physics],
         tuple(body.position), [body.angle], tuple(body.velocity), [body.angular_velocity],
         tuple(control.position), [control.angle], tuple(control.velocity),
         [control.angular_velocity], world.wheel_speeds, world.wheel_integral,
@@ -298,8 +298,9 @@ def _arguments(world: World) -> list:
     table = world._current_keys(DT)
     n_agents = len(world._agents)
     robot = world.robot_body
+    shared = world._shared
     return [
-        [world],
+        [world._walkers],
         np.array([[_address(world.space._space), _address(robot.body._body),
                    _address(robot.control._body)]], dtype=np.uint64),
         np.array([_address(a.body._body) for a in world._agents], dtype=np.uint64),
@@ -315,7 +316,10 @@ def _arguments(world: World) -> list:
         np.empty((n_agents, 7)),
         np.zeros((1, 3), dtype=np.int64),
         np.array([0], dtype=np.int64),
-        world.slot.shared.kinematics,
+        shared.kinematics,
+        shared.path,
+        shared.t_physics,
+        shared.counts,
     ]
 
 
@@ -351,13 +355,24 @@ def test_bad_arguments_raise_and_change_nothing():
              np.array([0, 0], dtype=np.int64), np.zeros(1)],
         15: [np.zeros((1, 7)), np.zeros((0, 8)), np.zeros((1, 8), dtype=np.float32),
              np.zeros((1, 16))[:, ::2]],
+        16: [np.zeros((1, 2)), np.zeros((2, 3)), np.zeros((1, 3), dtype=np.float32),
+             np.zeros((1, 6))[:, ::2]],
+        17: [np.zeros(2), np.zeros((1, 1)), np.zeros(1, dtype=np.int64)],
+        18: [np.zeros((1, 3)), np.zeros((1, 2), dtype=np.int64), np.zeros((2, 3), np.int64)],
     }
     read_only = good[11].copy()
     read_only.setflags(write=False)
     bad[11].append(read_only)
-    read_only = good[15].copy()
+    for position in (15, 16, 17):
+        read_only = good[position].copy()
+        read_only.setflags(write=False)
+        bad[position].append(read_only)
+    bad[0] = [[np.zeros((len(world._agents) + 1, 4))], [np.zeros((len(world._agents), 3))],
+              [world._walkers.astype(np.float32)], [world._walkers.T.copy().T], [],
+              [world._walkers, world._walkers]]
+    read_only = world._walkers.copy()
     read_only.setflags(write=False)
-    bad[15].append(read_only)
+    bad[0].append([read_only])
     for position, values in bad.items():
         for value in values:
             args = list(good)
@@ -374,7 +389,7 @@ def test_bad_arguments_raise_and_change_nothing():
         kernel.advance(tuple(good[0]), *good[1:])
     args = list(good)
     args[0] = [object()]
-    with pytest.raises(AttributeError):
+    with pytest.raises(TypeError):
         kernel.advance(*args)
     numbers, fault = state(world)
     np.testing.assert_array_equal(numbers, before[0])

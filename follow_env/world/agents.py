@@ -22,7 +22,10 @@ import pymunk
 
 from follow_env.world.config import CollisionType
 
-__all__ = ["KinematicAgent", "Trajectory"]
+__all__ = ["WALKER_COLUMNS", "KinematicAgent", "Trajectory"]
+
+WALKER_COLUMNS = 4
+"""Columns of a walker's state row: x [m], y [m], path length [m], max speed [m/s]."""
 
 
 class Trajectory(Protocol):
@@ -50,6 +53,10 @@ class KinematicAgent:
         time_offset: trajectory time at world time 0 [s] (spawn re-sampling moves it on).
         on_change: called whenever ``trajectory`` or ``time_offset`` is set (the world's
             count of its walkers' revisions).
+        walkers: the array the walker's state lives in, row ``index``
+            (:data:`WALKER_COLUMNS`: x, y, path length, max speed), shared with the other
+            walkers of its world (what the compiled period loop reads and writes); ``None``:
+            an array of its own.
 
     Attributes:
         body: the kinematic body; ``shape``: its circle.
@@ -61,9 +68,13 @@ class KinematicAgent:
 
     def __init__(self, space: pymunk.Space, trajectory: Trajectory, radius: float,
                  collision_type: CollisionType, max_speed: float,
-                 time_offset: float = 0.0, on_change: Callable[[], None] | None = None) -> None:
+                 time_offset: float = 0.0, on_change: Callable[[], None] | None = None,
+                 walkers: np.ndarray | None = None, index: int = 0) -> None:
         self.revision = 0
         self._on_change = on_change
+        if walkers is None:
+            walkers, index = np.zeros((1, WALKER_COLUMNS)), 0
+        self._walkers, self._index = walkers, index  # the same array object when pickled
         self.trajectory = trajectory
         self.radius = float(radius)
         self.max_speed = float(max_speed)
@@ -76,6 +87,42 @@ class KinematicAgent:
         self.x = 0.0
         self.y = 0.0
         self.place(0.0)
+
+    @property
+    def x(self) -> float:
+        """Current x on the trajectory [m], world frame."""
+        return float(self._walkers[self._index, 0])
+
+    @x.setter
+    def x(self, value: float) -> None:
+        self._walkers[self._index, 0] = value
+
+    @property
+    def y(self) -> float:
+        """Current y on the trajectory [m], world frame."""
+        return float(self._walkers[self._index, 1])
+
+    @y.setter
+    def y(self, value: float) -> None:
+        self._walkers[self._index, 1] = value
+
+    @property
+    def path_length(self) -> float:
+        """Distance walked since the start [m]."""
+        return float(self._walkers[self._index, 2])
+
+    @path_length.setter
+    def path_length(self, value: float) -> None:
+        self._walkers[self._index, 2] = value
+
+    @property
+    def max_speed(self) -> float:
+        """Clamp on the contact velocity [m/s]."""
+        return float(self._walkers[self._index, 3])
+
+    @max_speed.setter
+    def max_speed(self, value: float) -> None:
+        self._walkers[self._index, 3] = value
 
     @property
     def trajectory(self) -> Trajectory:

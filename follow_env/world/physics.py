@@ -32,7 +32,7 @@ from follow_env.native import native_setting
 
 __all__ = ["CROWD_NATIVE", "NATIVE", "crowd_kernel", "enabled", "kernel", "use_native"]
 
-_ABI = 3
+_ABI = 4
 """Version of the ``advance`` call; the extension must report the same (``ABI``)."""
 
 

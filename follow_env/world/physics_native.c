@@ -11,8 +11,11 @@
  * double (follow_env.world.physics checks both sizes before calling init).
  *
  * The contact callbacks of the worlds are Python functions Chipmunk calls from inside
- * cpSpaceStep: the loop holds the GIL throughout and sets World._t_physics (the clock the
- * callbacks read) before every step, as the reference does.
+ * cpSpaceStep: the loop holds the GIL throughout and sets the world's physics clock (its
+ * row of BatchState.t_physics, which the callbacks read) before every step, as the
+ * reference does. Everything else a period reads and writes is in arrays: the walkers'
+ * rows (KinematicAgent: x, y, path length, max speed), the robot's path (BatchState.path)
+ * and contact counters (BatchState.counts), so the loop touches no Python attribute.
  *
  * Plain CPython C API (METH_FASTCALL) and the buffer protocol, no numpy headers. Strict IEEE
  * double arithmetic: no fast-math, no contraction into fused multiply-adds (the pragmas below
@@ -36,10 +39,13 @@
 #pragma fp_contract(off)
 #endif
 
-#define ABI 3 /* bump together with follow_env.world.physics._ABI when the call changes */
+#define ABI 4 /* bump together with follow_env.world.physics._ABI when the call changes */
 #define SAVED_ROBOT 10 /* x, y, angle, vx, vy, w, path length, collisions, person, touching */
 #define SAVED_AGENT 7  /* x, y, path length, body x, body y, body vx, body vy */
 #define STATE_COLUMNS 8 /* x, y, angle, vx, vy, w of the base, x, y of the person */
+#define WALKER_COLUMNS 4 /* x, y, path length, max speed (KinematicAgent) */
+#define PATH_COLUMNS 3 /* path length, x, y it was last summed at (BatchState.path) */
+#define COUNT_COLUMNS 3 /* collisions, person collisions, touching (BatchState.counts) */
 
 enum { OK = 0, BAD_TRAJECTORY = 1, BAD_WHEELS = 2, BAD_STATE = 3 };
 
@@ -124,33 +130,6 @@ static int buf_get(PyObject *obj, Buf *b, char kind, int writable, int ndim,
     return 0;
 }
 
-/* ------------------------------------------------------------------------- attributes */
-
-static PyObject *s_t_physics, *s_x, *s_y, *s_path_length, *s_robot_path_length, *s_rx, *s_ry,
-    *s_collisions, *s_person_collisions, *s_touching, *s_agents, *s_max_speed;
-
-static int get_float_attr(PyObject *obj, PyObject *name, double *out)
-{
-    PyObject *value = PyObject_GetAttr(obj, name);
-    if (value == NULL) {
-        return -1;
-    }
-    *out = PyFloat_AsDouble(value);
-    Py_DECREF(value);
-    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
-}
-
-static int set_float_attr(PyObject *obj, PyObject *name, double x)
-{
-    PyObject *value = PyFloat_FromDouble(x);
-    if (value == NULL) {
-        return -1;
-    }
-    int rc = PyObject_SetAttr(obj, name, value);
-    Py_DECREF(value);
-    return rc;
-}
-
 /* ------------------------------------------------------------------------- init */
 
 PyDoc_STRVAR(init_doc,
@@ -210,40 +189,34 @@ static PyObject *py_init(PyObject *self, PyObject *arg)
 
 /* ------------------------------------------------------------------------- the period */
 
-/* One world's period. Returns -1 with a Python error set (an attribute could not be read or
- * written), else 0 with status[0..2] = (code, index, agent). */
-static int run_world(PyObject *world, PyObject *agents, void *space, void *body, void *control,
-                     void *const *agent_bodies, Py_ssize_t n_agents, const double *twists,
-                     const int64_t *keys, Py_ssize_t n_keys, const double *points, double t0,
-                     double h, double max_speed, double max_spin, double *saved,
-                     double *agent_saved, double *scratch, int64_t *status, double *state)
+/* One world's period; status[0..2] = (code, index, agent). ``walkers`` (n_agents, 4), ``path``
+ * (3,) and ``t_physics`` are the world's rows, written back only when the period completes
+ * (the clock excepted: it is the time of the step being taken); ``counts`` (3,) is read. */
+static void run_world(double *walkers, double *path, double *t_physics, const int64_t *counts,
+                      void *space, void *body, void *control, void *const *agent_bodies,
+                      Py_ssize_t n_agents, const double *twists, const int64_t *keys,
+                      Py_ssize_t n_keys, const double *points, double t0, double h,
+                      double max_speed, double max_spin, double *saved, double *agent_saved,
+                      double *scratch, int64_t *status, double *state)
 {
-    PyObject *const *items = PySequence_Fast_ITEMS(agents);
     /* saved state of the start of the period (World._save) */
     cpVect p = cp.get_position(body), v = cp.get_velocity(body);
-    double rx = p.x, ry = p.y, length;
+    double length = path[0], rx = path[1], ry = path[2];
     saved[0] = p.x;
     saved[1] = p.y;
     saved[2] = cp.get_angle(body);
     saved[3] = v.x;
     saved[4] = v.y;
     saved[5] = cp.get_angular_velocity(body);
-    if (get_float_attr(world, s_robot_path_length, &length) < 0 ||
-        get_float_attr(world, s_rx, &rx) < 0 || get_float_attr(world, s_ry, &ry) < 0 ||
-        get_float_attr(world, s_collisions, saved + 7) < 0 ||
-        get_float_attr(world, s_person_collisions, saved + 8) < 0 ||
-        get_float_attr(world, s_touching, saved + 9) < 0) {
-        return -1;
-    }
     saved[6] = length;
+    saved[7] = (double)counts[0];
+    saved[8] = (double)counts[1];
+    saved[9] = (double)counts[2];
     /* scratch per agent: x, y, path length, max speed */
+    memcpy(scratch, walkers, sizeof(double) * WALKER_COLUMNS * (size_t)n_agents);
     for (Py_ssize_t a = 0; a < n_agents; a++) {
-        double *s = scratch + 4 * a, *out = agent_saved + SAVED_AGENT * a;
-        if (get_float_attr(items[a], s_x, s) < 0 || get_float_attr(items[a], s_y, s + 1) < 0 ||
-            get_float_attr(items[a], s_path_length, s + 2) < 0 ||
-            get_float_attr(items[a], s_max_speed, s + 3) < 0) {
-            return -1;
-        }
+        const double *s = scratch + WALKER_COLUMNS * a;
+        double *out = agent_saved + SAVED_AGENT * a;
         cpVect q = cp.get_position(agent_bodies[a]), u = cp.get_velocity(agent_bodies[a]);
         out[0] = s[0];
         out[1] = s[1];
@@ -265,13 +238,13 @@ static int run_world(PyObject *world, PyObject *agents, void *space, void *body,
                 status[0] = BAD_TRAJECTORY;
                 status[1] = j;
                 status[2] = a;
-                return 0;
+                return;
             }
         }
         /* KinematicAgent.move_to(x1, y1, chord) */
         double chord = (double)(key - start) * h;
         for (Py_ssize_t a = 0; a < n_agents; a++) {
-            double *s = scratch + 4 * a;
+            double *s = scratch + WALKER_COLUMNS * a;
             double x1 = pts[2 * a], y1 = pts[2 * a + 1];
             double dx = x1 - s[0], dy = y1 - s[1];
             double step = sqrt(dx * dx + dy * dy);
@@ -287,16 +260,13 @@ static int run_world(PyObject *world, PyObject *agents, void *space, void *body,
             s[1] = y1;
         }
         for (int64_t k = start; k < key; k++) {
-            double t_end = t0 + (double)(k + 1) * h;
-            if (set_float_attr(world, s_t_physics, t_end) < 0) {
-                return -1;
-            }
+            *t_physics = t0 + (double)(k + 1) * h;
             const double *tw = twists + 3 * k;
             double vx = tw[0], vy = tw[1], wz = tw[2];
             if (!isfinite(vx + vy + wz)) {
                 status[0] = BAD_WHEELS;
                 status[1] = k;
-                return 0;
+                return;
             }
             /* RobotBody.steer */
             double heading = cp.get_angle(body) + 0.5 * wz * h;
@@ -327,7 +297,7 @@ static int run_world(PyObject *world, PyObject *agents, void *space, void *body,
             if (!isfinite(x + y + angle + bvx + bvy + bw)) {
                 status[0] = BAD_STATE;
                 status[1] = k;
-                return 0;
+                return;
             }
             double ex = x - rx, ey = y - ry;
             length += sqrt(ex * ex + ey * ey);
@@ -337,17 +307,10 @@ static int run_world(PyObject *world, PyObject *agents, void *space, void *body,
         start = key;
     }
     /* the period is done: write the state back, RobotBody.sync_control */
-    for (Py_ssize_t a = 0; a < n_agents; a++) {
-        const double *s = scratch + 4 * a;
-        if (set_float_attr(items[a], s_x, s[0]) < 0 || set_float_attr(items[a], s_y, s[1]) < 0 ||
-            set_float_attr(items[a], s_path_length, s[2]) < 0) {
-            return -1;
-        }
-    }
-    if (set_float_attr(world, s_robot_path_length, length) < 0 ||
-        set_float_attr(world, s_rx, rx) < 0 || set_float_attr(world, s_ry, ry) < 0) {
-        return -1;
-    }
+    memcpy(walkers, scratch, sizeof(double) * WALKER_COLUMNS * (size_t)n_agents);
+    path[0] = length;
+    path[1] = rx;
+    path[2] = ry;
     /* the world's row of the batch's state: RobotBody.position, RobotBody.velocity and the
      * person's (x, y) (agent 0) */
     cpVect bp = cp.get_position(body), bv = cp.get_velocity(body);
@@ -364,14 +327,15 @@ static int run_world(PyObject *world, PyObject *agents, void *space, void *body,
     }
     cp.set_position(control, bp);
     cp.set_angle(control, angle);
-    return 0;
 }
 
 PyDoc_STRVAR(advance_doc,
-"advance(worlds, handles, agent_handles, agent_offsets, twists, keys, tables, table_index,\n"
-"        t0, h, limits, saved, agent_saved, status, rows, state) -> None\n\n"
+"advance(walkers, handles, agent_handles, agent_offsets, twists, keys, tables, table_index,\n"
+"        t0, h, limits, saved, agent_saved, status, rows, state, path, t_physics, counts)\n"
+"        -> None\n\n"
 "One control period of M worlds (World._advance, then RobotBody.sync_control on success).\n"
-"worlds: list of M World objects; handles (M, 3) uint64 (space, robot body, control body);\n"
+"walkers: list of M writable float64 arrays (a_i, 4), each world's walkers (x, y, path\n"
+"length [m], max speed [m/s]); handles (M, 3) uint64 (space, robot body, control body);\n"
 "agent_handles (A,) uint64, the bodies of the worlds' _agents, world i's in\n"
 "agent_offsets[i]:agent_offsets[i + 1] ((M + 1,) int64); twists (M, n_steps, 3) float64\n"
 "robot-frame twists [m/s, m/s, rad/s]; keys (n_keys,) int64 ascending step counts ending at\n"
@@ -383,34 +347,36 @@ PyDoc_STRVAR(advance_doc,
 "state after step index not finite (a faulted world stops, nothing of it is written back).\n"
 "rows (M,) int64: world i's row of state (N, 8) float64, which a world that completed the\n"
 "period has set to (x, y, angle, vx, vy, w) of its base [m, m, rad, m/s, m/s, rad/s] and its\n"
-"person's (x, y) [m] (a faulted world's row is left alone).");
+"person's (x, y) [m] (a faulted world's row is left alone), and of path (N, 3) float64 (path\n"
+"length [m], the (x, y) [m] it was last summed at; written on completion too), t_physics\n"
+"(N,) float64 (the physics clock [s], set before every step) and counts (N, 3) int64\n"
+"(collisions, person collisions, touching; read for saved).");
 
 static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 16) {
-        PyErr_SetString(PyExc_TypeError, "advance expects 16 arguments");
+    if (nargs != 19) {
+        PyErr_SetString(PyExc_TypeError, "advance expects 19 arguments");
         return NULL;
     }
     if (!cp.ready) {
         PyErr_SetString(PyExc_RuntimeError, "advance: init() has not been called");
         return NULL;
     }
-    PyObject *worlds = NULL, *result = NULL;
+    PyObject *walker_list = NULL, *result = NULL;
     Buf handles = {0}, agent_handles = {0}, offsets = {0}, twists = {0}, keys = {0};
     Buf index = {0}, t0 = {0}, limits = {0}, saved = {0}, agent_saved = {0}, status = {0};
-    Buf rows = {0}, state = {0};
-    Buf *tables = NULL;
-    PyObject **agent_lists = NULL;
+    Buf rows = {0}, state = {0}, path = {0}, t_physics = {0}, counts = {0};
+    Buf *tables = NULL, *walkers = NULL;
     double *scratch = NULL;
-    Py_ssize_t m = 0, n_tables = 0, n_lists = 0;
+    Py_ssize_t m = 0, n_tables = 0, n_walkers = 0;
 
     if (!PyList_Check(args[0])) {
-        PyErr_SetString(PyExc_TypeError, "worlds: expected a list of World objects");
+        PyErr_SetString(PyExc_TypeError, "walkers: expected a list of arrays");
         return NULL;
     }
-    worlds = args[0];
-    m = PyList_GET_SIZE(worlds);
+    walker_list = args[0];
+    m = PyList_GET_SIZE(walker_list);
     double h = PyFloat_AsDouble(args[9]);
     if (h == -1.0 && PyErr_Occurred()) {
         return NULL;
@@ -439,9 +405,17 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
     if (buf_get(args[15], &state, 'd', 1, 2, s_state, "state") < 0) {
         goto done;
     }
+    const Py_ssize_t n_rows = state.view.shape[0];
+    const Py_ssize_t s_path[2] = {n_rows, PATH_COLUMNS}, s_clock[1] = {n_rows};
+    const Py_ssize_t s_counts[2] = {n_rows, COUNT_COLUMNS};
+    if (buf_get(args[16], &path, 'd', 1, 2, s_path, "path") < 0 ||
+        buf_get(args[17], &t_physics, 'd', 1, 1, s_clock, "t_physics") < 0 ||
+        buf_get(args[18], &counts, 'i', 0, 2, s_counts, "counts") < 0) {
+        goto done;
+    }
     const int64_t *row = (const int64_t *)rows.view.buf;
     for (Py_ssize_t i = 0; i < m; i++) {
-        if (row[i] < 0 || row[i] >= (int64_t)state.view.shape[0]) {
+        if (row[i] < 0 || row[i] >= (int64_t)n_rows) {
             PyErr_SetString(PyExc_ValueError, "rows: out of the state array");
             goto done;
         }
@@ -498,9 +472,10 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
         goto done;
     }
     tables = PyMem_Calloc((size_t)(m > 0 ? m : 1), sizeof(Buf));
-    agent_lists = PyMem_Calloc((size_t)(m > 0 ? m : 1), sizeof(PyObject *));
-    scratch = PyMem_Malloc(sizeof(double) * 4 * (size_t)(max_agents > 0 ? max_agents : 1));
-    if (tables == NULL || agent_lists == NULL || scratch == NULL) {
+    walkers = PyMem_Calloc((size_t)(m > 0 ? m : 1), sizeof(Buf));
+    scratch = PyMem_Malloc(sizeof(double) * WALKER_COLUMNS *
+                           (size_t)(max_agents > 0 ? max_agents : 1));
+    if (tables == NULL || walkers == NULL || scratch == NULL) {
         PyErr_NoMemory();
         goto done;
     }
@@ -517,21 +492,12 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
             PyErr_SetString(PyExc_ValueError, "table_index: out of the table");
             goto done;
         }
-        PyObject *list = PyObject_GetAttr(PyList_GET_ITEM(worlds, i), s_agents);
-        if (list == NULL) {
+        const Py_ssize_t s_walkers[2] = {n_agents, WALKER_COLUMNS};
+        if (buf_get(PyList_GET_ITEM(walker_list, i), &walkers[i], 'd', 1, 2, s_walkers,
+                    "walkers[i] (one row per agent of agent_offsets)") < 0) {
             goto done;
         }
-        agent_lists[i] = PySequence_Fast(list, "World._agents: expected a list");
-        Py_DECREF(list);
-        if (agent_lists[i] == NULL) {
-            goto done;
-        }
-        n_lists = i + 1;
-        if (PySequence_Fast_GET_SIZE(agent_lists[i]) != n_agents) {
-            PyErr_SetString(PyExc_ValueError,
-                            "agent_offsets: a world's count differs from its _agents");
-            goto done;
-        }
+        n_walkers = i + 1;
     }
     const double *tw = (const double *)twists.view.buf, *t0s = (const double *)t0.view.buf;
     const double *lim = (const double *)limits.view.buf;
@@ -552,17 +518,19 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
         }
         const double *points =
             (const double *)tables[i].view.buf + (Py_ssize_t)idx[i] * n_keys * n_agents * 2;
-        int rc = run_world(PyList_GET_ITEM(worlds, i), agent_lists[i],
-                           (void *)(uintptr_t)hd[3 * i], (void *)(uintptr_t)hd[3 * i + 1],
-                           (void *)(uintptr_t)hd[3 * i + 2], bodies, n_agents,
-                           tw + 3 * n_steps * i, key, n_keys, points, t0s[i], h, lim[2 * i],
-                           lim[2 * i + 1], sv + SAVED_ROBOT * i, asv + SAVED_AGENT * off[i],
-                           scratch, st + 3 * i,
-                           (double *)state.view.buf + STATE_COLUMNS * (Py_ssize_t)row[i]);
+        Py_ssize_t r = (Py_ssize_t)row[i];
+        run_world((double *)walkers[i].view.buf, (double *)path.view.buf + PATH_COLUMNS * r,
+                  (double *)t_physics.view.buf + r,
+                  (const int64_t *)counts.view.buf + COUNT_COLUMNS * r,
+                  (void *)(uintptr_t)hd[3 * i], (void *)(uintptr_t)hd[3 * i + 1],
+                  (void *)(uintptr_t)hd[3 * i + 2], bodies, n_agents, tw + 3 * n_steps * i, key,
+                  n_keys, points, t0s[i], h, lim[2 * i], lim[2 * i + 1], sv + SAVED_ROBOT * i,
+                  asv + SAVED_AGENT * off[i], scratch, st + 3 * i,
+                  (double *)state.view.buf + STATE_COLUMNS * r);
         if (bodies != agent_bodies) {
             PyMem_Free(bodies);
         }
-        if (rc < 0) {
+        if (PyErr_Occurred()) { /* raised by a contact callback inside cpSpaceStep */
             goto done;
         }
     }
@@ -571,11 +539,11 @@ done:
     for (Py_ssize_t i = 0; i < n_tables; i++) {
         buf_release(&tables[i]);
     }
-    for (Py_ssize_t i = 0; i < n_lists; i++) {
-        Py_DECREF(agent_lists[i]);
+    for (Py_ssize_t i = 0; i < n_walkers; i++) {
+        buf_release(&walkers[i]);
     }
     PyMem_Free(tables);
-    PyMem_Free(agent_lists);
+    PyMem_Free(walkers);
     PyMem_Free(scratch);
     buf_release(&handles);
     buf_release(&agent_handles);
@@ -590,6 +558,9 @@ done:
     buf_release(&status);
     buf_release(&rows);
     buf_release(&state);
+    buf_release(&path);
+    buf_release(&t_physics);
+    buf_release(&counts);
     return result;
 }
 
@@ -868,12 +839,6 @@ static struct PyModuleDef module = {
     NULL,
 };
 
-static int intern(PyObject **slot, const char *name)
-{
-    *slot = PyUnicode_InternFromString(name);
-    return *slot == NULL ? -1 : 0;
-}
-
 /* mod.attribute = the tuple of the n strings names. */
 static int add_names(PyObject *mod, const char *attribute, const char *const *names, int n)
 {
@@ -898,15 +863,6 @@ static int add_names(PyObject *mod, const char *attribute, const char *const *na
 
 PyMODINIT_FUNC PyInit_physics_native(void)
 {
-    if (intern(&s_t_physics, "_t_physics") < 0 || intern(&s_x, "x") < 0 ||
-        intern(&s_y, "y") < 0 || intern(&s_path_length, "path_length") < 0 ||
-        intern(&s_robot_path_length, "robot_path_length") < 0 || intern(&s_rx, "_x") < 0 ||
-        intern(&s_ry, "_y") < 0 || intern(&s_collisions, "collisions") < 0 ||
-        intern(&s_person_collisions, "person_collisions") < 0 ||
-        intern(&s_touching, "_touching") < 0 || intern(&s_agents, "_agents") < 0 ||
-        intern(&s_max_speed, "max_speed") < 0) {
-        return NULL;
-    }
     PyObject *mod = PyModule_Create(&module);
     if (mod == NULL) {
         return NULL;

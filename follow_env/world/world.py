@@ -65,7 +65,7 @@ from follow_env.controller.robot import RobotConfig
 from follow_env.scenarios import Scenario
 from follow_env.sensors.snapshot import WorldSnapshot
 from follow_env.world import physics
-from follow_env.world.agents import KinematicAgent
+from follow_env.world.agents import WALKER_COLUMNS, KinematicAgent
 from follow_env.world.config import CollisionType, WorldConfig
 from follow_env.world.crowd import Crowd, walk_crowds
 from follow_env.world.drive import WheelDrive
@@ -141,9 +141,14 @@ class BatchState:
         kinematics: (N, 8) base pose, base world velocity and person position
             (:data:`STATE_COLUMNS`).
         t: (N,) world times [s].
-        robot_path_length, person_path_length: (N,) distances travelled [m].
-        collisions, person_collisions, touching: (N,) int64 contact counters (``touching``:
-            contacts open now).
+        t_physics: (N,) each world's physics clock [s], the end of the physics step being
+            taken (what the contact callbacks read; the compiled loop sets it every step).
+        path: (N, 3) the robot's path length [m] and the (x, y) [m] it was last summed at
+            (the world's own state: the compiled loop reads and writes it).
+        robot_path_length: ``path[:, 0]`` (a view); person_path_length: (N,) distances
+            travelled [m].
+        counts: (N, 3) int64 contact counters, whose columns are the views ``collisions``,
+            ``person_collisions`` and ``touching`` (contacts open now).
         first_contact, last_contact: (N, 3) the first and the latest counted contact begin of
             each world since it was built (:data:`CONTACT_COLUMNS`).
         person_height, person_radius: (N,) [m]; robot_start: (N, 3) [m, m, rad].
@@ -159,11 +164,14 @@ class BatchState:
         self.n = n
         self.kinematics = np.zeros((n, STATE_COLUMNS))
         self.t = np.zeros(n)
-        self.robot_path_length = np.zeros(n)
+        self.t_physics = np.zeros(n)
+        self.path = np.zeros((n, 3))
+        self.robot_path_length = self.path[:, 0]
         self.person_path_length = np.zeros(n)
-        self.collisions = np.zeros(n, dtype=np.int64)
-        self.person_collisions = np.zeros(n, dtype=np.int64)
-        self.touching = np.zeros(n, dtype=np.int64)
+        self.counts = np.zeros((n, 3), dtype=np.int64)
+        self.collisions = self.counts[:, 0]
+        self.person_collisions = self.counts[:, 1]
+        self.touching = self.counts[:, 2]
         self.first_contact = np.tile(_NO_CONTACT, (n, 1))
         self.last_contact = np.tile(_NO_CONTACT, (n, 1))
         self.person_height = np.zeros(n)
@@ -221,11 +229,13 @@ class Slot:
 class _Handles:
     """A world's Chipmunk pointers: ``bodies`` = (space, robot body, control body) and the
     bodies of its walkers (``World._agents`` order); ``limits`` = (max robot speed [m/s], max
-    robot spin [rad/s]) of its config."""
+    robot spin [rad/s]) of its config; ``walkers``: its walkers' state array (``World._walkers``,
+    the compiled loop reads and writes it)."""
 
     bodies: tuple[int, int, int]
     agents: tuple[int, ...]
     limits: tuple[float, float]
+    walkers: np.ndarray
 
 
 def _address(pointer) -> int:
@@ -379,7 +389,7 @@ class World:
                 (_address(self.space._space), _address(robot.body._body),
                  _address(robot.control._body)),
                 tuple(_address(agent.body._body) for agent in self._agents),
-                (self.config.max_robot_speed, self.config.max_robot_spin))
+                (self.config.max_robot_speed, self.config.max_robot_spin), self._walkers)
         return handles
 
     def _add_walkers(self) -> None:
@@ -388,14 +398,18 @@ class World:
         spec = scenario.person
         self._revision = 0  # revisions of the walkers' trajectories (KinematicAgent.revision)
         changed = self._walker_changed
+        # the walkers' state rows (x, y, path length, max speed): person first, then the
+        # pedestrians, as _agents; the compiled loop reads and writes this array
+        self._walkers = walkers = np.zeros((1 + len(scenario.pedestrians), WALKER_COLUMNS))
         self.person = KinematicAgent(self.space, scenario.person_trajectory(), spec.radius,
-                                     CollisionType.PERSON, max_speed, on_change=changed)
+                                     CollisionType.PERSON, max_speed, on_change=changed,
+                                     walkers=walkers, index=0)
         self.person_height = float(spec.torso_height)
         self.pedestrians = [
             KinematicAgent(self.space, trajectory, pedestrian.radius, CollisionType.PEDESTRIAN,
-                           max_speed, on_change=changed)
-            for pedestrian, trajectory in zip(scenario.pedestrians,
-                                              scenario.pedestrian_trajectories())
+                           max_speed, on_change=changed, walkers=walkers, index=k)
+            for k, (pedestrian, trajectory) in enumerate(
+                zip(scenario.pedestrians, scenario.pedestrian_trajectories()), start=1)
         ]
         self._agents = [self.person, *self.pedestrians]
         self.crowd: Crowd | None = None
@@ -421,8 +435,7 @@ class World:
         slot.drive.reset(mask)
         self.t = 0.0
         self.fault = None
-        self.robot_path_length = 0.0
-        self._x, self._y = (float(v) for v in self.robot_start[:2])
+        self._shared.path[self._row] = (0.0, *self.robot_start[:2])
 
     def _substeps(self, circles: list, boxes: list, walls: list) -> int:
         outline, config = self.robot.outline, self.config
@@ -579,12 +592,17 @@ class World:
     @property
     def robot_path_length(self) -> float:
         """Distance travelled by the robot centre [m]."""
-        return self._robot_path_length
+        return float(self._shared.path[self._row, 0])
 
-    @robot_path_length.setter
-    def robot_path_length(self, value: float) -> None:
-        self._robot_path_length = value
-        self._shared.robot_path_length[self._row] = value
+    @property
+    def _t_physics(self) -> float:
+        """The physics clock [s]: the end of the physics step being taken (what the contact
+        callbacks stamp contacts with)."""
+        return float(self._shared.t_physics[self._row])
+
+    @_t_physics.setter
+    def _t_physics(self, value: float) -> None:
+        self._shared.t_physics[self._row] = value
 
     @property
     def in_contact(self) -> bool:
@@ -784,7 +802,8 @@ class World:
         """
         robot, space, agents = self.robot_body, self.space, self._agents
         max_speed, max_spin = self.config.max_robot_speed, self.config.max_robot_spin
-        length, rx, ry = self.robot_path_length, self._x, self._y
+        path = self._shared.path[self._row]
+        length, rx, ry = path.tolist()
         start = 0
         for key, key_points, first_bad in zip(keys, points, bad):
             if first_bad >= 0:
@@ -808,7 +827,7 @@ class World:
                 length += math.sqrt(dx * dx + dy * dy)  # as the compiled loop
                 rx, ry = x, y
             start = key
-        self.robot_path_length, self._x, self._y = length, rx, ry
+        path[:] = (length, rx, ry)
         return None
 
     def _save(self) -> _Saved:
@@ -836,11 +855,10 @@ class World:
         for agent, (x, y, length, position, velocity) in zip(self._agents, saved.agents):
             agent.x, agent.y, agent.path_length = x, y, length
             agent.body.position, agent.body.velocity = position, velocity
-        self.collisions, self.person_collisions, self._touching, self.robot_path_length = (
-            saved.counters)
+        self.collisions, self.person_collisions, self._touching, length = saved.counters
         del self.contacts[self.collisions + self.person_collisions:]  # begun in the period
         self._mirror_contacts()
-        self._x, self._y = saved.robot[0]
+        self._shared.path[self._row] = (length, *saved.robot[0])
         self._sync_shared()
 
 
@@ -1060,6 +1078,7 @@ class _Pack:
             ``offsets[i]:offsets[i + 1]`` ((M + 1,) int64).
         limits: (M, 2) (max robot speed [m/s], max robot spin [rad/s]).
         rows: (M,) int64 the member rows (of the batch's ``BatchState.kinematics``).
+        walkers: the worlds' walker state arrays (``World._walkers``).
     """
 
     key: tuple[_Handles, ...]
@@ -1068,6 +1087,7 @@ class _Pack:
     offsets: np.ndarray
     limits: np.ndarray
     rows: np.ndarray
+    walkers: list[np.ndarray]
 
 
 def _pack(worlds: list[World], rows: list[int]) -> _Pack:
@@ -1088,7 +1108,7 @@ def _pack(worlds: list[World], rows: list[int]) -> _Pack:
         key, np.array([h.bodies for h in key], dtype=np.uint64).reshape(m, 3),
         np.array([p for a in agents for p in a], dtype=np.uint64), offsets,
         np.array([h.limits for h in key], dtype=float).reshape(m, 2),
-        np.array(rows, dtype=np.int64))
+        np.array(rows, dtype=np.int64), [h.walkers for h in key])
     if len(packs) >= 16:
         packs.clear()
     packs[name] = pack
@@ -1125,9 +1145,10 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
     agent_saved = np.empty((pack.agent_handles.shape[0], kernel.SAVED_AGENT))
     status = np.zeros((m, 3), dtype=np.int64)
     shared = members[0]._shared
-    kernel.advance(members, pack.handles, pack.agent_handles, pack.offsets, twists,
+    kernel.advance(pack.walkers, pack.handles, pack.agent_handles, pack.offsets, twists,
                    keys_array, tables, np.array(index, dtype=np.int64), np.array(starts), h,
-                   pack.limits, saved, agent_saved, status, pack.rows, shared.kinematics)
+                   pack.limits, saved, agent_saved, status, pack.rows, shared.kinematics,
+                   shared.path, shared.t_physics, shared.counts)
     codes = status[:, 0].tolist()
     circles, person_lengths = shared.circles, shared.person_path_length
     for row, (i, world, code, t0) in enumerate(zip(rows, members, codes, starts)):
