@@ -273,11 +273,25 @@ def test_pickled_batch_continues_identically():
     restored = pickle.loads(pickle.dumps(batch))
     assert all(w.slot.drive is restored.drive for w in restored.worlds)
     assert all(w.slot.heads is restored.head_angles for w in restored.worlds)
+    # the state arrays the compiled loop writes are still the ones everything reads
+    shared = restored.worlds[0]._shared
+    assert all(w._shared is shared for w in restored.worlds)
+    for name, array, column in (("robot_path_length", shared.path, 0),
+                                ("collisions", shared.counts, 0),
+                                ("person_collisions", shared.counts, 1),
+                                ("touching", shared.counts, 2)):
+        view = getattr(shared, name)
+        assert np.shares_memory(view, array[:, column]), name
+        np.testing.assert_array_equal(view, getattr(batch.worlds[0]._shared, name))
+    for world in restored.worlds:
+        assert all(agent._walkers is world._walkers for agent in world._agents)
     for k in range(30, 60):
         batch.step(wheels[k], heads[k], DT)
         restored.step(wheels[k], heads[k], DT)
         for a, b in zip(batch.worlds, restored.worlds):
             np.testing.assert_array_equal(state(a), state(b))
+    np.testing.assert_array_equal(restored.collisions, batch.collisions)
+    np.testing.assert_array_equal(restored.robot_path_length, batch.robot_path_length)
 
 
 def test_pickled_world_continues_identically():

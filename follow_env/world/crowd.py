@@ -57,7 +57,8 @@ from follow_env.scenarios.spec import (
 )
 from follow_env.world import physics
 
-__all__ = ["CROWD_MODELS", "Crowd", "CrowdConfig", "preferred_velocities", "walk_crowds"]
+__all__ = ["CROWD_MODELS", "Crowd", "CrowdBatch", "CrowdConfig", "preferred_velocities",
+           "walk_crowd_batch", "walk_crowds"]
 
 CROWD_MODELS = ("orca", "scripted")
 """``pedestrians.model``: ORCA agents (:class:`Crowd`) or the scenario's scripted walks."""
@@ -327,8 +328,64 @@ def _walk_key(crowds: Sequence[Crowd], robots: np.ndarray | None, goals: Sequenc
         out[bounds[c]:bounds[c + 1]] = np.reshape(crowd._where(), (-1, 2))
 
 
-def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequence[float],
-                robots: np.ndarray, persons: Sequence[np.ndarray]) -> list[np.ndarray]:
+@dataclass(frozen=True, eq=False)
+class CrowdBatch:
+    """Crowds of several worlds walked together, with what stays the same while they are
+    (their pedestrians' rows, speeds, delays, goal tolerances and radii, their simulators and
+    agent numbers), so a period's walk assembles only positions, goals and times.
+
+    Build it with :meth:`of`; it holds for as long as the crowds are the same objects (a
+    rebuilt world has a new crowd).
+
+    Attributes:
+        crowds: the crowds, one per world.
+        bounds: (M + 1,) crowd ``c``'s pedestrians are rows ``bounds[c]:bounds[c + 1]``.
+        speeds, delays, tolerance, radii: (P,) per pedestrian [m/s], [s], [m], [m].
+    """
+
+    crowds: tuple[Crowd, ...]
+    bounds: list[int]
+    speeds: np.ndarray
+    delays: np.ndarray
+    tolerance: np.ndarray
+    radii: np.ndarray
+    sims: list
+    agents: np.ndarray
+    ids: np.ndarray
+    bounds_array: np.ndarray
+
+    @classmethod
+    def of(cls, crowds: Sequence[Crowd]) -> CrowdBatch:
+        """The batch of ``crowds`` (in this order)."""
+        crowds = tuple(crowds)
+        sizes = [len(crowd._pedestrians) for crowd in crowds]
+        bounds = np.cumsum([0, *sizes]).tolist()
+        return cls(
+            crowds, bounds,
+            _concatenate([crowd._speeds for crowd in crowds]),
+            _concatenate([crowd._delays for crowd in crowds]),
+            np.repeat([crowd.config.goal_tolerance for crowd in crowds], sizes),
+            _concatenate([crowd.radii for crowd in crowds]),
+            [crowd._sim for crowd in crowds],
+            np.array([crowd._agent_row for crowd in crowds], dtype=np.int64).reshape(-1, 3),
+            np.concatenate([crowd._pedestrian_ids for crowd in crowds]
+                           or [np.zeros(0, dtype=np.int64)]),
+            np.array(bounds, dtype=np.int64))
+
+    def holds(self, crowds: Sequence[Crowd]) -> bool:
+        """True if this is the batch of exactly these crowd objects, in this order."""
+        mine = self.crowds
+        return len(mine) == len(crowds) and all(a is b for a, b in zip(mine, crowds))
+
+
+def _concatenate(arrays: list[np.ndarray]) -> np.ndarray:
+    """(P,) float arrays end to end (an empty one for none)."""
+    return np.concatenate(arrays) if arrays else np.zeros(0)
+
+
+def walk_crowd_batch(batch: CrowdBatch, t0: Sequence[float], intervals: Sequence[float],
+                     robots: np.ndarray, persons: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Walk the crowds of several worlds through one control period, in lockstep.
 
     Every key interval, the goals and preferred velocities of all the crowds' pedestrians are
@@ -336,34 +393,27 @@ def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequenc
     takes its own ORCA step (the crowds share nothing, so each walks as it would alone).
 
     Args:
-        crowds: the crowds, one per world.
+        batch: the crowds (:meth:`CrowdBatch.of`).
         t0: per crowd the world time at the start of the period [s].
         intervals: the lengths of the period's key intervals [s] (each > 0), the same for all.
         robots: (M, 4) per crowd ``(x, y, vx, vy)`` of its robot at the period's start
             [m, m/s].
-        persons: per crowd (k, 2) the person's trajectory points at the key times [m].
+        persons: (M, k, 2) per crowd the person's trajectory points at the key times [m].
 
     Returns:
-        Per crowd (k, 1 + m, 2): at each key time, the person's point (its trajectory point
-        unless the person gives way) and the pedestrians' points [m].
+        ``(person_points (k, M, 2), pedestrian_points (k, P, 2))``: at each key time, each
+        crowd's person (its trajectory point unless the person gives way) and every
+        pedestrian (crowd ``c``'s rows ``batch.bounds[c]:batch.bounds[c + 1]``) [m].
     """
+    crowds, bounds = batch.crowds, batch.bounds
     k, m = len(intervals), len(crowds)
-    sizes = [len(crowd._pedestrians) for crowd in crowds]
-    bounds = np.cumsum([0, *sizes]).tolist()
-    speeds = np.concatenate([crowd._speeds for crowd in crowds])
-    delays = np.concatenate([crowd._delays for crowd in crowds])
-    tolerance = np.repeat([crowd.config.goal_tolerance for crowd in crowds], sizes)
-    t = np.repeat(np.asarray(t0, dtype=float), sizes)  # each pedestrian's world time [s]
+    speeds, delays, tolerance = batch.speeds, batch.delays, batch.tolerance
+    t = np.repeat(np.asarray(t0, dtype=float), np.diff(batch.bounds_array))  # world times [s]
     positions = np.concatenate([crowd._positions for crowd in crowds])  # (P, 2)
     goals = np.concatenate([crowd._goal_xy for crowd in crowds])
     robots = np.ascontiguousarray(robots, dtype=float)
+    persons = np.ascontiguousarray(persons, dtype=float)
     kernel = physics.crowd_kernel()
-    if kernel is not None:
-        sims = [crowd._sim for crowd in crowds]
-        agents = np.array([crowd._agent_row for crowd in crowds], dtype=np.int64)
-        ids = np.concatenate([crowd._pedestrian_ids for crowd in crowds])
-        bounds_array = np.array(bounds, dtype=np.int64)
-        person_goals = np.stack(persons)  # (M, k, 2)
     person_points = np.empty((k, m, 2))
     pedestrian_points = np.empty((k, positions.shape[0], 2))
     for j, dt in enumerate(intervals):
@@ -377,15 +427,36 @@ def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequenc
         for crowd in crowds:
             crowd._set_time_step(dt)
         if kernel is not None:
-            kernel.walk_crowds(sims, agents, robots if j == 0 else None,
-                               np.ascontiguousarray(person_goals[:, j]), dt, ids, bounds_array,
-                               preferred, person_points[j], pedestrian_points[j])
+            kernel.walk_crowds(batch.sims, batch.agents, robots if j == 0 else None,
+                               np.ascontiguousarray(persons[:, j]), dt, batch.ids,
+                               batch.bounds_array, preferred, person_points[j],
+                               pedestrian_points[j])
         else:
-            _walk_key(crowds, robots if j == 0 else None, [person[j] for person in persons], dt,
-                      bounds, preferred, person_points[j], pedestrian_points[j])
+            _walk_key(crowds, robots if j == 0 else None, list(persons[:, j]), dt, bounds,
+                      preferred, person_points[j], pedestrian_points[j])
         positions = pedestrian_points[j]
         t = t + dt
+    last = positions.copy()  # the crowds' positions: views of an array of their own
     for c, crowd in enumerate(crowds):
-        crowd._positions = positions[bounds[c]:bounds[c + 1]].copy()
+        crowd._positions = last[bounds[c]:bounds[c + 1]]
+    return person_points, pedestrian_points
+
+
+def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequence[float],
+                robots: np.ndarray, persons: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """:func:`walk_crowd_batch` of ``crowds``, each crowd's points apart.
+
+    Args:
+        crowds: the crowds, one per world.
+        t0, intervals, robots: as :func:`walk_crowd_batch`.
+        persons: per crowd (k, 2) the person's trajectory points at the key times [m].
+
+    Returns:
+        Per crowd (k, 1 + m, 2): at each key time, the person's point (its trajectory point
+        unless the person gives way) and the pedestrians' points [m].
+    """
+    batch = CrowdBatch.of(crowds)
+    person_points, pedestrian_points = walk_crowd_batch(
+        batch, t0, intervals, robots, np.stack([np.asarray(p, dtype=float) for p in persons]))
     return [np.concatenate((person_points[:, c:c + 1], pedestrian_points[:, lo:hi]), axis=1)
-            for c, (lo, hi) in enumerate(zip(bounds, bounds[1:]))]
+            for c, (lo, hi) in enumerate(zip(batch.bounds, batch.bounds[1:]))]

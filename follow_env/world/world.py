@@ -67,7 +67,7 @@ from follow_env.sensors.snapshot import WorldSnapshot
 from follow_env.world import physics
 from follow_env.world.agents import WALKER_COLUMNS, KinematicAgent
 from follow_env.world.config import CollisionType, WorldConfig
-from follow_env.world.crowd import Crowd, walk_crowds
+from follow_env.world.crowd import Crowd, CrowdBatch, walk_crowd_batch
 from follow_env.world.drive import WheelDrive
 from follow_env.world.obstacles import add_static_obstacles, smallest_feature
 from follow_env.world.robot_body import RobotBody, body_twists, forward_matrix
@@ -158,6 +158,8 @@ class BatchState:
             written into).
         packs: the compiled loop's constant arguments (``_Pack``) by member rows; emptied when
             a world of the batch is rebuilt.
+        crowd_batches: the ``CrowdBatch`` of the crowds of the worlds of the given rows
+            (emptied with ``packs``).
     """
 
     def __init__(self, n: int) -> None:
@@ -166,12 +168,9 @@ class BatchState:
         self.t = np.zeros(n)
         self.t_physics = np.zeros(n)
         self.path = np.zeros((n, 3))
-        self.robot_path_length = self.path[:, 0]
         self.person_path_length = np.zeros(n)
         self.counts = np.zeros((n, 3), dtype=np.int64)
-        self.collisions = self.counts[:, 0]
-        self.person_collisions = self.counts[:, 1]
-        self.touching = self.counts[:, 2]
+        self._views()
         self.first_contact = np.tile(_NO_CONTACT, (n, 1))
         self.last_contact = np.tile(_NO_CONTACT, (n, 1))
         self.person_height = np.zeros(n)
@@ -181,6 +180,29 @@ class BatchState:
         self.statics: list = [None] * n
         self.circles: list[np.ndarray] = [_NO_CIRCLES] * n
         self.packs: dict[tuple[int, ...], _Pack] = {}
+        self.crowd_batches: dict[tuple[int, ...], CrowdBatch] = {}
+
+    def _views(self) -> None:
+        """The named columns of ``path`` and ``counts`` (views: one array is the state)."""
+        self.robot_path_length = self.path[:, 0]
+        self.collisions = self.counts[:, 0]
+        self.person_collisions = self.counts[:, 1]
+        self.touching = self.counts[:, 2]
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for view in _VIEWS:  # a pickled view would be a copy of its own
+            del state[view]
+        # rebuilt when next used: Chipmunk pointers and RVO2 simulators do not pickle
+        state["packs"], state["crowd_batches"] = {}, {}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._views()
+
+
+_VIEWS = ("robot_path_length", "collisions", "person_collisions", "touching")
 
 
 @dataclass(frozen=True, eq=False)
@@ -355,6 +377,7 @@ class World:
         self._keys: _KeyTable | None = None
         self._handles: _Handles | None = None
         self.slot.shared.packs.clear()  # held this world's old handles
+        self.slot.shared.crowd_batches.clear()  # and its old crowd
         self._reset_state()
         shared, row = self._shared, self._row
         shared.statics[row] = self.static
@@ -939,7 +962,7 @@ def _move_heads(worlds: Sequence[World], heads: np.ndarray, rows: list[int],
 
 def walk_world_crowds(worlds: Sequence[World], duration: float) -> None:
     """Walk the ORCA crowds of ``worlds`` through the control period about to start, in one
-    :func:`~follow_env.world.crowd.walk_crowds` call, and write the walked points into each
+    :func:`~follow_env.world.crowd.walk_crowd_batch` call, and write the walked points into each
     world's key table (the person's too when it gives way); worlds without a crowd, or whose
     crowd already walked this period, are left alone.
 
@@ -953,17 +976,28 @@ def walk_world_crowds(worlds: Sequence[World], duration: float) -> None:
     intervals = [(key - start) * h for start, key in zip((0, *keys), keys)]
     tables = [w._keys for w in due]
     rows = [w._row for w in due]
-    robots = due[0]._shared.kinematics[rows][:, [0, 1, 3, 4]]  # x, y, vx, vy
-    walked = walk_crowds([w.crowd for w in due], [w.t for w in due], intervals, robots,
-                         [table.array[table.next, :, 0] for table in tables])
-    for world, table, points in zip(due, tables, walked):
-        index = table.next
-        table.array[index] = points
-        circles = np.empty((len(world.pedestrians), 3))
-        circles[:, :2] = points[-1, 1:]
-        circles[:, 2] = world.crowd.radii
-        circles.setflags(write=False)
-        table.walked_circles = circles
+    shared = due[0]._shared
+    crowds = [w.crowd for w in due]
+    batch = shared.crowd_batches.get(tuple(rows))
+    if batch is None or not batch.holds(crowds):
+        if len(shared.crowd_batches) >= 16:
+            shared.crowd_batches.clear()
+        batch = shared.crowd_batches[tuple(rows)] = CrowdBatch.of(crowds)
+    robots = shared.kinematics[rows][:, [0, 1, 3, 4]]  # x, y, vx, vy
+    person, pedestrians = walk_crowd_batch(
+        batch, [w.t for w in due], intervals, robots,
+        np.stack([table.array[table.next, :, 0] for table in tables]))
+    circles = np.empty((pedestrians.shape[1], 3))  # where they stand at the period's end
+    circles[:, :2] = pedestrians[-1]
+    circles[:, 2] = batch.radii
+    circles.setflags(write=False)  # so are its rows, each world's walked_circles
+    bounds = batch.bounds
+    for c, table in enumerate(tables):
+        index, lo, hi = table.next, bounds[c], bounds[c + 1]
+        points = table.array[index]  # (keys, 1 + m, 2)
+        points[:, 0] = person[:, c]
+        points[:, 1:] = pedestrians[:, lo:hi]
+        table.walked_circles = circles[lo:hi]
         table.crowd_walked = index
 
 
