@@ -355,8 +355,8 @@ def test_bad_arguments_raise_and_change_nothing():
              np.array([0, 0], dtype=np.int64), np.zeros(1)],
         15: [np.zeros((1, 7)), np.zeros((0, 8)), np.zeros((1, 8), dtype=np.float32),
              np.zeros((1, 16))[:, ::2]],
-        16: [np.zeros((1, 2)), np.zeros((2, 3)), np.zeros((1, 3), dtype=np.float32),
-             np.zeros((1, 6))[:, ::2]],
+        16: [np.zeros((1, 3)), np.zeros((2, 4)), np.zeros((1, 4), dtype=np.float32),
+             np.zeros((1, 8))[:, ::2]],
         17: [np.zeros(2), np.zeros((1, 1)), np.zeros(1, dtype=np.int64)],
         18: [np.zeros((1, 3)), np.zeros((1, 2), dtype=np.int64), np.zeros((2, 3), np.int64)],
     }

@@ -95,7 +95,9 @@ class SnapshotBatch:
         person_radius: (N,) radius of the person's footprint circle [m].
         statics: the static obstacles of each world (length N).
         dynamic_circles: per world an (m_i, 3) array of pedestrians ``(cx, cy, radius)`` [m],
-            NOT the person (length N).
+            NOT the person (length N). May be given as one :class:`CircleBatch` of the N
+            worlds (what a batch of worlds keeps): it is copied once, becomes
+            :attr:`pedestrians`, and this field the tuple of its per-world views.
         robot: the robot's outline, base and head (shared by all worlds).
     """
 
@@ -108,7 +110,7 @@ class SnapshotBatch:
     person_height: np.ndarray
     person_radius: np.ndarray
     statics: tuple[StaticGeometry, ...]
-    dynamic_circles: tuple[np.ndarray, ...]
+    dynamic_circles: tuple[np.ndarray, ...] | CircleBatch  # a tuple once built
     robot: RobotConfig
 
     def __post_init__(self) -> None:
@@ -124,7 +126,19 @@ class SnapshotBatch:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         object.__setattr__(self, "statics", tuple(self.statics))
-        dynamic = tuple(np.asarray(c, dtype=float).reshape(-1, 3) for c in self.dynamic_circles)
+        if isinstance(self.dynamic_circles, CircleBatch):
+            packed = self.dynamic_circles
+            if packed.n != n:
+                raise ValueError(f"SnapshotBatch.dynamic_circles: expected {n} worlds, "
+                                 f"got {packed.n}")
+            packed = CircleBatch(packed.circles.copy(), packed.offsets.copy())
+            packed.circles.setflags(write=False)
+            self.__dict__["pedestrians"] = packed  # the cached_property's value
+            bounds = packed.offsets.tolist()
+            dynamic = tuple(packed.circles[lo:hi] for lo, hi in zip(bounds, bounds[1:]))
+        else:
+            dynamic = tuple(np.asarray(c, dtype=float).reshape(-1, 3)
+                            for c in self.dynamic_circles)
         if len(dynamic) != n:
             raise ValueError(f"SnapshotBatch.dynamic_circles: expected {n} arrays, "
                              f"got {len(dynamic)}")

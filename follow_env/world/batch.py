@@ -16,6 +16,7 @@ import numpy as np
 
 from follow_env.config import require
 from follow_env.controller.robot import RobotConfig
+from follow_env.geometry import CircleBatch
 from follow_env.scenarios import Scenario
 from follow_env.sensors.snapshot import SnapshotBatch
 from follow_env.world.config import WorldConfig
@@ -197,6 +198,6 @@ class WorldBatch:
             person_height=shared.person_height,
             person_radius=shared.person_radius,
             statics=tuple(shared.statics),
-            dynamic_circles=tuple(shared.circles),
+            dynamic_circles=CircleBatch(shared.circles, shared.circle_offsets),
             robot=self.robot,
         )

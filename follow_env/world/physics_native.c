@@ -44,7 +44,7 @@
 #define SAVED_AGENT 7  /* x, y, path length, body x, body y, body vx, body vy */
 #define STATE_COLUMNS 8 /* x, y, angle, vx, vy, w of the base, x, y of the person */
 #define WALKER_COLUMNS 4 /* x, y, path length, max speed (KinematicAgent) */
-#define PATH_COLUMNS 3 /* path length, x, y it was last summed at (BatchState.path) */
+#define PATH_COLUMNS 4 /* path length, x, y it was last summed at, person's path length */
 #define COUNT_COLUMNS 3 /* collisions, person collisions, touching (BatchState.counts) */
 
 enum { OK = 0, BAD_TRAJECTORY = 1, BAD_WHEELS = 2, BAD_STATE = 3 };
@@ -311,6 +311,9 @@ static void run_world(double *walkers, double *path, double *t_physics, const in
     path[0] = length;
     path[1] = rx;
     path[2] = ry;
+    if (n_agents > 0) {
+        path[3] = scratch[2]; /* the person's (agent 0) path length */
+    }
     /* the world's row of the batch's state: RobotBody.position, RobotBody.velocity and the
      * person's (x, y) (agent 0) */
     cpVect bp = cp.get_position(body), bv = cp.get_velocity(body);
@@ -347,8 +350,9 @@ PyDoc_STRVAR(advance_doc,
 "state after step index not finite (a faulted world stops, nothing of it is written back).\n"
 "rows (M,) int64: world i's row of state (N, 8) float64, which a world that completed the\n"
 "period has set to (x, y, angle, vx, vy, w) of its base [m, m, rad, m/s, m/s, rad/s] and its\n"
-"person's (x, y) [m] (a faulted world's row is left alone), and of path (N, 3) float64 (path\n"
-"length [m], the (x, y) [m] it was last summed at; written on completion too), t_physics\n"
+"person's (x, y) [m] (a faulted world's row is left alone), and of path (N, 4) float64 (path\n"
+"length [m], the (x, y) [m] it was last summed at, the person's path length [m]; written on\n"
+"completion too), t_physics\n"
 "(N,) float64 (the physics clock [s], set before every step) and counts (N, 3) int64\n"
 "(collisions, person collisions, touching; read for saved).");
 

@@ -143,19 +143,21 @@ class BatchState:
         t: (N,) world times [s].
         t_physics: (N,) each world's physics clock [s], the end of the physics step being
             taken (what the contact callbacks read; the compiled loop sets it every step).
-        path: (N, 3) the robot's path length [m] and the (x, y) [m] it was last summed at
-            (the world's own state: the compiled loop reads and writes it).
-        robot_path_length: ``path[:, 0]`` (a view); person_path_length: (N,) distances
-            travelled [m].
+        path: (N, 4) the robot's path length [m], the (x, y) [m] it was last summed at (the
+            world's own state: the compiled loop reads and writes it) and the person's path
+            length [m].
+        robot_path_length, person_path_length: ``path[:, 0]`` and ``path[:, 3]`` (views).
         counts: (N, 3) int64 contact counters, whose columns are the views ``collisions``,
             ``person_collisions`` and ``touching`` (contacts open now).
         first_contact, last_contact: (N, 3) the first and the latest counted contact begin of
             each world since it was built (:data:`CONTACT_COLUMNS`).
         person_height, person_radius: (N,) [m]; robot_start: (N, 3) [m, m, rad].
         fault: per world ``None`` or why it stopped.
-        statics: per world its ``StaticGeometry``; circles: per world its pedestrians'
-            ``(m_i, 3)`` circles ``(cx, cy, radius)`` [m] (read-only arrays, replaced, never
-            written into).
+        statics: per world its ``StaticGeometry``.
+        circles: the pedestrians' circles ``(cx, cy, radius)`` [m] of every world, world
+            ``i``'s in rows ``circle_offsets[i]:circle_offsets[i + 1]`` ((N + 1,) int64):
+            written in place each period, repacked when a world is built with another
+            number of pedestrians (:meth:`set_circles`).
         packs: the compiled loop's constant arguments (``_Pack``) by member rows; emptied when
             a world of the batch is rebuilt.
         crowd_batches: the ``CrowdBatch`` of the crowds of the worlds of the given rows
@@ -167,8 +169,7 @@ class BatchState:
         self.kinematics = np.zeros((n, STATE_COLUMNS))
         self.t = np.zeros(n)
         self.t_physics = np.zeros(n)
-        self.path = np.zeros((n, 3))
-        self.person_path_length = np.zeros(n)
+        self.path = np.zeros((n, 4))
         self.counts = np.zeros((n, 3), dtype=np.int64)
         self._views()
         self.first_contact = np.tile(_NO_CONTACT, (n, 1))
@@ -178,13 +179,28 @@ class BatchState:
         self.robot_start = np.zeros((n, 3))
         self.fault: list[str | None] = [None] * n
         self.statics: list = [None] * n
-        self.circles: list[np.ndarray] = [_NO_CIRCLES] * n
+        self.circles = np.zeros((0, 3))
+        self.circle_offsets = np.zeros(n + 1, dtype=np.int64)
         self.packs: dict[tuple[int, ...], _Pack] = {}
         self.crowd_batches: dict[tuple[int, ...], CrowdBatch] = {}
+
+    def set_circles(self, row: int, circles: np.ndarray) -> None:
+        """Write world ``row``'s (m, 3) pedestrian circles [m], repacking the batch's array
+        when ``m`` is not the world's current count."""
+        lo, hi = self.circle_offsets[row:row + 2].tolist()
+        if hi - lo == circles.shape[0]:
+            self.circles[lo:hi] = circles
+            return
+        bounds = self.circle_offsets.tolist()
+        blocks = [self.circles[a:b] for a, b in zip(bounds, bounds[1:])]
+        blocks[row] = circles
+        self.circles = np.concatenate(blocks).reshape(-1, 3)
+        np.cumsum([len(block) for block in blocks], out=self.circle_offsets[1:])
 
     def _views(self) -> None:
         """The named columns of ``path`` and ``counts`` (views: one array is the state)."""
         self.robot_path_length = self.path[:, 0]
+        self.person_path_length = self.path[:, 3]
         self.collisions = self.counts[:, 0]
         self.person_collisions = self.counts[:, 1]
         self.touching = self.counts[:, 2]
@@ -202,7 +218,8 @@ class BatchState:
         self._views()
 
 
-_VIEWS = ("robot_path_length", "collisions", "person_collisions", "touching")
+_VIEWS = ("robot_path_length", "person_path_length", "collisions", "person_collisions",
+          "touching")
 
 
 @dataclass(frozen=True, eq=False)
@@ -394,9 +411,7 @@ class World:
         shared.kinematics[row] = (*self.robot_body.position(), *self.robot_body.velocity(),
                                   person.x, person.y)
         shared.person_path_length[row] = person.path_length
-        circles = self.pedestrian_circles()
-        circles.setflags(write=False)
-        shared.circles[row] = circles
+        shared.set_circles(row, self.pedestrian_circles())
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -458,7 +473,7 @@ class World:
         slot.drive.reset(mask)
         self.t = 0.0
         self.fault = None
-        self._shared.path[self._row] = (0.0, *self.robot_start[:2])
+        self._shared.path[self._row, :3] = (0.0, *self.robot_start[:2])
 
     def _substeps(self, circles: list, boxes: list, walls: list) -> int:
         outline, config = self.robot.outline, self.config
@@ -826,7 +841,7 @@ class World:
         robot, space, agents = self.robot_body, self.space, self._agents
         max_speed, max_spin = self.config.max_robot_speed, self.config.max_robot_spin
         path = self._shared.path[self._row]
-        length, rx, ry = path.tolist()
+        length, rx, ry, _ = path.tolist()
         start = 0
         for key, key_points, first_bad in zip(keys, points, bad):
             if first_bad >= 0:
@@ -850,7 +865,7 @@ class World:
                 length += math.sqrt(dx * dx + dy * dy)  # as the compiled loop
                 rx, ry = x, y
             start = key
-        path[:] = (length, rx, ry)
+        path[:3] = (length, rx, ry)
         return None
 
     def _save(self) -> _Saved:
@@ -881,7 +896,7 @@ class World:
         self.collisions, self.person_collisions, self._touching, length = saved.counters
         del self.contacts[self.collisions + self.person_collisions:]  # begun in the period
         self._mirror_contacts()
-        self._shared.path[self._row] = (length, *saved.robot[0])
+        self._shared.path[self._row, :3] = (length, *saved.robot[0])
         self._sync_shared()
 
 
@@ -1184,18 +1199,19 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
                    pack.limits, saved, agent_saved, status, pack.rows, shared.kinematics,
                    shared.path, shared.t_physics, shared.counts)
     codes = status[:, 0].tolist()
-    circles, person_lengths = shared.circles, shared.person_path_length
+    circles = shared.circles
+    bounds = shared.circle_offsets.tolist()
+    completed = []
     for row, (i, world, code, t0) in enumerate(zip(rows, members, codes, starts)):
         if code == 0:
-            world.t = t0 + duration
+            world._t = t0 + duration  # its row of the batch's t: below, for all at once
             table = world._keys
             if table.walked_circles is not None:
-                circles[i] = table.walked_circles
+                circles[bounds[i]:bounds[i + 1]] = table.walked_circles
             elif table.circles is not None:
-                circles[i] = table.circles[table.next]
+                circles[bounds[i]:bounds[i + 1]] = table.circles[table.next]
             table.next += 1
-            person_lengths[i] = world.person.path_length
-            done.append(i)
+            completed.append(i)
             continue
         _, step, agent = status[row].tolist()
         if code == 1:
@@ -1213,3 +1229,6 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
                     for a in agent_saved[lo:hi].tolist()],
             counters=(int(r[7]), int(r[8]), int(r[9]), r[6])))
         world.fault = message
+    if completed:
+        shared.t[completed] = [worlds[i]._t for i in completed]
+        done.extend(completed)
