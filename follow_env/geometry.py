@@ -929,6 +929,20 @@ class CircleBatch:
         """Number of worlds N."""
         return self.offsets.shape[0] - 1
 
+    # a sequence of the N worlds' (m_i, 3) circle arrays (views)
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        n = self.n
+        if not -n <= i < n:
+            raise IndexError(f"CircleBatch: world {i} out of range for {n} worlds")
+        return self.world(i % n)
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        bounds = self.offsets.tolist()
+        return (self.circles[lo:hi] for lo, hi in zip(bounds, bounds[1:]))
+
     @classmethod
     def of(cls, circles: Sequence[np.ndarray | None]) -> CircleBatch:
         """Concatenate one (m_i, 3) array (or ``None``: none) per world."""

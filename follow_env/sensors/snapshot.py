@@ -80,9 +80,9 @@ class SnapshotBatch:
 
     The batched counterpart of :class:`WorldSnapshot` (docs/batching.md, "World"): the fields
     are the same, each with a leading axis ``N``; the static obstacles and the pedestrians are
-    per world (tuples of length ``N``) because their counts differ between worlds. World frame,
-    SI units. The per-world arrays are copied into read-only float64 arrays on construction;
-    the pedestrian arrays are kept as given (as float64 ``(m_i, 3)``; do not modify them).
+    per world (sequences of length ``N``) because their counts differ between worlds. World
+    frame, SI units. The per-world arrays are copied into read-only float64 arrays on
+    construction, the pedestrians into one read-only packed array (:class:`CircleBatch`).
 
     Attributes:
         t: (N,) simulation time of each world [s].
@@ -95,9 +95,9 @@ class SnapshotBatch:
         person_radius: (N,) radius of the person's footprint circle [m].
         statics: the static obstacles of each world (length N).
         dynamic_circles: per world an (m_i, 3) array of pedestrians ``(cx, cy, radius)`` [m],
-            NOT the person (length N). May be given as one :class:`CircleBatch` of the N
-            worlds (what a batch of worlds keeps): it is copied once, becomes
-            :attr:`pedestrians`, and this field the tuple of its per-world views.
+            NOT the person (length N): given as a sequence of arrays or as one
+            :class:`CircleBatch` of the N worlds (what a batch of worlds keeps), kept as a
+            read-only :class:`CircleBatch` copy (a sequence of the per-world arrays).
         robot: the robot's outline, base and head (shared by all worlds).
     """
 
@@ -110,7 +110,7 @@ class SnapshotBatch:
     person_height: np.ndarray
     person_radius: np.ndarray
     statics: tuple[StaticGeometry, ...]
-    dynamic_circles: tuple[np.ndarray, ...] | CircleBatch  # a tuple once built
+    dynamic_circles: Sequence[np.ndarray] | CircleBatch  # a CircleBatch once built
     robot: RobotConfig
 
     def __post_init__(self) -> None:
@@ -126,23 +126,16 @@ class SnapshotBatch:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         object.__setattr__(self, "statics", tuple(self.statics))
-        if isinstance(self.dynamic_circles, CircleBatch):
-            packed = self.dynamic_circles
-            if packed.n != n:
-                raise ValueError(f"SnapshotBatch.dynamic_circles: expected {n} worlds, "
-                                 f"got {packed.n}")
-            packed = CircleBatch(packed.circles.copy(), packed.offsets.copy())
-            packed.circles.setflags(write=False)
-            self.__dict__["pedestrians"] = packed  # the cached_property's value
-            bounds = packed.offsets.tolist()
-            dynamic = tuple(packed.circles[lo:hi] for lo, hi in zip(bounds, bounds[1:]))
+        given = self.dynamic_circles
+        if isinstance(given, CircleBatch):
+            packed = CircleBatch(given.circles.copy(), given.offsets.copy())
         else:
-            dynamic = tuple(np.asarray(c, dtype=float).reshape(-1, 3)
-                            for c in self.dynamic_circles)
-        if len(dynamic) != n:
+            packed = CircleBatch.of(list(given))  # one array for all: a copy
+        if packed.n != n:
             raise ValueError(f"SnapshotBatch.dynamic_circles: expected {n} arrays, "
-                             f"got {len(dynamic)}")
-        object.__setattr__(self, "dynamic_circles", dynamic)
+                             f"got {packed.n}")
+        packed.circles.setflags(write=False)
+        object.__setattr__(self, "dynamic_circles", packed)
 
     @property
     def n(self) -> int:
@@ -160,10 +153,11 @@ class SnapshotBatch:
         worlds keep the same :class:`StaticGeometry` objects, i.e. until a reset)."""
         return GeometryBatch.of(self.statics)
 
-    @cached_property
+    @property
     def pedestrians(self) -> CircleBatch:
-        """The N worlds' pedestrians (not the person) as one :class:`CircleBatch` [m]."""
-        return CircleBatch.of(self.dynamic_circles)
+        """The N worlds' pedestrians (not the person) as one :class:`CircleBatch` [m]
+        (:attr:`dynamic_circles` itself)."""
+        return self.dynamic_circles
 
     @cached_property
     def range_circles(self) -> CircleBatch:
