@@ -822,8 +822,7 @@ def _outline_clearance_numpy(outline: OutlineConfig, pose: np.ndarray, static: S
 class GeometryBatch:
     """The static obstacles of N worlds, packed once (per reset) for the batched queries.
 
-    Build it with :meth:`of` (which reuses a batch of the very same geometries); the compiled
-    kernels read all N worlds from one buffer.
+    Build it with :meth:`of`; the compiled kernels read all N worlds from one buffer.
 
     Attributes:
         statics: the N worlds' static obstacles, world ``i`` at index ``i``.
@@ -866,21 +865,9 @@ class GeometryBatch:
 
     @classmethod
     def of(cls, statics: Sequence[StaticGeometry]) -> GeometryBatch:
-        """The batch of these N geometries, reusing a recent batch of the same objects.
-
-        The last few batches are remembered (with their geometries, so an ``id`` cannot be
-        reused): a world that keeps its geometries between resets pays the packing once.
-        """
-        statics = tuple(statics)
-        recent = _RECENT_BATCHES
-        for batch in recent:
-            if batch.statics is statics or (
-                    len(batch.statics) == len(statics)
-                    and all(a is b for a, b in zip(batch.statics, statics))):
-                return batch
-        batch = cls(statics)
-        globals()["_RECENT_BATCHES"] = (batch, *recent[:_RECENT_BATCH_COUNT - 1])
-        return batch
+        """The batch of these N geometries (packed now: keep it while they stay the same, as
+        a world batch does from one reset to the next)."""
+        return cls(tuple(statics))
 
     @classmethod
     def empty(cls, n: int) -> GeometryBatch:
@@ -889,8 +876,6 @@ class GeometryBatch:
 
 
 _EMPTY_STATIC = StaticGeometry.empty()
-_RECENT_BATCH_COUNT = 8
-_RECENT_BATCHES: tuple[GeometryBatch, ...] = ()  # replaced whole (no torn state in threads)
 
 
 @dataclass(frozen=True, eq=False)

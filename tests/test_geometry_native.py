@@ -642,11 +642,19 @@ def test_outline_clearance_batch_rows_are_the_single_world_answers(data, batch, 
 def test_batches_of_circles_and_geometries():
     a, b = pillars()[0], StaticGeometry.empty()
     batch = GeometryBatch.of([a, b, a])
-    assert batch.n == 3 and GeometryBatch.of((a, b, a)) is batch  # packed once
+    assert batch.n == 3 and batch.statics == (a, b, a)
     assert batch.offsets.tolist() == [0, len(a.packed) // 8, len(a.packed) // 8 + 3,
                                       2 * len(a.packed) // 8 + 3]
     copy = pickle.loads(pickle.dumps(batch))
     np.testing.assert_array_equal(copy.packed, batch.packed)
+    # a CircleBatch is the sequence of its worlds' (m_i, 3) arrays
+    seq = CircleBatch.of([np.array([[1.0, 0.0, 0.2], [2.0, 1.0, 0.3]]), None,
+                          np.array([[5.0, 5.0, 0.1]])])
+    assert len(seq) == 3 and [a.shape for a in seq] == [(2, 3), (0, 3), (1, 3)]
+    np.testing.assert_array_equal(seq[-1], [[5.0, 5.0, 0.1]])
+    np.testing.assert_array_equal(seq[0], seq.world(0))
+    with pytest.raises(IndexError, match="world 3"):
+        seq[3]
     circles = CircleBatch.of([np.array([[1.0, 0.0, 0.2]]), None, np.zeros((0, 3))])
     assert circles.n == 3 and circles.offsets.tolist() == [0, 1, 1, 1]
     person = CircleBatch.of([[(1.0, 0.0, 0.2)], None, [(2.0, 2.0, 0.1), (3.0, 3.0, 0.1)]])

@@ -119,6 +119,42 @@ def test_snapshot_batch_carries_every_worlds_true_state():
     assert batch.robot_start.shape == (3, 3) and batch.fault == [None, None, None]
 
 
+def test_snapshots_share_the_packed_statics_until_a_world_is_rebuilt():
+    batch = WorldBatch(ROBOT, CONFIG, 3)
+    for i in range(3):
+        batch.reset(i, scenario(i))
+    first = batch.snapshot()
+    batch.step(np.full((3, 2), 8.0), np.zeros((3, 2)), DT)
+    assert batch.snapshot().geometry is first.geometry  # packed once per reset
+    assert first.geometry.statics == tuple(w.static for w in batch.worlds)
+    batch.reset(1, scenario(5))
+    again = batch.snapshot()
+    assert again.geometry is not first.geometry
+    assert again.geometry.statics == tuple(w.static for w in batch.worlds)
+    np.testing.assert_array_equal(again.geometry.packed,
+                                  SnapshotBatch.stack([w.snapshot() for w in batch.worlds])
+                                  .geometry.packed)
+    # the pedestrians' packed circles follow a world rebuilt with another count of them
+    counts = [len(w.pedestrians) for w in batch.worlds]
+    assert [len(c) for c in again.dynamic_circles] == counts
+    assert again.pedestrians is again.dynamic_circles
+    assert not again.dynamic_circles.circles.flags.writeable
+
+
+def test_snapshot_batch_rejects_packed_statics_of_other_worlds():
+    batch = WorldBatch(ROBOT, CONFIG, 2)
+    for i in range(2):
+        batch.reset(i, scenario(i))
+    snap = batch.snapshot()
+    fields = {name: getattr(snap, name) for name in (
+        "t", "pose", "twist_world", "wheel_speeds", "head_angles", "person_position",
+        "person_height", "person_radius", "statics", "dynamic_circles", "robot")}
+    other = snap.geometry.of(snap.statics[::-1])
+    with pytest.raises(ValueError, match="packed_statics"):
+        SnapshotBatch(**fields, packed_statics=other)
+    assert SnapshotBatch(**fields, packed_statics=snap.geometry).geometry is snap.geometry
+
+
 def assert_snapshot_is_the_worlds(batch: WorldBatch) -> None:
     """The batch's snapshot and array properties hold exactly each world's own values."""
     snap = batch.snapshot()

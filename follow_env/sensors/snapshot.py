@@ -10,7 +10,7 @@ clearances for metrics. :class:`WorldSnapshot` is one world of it (``SnapshotBat
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import InitVar, dataclass
 from functools import cached_property
 
 import numpy as np
@@ -99,6 +99,10 @@ class SnapshotBatch:
             :class:`CircleBatch` of the N worlds (what a batch of worlds keeps), kept as a
             read-only :class:`CircleBatch` copy (a sequence of the per-world arrays).
         robot: the robot's outline, base and head (shared by all worlds).
+
+    ``packed_statics`` (construction only): the :class:`GeometryBatch` of ``statics`` when the
+    caller keeps one (a world batch packs its statics once per reset), used as
+    :attr:`geometry` instead of packing them again.
     """
 
     t: np.ndarray
@@ -112,8 +116,9 @@ class SnapshotBatch:
     statics: tuple[StaticGeometry, ...]
     dynamic_circles: Sequence[np.ndarray] | CircleBatch  # a CircleBatch once built
     robot: RobotConfig
+    packed_statics: InitVar[GeometryBatch | None] = None
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, packed_statics: GeometryBatch | None) -> None:
         n = len(self.statics)
         for name, width in _BATCH_FIELDS:
             a = np.array(getattr(self, name), dtype=float)  # a copy: the world may reuse its own
@@ -136,6 +141,12 @@ class SnapshotBatch:
                              f"got {packed.n}")
         packed.circles.setflags(write=False)
         object.__setattr__(self, "dynamic_circles", packed)
+        if packed_statics is not None:  # a batch of worlds keeps its statics packed
+            if packed_statics.n != n or not all(
+                    a is b for a, b in zip(packed_statics.statics, self.statics)):
+                raise ValueError("SnapshotBatch.packed_statics: must be the GeometryBatch of "
+                                 "these statics")
+            self.__dict__["geometry"] = packed_statics  # the cached_property's value
 
     @property
     def n(self) -> int:
@@ -149,8 +160,8 @@ class SnapshotBatch:
 
     @cached_property
     def geometry(self) -> GeometryBatch:
-        """The N worlds' static obstacles packed for the batched queries (reused while the
-        worlds keep the same :class:`StaticGeometry` objects, i.e. until a reset)."""
+        """The N worlds' static obstacles packed for the batched queries (``packed_statics``
+        when given, else packed on first use)."""
         return GeometryBatch.of(self.statics)
 
     @property

@@ -200,4 +200,5 @@ class WorldBatch:
             statics=tuple(shared.statics),
             dynamic_circles=CircleBatch(shared.circles, shared.circle_offsets),
             robot=self.robot,
+            packed_statics=shared.packed_statics(),
         )

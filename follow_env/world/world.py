@@ -62,6 +62,7 @@ import pymunk
 
 from follow_env.config import ConfigError, require
 from follow_env.controller.robot import RobotConfig
+from follow_env.geometry import GeometryBatch, StaticGeometry
 from follow_env.scenarios import Scenario
 from follow_env.sensors.snapshot import WorldSnapshot
 from follow_env.world import physics
@@ -153,7 +154,8 @@ class BatchState:
             each world since it was built (:data:`CONTACT_COLUMNS`).
         person_height, person_radius: (N,) [m]; robot_start: (N, 3) [m, m, rad].
         fault: per world ``None`` or why it stopped.
-        statics: per world its ``StaticGeometry``.
+        statics: per world its ``StaticGeometry`` (set with :meth:`set_static`; packed for the
+            sensors once per change, :meth:`packed_statics`).
         circles: the pedestrians' circles ``(cx, cy, radius)`` [m] of every world, world
             ``i``'s in rows ``circle_offsets[i]:circle_offsets[i + 1]`` ((N + 1,) int64):
             written in place each period, repacked when a world is built with another
@@ -179,10 +181,23 @@ class BatchState:
         self.robot_start = np.zeros((n, 3))
         self.fault: list[str | None] = [None] * n
         self.statics: list = [None] * n
+        self._packed_statics: GeometryBatch | None = None
         self.circles = np.zeros((0, 3))
         self.circle_offsets = np.zeros(n + 1, dtype=np.int64)
         self.packs: dict[tuple[int, ...], _Pack] = {}
         self.crowd_batches: dict[tuple[int, ...], CrowdBatch] = {}
+
+    def set_static(self, row: int, static: StaticGeometry) -> None:
+        """World ``row`` was built with the static obstacles ``static``."""
+        self.statics[row] = static
+        self._packed_statics = None
+
+    def packed_statics(self) -> GeometryBatch:
+        """The worlds' statics packed for the batched queries, once per change of a world's
+        statics (every world must have been built)."""
+        if self._packed_statics is None:
+            self._packed_statics = GeometryBatch.of(self.statics)
+        return self._packed_statics
 
     def set_circles(self, row: int, circles: np.ndarray) -> None:
         """Write world ``row``'s (m, 3) pedestrian circles [m], repacking the batch's array
@@ -210,7 +225,7 @@ class BatchState:
         for view in _VIEWS:  # a pickled view would be a copy of its own
             del state[view]
         # rebuilt when next used: Chipmunk pointers and RVO2 simulators do not pickle
-        state["packs"], state["crowd_batches"] = {}, {}
+        state["packs"], state["crowd_batches"], state["_packed_statics"] = {}, {}, None
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -397,7 +412,7 @@ class World:
         self.slot.shared.crowd_batches.clear()  # and its old crowd
         self._reset_state()
         shared, row = self._shared, self._row
-        shared.statics[row] = self.static
+        shared.set_static(row, self.static)
         shared.person_height[row] = self.person_height
         shared.person_radius[row] = self.person.radius
         shared.robot_start[row] = self.robot_start
