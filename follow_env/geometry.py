@@ -944,6 +944,10 @@ class CircleBatch:
         circles = _contiguous(np.asarray(circles, dtype=np.float64).reshape(-1, 3))
         return cls._trusted(circles, np.arange(circles.shape[0] + 1, dtype=np.int64))
 
+    def copy(self) -> CircleBatch:
+        """A batch of copies of these arrays (already checked: no checks again)."""
+        return CircleBatch._trusted(self.circles.copy(), self.offsets.copy())
+
     def world(self, i: int) -> np.ndarray:
         """(m_i, 3) world ``i``'s circles (a view)."""
         return self.circles[self.offsets[i]:self.offsets[i + 1]]

@@ -93,7 +93,7 @@ def build_observation(
     # sector minima are >= 0 and finite; cap at the normalisation range
     out[:, N_FIXED:end] = np.minimum(sectors, OBSTACLE_RANGE) / OBSTACLE_RANGE
     out[:, end:] = previous_action
-    # never a NaN or inf out (a NaN input, e.g. a missing twist, reads as 0)
-    np.nan_to_num(out, copy=False, nan=0.0, posinf=1.0, neginf=-1.0)
+    # never a NaN or inf out: a NaN input (e.g. a missing twist) reads as 0, +-inf as +-1
+    np.copyto(out, 0.0, where=np.isnan(out))
     np.clip(out, -1.0, 1.0, out=out)
     return out.astype(np.float32)

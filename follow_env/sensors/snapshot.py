@@ -132,10 +132,9 @@ class SnapshotBatch:
             object.__setattr__(self, name, a)
         object.__setattr__(self, "statics", tuple(self.statics))
         given = self.dynamic_circles
-        if isinstance(given, CircleBatch):
-            packed = CircleBatch(given.circles.copy(), given.offsets.copy())
-        else:
-            packed = CircleBatch.of(list(given))  # one array for all: a copy
+        # one array for all worlds, a copy either way
+        packed = (given.copy() if isinstance(given, CircleBatch)
+                  else CircleBatch.of(list(given)))
         if packed.n != n:
             raise ValueError(f"SnapshotBatch.dynamic_circles: expected {n} arrays, "
                              f"got {packed.n}")

@@ -16,7 +16,6 @@ import numpy as np
 
 from follow_env.config import require
 from follow_env.controller.robot import RobotConfig
-from follow_env.geometry import CircleBatch
 from follow_env.scenarios import Scenario
 from follow_env.sensors.snapshot import SnapshotBatch
 from follow_env.world.config import WorldConfig
@@ -198,7 +197,7 @@ class WorldBatch:
             person_height=shared.person_height,
             person_radius=shared.person_radius,
             statics=tuple(shared.statics),
-            dynamic_circles=CircleBatch(shared.circles, shared.circle_offsets),
+            dynamic_circles=shared.pedestrians,
             robot=self.robot,
             packed_statics=shared.packed_statics(),
         )

@@ -62,7 +62,7 @@ import pymunk
 
 from follow_env.config import ConfigError, require
 from follow_env.controller.robot import RobotConfig
-from follow_env.geometry import GeometryBatch, StaticGeometry
+from follow_env.geometry import CircleBatch, GeometryBatch, StaticGeometry
 from follow_env.scenarios import Scenario
 from follow_env.sensors.snapshot import WorldSnapshot
 from follow_env.world import physics
@@ -156,10 +156,10 @@ class BatchState:
         fault: per world ``None`` or why it stopped.
         statics: per world its ``StaticGeometry`` (set with :meth:`set_static`; packed for the
             sensors once per change, :meth:`packed_statics`).
-        circles: the pedestrians' circles ``(cx, cy, radius)`` [m] of every world, world
-            ``i``'s in rows ``circle_offsets[i]:circle_offsets[i + 1]`` ((N + 1,) int64):
-            written in place each period, repacked when a world is built with another
-            number of pedestrians (:meth:`set_circles`).
+        pedestrians: the pedestrians' circles ``(cx, cy, radius)`` [m] of every world as one
+            ``CircleBatch``, whose ``circles`` are written in place each period; replaced by
+            a repacked one when a world is built with another number of pedestrians
+            (:meth:`set_circles`).
         packs: the compiled loop's constant arguments (``_Pack``) by member rows; emptied when
             a world of the batch is rebuilt.
         crowd_batches: the ``CrowdBatch`` of the crowds of the worlds of the given rows
@@ -182,8 +182,7 @@ class BatchState:
         self.fault: list[str | None] = [None] * n
         self.statics: list = [None] * n
         self._packed_statics: GeometryBatch | None = None
-        self.circles = np.zeros((0, 3))
-        self.circle_offsets = np.zeros(n + 1, dtype=np.int64)
+        self.pedestrians = CircleBatch.of([None] * n)
         self.packs: dict[tuple[int, ...], _Pack] = {}
         self.crowd_batches: dict[tuple[int, ...], CrowdBatch] = {}
 
@@ -202,15 +201,14 @@ class BatchState:
     def set_circles(self, row: int, circles: np.ndarray) -> None:
         """Write world ``row``'s (m, 3) pedestrian circles [m], repacking the batch's array
         when ``m`` is not the world's current count."""
-        lo, hi = self.circle_offsets[row:row + 2].tolist()
+        packed = self.pedestrians
+        lo, hi = packed.offsets[row:row + 2].tolist()
         if hi - lo == circles.shape[0]:
-            self.circles[lo:hi] = circles
+            packed.circles[lo:hi] = circles
             return
-        bounds = self.circle_offsets.tolist()
-        blocks = [self.circles[a:b] for a, b in zip(bounds, bounds[1:])]
+        blocks = list(packed)
         blocks[row] = circles
-        self.circles = np.concatenate(blocks).reshape(-1, 3)
-        np.cumsum([len(block) for block in blocks], out=self.circle_offsets[1:])
+        self.pedestrians = CircleBatch.of(blocks)
 
     def _views(self) -> None:
         """The named columns of ``path`` and ``counts`` (views: one array is the state)."""
@@ -1214,8 +1212,8 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
                    pack.limits, saved, agent_saved, status, pack.rows, shared.kinematics,
                    shared.path, shared.t_physics, shared.counts)
     codes = status[:, 0].tolist()
-    circles = shared.circles
-    bounds = shared.circle_offsets.tolist()
+    circles = shared.pedestrians.circles
+    bounds = shared.pedestrians.offsets.tolist()
     completed = []
     for row, (i, world, code, t0) in enumerate(zip(rows, members, codes, starts)):
         if code == 0:
