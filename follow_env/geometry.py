@@ -37,16 +37,14 @@ for all N worlds in one compiled call, row ``i`` exactly the single-world answer
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from follow_env.config import ConfigError, require
 from follow_env.controller.robot import OutlineConfig
-from follow_env.native import native_setting
+from follow_env.native import Switch, load_extension
 
 NO_CIRCLES = np.zeros((0, 3))
 """An empty ``(0, 3)`` circle array: no dynamic obstacles."""
@@ -60,53 +58,24 @@ _PACK_LAYOUT = 2
 """Version of the :attr:`StaticGeometry.packed` layout; the extension must report the same."""
 
 
-def _load_extension():
-    """The compiled kernels, or None (not built, stale, or ``FOLLOW_ENV_NATIVE=0``)."""
-    required = native_setting()
-    if required is False:
-        return None
-    try:
-        from follow_env import geometry_native
-    except ImportError:
-        if required:
-            raise
-        return None
-    layout = getattr(geometry_native, "PACK_LAYOUT", None)
+def _problem(extension) -> str | None:
+    """Why the built kernels cannot be used (a stale packing layout), or None."""
+    layout = getattr(extension, "PACK_LAYOUT", None)
     if layout != _PACK_LAYOUT:
-        message = (f"follow_env.geometry_native is stale (layout {layout}, need {_PACK_LAYOUT}); "
-                   "rebuild it with pip install -e .")
-        if required:
-            raise ImportError(message)
-        warnings.warn(message + "; using numpy", RuntimeWarning, stacklevel=2)
-        return None
-    return geometry_native
+        return (f"follow_env.geometry_native is stale (layout {layout}, need {_PACK_LAYOUT}); "
+                "rebuild it with pip install -e .")
+    return None
 
 
-_EXTENSION = _load_extension()
+_EXTENSION = load_extension("follow_env.geometry_native", _problem, "using numpy")
 NATIVE: bool = _EXTENSION is not None
 """True when the compiled kernels ``follow_env.geometry_native`` loaded (and are used by
 default)."""
 
-_kernels = _EXTENSION  # what the public functions call; None: the numpy reference
-
-
-@contextmanager
-def use_native(enabled: bool = True) -> Iterator[None]:
-    """Use the compiled kernels (``True``) or the numpy reference (``False``) inside the block.
-
-    Raises:
-        RuntimeError: ``enabled`` is True but the extension is not loaded (:data:`NATIVE`).
-    """
-    global _kernels
-    if enabled and _EXTENSION is None:
-        raise RuntimeError("follow_env.geometry_native is not loaded (not built, or "
-                           "FOLLOW_ENV_NATIVE=0)")
-    previous = _kernels
-    _kernels = _EXTENSION if enabled else None
-    try:
-        yield
-    finally:
-        _kernels = previous
+_SWITCH = Switch(_EXTENSION, "follow_env.geometry_native")  # .active: what the functions call
+use_native = _SWITCH.use
+"""``with use_native(False):`` the numpy reference inside the block (``True``: the kernels;
+RuntimeError when they are not loaded)."""
 
 
 def box_corners(cx: float, cy: float, w: float, h: float, angle: float) -> np.ndarray:
@@ -459,7 +428,7 @@ def ray_cast(origins: np.ndarray, directions: np.ndarray, max_range: float,
     Returns:
         (n,) distance to the first hit [m]; ``inf`` when nothing is hit within ``max_range``.
     """
-    kernels = _kernels
+    kernels = _SWITCH.active
     if kernels is None:
         return _ray_cast_numpy(origins, directions, max_range, static, dynamic_circles)
     try:
@@ -515,7 +484,7 @@ def segment_blocked(a: np.ndarray, b: np.ndarray, static: StaticGeometry,
     Returns:
         True if an obstacle lies on the segment (``a`` inside an obstacle counts).
     """
-    kernels = _kernels
+    kernels = _SWITCH.active
     if kernels is None:
         return _segment_blocked_numpy(a, b, static, dynamic_circles)
     try:
@@ -553,7 +522,7 @@ def distance_to_geometry(points: np.ndarray, static: StaticGeometry,
         when there are no obstacles; (n, 2) nearest obstacle points [m] (the query point
         itself when inside, ``nan`` when there are no obstacles).
     """
-    kernels = _kernels
+    kernels = _SWITCH.active
     if kernels is None:
         return _distance_to_geometry_numpy(points, static, dynamic_circles)
     points = np.asarray(points, dtype=float)
@@ -776,7 +745,7 @@ def outline_clearance(outline: OutlineConfig, pose: np.ndarray, static: StaticGe
         robot outline, world frame [m] (one common point when ``d == 0``, ``nan`` when there is
         no obstacle). ``r = robot_point - obstacle_point`` points from the obstacle to the robot.
     """
-    kernels = _kernels
+    kernels = _SWITCH.active
     if kernels is None:
         return _outline_clearance_numpy(outline, pose, static, dynamic_circles)
     try:
@@ -1021,7 +990,7 @@ def ray_cast_batch(origins: np.ndarray, directions: np.ndarray, max_range: float
     if origins.shape not in ((n, 2), (n, k, 2)):
         raise ValueError(f"origins: expected ({n}, 2) or ({n}, {k}, 2), got {origins.shape}")
     circles = _circle_batch(circles, n)
-    kernels = _kernels
+    kernels = _SWITCH.active
     if kernels is None:
         return _ray_cast_batch_numpy(origins, directions, max_range, geometry, circles)
     out = np.empty((n, k))
@@ -1060,7 +1029,7 @@ def segment_blocked_batch(a: np.ndarray, b: np.ndarray, geometry: GeometryBatch,
     if a.shape != (n, 2) or b.shape != (n, 2):
         raise ValueError(f"a, b: expected ({n}, 2) each, got {a.shape} and {b.shape}")
     circles = _circle_batch(circles, n)
-    kernels = _kernels
+    kernels = _SWITCH.active
     if kernels is None:
         return np.array([_segment_blocked_numpy(a[i], b[i], static,
                                                 None if circles is None else circles.world(i))
@@ -1091,7 +1060,7 @@ def outline_clearance_batch(outline: OutlineConfig, poses: np.ndarray, geometry:
     if poses.shape != (n, 3):
         raise ValueError(f"poses: expected ({n}, 3), got {poses.shape}")
     circles = _circle_batch(circles, n)
-    kernels = _kernels
+    kernels = _SWITCH.active
     if kernels is None:
         return _outline_clearance_batch_numpy(outline, poses, geometry, circles)
     out = np.empty((n, 5))

@@ -14,7 +14,11 @@ Test modules import them by name (``from conftest import controller_readings``):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import importlib.util
+import os
+import subprocess
+import sys
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -191,3 +195,27 @@ def requeued_of_dead_workers(err: str) -> list[int]:
     found = re.search(r"trial\(s\) \[([0-9, ]+)\] of dead workers failed", err)
     assert found, err
     return [int(n) for n in found.group(1).split(",")]
+
+
+def check_native_switch(module: str, script: str, printed: Callable[[bool], str]) -> None:
+    """How ``FOLLOW_ENV_NATIVE`` picks the compiled ``module`` (``follow_env.native``), each
+    case in a fresh interpreter running ``script``, which must print ``printed(used)``:
+    ``0`` forces the reference, a module that fails to import falls back to it silently
+    unless ``1`` requires the module (an ImportError naming it), and unset uses what is
+    built."""
+
+    def run(code: str, setting: str | None, check: bool = True) -> subprocess.CompletedProcess:
+        env = dict(os.environ)
+        env.pop("FOLLOW_ENV_NATIVE", None)
+        if setting is not None:
+            env["FOLLOW_ENV_NATIVE"] = setting
+        return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                              text=True, check=check)
+
+    absent = f"import sys; sys.modules[{module!r}] = None; " + script
+    assert run(script, "0").stdout.strip() == printed(False)
+    assert run(absent, None).stdout.strip() == printed(False)
+    required = run(absent, "1", check=False)
+    assert required.returncode != 0 and module in required.stderr
+    built = importlib.util.find_spec(module) is not None
+    assert run(script, None).stdout.strip() == printed(built)

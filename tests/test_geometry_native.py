@@ -207,7 +207,7 @@ def test_switching_and_environment_variable():
     built = importlib.util.find_spec("follow_env.geometry_native") is not None
     assert out.stdout.strip() == str(built)  # used automatically when built
     with geometry.use_native(False):
-        assert geometry._kernels is None
+        assert geometry._SWITCH.active is None
         t = ray_cast(np.zeros(2), np.array([0.0]), 10.0,
                      StaticGeometry.from_obstacles(circles=[(3.0, 0.0, 1.0)]))
         assert t[0] == pytest.approx(2.0)
@@ -220,9 +220,9 @@ def test_switching_and_environment_variable():
 def test_use_native_restores_and_required_flag():
     with geometry.use_native(False):
         with geometry.use_native(True):
-            assert geometry._kernels is geometry._EXTENSION
-        assert geometry._kernels is None
-    assert geometry._kernels is geometry._EXTENSION
+            assert geometry._SWITCH.active is geometry._EXTENSION
+        assert geometry._SWITCH.active is None
+    assert geometry._SWITCH.active is geometry._EXTENSION
     env = dict(os.environ, FOLLOW_ENV_NATIVE="1")
     out = subprocess.run([sys.executable, "-c", "import follow_env.geometry as g; print(g.NATIVE)"],
                          env=env, capture_output=True, text=True, check=True)

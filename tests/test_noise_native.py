@@ -8,14 +8,11 @@ the numbers and the generators' states afterwards are bit-identical.
 
 from __future__ import annotations
 
-import importlib.util
-import os
-import subprocess
-import sys
 import threading
 
 import numpy as np
 import pytest
+from conftest import check_native_switch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -129,24 +126,8 @@ def test_environment_switch():
               "print(common.NOISE_NATIVE, a[0].round(6).tolist(), b[0].round(6).tolist())")
     rng = np.random.default_rng(3)
     numbers = f"{rng.standard_normal(2).round(6).tolist()} {rng.random(1).round(6).tolist()}"
-    env = dict(os.environ, FOLLOW_ENV_NATIVE="0")
-    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
-                         text=True, check=True)
-    assert out.stdout.strip() == f"False {numbers}"
-    absent = "import sys; sys.modules['follow_env.sensors.noise_native'] = None; " + script
-    env.pop("FOLLOW_ENV_NATIVE")
-    out = subprocess.run([sys.executable, "-c", absent], env=env, capture_output=True,
-                         text=True, check=True)
-    assert out.stdout.strip() == f"False {numbers}"
-    env["FOLLOW_ENV_NATIVE"] = "1"
-    out = subprocess.run([sys.executable, "-c", absent], env=env, capture_output=True,
-                         text=True)
-    assert out.returncode != 0 and "follow_env.sensors.noise_native" in out.stderr
-    env.pop("FOLLOW_ENV_NATIVE")
-    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
-                         text=True, check=True)
-    built = importlib.util.find_spec("follow_env.sensors.noise_native") is not None
-    assert out.stdout.strip() == f"{built} {numbers}"
+    check_native_switch("follow_env.sensors.noise_native", script,
+                        lambda used: f"{used} {numbers}")
     if not common.NOISE_NATIVE:
         with pytest.raises(RuntimeError, match="not loaded"), use_native_draws(True):
             pass

@@ -15,16 +15,13 @@ Every native-vs-reference test is skipped when the extension is not built (CI bu
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
 import pickle
-import subprocess
 import sys
 
 import numpy as np
 import pytest
-from conftest import FAMILY_NAMES, family_scenario, random_drive
+from conftest import FAMILY_NAMES, check_native_switch, family_scenario, random_drive
 
 from follow_env.controller.robot import HeadConfig, RobotConfig
 from follow_env.world import World, WorldBatch, WorldConfig, physics
@@ -251,26 +248,8 @@ def test_reference_fallback_without_the_extension():
               "w = World(generate('open', 0, 0.5), RobotConfig(), WorldConfig()); "
               "[w.step(np.full(2, 8.0), np.zeros(2), 0.05) for _ in range(3)]; "
               "print(physics.NATIVE, physics.enabled(), w.fault, round(w.t, 6))")
-    env = dict(os.environ, FOLLOW_ENV_NATIVE="0")
-    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
-                         text=True, check=True)
-    assert out.stdout.strip() == "False False None 0.15"
-    # the extension missing altogether (an import that fails): the Python loop, silently
-    absent = "import sys; sys.modules['follow_env.world.physics_native'] = None; " + script
-    env.pop("FOLLOW_ENV_NATIVE")
-    out = subprocess.run([sys.executable, "-c", absent], env=env, capture_output=True,
-                         text=True, check=True)
-    assert out.stdout.strip() == "False False None 0.15"
-    # ... unless FOLLOW_ENV_NATIVE=1 requires it
-    env["FOLLOW_ENV_NATIVE"] = "1"
-    out = subprocess.run([sys.executable, "-c", absent], env=env, capture_output=True,
-                         text=True)
-    assert out.returncode != 0 and "follow_env.world.physics_native" in out.stderr
-    env.pop("FOLLOW_ENV_NATIVE")
-    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
-                         text=True, check=True)
-    built = importlib.util.find_spec("follow_env.world.physics_native") is not None
-    assert out.stdout.strip() == f"{built} {built} None 0.15"  # used when built
+    check_native_switch("follow_env.world.physics_native", script,
+                        lambda used: f"{used} {used} None 0.15")
     if not physics.NATIVE:
         with pytest.raises(RuntimeError, match="not loaded"), physics.use_native(True):
             pass

@@ -14,87 +14,51 @@ block).
 from __future__ import annotations
 
 import math
-import warnings
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from follow_env.config import require
 from follow_env.controller.robot import OutlineConfig
-from follow_env.native import native_setting
+from follow_env.native import Switch, load_extension
 from follow_env.sensors.snapshot import SnapshotBatch
 
 _NOISE_ABI = 1
 """Version of the ``draw`` call; the extension must report the same (``ABI``)."""
 
 
-def _load_noise_kernel():
-    """The compiled draws, checked against the Generator methods, or None (not built, stale,
-    wrong, or ``FOLLOW_ENV_NATIVE=0``)."""
-    required = native_setting()
-    if required is False:
-        return None
-    try:
-        from follow_env.sensors import noise_native
-    except ImportError:
-        if required:
-            raise
-        return None
-    message = None
-    if getattr(noise_native, "ABI", None) != _NOISE_ABI:
-        message = (f"follow_env.sensors.noise_native is stale (ABI "
-                   f"{getattr(noise_native, 'ABI', None)}, need {_NOISE_ABI}); rebuild it with "
-                   "pip install -e .")
-    else:  # the numpy it was built against must fill as the numpy it runs with
-        compiled = [np.random.default_rng(seed) for seed in (11, 12)]
-        methods = [np.random.default_rng(seed) for seed in (11, 12)]
-        got = np.empty((2, 7)), np.empty((2, 5))
-        want = np.empty((2, 7)), np.empty((2, 5))
-        noise_native.draw(compiled, None, *got)
-        for i, rng in enumerate(methods):
-            rng.standard_normal(out=want[0][i])
-            rng.random(out=want[1][i])
-        if not (np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])):
-            message = ("follow_env.sensors.noise_native draws other numbers than this numpy's "
-                       "Generator (built against another numpy?); rebuild it with pip install -e .")
-    if message is not None:
-        if required:
-            raise ImportError(message)
-        warnings.warn(message + "; drawing through the Generator methods", RuntimeWarning,
-                      stacklevel=2)
-        return None
-    return noise_native
+def _problem(extension) -> str | None:
+    """Why the compiled draws cannot be used (a stale build, or other numbers than this
+    numpy's Generator draws: built against another numpy?), or None."""
+    abi = getattr(extension, "ABI", None)
+    if abi != _NOISE_ABI:
+        return (f"follow_env.sensors.noise_native is stale (ABI {abi}, need {_NOISE_ABI}); "
+                "rebuild it with pip install -e .")
+    compiled = [np.random.default_rng(seed) for seed in (11, 12)]
+    methods = [np.random.default_rng(seed) for seed in (11, 12)]
+    got = np.empty((2, 7)), np.empty((2, 5))
+    want = np.empty((2, 7)), np.empty((2, 5))
+    extension.draw(compiled, None, *got)
+    for i, rng in enumerate(methods):
+        rng.standard_normal(out=want[0][i])
+        rng.random(out=want[1][i])
+    if not (np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])):
+        return ("follow_env.sensors.noise_native draws other numbers than this numpy's "
+                "Generator (built against another numpy?); rebuild it with pip install -e .")
+    return None
 
 
-_NOISE_EXTENSION = _load_noise_kernel()
+_NOISE_EXTENSION = load_extension("follow_env.sensors.noise_native", _problem,
+                                  "drawing through the Generator methods")
 NOISE_NATIVE: bool = _NOISE_EXTENSION is not None
 """True when the compiled draws ``follow_env.sensors.noise_native`` loaded (and are used by
 default)."""
 
-_noise_kernel = _NOISE_EXTENSION  # what draw_noise calls; None: the Generator methods
-
-
-@contextmanager
-def use_native_draws(enabled: bool = True) -> Iterator[None]:
-    """Draw with the compiled fills (``True``) or the Generator methods (``False``) inside
-    the block.
-
-    Raises:
-        RuntimeError: ``enabled`` is True but the extension is not loaded
-            (:data:`NOISE_NATIVE`).
-    """
-    global _noise_kernel
-    if enabled and _NOISE_EXTENSION is None:
-        raise RuntimeError("follow_env.sensors.noise_native is not loaded (not built, or "
-                           "FOLLOW_ENV_NATIVE=0)")
-    previous = _noise_kernel
-    _noise_kernel = _NOISE_EXTENSION if enabled else None
-    try:
-        yield
-    finally:
-        _noise_kernel = previous
+_NOISE = Switch(_NOISE_EXTENSION, "follow_env.sensors.noise_native")  # .active: what draws
+use_native_draws = _NOISE.use
+"""``with use_native_draws(False):`` the Generator methods inside the block (``True``: the
+compiled draws; RuntimeError when they are not loaded)."""
 
 
 def check_range_limits(range_min: float, range_max: float) -> None:
@@ -160,8 +124,9 @@ def draw_noise(rngs: Sequence[np.random.Generator], n_normal: int, n_uniform: in
         uniforms = np.zeros((n, n_uniform))
         rows = np.flatnonzero(mask).tolist()
     drawn = 0
-    if _noise_kernel is not None:  # stops early at a generator another thread holds
-        drawn = _noise_kernel.draw(rngs, rows, normals, uniforms)
+    kernel = _NOISE.active
+    if kernel is not None:  # stops early at a generator another thread holds
+        drawn = kernel.draw(rngs, rows, normals, uniforms)
     for i in (range(n) if rows is None else rows)[drawn:]:
         rngs[i].standard_normal(out=normals[i])
         rngs[i].random(out=uniforms[i])

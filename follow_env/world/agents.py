@@ -41,6 +41,22 @@ class Trajectory(Protocol):
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]: ...
 
 
+class _WalkerColumn:
+    """A float of a walker's state row (column ``column`` of its row of the walkers array)."""
+
+    def __init__(self, column: int, doc: str) -> None:
+        self.column = column
+        self.__doc__ = doc
+
+    def __get__(self, agent: KinematicAgent | None, owner: type | None = None):
+        if agent is None:
+            return self
+        return float(agent._walkers[agent._index, self.column])
+
+    def __set__(self, agent: KinematicAgent, value: float) -> None:
+        agent._walkers[agent._index, self.column] = value
+
+
 class KinematicAgent:
     """A walking circle (the person or a pedestrian) in the pymunk space.
 
@@ -88,41 +104,10 @@ class KinematicAgent:
         self.y = 0.0
         self.place(0.0)
 
-    @property
-    def x(self) -> float:
-        """Current x on the trajectory [m], world frame."""
-        return float(self._walkers[self._index, 0])
-
-    @x.setter
-    def x(self, value: float) -> None:
-        self._walkers[self._index, 0] = value
-
-    @property
-    def y(self) -> float:
-        """Current y on the trajectory [m], world frame."""
-        return float(self._walkers[self._index, 1])
-
-    @y.setter
-    def y(self, value: float) -> None:
-        self._walkers[self._index, 1] = value
-
-    @property
-    def path_length(self) -> float:
-        """Distance walked since the start [m]."""
-        return float(self._walkers[self._index, 2])
-
-    @path_length.setter
-    def path_length(self, value: float) -> None:
-        self._walkers[self._index, 2] = value
-
-    @property
-    def max_speed(self) -> float:
-        """Clamp on the contact velocity [m/s]."""
-        return float(self._walkers[self._index, 3])
-
-    @max_speed.setter
-    def max_speed(self, value: float) -> None:
-        self._walkers[self._index, 3] = value
+    x = _WalkerColumn(0, "Current x on the trajectory [m], world frame.")
+    y = _WalkerColumn(1, "Current y on the trajectory [m], world frame.")
+    path_length = _WalkerColumn(2, "Distance walked since the start [m].")
+    max_speed = _WalkerColumn(3, "Clamp on the contact velocity [m/s].")
 
     @property
     def trajectory(self) -> Trajectory:

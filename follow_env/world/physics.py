@@ -25,10 +25,8 @@ ImportError; :func:`use_native` switches inside a block (tests and benchmarks).
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
 
-from follow_env.native import native_setting
+from follow_env.native import Switch, load_extension, native_setting
 
 __all__ = ["CROWD_NATIVE", "NATIVE", "crowd_kernel", "enabled", "kernel", "use_native"]
 
@@ -36,39 +34,22 @@ _ABI = 4
 """Version of the ``advance`` call; the extension must report the same (``ABI``)."""
 
 
-def _load_extension():
-    """The compiled loop, initialised with pymunk's Chipmunk functions, or None (not built,
-    stale, or ``FOLLOW_ENV_NATIVE=0``)."""
-    required = native_setting()
-    if required is False:
-        return None
-    try:
-        from follow_env.world import physics_native
-    except ImportError:
-        if required:
-            raise
-        return None
-    message = None
-    if getattr(physics_native, "ABI", None) != _ABI:
-        abi = getattr(physics_native, "ABI", None)
-        message = (f"follow_env.world.physics_native is stale (ABI {abi}, need {_ABI}); "
-                   "rebuild it with pip install -e .")
-    else:
-        from pymunk import cp as lib
-        from pymunk import ffi
+def _problem(extension) -> str | None:
+    """Initialise the compiled loop with pymunk's Chipmunk functions; why it cannot be used
+    (a stale build, a cpFloat that is not a double), or None."""
+    abi = getattr(extension, "ABI", None)
+    if abi != _ABI:
+        return (f"follow_env.world.physics_native is stale (ABI {abi}, need {_ABI}); "
+                "rebuild it with pip install -e .")
+    from pymunk import cp as lib
+    from pymunk import ffi
 
-        # the C side declares cpFloat as double and cpVect as {double x, y}
-        if ffi.sizeof("cpFloat") != 8 or ffi.sizeof("cpVect") != 16:
-            message = "follow_env.world.physics_native: pymunk's cpFloat is not a double"
-        else:
-            physics_native.init(tuple(int(ffi.cast("uintptr_t", ffi.addressof(lib, name)))
-                                for name in physics_native.FUNCTIONS))
-    if message is not None:
-        if required:
-            raise ImportError(message)
-        warnings.warn(message + "; using the Python loop", RuntimeWarning, stacklevel=2)
-        return None
-    return physics_native
+    # the C side declares cpFloat as double and cpVect as {double x, y}
+    if ffi.sizeof("cpFloat") != 8 or ffi.sizeof("cpVect") != 16:
+        return "follow_env.world.physics_native: pymunk's cpFloat is not a double"
+    extension.init(tuple(int(ffi.cast("uintptr_t", ffi.addressof(lib, name)))
+                         for name in extension.FUNCTIONS))
+    return None
 
 
 def _bind_crowd(extension) -> str | None:
@@ -98,7 +79,8 @@ def _bind_crowd(extension) -> str | None:
     return None
 
 
-_EXTENSION = _load_extension()
+_EXTENSION = load_extension("follow_env.world.physics_native", _problem,
+                            "using the Python loop")
 NATIVE: bool = _EXTENSION is not None
 """True when the compiled loop ``follow_env.world.physics_native`` loaded (and is used by
 default)."""
@@ -111,39 +93,23 @@ if _CROWD_PROBLEM is not None:
 CROWD_NATIVE: bool = _EXTENSION is not None and _CROWD_PROBLEM is None
 """True when the compiled loop also walks the ORCA crowds (and does by default)."""
 
-_kernel = _EXTENSION  # what step_worlds calls; None: the Python reference
+_SWITCH = Switch(_EXTENSION, "follow_env.world.physics_native")  # .active: what step_worlds calls
+use_native = _SWITCH.use
+"""``with use_native(False):`` the Python reference inside the block (``True``: the compiled
+loop; RuntimeError when it is not loaded)."""
 
 
 def kernel():
     """The compiled loop in use, or None when ``step_worlds`` runs the Python reference."""
-    return _kernel
+    return _SWITCH.active
 
 
 def crowd_kernel():
     """The compiled loop when it walks the crowds (:data:`CROWD_NATIVE` and enabled), or
-    None when :func:`~follow_env.world.crowd.walk_crowds` runs the Python reference."""
-    return _kernel if CROWD_NATIVE else None
+    None when :func:`~follow_env.world.crowd.walk_crowd_batch` runs the Python reference."""
+    return _SWITCH.active if CROWD_NATIVE else None
 
 
 def enabled() -> bool:
     """True when ``step_worlds`` runs the compiled loop."""
-    return _kernel is not None
-
-
-@contextmanager
-def use_native(enabled: bool = True) -> Iterator[None]:
-    """Run the compiled loop (``True``) or the Python reference (``False``) inside the block.
-
-    Raises:
-        RuntimeError: ``enabled`` is True but the extension is not loaded (:data:`NATIVE`).
-    """
-    global _kernel
-    if enabled and _EXTENSION is None:
-        raise RuntimeError("follow_env.world.physics_native is not loaded (not built, or "
-                           "FOLLOW_ENV_NATIVE=0)")
-    previous = _kernel
-    _kernel = _EXTENSION if enabled else None
-    try:
-        yield
-    finally:
-        _kernel = previous
+    return _SWITCH.active is not None
