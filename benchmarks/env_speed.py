@@ -10,7 +10,9 @@ What it prints:
 * the single env of every id (``gym.make``: the batch of one);
 * the native vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``) of the
   first id for N = 1, 8, 64, 256 sub-envs: aggregate steps/s (summed over sub-envs, autoresets
-  included) and the resident memory each sub-env adds (measured in fresh subprocesses);
+  included), each row as a ratio to BipedalWalker-v3 run right before and after it (the load
+  moves within a run; the last column is that reference's steps/s), and the resident memory
+  each sub-env adds (measured in fresh subprocesses);
 * ``--breakdown``: where the time of one batched step goes (N = 64), measured by wrapping the
   parts of the real step in this process;
 * ``--physics-floor``: pymunk's own ``Space.step`` per world and control period, against the
@@ -70,6 +72,13 @@ class BusyEnv(gym.Env):
 def steps_per_second(env_id: str, seconds: float, cpu: bool = False, **kwargs) -> float:
     """Random-action steps/s of one env over ``seconds`` of wall time (resets included); per
     second of this thread's CPU time instead with ``cpu``."""
+    wall, per_cpu = rates(env_id, seconds, **kwargs)
+    return per_cpu if cpu else wall
+
+
+def rates(env_id: str, seconds: float, **kwargs) -> tuple[float, float]:
+    """Random-action steps/s of one env over ``seconds`` of wall time (resets included), per
+    second of wall time and per second of this thread's CPU time."""
     env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
     env.action_space.seed(0)
@@ -80,9 +89,20 @@ def steps_per_second(env_id: str, seconds: float, cpu: bool = False, **kwargs) -
         n += 1
         if terminated or truncated:
             env.reset()
-    elapsed = time.thread_time() - cpu_start if cpu else time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.thread_time() - cpu_start
     env.close()
-    return n / elapsed
+    return n / wall, n / cpu
+
+
+def bracketed(measure, seconds: float) -> tuple[float, float, float, float]:
+    """``measure()`` -> (wall, CPU) steps/s, with BipedalWalker-v3 run for ``seconds / 2``
+    right before and right after it: ``(wall, cpu, walker_wall, walker_cpu)``, the walker's
+    the mean of the two runs (the load of a shared machine moves between the lines of one
+    table; the reference next to each measurement moves with it)."""
+    before = rates("BipedalWalker-v3", seconds / 2)
+    wall, cpu = measure()
+    after = rates("BipedalWalker-v3", seconds / 2)
+    return wall, cpu, 0.5 * (before[0] + after[0]), 0.5 * (before[1] + after[1])
 
 
 def vector_steps_per_second(env_id: str, seconds: float, n_envs: int, mode: str,
@@ -261,14 +281,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{env_id:40s} {sps:10.0f} {sps / cartpole:10.3f} {sps / walker:15.2f}")
 
     env_id = args.ids[0]
-    print(f"\nnative vector env of {env_id} (one process, one core):")
-    walker_cpu = steps_per_second("BipedalWalker-v3", args.seconds, cpu=True)
+    print(f"\nnative vector env of {env_id} (one process, one core; each row against "
+          "BipedalWalker-v3 run just before and after it):")
     print(f"  {'N':>5s} {'steps/s':>10s} {'/BipedalWalker':>15s} {'/single env':>12s} "
-          f"{'us/step/sub-env':>16s} {'/BipedalWalker (CPU)':>21s}")
+          f"{'us/step/sub-env':>16s} {'/BipedalWalker (CPU)':>21s} {'BipedalWalker':>14s}")
     for n in args.sizes:
-        sps, cpu_sps = native_steps_per_second(env_id, args.seconds, n)
-        print(f"  {n:5d} {sps:10.0f} {sps / walker:15.2f} {sps / single[env_id]:12.2f} "
-              f"{1e6 / sps:16.1f} {cpu_sps / walker_cpu:21.2f}")
+        sps, cpu_sps, ref, ref_cpu = bracketed(
+            lambda n=n: native_steps_per_second(env_id, args.seconds, n), args.seconds)
+        print(f"  {n:5d} {sps:10.0f} {sps / ref:15.2f} {sps / single[env_id]:12.2f} "
+              f"{1e6 / sps:16.1f} {cpu_sps / ref_cpu:21.2f} {ref:14.0f}")
     if not args.no_memory and len(args.sizes) > 1:
         lo, hi = min(args.sizes), max(args.sizes)
         small, large = rss_kib(env_id, lo), rss_kib(env_id, hi)
