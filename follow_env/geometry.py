@@ -29,7 +29,8 @@ quotients can let a ray through. ``distance_to_geometry`` and the circle clearan
 for bit.
 
 N worlds in lockstep (docs/batching.md): :class:`GeometryBatch` packs the N worlds' static
-obstacles once per reset and :class:`CircleBatch` their moving circles per step;
+obstacles (a world batch keeps it from one reset to the next) and :class:`CircleBatch` their
+moving circles (a sequence of the per-world ``(m_i, 3)`` arrays in one packed array);
 :func:`ray_cast_batch`, :func:`segment_blocked_batch` and :func:`outline_clearance_batch` answer
 for all N worlds in one compiled call, row ``i`` exactly the single-world answer for world ``i``.
 """

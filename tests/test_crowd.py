@@ -22,6 +22,7 @@ from follow_env.scenarios import Pedestrian, PersonSpec, Scenario, WallObstacle
 from follow_env.world import World, WorldBatch, WorldConfig, physics
 from follow_env.world.crowd import (
     Crowd,
+    CrowdBatch,
     CrowdConfig,
     obstacle_polygons,
     preferred_velocities,
@@ -248,6 +249,12 @@ def test_crowds_walked_together_walk_as_each_alone():
             assert single.shape == walked.shape
             assert single.tobytes() == walked.tobytes()
     assert not np.array_equal(together[0].positions(), crowds()[0].positions())  # it walked
+    # the batch of those crowds holds for them only, in their order
+    packed = CrowdBatch.of(together)
+    assert packed.holds(together) and not packed.holds(together[::-1])
+    assert not packed.holds(together[:2]) and not packed.holds(crowds())
+    assert packed.bounds == [0, 1, 3, 6]
+    np.testing.assert_array_equal(packed.radii, np.concatenate([c.radii for c in together]))
 
 
 # ------------------------------------------------------------ the compiled walk (RVO2 direct)

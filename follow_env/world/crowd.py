@@ -30,10 +30,12 @@ float32 at every step); the same scenario and the same robot motion give bit-ide
 The simulator holds C++ state that cannot be pickled: :class:`Crowd` pickles the agents' state
 (positions, velocities, goals) and builds an equal simulator from it when unpickled.
 
-Speed. :func:`walk_crowds` walks the crowds of a batch together: the goals and preferred
-velocities over arrays, then every crowd's ORCA step in one call of the compiled loop
+Speed. :func:`walk_crowd_batch` walks the crowds of a batch together (a :class:`CrowdBatch`
+holds what stays the same while they do): the goals and preferred velocities over arrays, then
+every crowd's ORCA step in one call of the compiled loop
 (:func:`follow_env.world.physics.crowd_kernel`, the same RVO2 library pyrvo calls), with the
-loop of pyrvo calls :func:`_walk_key` as its bit-identical reference.
+loop of pyrvo calls :func:`_walk_key` as its bit-identical reference. :func:`walk_crowds` is
+the same for a list of crowds, each crowd's points apart.
 
 Units: metres, seconds, world frame.
 """

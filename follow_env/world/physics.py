@@ -9,7 +9,7 @@ Chipmunk directly through the addresses of pymunk's own cffi functions, so a wor
 after a period is bit-identical whichever loop ran it (``tests/test_world_native.py``).
 
 The same extension walks the ORCA crowds of a batch through a key interval in one call
-(:func:`~follow_env.world.crowd.walk_crowds`, whose loop of ``pyrvo`` calls is the
+(:func:`~follow_env.world.crowd.walk_crowd_batch`, whose loop of ``pyrvo`` calls is the
 reference), calling RVO2 directly: the functions of the RVO2 library that pyrvo itself loads
 (``libRVO`` beside pyrvo's extension), on the simulators that the pyrvo objects hold, so the
 walk is bit-identical too (``tests/test_crowd.py``). At import the compiled path reads agent
