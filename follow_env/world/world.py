@@ -79,8 +79,9 @@ _CONTACT_TYPES = (CollisionType.OBSTACLE, CollisionType.PEDESTRIAN, CollisionTyp
 _NO_CIRCLES = np.zeros((0, 3))
 _NO_CONTACT = np.array((0.0, math.nan, 0.0))  # a BatchState contact row before any contact
 _NO_CIRCLES.setflags(write=False)
-_KEY_PERIODS = 64
-"""Control periods of walker key points computed per table fill (3.2 s at 20 Hz)."""
+_KEY_PERIODS = 256
+"""Control periods of walker key points computed per table fill (12.8 s at 20 Hz; a fill
+costs about 120 µs whatever its length, 0.7 µs per period at this length)."""
 
 
 def substep_count(dt: float, robot_speed: float, robot_radius: float, agent_speed: float,
@@ -1134,7 +1135,7 @@ class _Pack:
     list of worlds (rebuilt when a world or its space changes).
 
     Attributes:
-        key: the worlds' ``_Handles`` (compared by identity; they hold no world).
+        key: the worlds' ``_Handles`` it was built from (they hold no world).
         handles: (M, 3) uint64 (space, robot body, control body) pointers.
         agent_handles: (A,) uint64 walker body pointers; world ``i``'s are
             ``offsets[i]:offsets[i + 1]`` ((M + 1,) int64).
@@ -1154,14 +1155,14 @@ class _Pack:
 
 def _pack(worlds: list[World], rows: list[int]) -> _Pack:
     """The :class:`_Pack` of ``worlds`` (rows ``rows`` of their batch), kept in the batch's
-    :attr:`BatchState.packs` by member rows and used again while its ``key`` is the worlds' current
-    handles (a rebuilt world has new handles and empties the batch's packs)."""
-    key = tuple(world._handles or world._native_handles() for world in worlds)
+    :attr:`BatchState.packs` by member rows: a world's handles change only when it is rebuilt
+    (or unpickled), which empties the batch's packs, so a pack found is current."""
     packs = worlds[0].slot.shared.packs
     name = tuple(rows)
     pack = packs.get(name)
-    if pack is not None and pack.key == key:
+    if pack is not None:
         return pack
+    key = tuple(world._handles or world._native_handles() for world in worlds)
     m = len(worlds)
     agents = [h.agents for h in key]
     offsets = np.zeros(m + 1, dtype=np.int64)
