@@ -1135,7 +1135,6 @@ class _Pack:
     list of worlds (rebuilt when a world or its space changes).
 
     Attributes:
-        key: the worlds' ``_Handles`` it was built from (they hold no world).
         handles: (M, 3) uint64 (space, robot body, control body) pointers.
         agent_handles: (A,) uint64 walker body pointers; world ``i``'s are
             ``offsets[i]:offsets[i + 1]`` ((M + 1,) int64).
@@ -1144,7 +1143,6 @@ class _Pack:
         walkers: the worlds' walker state arrays (``World._walkers``).
     """
 
-    key: tuple[_Handles, ...]
     handles: np.ndarray
     agent_handles: np.ndarray
     offsets: np.ndarray
@@ -1168,7 +1166,7 @@ def _pack(worlds: list[World], rows: list[int]) -> _Pack:
     offsets = np.zeros(m + 1, dtype=np.int64)
     offsets[1:] = np.cumsum([len(a) for a in agents])
     pack = _Pack(
-        key, np.array([h.bodies for h in key], dtype=np.uint64).reshape(m, 3),
+        np.array([h.bodies for h in key], dtype=np.uint64).reshape(m, 3),
         np.array([p for a in agents for p in a], dtype=np.uint64), offsets,
         np.array([h.limits for h in key], dtype=float).reshape(m, 2),
         np.array(rows, dtype=np.int64), [h.walkers for h in key])
@@ -1215,10 +1213,11 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
     codes = status[:, 0].tolist()
     circles = shared.pedestrians.circles
     bounds = shared.pedestrians.offsets.tolist()
-    completed = []
+    completed, ends = [], []
     for row, (i, world, code, t0) in enumerate(zip(rows, members, codes, starts)):
         if code == 0:
-            world._t = t0 + duration  # its row of the batch's t: below, for all at once
+            world._t = end = t0 + duration  # its row of the batch's t: below, for all at once
+            ends.append(end)
             table = world._keys
             if table.walked_circles is not None:
                 circles[bounds[i]:bounds[i + 1]] = table.walked_circles
@@ -1244,5 +1243,5 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
             counters=(int(r[7]), int(r[8]), int(r[9]), r[6])))
         world.fault = message
     if completed:
-        shared.t[completed] = [worlds[i]._t for i in completed]
+        shared.t[completed] = ends
         done.extend(completed)
