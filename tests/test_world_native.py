@@ -58,6 +58,7 @@ def state(world: World) -> tuple:
          for v in (agent.x, agent.y, agent.path_length, *agent.body.position,
                    *agent.body.velocity)],
         sorted(world._separated_at.values()),
+        world._shared.pedestrians.world(world._row).reshape(-1),  # the sensors' circles
     ])
     return numbers, world.fault
 
@@ -76,12 +77,15 @@ class Broken:
 
 
 def run(indices: list[int], native: bool, periods: int = PERIODS,
-        inject: bool = False) -> list[list[tuple]]:
+        inject: bool = False, rebuild: bool = False) -> list[list[tuple]]:
     """States of the worlds ``indices`` stepped as one batch, after every period.
 
     With ``inject``: world 1 gets a non-finite trajectory at period 50, world 3 a non-finite
     robot velocity at period 80, world 5 a non-finite wheel speed at period 110 (finite
     inputs, non-finite twists), world 6 a non-finite input at period 150.
+    With ``rebuild``: at period 60 world 2 is rebuilt with the next family's scenario (other
+    walkers) and world 4 with its own again (the same walkers); at period 70 world 0's clock
+    is moved on by 1 s by hand (its key table is stale).
     """
     with physics.use_native(native):
         batch = WorldBatch(ROBOT, CONFIG, len(indices))
@@ -102,14 +106,20 @@ def run(indices: list[int], native: bool, periods: int = PERIODS,
                     batch.drive.wheel_speeds[5, 0] = math.inf
                 if k == 150:
                     w[6] = (math.inf, 0.0)
+            if rebuild and k == 60:
+                batch.reset(2, scenario(indices[2] + 1))
+                batch.reset(4, scenario(indices[4]))
+            if rebuild and k == 70:
+                batch.worlds[0].t = batch.worlds[0].t + 1.0
             batch.step(w, heads[k], DT)
             rows.append([state(world) for world in batch.worlds])
         return rows
 
 
-def compare(indices: list[int], periods: int = PERIODS, inject: bool = False) -> list:
-    reference = run(indices, False, periods, inject)
-    compiled = run(indices, True, periods, inject)
+def compare(indices: list[int], periods: int = PERIODS, inject: bool = False,
+            rebuild: bool = False) -> list:
+    reference = run(indices, False, periods, inject, rebuild)
+    compiled = run(indices, True, periods, inject, rebuild)
     for k, (ref_row, fast_row) in enumerate(zip(reference, compiled)):
         for i, ((x, fault_x), (y, fault_y)) in enumerate(zip(ref_row, fast_row)):
             context = f"period {k}, world {i} ({NAMES[indices[i] % len(NAMES)]})"
@@ -122,6 +132,16 @@ def compare(indices: list[int], periods: int = PERIODS, inject: bool = False) ->
 @pytest.mark.parametrize("family", range(len(NAMES)), ids=NAMES)
 def test_one_world_of_every_family_matches_the_reference(family):
     compare([family])
+
+
+@requires_native
+def test_worlds_rebuilt_and_a_clock_set_by_hand_mid_batch_match_the_reference():
+    """A world rebuilt in a running batch (with another number of walkers, or the same) and a
+    clock moved by hand: the compiled loop's packs and the key tables follow."""
+    rows = compare([2, 3, 2, 1, 2, 0], periods=120, rebuild=True)
+    n_walkers = [len(scenario(j).pedestrians) for j in (2, 3)]
+    assert n_walkers[0] != n_walkers[1]  # world 2 changed its number of walkers
+    assert rows[-1][0][0][0] == pytest.approx(120 * DT + 1.0)  # world 0's clock went on
 
 
 @requires_native
@@ -270,11 +290,11 @@ def test_use_native_restores():
 
 def _arguments(world: World) -> list:
     """A valid argument list of ``advance`` for ``world`` alone (one period of 5 steps)."""
-    from follow_env.world.world import _address
+    from follow_env.world.world import _address, refresh_key_tables
 
     world.step(np.zeros(2), np.zeros(2), DT)  # pymunk's first step done
     n_steps, h, keys = world._schedule(DT)
-    table = world._current_keys(DT)
+    refresh_key_tables([world], np.array([0]), DT)
     n_agents = len(world._agents)
     robot = world.robot_body
     shared = world._shared
@@ -286,9 +306,10 @@ def _arguments(world: World) -> list:
         np.array([0, n_agents], dtype=np.int64),
         np.zeros((1, n_steps, 3)),
         np.array(keys, dtype=np.int64),
-        [table.array],
-        np.array([table.next], dtype=np.int64),
-        np.array([world.t]),
+        shared.key_tables,
+        shared.key_next,
+        shared.t,
+        DT,
         h,
         np.array([[CONFIG.max_robot_speed, CONFIG.max_robot_spin]]),
         np.empty((1, 10)),
@@ -299,6 +320,8 @@ def _arguments(world: World) -> list:
         shared.path,
         shared.t_physics,
         shared.counts,
+        shared.pedestrians.circles,
+        shared.pedestrians.offsets,
     ]
 
 
@@ -308,6 +331,7 @@ def test_bad_arguments_raise_and_change_nothing():
     world = World(scenario(2), ROBOT, CONFIG)  # crossing: the person and pedestrians
     good = _arguments(world)
     before = state(world)
+    n_circles = good[20].shape[0]
     bad = {
         1: [np.zeros((1, 3), dtype=np.int64), np.zeros((1, 2), dtype=np.uint64),
             np.zeros((2, 3), dtype=np.uint64), np.zeros((1, 3), dtype=np.uint64),
@@ -320,29 +344,36 @@ def test_bad_arguments_raise_and_change_nothing():
         5: [np.array([1, 2, 3], dtype=np.int64), np.array([], dtype=np.int64),
             np.array([5, 5], dtype=np.int64), np.array([0, 5], dtype=np.int64)],
         6: [[], [good[6][0][:, :, :1]], [good[6][0].astype(np.float32)], good[6][0], [None],
-            [good[6][0][..., :1]]],
+            [good[6][0][..., :1]], tuple(good[6]), good[6] * 2],
         7: [np.array([-1], dtype=np.int64), np.array([10 ** 6], dtype=np.int64),
-            np.array([0, 0], dtype=np.int64)],
-        8: [np.zeros(2), np.zeros(1, dtype=np.int64)],
-        9: [0.0, -1.0, math.nan, math.inf, "h"],
-        10: [np.zeros((1, 3)), np.zeros(2)],
-        11: [np.empty((1, 9)), np.empty((1, 10)).T, np.empty((1, 10))[:, ::1].copy().astype(
+            np.array([0, 0], dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int32)],
+        8: [np.zeros(2), np.zeros(1, dtype=np.int64), np.zeros((1, 1))],
+        9: [0.0, -1.0, math.nan, math.inf, "duration"],
+        10: [0.0, -1.0, math.nan, math.inf, "h"],
+        11: [np.zeros((1, 3)), np.zeros(2)],
+        12: [np.empty((1, 9)), np.empty((1, 10)).T, np.empty((1, 10))[:, ::1].copy().astype(
             np.float32)],
-        12: [np.empty((len(world._agents) + 1, 7)), np.empty((len(world._agents), 6))],
-        13: [np.zeros((1, 3), dtype=np.float64), np.zeros((1, 2), dtype=np.int64)],
-        14: [np.array([1], dtype=np.int64), np.array([-1], dtype=np.int64),
+        13: [np.empty((len(world._agents) + 1, 7)), np.empty((len(world._agents), 6))],
+        14: [np.zeros((1, 3), dtype=np.float64), np.zeros((1, 2), dtype=np.int64)],
+        15: [np.array([1], dtype=np.int64), np.array([-1], dtype=np.int64),
              np.array([0, 0], dtype=np.int64), np.zeros(1)],
-        15: [np.zeros((1, 7)), np.zeros((0, 8)), np.zeros((1, 8), dtype=np.float32),
+        16: [np.zeros((1, 7)), np.zeros((0, 8)), np.zeros((1, 8), dtype=np.float32),
              np.zeros((1, 16))[:, ::2]],
-        16: [np.zeros((1, 3)), np.zeros((2, 4)), np.zeros((1, 4), dtype=np.float32),
+        17: [np.zeros((1, 3)), np.zeros((2, 4)), np.zeros((1, 4), dtype=np.float32),
              np.zeros((1, 8))[:, ::2]],
-        17: [np.zeros(2), np.zeros((1, 1)), np.zeros(1, dtype=np.int64)],
-        18: [np.zeros((1, 3)), np.zeros((1, 2), dtype=np.int64), np.zeros((2, 3), np.int64)],
+        18: [np.zeros(2), np.zeros((1, 1)), np.zeros(1, dtype=np.int64)],
+        19: [np.zeros((1, 3)), np.zeros((1, 2), dtype=np.int64), np.zeros((2, 3), np.int64)],
+        # one circle too few, too many; a float32 array; columns of another width
+        20: [np.zeros((max(n_circles - 1, 0), 3)), np.zeros((n_circles + 1, 3)),
+             good[20].astype(np.float32), np.zeros((n_circles, 2))],
+        21: [np.array([0, n_circles + 1], dtype=np.int64), np.array([0], dtype=np.int64),
+             good[21].astype(np.int32), np.array([0, 0, n_circles], dtype=np.int64),
+             np.array([1, n_circles], dtype=np.int64)],
     }
-    read_only = good[11].copy()
+    read_only = good[12].copy()
     read_only.setflags(write=False)
-    bad[11].append(read_only)
-    for position in (15, 16, 17):
+    bad[12].append(read_only)
+    for position in (7, 8, 16, 17, 18, 20):
         read_only = good[position].copy()
         read_only.setflags(write=False)
         bad[position].append(read_only)
@@ -374,8 +405,10 @@ def test_bad_arguments_raise_and_change_nothing():
     np.testing.assert_array_equal(numbers, before[0])
     assert fault == before[1] is None
     # the good arguments run the period (and the world is still consistent with the reference)
+    t0, next_period = world.t, int(world._shared.key_next[0])
     kernel.advance(*good)
-    assert good[13].tolist() == [[0, 0, 0]]
+    assert good[14].tolist() == [[0, 0, 0]]
+    assert world.t == t0 + DT and world._shared.key_next.tolist() == [next_period + 1]
 
 
 @requires_native
@@ -415,3 +448,67 @@ def test_the_crowd_walk_is_bound_only_when_it_reads_pyrvo_right():
     with physics.use_native(False):
         assert physics.crowd_kernel() is None
     assert physics.crowd_kernel() is real
+
+
+@requires_native
+def test_a_rebuilt_world_is_put_into_the_packs_that_hold_it():
+    from follow_env.world.world import _Pack
+
+    batch = WorldBatch(ROBOT, CONFIG, 3)
+    for i, j in enumerate((2, 2, 2)):
+        batch.reset(i, scenario(j))
+    for _ in range(2):  # the first period of a new space runs in Python (pending work)
+        batch.step(np.full((3, 2), 4.0), np.zeros((3, 2)), DT)
+    packs = batch.worlds[0]._shared.packs
+    assert list(packs) == [(0, 1, 2)]
+    pack: _Pack = packs[(0, 1, 2)]
+    before = pack.handles.copy()
+    batch.reset(1, scenario(2))  # the same walkers: its rows of the pack are rewritten
+    assert packs[(0, 1, 2)] is pack
+    handles = batch.worlds[1]._native_handles()
+    assert pack.handles[1].tolist() == list(handles.bodies) != before[1].tolist()
+    lo, hi = pack.offsets[1:3].tolist()
+    assert pack.agent_handles[lo:hi].tolist() == list(handles.agents)
+    assert pack.walkers[1] is batch.worlds[1]._walkers
+    np.testing.assert_array_equal(pack.handles[[0, 2]], before[[0, 2]])
+    assert len(scenario(3).pedestrians) != len(scenario(2).pedestrians)
+    batch.reset(2, scenario(3))  # other walkers: the pack is dropped, made again when used
+    assert not packs
+
+
+@requires_native
+def test_pending_rows_is_the_reference_for_every_space():
+    import pymunk
+
+    from follow_env.world.world import _pending
+
+    kernel = physics._EXTENSION
+    spaces = []
+    for kind in range(7):
+        world = World(scenario(kind % 3), ROBOT, CONFIG)
+        world.step(np.zeros(2), np.zeros(2), DT)  # pymunk's first step done: nothing pending
+        space = world.space
+        if kind == 1:
+            space.add(pymunk.Body(1.0, 1.0))  # a body to check
+        elif kind == 2:
+            space._add_later.add(pymunk.Body(1.0, 1.0))
+        elif kind == 3:
+            space._remove_later[world.person.shape] = None
+        elif kind == 4:
+            space.add_post_step_callback(lambda s: None, "key")
+        elif kind == 5:
+            space._removed_shapes[world.person.shape] = None
+        spaces.append(space)
+    expected = [i for i, space in enumerate(spaces) if _pending(space)]
+    assert expected == [1, 2, 3, 4, 5]
+    assert kernel.pending_rows(spaces, list(range(7))) == expected
+    assert kernel.pending_rows(spaces, [6, 4, 0, 4]) == [4, 4]
+    assert kernel.pending_rows(spaces, []) == []
+    with pytest.raises(IndexError):
+        kernel.pending_rows(spaces, [7])
+    with pytest.raises(TypeError):
+        kernel.pending_rows(tuple(spaces), [0])
+    with pytest.raises(TypeError):
+        kernel.pending_rows(spaces, ["0"])
+    with pytest.raises(AttributeError):
+        kernel.pending_rows([object()], [0])

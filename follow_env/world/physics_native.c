@@ -39,7 +39,7 @@
 #pragma fp_contract(off)
 #endif
 
-#define ABI 4 /* bump together with follow_env.world.physics._ABI when the call changes */
+#define ABI 5 /* bump together with follow_env.world.physics._ABI when the call changes */
 #define SAVED_ROBOT 10 /* x, y, angle, vx, vy, w, path length, collisions, person, touching */
 #define SAVED_AGENT 7  /* x, y, path length, body x, body y, body vx, body vy */
 #define STATE_COLUMNS 8 /* x, y, angle, vx, vy, w of the base, x, y of the person */
@@ -197,7 +197,7 @@ static void run_world(double *walkers, double *path, double *t_physics, const in
                       Py_ssize_t n_agents, const double *twists, const int64_t *keys,
                       Py_ssize_t n_keys, const double *points, double t0, double h,
                       double max_speed, double max_spin, double *saved, double *agent_saved,
-                      double *scratch, int64_t *status, double *state)
+                      double *scratch, int64_t *status, double *state, double *circles)
 {
     /* saved state of the start of the period (World._save) */
     cpVect p = cp.get_position(body), v = cp.get_velocity(body);
@@ -330,47 +330,57 @@ static void run_world(double *walkers, double *path, double *t_physics, const in
     }
     cp.set_position(control, bp);
     cp.set_angle(control, angle);
+    /* the pedestrians' circles (cx, cy, radius) where they stand: agents 1.. */
+    for (Py_ssize_t a = 1; a < n_agents; a++) {
+        circles[3 * (a - 1)] = scratch[WALKER_COLUMNS * a];
+        circles[3 * (a - 1) + 1] = scratch[WALKER_COLUMNS * a + 1];
+    }
 }
 
 PyDoc_STRVAR(advance_doc,
-"advance(walkers, handles, agent_handles, agent_offsets, twists, keys, tables, table_index,\n"
-"        t0, h, limits, saved, agent_saved, status, rows, state, path, t_physics, counts)\n"
-"        -> None\n\n"
-"One control period of M worlds (World._advance, then RobotBody.sync_control on success).\n"
+"advance(walkers, handles, agent_handles, agent_offsets, twists, keys, tables, key_next, t,\n"
+"        duration, h, limits, saved, agent_saved, status, rows, state, path, t_physics,\n"
+"        counts, circles, circle_offsets) -> None\n\n"
+"One control period of M worlds (World._advance, then RobotBody.sync_control and the\n"
+"clock, key table and pedestrian circles moved on, on success).\n"
 "walkers: list of M writable float64 arrays (a_i, 4), each world's walkers (x, y, path\n"
 "length [m], max speed [m/s]); handles (M, 3) uint64 (space, robot body, control body);\n"
 "agent_handles (A,) uint64, the bodies of the worlds' _agents, world i's in\n"
 "agent_offsets[i]:agent_offsets[i + 1] ((M + 1,) int64); twists (M, n_steps, 3) float64\n"
 "robot-frame twists [m/s, m/s, rad/s]; keys (n_keys,) int64 ascending step counts ending at\n"
-"n_steps; tables: M float64 arrays (n_periods, n_keys, a_i, 2) of key points [m], period\n"
-"table_index[i] ((M,) int64) of world i; t0 (M,) float64 [s]; h the step [s]; limits (M, 2)\n"
-"float64 (max speed [m/s], max spin [rad/s]). Out: saved (M, 10) and agent_saved (A, 7)\n"
-"float64, the state at the start of the period; status (M, 3) int64 (code, index, agent):\n"
-"0 done, 1 key point index of agent not finite, 2 twist of step index not finite, 3 robot\n"
-"state after step index not finite (a faulted world stops, nothing of it is written back).\n"
-"rows (M,) int64: world i's row of state (N, 8) float64, which a world that completed the\n"
-"period has set to (x, y, angle, vx, vy, w) of its base [m, m, rad, m/s, m/s, rad/s] and its\n"
-"person's (x, y) [m] (a faulted world's row is left alone), and of path (N, 4) float64 (path\n"
-"length [m], the (x, y) [m] it was last summed at, the person's path length [m]; written on\n"
-"completion too), t_physics\n"
-"(N,) float64 (the physics clock [s], set before every step) and counts (N, 3) int64\n"
-"(collisions, person collisions, touching; read for saved).");
+"n_steps; h the step [s]; limits (M, 2) float64 (max speed [m/s], max spin [rad/s]).\n"
+"rows (M,) int64: world i's row of the batch's arrays (N rows): tables, a list of N with at\n"
+"each member row a float64 array (n_periods, n_keys, a_i, 2) of key points [m]; key_next\n"
+"(N,) int64 the period of the table to play, t (N,) float64 the world clocks [s]: a world\n"
+"that completes the period has key_next += 1 and t += duration [s]. Out: saved (M, 10) and\n"
+"agent_saved (A, 7) float64, the state at the start of the period; status (M, 3) int64\n"
+"(code, index, agent): 0 done, 1 key point index of agent not finite, 2 twist of step index\n"
+"not finite, 3 robot state after step index not finite (a faulted world stops, nothing of\n"
+"it is written back). A world that completed the period has set its row of state (N, 8)\n"
+"float64 to (x, y, angle, vx, vy, w) of its base [m, m, rad, m/s, m/s, rad/s] and its\n"
+"person's (x, y) [m], of path (N, 4) float64 (path length [m], the (x, y) [m] it was last\n"
+"summed at, the person's path length [m]) and the centres of its pedestrians' circles\n"
+"(circles (P, 3) float64, world row r's a_i - 1 rows from circle_offsets[r], (N + 1,)\n"
+"int64) to its walkers 1.. (x, y). t_physics (N,) float64 (the physics clock [s]) is set\n"
+"before every step; counts (N, 3) int64 (collisions, person collisions, touching) is read\n"
+"for saved.");
 
 static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 19) {
-        PyErr_SetString(PyExc_TypeError, "advance expects 19 arguments");
+    if (nargs != 22) {
+        PyErr_SetString(PyExc_TypeError, "advance expects 22 arguments");
         return NULL;
     }
     if (!cp.ready) {
         PyErr_SetString(PyExc_RuntimeError, "advance: init() has not been called");
         return NULL;
     }
-    PyObject *walker_list = NULL, *result = NULL;
+    PyObject *walker_list = NULL, *table_list = NULL, *result = NULL;
     Buf handles = {0}, agent_handles = {0}, offsets = {0}, twists = {0}, keys = {0};
-    Buf index = {0}, t0 = {0}, limits = {0}, saved = {0}, agent_saved = {0}, status = {0};
-    Buf rows = {0}, state = {0}, path = {0}, t_physics = {0}, counts = {0};
+    Buf key_next = {0}, clock = {0}, limits = {0}, saved = {0}, agent_saved = {0};
+    Buf status = {0}, rows = {0}, state = {0}, path = {0}, t_physics = {0}, counts = {0};
+    Buf circles = {0}, circle_offsets = {0};
     Buf *tables = NULL, *walkers = NULL;
     double *scratch = NULL;
     Py_ssize_t m = 0, n_tables = 0, n_walkers = 0;
@@ -381,7 +391,15 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
     }
     walker_list = args[0];
     m = PyList_GET_SIZE(walker_list);
-    double h = PyFloat_AsDouble(args[9]);
+    double duration = PyFloat_AsDouble(args[9]);
+    if (duration == -1.0 && PyErr_Occurred()) {
+        return NULL;
+    }
+    if (!(duration > 0.0 && isfinite(duration))) {
+        PyErr_SetString(PyExc_ValueError, "duration: must be finite and > 0");
+        return NULL;
+    }
+    double h = PyFloat_AsDouble(args[10]);
     if (h == -1.0 && PyErr_Occurred()) {
         return NULL;
     }
@@ -397,24 +415,27 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
         buf_get(args[3], &offsets, 'i', 0, 1, s_m1, "agent_offsets") < 0 ||
         buf_get(args[4], &twists, 'd', 0, 3, s_twists, "twists") < 0 ||
         buf_get(args[5], &keys, 'i', 0, 1, s_any, "keys") < 0 ||
-        buf_get(args[7], &index, 'i', 0, 1, s_m, "table_index") < 0 ||
-        buf_get(args[8], &t0, 'd', 0, 1, s_m, "t0") < 0 ||
-        buf_get(args[10], &limits, 'd', 0, 2, s_m2, "limits") < 0 ||
-        buf_get(args[11], &saved, 'd', 1, 2, s_saved, "saved") < 0 ||
-        buf_get(args[13], &status, 'i', 1, 2, s_status, "status") < 0 ||
-        buf_get(args[14], &rows, 'i', 0, 1, s_m, "rows") < 0) {
+        buf_get(args[11], &limits, 'd', 0, 2, s_m2, "limits") < 0 ||
+        buf_get(args[12], &saved, 'd', 1, 2, s_saved, "saved") < 0 ||
+        buf_get(args[14], &status, 'i', 1, 2, s_status, "status") < 0 ||
+        buf_get(args[15], &rows, 'i', 0, 1, s_m, "rows") < 0) {
         goto done;
     }
     const Py_ssize_t s_state[2] = {-1, STATE_COLUMNS};
-    if (buf_get(args[15], &state, 'd', 1, 2, s_state, "state") < 0) {
+    if (buf_get(args[16], &state, 'd', 1, 2, s_state, "state") < 0) {
         goto done;
     }
     const Py_ssize_t n_rows = state.view.shape[0];
     const Py_ssize_t s_path[2] = {n_rows, PATH_COLUMNS}, s_clock[1] = {n_rows};
-    const Py_ssize_t s_counts[2] = {n_rows, COUNT_COLUMNS};
-    if (buf_get(args[16], &path, 'd', 1, 2, s_path, "path") < 0 ||
-        buf_get(args[17], &t_physics, 'd', 1, 1, s_clock, "t_physics") < 0 ||
-        buf_get(args[18], &counts, 'i', 0, 2, s_counts, "counts") < 0) {
+    const Py_ssize_t s_counts[2] = {n_rows, COUNT_COLUMNS}, s_rows1[1] = {n_rows + 1};
+    const Py_ssize_t s_circles[2] = {-1, 3};
+    if (buf_get(args[7], &key_next, 'i', 1, 1, s_clock, "key_next") < 0 ||
+        buf_get(args[8], &clock, 'd', 1, 1, s_clock, "t") < 0 ||
+        buf_get(args[17], &path, 'd', 1, 2, s_path, "path") < 0 ||
+        buf_get(args[18], &t_physics, 'd', 1, 1, s_clock, "t_physics") < 0 ||
+        buf_get(args[19], &counts, 'i', 0, 2, s_counts, "counts") < 0 ||
+        buf_get(args[20], &circles, 'd', 1, 2, s_circles, "circles") < 0 ||
+        buf_get(args[21], &circle_offsets, 'i', 0, 1, s_rows1, "circle_offsets") < 0) {
         goto done;
     }
     const int64_t *row = (const int64_t *)rows.view.buf;
@@ -426,7 +447,7 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
     }
     Py_ssize_t n_agents_total = agent_handles.view.shape[0];
     const Py_ssize_t s_agent_saved[2] = {n_agents_total, SAVED_AGENT};
-    if (buf_get(args[12], &agent_saved, 'd', 1, 2, s_agent_saved, "agent_saved") < 0) {
+    if (buf_get(args[13], &agent_saved, 'd', 1, 2, s_agent_saved, "agent_saved") < 0) {
         goto done;
     }
     const int64_t *off = (const int64_t *)offsets.view.buf;
@@ -443,6 +464,26 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
         }
         if (off[i + 1] - off[i] > max_agents) {
             max_agents = (Py_ssize_t)(off[i + 1] - off[i]);
+        }
+    }
+    const int64_t *co = (const int64_t *)circle_offsets.view.buf;
+    if (co[0] != 0 || co[n_rows] != (int64_t)circles.view.shape[0]) {
+        PyErr_Format(PyExc_ValueError, "circle_offsets: must start at 0 and end at %zd",
+                     circles.view.shape[0]);
+        goto done;
+    }
+    for (Py_ssize_t r = 0; r < n_rows; r++) {
+        if (co[r + 1] < co[r]) {
+            PyErr_SetString(PyExc_ValueError, "circle_offsets: must not decrease");
+            goto done;
+        }
+    }
+    for (Py_ssize_t i = 0; i < m; i++) {
+        int64_t n_agents = off[i + 1] - off[i], n_circles = co[row[i] + 1] - co[row[i]];
+        if (n_circles != (n_agents > 0 ? n_agents - 1 : 0)) {
+            PyErr_SetString(PyExc_ValueError,
+                            "circle_offsets: a world has one circle per walker but the first");
+            goto done;
         }
     }
     Py_ssize_t n_steps = twists.view.shape[1], n_keys = keys.view.shape[0];
@@ -471,8 +512,9 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
             goto done;
         }
     }
-    if (!PyList_Check(args[6]) || PyList_GET_SIZE(args[6]) != m) {
-        PyErr_Format(PyExc_TypeError, "tables: expected a list of %zd arrays", m);
+    table_list = args[6];
+    if (!PyList_Check(table_list) || PyList_GET_SIZE(table_list) != n_rows) {
+        PyErr_Format(PyExc_TypeError, "tables: expected a list of %zd (one per row)", n_rows);
         goto done;
     }
     tables = PyMem_Calloc((size_t)(m > 0 ? m : 1), sizeof(Buf));
@@ -483,17 +525,18 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
         PyErr_NoMemory();
         goto done;
     }
-    const int64_t *idx = (const int64_t *)index.view.buf;
+    int64_t *next = (int64_t *)key_next.view.buf;
+    double *t = (double *)clock.view.buf;
     for (Py_ssize_t i = 0; i < m; i++) {
         Py_ssize_t n_agents = (Py_ssize_t)(off[i + 1] - off[i]);
         const Py_ssize_t s_table[4] = {-1, n_keys, n_agents, 2};
-        if (buf_get(PyList_GET_ITEM(args[6], i), &tables[i], 'd', 0, 4, s_table, "tables[i]") <
-            0) {
+        if (buf_get(PyList_GET_ITEM(table_list, row[i]), &tables[i], 'd', 0, 4, s_table,
+                    "tables[rows[i]]") < 0) {
             goto done;
         }
         n_tables = i + 1;
-        if (idx[i] < 0 || idx[i] >= (int64_t)tables[i].view.shape[0]) {
-            PyErr_SetString(PyExc_ValueError, "table_index: out of the table");
+        if (next[row[i]] < 0 || next[row[i]] >= (int64_t)tables[i].view.shape[0]) {
+            PyErr_SetString(PyExc_ValueError, "key_next: out of the table");
             goto done;
         }
         const Py_ssize_t s_walkers[2] = {n_agents, WALKER_COLUMNS};
@@ -503,7 +546,7 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
         }
         n_walkers = i + 1;
     }
-    const double *tw = (const double *)twists.view.buf, *t0s = (const double *)t0.view.buf;
+    const double *tw = (const double *)twists.view.buf;
     const double *lim = (const double *)limits.view.buf;
     double *sv = (double *)saved.view.buf, *asv = (double *)agent_saved.view.buf;
     int64_t *st = (int64_t *)status.view.buf;
@@ -520,22 +563,28 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
         for (Py_ssize_t a = 0; a < n_agents; a++) {
             bodies[a] = (void *)(uintptr_t)ah[off[i] + a];
         }
-        const double *points =
-            (const double *)tables[i].view.buf + (Py_ssize_t)idx[i] * n_keys * n_agents * 2;
         Py_ssize_t r = (Py_ssize_t)row[i];
+        const double *points =
+            (const double *)tables[i].view.buf + (Py_ssize_t)next[r] * n_keys * n_agents * 2;
+        double t0 = t[r];
         run_world((double *)walkers[i].view.buf, (double *)path.view.buf + PATH_COLUMNS * r,
                   (double *)t_physics.view.buf + r,
                   (const int64_t *)counts.view.buf + COUNT_COLUMNS * r,
                   (void *)(uintptr_t)hd[3 * i], (void *)(uintptr_t)hd[3 * i + 1],
                   (void *)(uintptr_t)hd[3 * i + 2], bodies, n_agents, tw + 3 * n_steps * i, key,
-                  n_keys, points, t0s[i], h, lim[2 * i], lim[2 * i + 1], sv + SAVED_ROBOT * i,
+                  n_keys, points, t0, h, lim[2 * i], lim[2 * i + 1], sv + SAVED_ROBOT * i,
                   asv + SAVED_AGENT * off[i], scratch, st + 3 * i,
-                  (double *)state.view.buf + STATE_COLUMNS * r);
+                  (double *)state.view.buf + STATE_COLUMNS * r,
+                  (double *)circles.view.buf + 3 * co[r]);
         if (bodies != agent_bodies) {
             PyMem_Free(bodies);
         }
         if (PyErr_Occurred()) { /* raised by a contact callback inside cpSpaceStep */
             goto done;
+        }
+        if (st[3 * i] == OK) { /* the world's clock and key table move on */
+            t[r] = t0 + duration;
+            next[r] += 1;
         }
     }
     result = Py_NewRef(Py_None);
@@ -554,8 +603,8 @@ done:
     buf_release(&offsets);
     buf_release(&twists);
     buf_release(&keys);
-    buf_release(&index);
-    buf_release(&t0);
+    buf_release(&key_next);
+    buf_release(&clock);
     buf_release(&limits);
     buf_release(&saved);
     buf_release(&agent_saved);
@@ -565,6 +614,8 @@ done:
     buf_release(&path);
     buf_release(&t_physics);
     buf_release(&counts);
+    buf_release(&circles);
+    buf_release(&circle_offsets);
     return result;
 }
 
@@ -819,6 +870,72 @@ done:
 
 /* ----------------------------------------------------------------------- module */
 
+/* ------------------------------------------------------------------ pending pymunk work */
+
+/* The attributes of a pymunk.Space that follow_env.world.world._pending reads: True if any is
+ * true (bodies to check, additions, removals or post-step callbacks queued, shapes removed
+ * since the last step, a threaded space). */
+#define N_PENDING 6
+static const char *const pending_names[N_PENDING] = {
+    "_bodies_to_check", "_add_later", "_remove_later", "_post_step_callbacks",
+    "_removed_shapes", "threaded",
+};
+static PyObject *pending_attributes[N_PENDING];
+
+PyDoc_STRVAR(pending_rows_doc,
+"pending_rows(spaces, rows) -> list\n\n"
+"The rows i of rows (a list of int) whose pymunk.Space spaces[i] has pending work, i.e. for\n"
+"which Space.step would do more than cpSpaceStep (follow_env.world.world._pending, the\n"
+"reference, for each).");
+
+static PyObject *py_pending_rows(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 2 || !PyList_Check(args[0]) || !PyList_Check(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "pending_rows expects (spaces: list, rows: list)");
+        return NULL;
+    }
+    PyObject *spaces = args[0], *rows = args[1];
+    PyObject *out = PyList_New(0);
+    if (out == NULL) {
+        return NULL;
+    }
+    Py_ssize_t n = PyList_GET_SIZE(spaces);
+    for (Py_ssize_t k = 0; k < PyList_GET_SIZE(rows); k++) {
+        PyObject *item = PyList_GET_ITEM(rows, k);
+        Py_ssize_t i = PyLong_AsSsize_t(item);
+        if (i == -1 && PyErr_Occurred()) {
+            goto fail;
+        }
+        if (i < 0 || i >= n) {
+            PyErr_SetString(PyExc_IndexError, "pending_rows: a row out of spaces");
+            goto fail;
+        }
+        PyObject *space = PyList_GET_ITEM(spaces, i);
+        for (int a = 0; a < N_PENDING; a++) {
+            PyObject *value = PyObject_GetAttr(space, pending_attributes[a]);
+            if (value == NULL) {
+                goto fail;
+            }
+            int truth = PyObject_IsTrue(value);
+            Py_DECREF(value);
+            if (truth < 0) {
+                goto fail;
+            }
+            if (truth) {
+                if (PyList_Append(out, item) < 0) {
+                    goto fail;
+                }
+                break;
+            }
+        }
+    }
+    return out;
+fail:
+    Py_DECREF(out);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"init", (PyCFunction)py_init, METH_O, init_doc},
     {"advance", (PyCFunction)(void (*)(void))py_advance, METH_FASTCALL, advance_doc},
@@ -827,6 +944,8 @@ static PyMethodDef methods[] = {
      agent_position_doc},
     {"walk_crowds", (PyCFunction)(void (*)(void))py_walk_crowds, METH_FASTCALL,
      walk_crowds_doc},
+    {"pending_rows", (PyCFunction)(void (*)(void))py_pending_rows, METH_FASTCALL,
+     pending_rows_doc},
     {NULL, NULL, 0, NULL},
 };
 
@@ -876,7 +995,15 @@ PyMODINIT_FUNC PyInit_physics_native(void)
         Py_DECREF(mod);
         return NULL;
     }
-    if (PyModule_AddIntConstant(mod, "ABI", ABI) < 0 ||
+    for (int a = 0; a < N_PENDING; a++) {
+        if (pending_attributes[a] == NULL &&
+            (pending_attributes[a] = PyUnicode_InternFromString(pending_names[a])) == NULL) {
+            Py_DECREF(mod);
+            return NULL;
+        }
+    }
+    if (add_names(mod, "PENDING_ATTRIBUTES", pending_names, N_PENDING) < 0 ||
+        PyModule_AddIntConstant(mod, "ABI", ABI) < 0 ||
         PyModule_AddIntConstant(mod, "SAVED_ROBOT", SAVED_ROBOT) < 0 ||
         PyModule_AddIntConstant(mod, "SAVED_AGENT", SAVED_AGENT) < 0 ||
         PyModule_AddIntConstant(mod, "STATE_COLUMNS", STATE_COLUMNS) < 0) {

@@ -161,10 +161,28 @@ class BatchState:
             ``CircleBatch``, whose ``circles`` are written in place each period; replaced by
             a repacked one when a world is built with another number of pedestrians
             (:meth:`set_circles`).
-        packs: the compiled loop's constant arguments (``_Pack``) by member rows; emptied when
-            a world of the batch is rebuilt.
+        packs: the compiled loop's constant arguments (``_Pack``) by member rows; a rebuilt
+            world's rows of them are rewritten (a pack whose world has another number of
+            walkers is dropped).
         crowd_batches: the ``CrowdBatch`` of the crowds of the worlds of the given rows
-            (emptied with ``packs``).
+            (emptied when a world of the batch is rebuilt).
+        key_tables: per world its key table, the walkers' trajectory points at the key times
+            of the coming control periods: ``key_tables[i][p, j, a]`` is agent ``a``'s
+            ``(x, y)`` [m] at key ``j`` of the table's period ``p``, a float64 array
+            ``(periods, keys, agents, 2)`` (what the compiled loop reads); ``None`` before the
+            first period. With an ORCA crowd the pedestrians' points of a period are written
+            when the crowd walks it, at its start (:func:`walk_world_crowds`); until then the
+            table holds their positions at the table's start.
+        key_next: (N,) int64 the table's period that starts at the world's clock ``t``.
+        key_periods: (N,) int64 the table's number of periods; 0 when it is stale (none yet,
+            the clock set by hand, a walker's trajectory replaced): refilled before the next
+            period, as when it is used up (:func:`refresh_key_tables`).
+        key_duration: (N,) the control period the table was made for [s] (``nan``: none).
+        crowd_walked: (N,) int64 the table's period whose pedestrian points the world's crowd
+            wrote (-1: none).
+        has_crowd: (N,) bool, the world's pedestrians are an ORCA crowd.
+        substeps: (N,) int64 the parts each physics step of the world is cut into
+            (:func:`substep_count`); the worlds of one value share a period's schedule.
     """
 
     def __init__(self, n: int) -> None:
@@ -186,6 +204,13 @@ class BatchState:
         self.pedestrians = CircleBatch.of([None] * n)
         self.packs: dict[tuple[int, ...], _Pack] = {}
         self.crowd_batches: dict[tuple[int, ...], CrowdBatch] = {}
+        self.key_tables: list[np.ndarray | None] = [None] * n
+        self.key_next = np.zeros(n, dtype=np.int64)
+        self.key_periods = np.zeros(n, dtype=np.int64)
+        self.key_duration = np.full(n, math.nan)
+        self.crowd_walked = np.full(n, -1, dtype=np.int64)
+        self.has_crowd = np.zeros(n, dtype=bool)
+        self.substeps = np.ones(n, dtype=np.int64)
 
     def set_static(self, row: int, static: StaticGeometry) -> None:
         """World ``row`` was built with the static obstacles ``static``."""
@@ -308,30 +333,6 @@ class _Saved:
     counters: tuple[int, int, int, float]
 
 
-@dataclass
-class _KeyTable:
-    """The walkers' trajectory points at the key times of the coming control periods.
-
-    Period ``p`` starts at world time ``starts[p]`` [s] (the float sums ``t0 + duration + ...``
-    the world clock makes); ``array[p, j, a]`` is agent ``a``'s ``(x, y)`` [m] at the period's
-    key ``j``, a float64 array ``(periods, keys, agents, 2)`` (what the compiled loop reads);
-    ``circles[p]`` is the pedestrians' ``(m, 3)`` circles ``(cx, cy, radius)`` [m] at the end
-    of period ``p`` (read-only; ``None`` without scripted pedestrians).
-    With an ORCA crowd the pedestrians' points of a period are written when the crowd walks
-    that period, at its start (:func:`walk_world_crowds`), and their circles at its end are
-    ``walked_circles``; until then the table holds their positions at the table's start.
-    """
-
-    duration: float
-    revision: int
-    starts: list[float]
-    array: np.ndarray
-    circles: np.ndarray | None
-    next: int = 0
-    crowd_walked: int = -1  # the period whose pedestrian points the crowd wrote
-    walked_circles: np.ndarray | None = None  # the pedestrians' circles at its end
-
-
 class World:
     """The robot, the person, the pedestrians and the static obstacles of one scenario.
 
@@ -405,12 +406,15 @@ class World:
         self.n_substeps = self._substeps(circles, boxes, walls)
         self._schedule_cache: dict[float, tuple[tuple[int, float, tuple[int, ...]],
                                                 np.ndarray]] = {}
-        self._keys: _KeyTable | None = None
         self._handles: _Handles | None = None
-        self.slot.shared.packs.clear()  # held this world's old handles
-        self.slot.shared.crowd_batches.clear()  # and its old crowd
-        self._reset_state()
         shared, row = self._shared, self._row
+        _repack(self)  # the batch's packs held its old handles
+        shared.crowd_batches.clear()  # and its old crowd
+        shared.key_tables[row] = None
+        shared.key_periods[row] = 0
+        shared.has_crowd[row] = self.crowd is not None
+        shared.substeps[row] = self.n_substeps
+        self._reset_state()
         shared.set_static(row, self.static)
         shared.person_height[row] = self.person_height
         shared.person_radius[row] = self.person.radius
@@ -448,7 +452,6 @@ class World:
         """The person and the pedestrians as kinematic agents on their trajectories."""
         scenario, max_speed = self.scenario, self.config.max_agent_speed
         spec = scenario.person
-        self._revision = 0  # revisions of the walkers' trajectories (KinematicAgent.revision)
         changed = self._walker_changed
         # the walkers' state rows (x, y, path length, max speed): person first, then the
         # pedestrians, as _agents; the compiled loop reads and writes this array
@@ -471,8 +474,8 @@ class World:
 
     def _walker_changed(self) -> None:
         """A walker's trajectory or time offset was set: the key points taken from them are
-        stale (:meth:`_current_keys`)."""
-        self._revision += 1
+        stale (:func:`refresh_key_tables`)."""
+        self._shared.key_periods[self._row] = 0
 
     def _reset_state(self) -> None:
         """Clock, fault, path length, wheels and head at their start values."""
@@ -588,18 +591,19 @@ class World:
     # state
     # ---------------------------------------------------------------------------------------
 
-    # the clock, the fault and the counters: the world's own values, mirrored into its row
-    # of the batch's BatchState on every change
+    # the clock is the world's row of the batch's BatchState.t; the fault and the counters
+    # are the world's own values, mirrored into its row on every change
 
     @property
     def t(self) -> float:
-        """World time [s]."""
-        return self._t
+        """World time [s] (the world's row of the batch's ``BatchState.t``)."""
+        return float(self._shared.t[self._row])
 
     @t.setter
     def t(self, value: float) -> None:
-        self._t = value
-        self._shared.t[self._row] = value
+        shared, row = self._shared, self._row
+        shared.t[row] = value
+        shared.key_periods[row] = 0  # the key table's periods start at the old clock
 
     @property
     def fault(self) -> str | None:
@@ -787,35 +791,22 @@ class World:
         """The walkers' points at this period's keys (from the key table) and the first bad
         agent per key (-1: all finite).
 
-        The table holds the key points of the next ``_KEY_PERIODS`` periods, one
-        ``positions`` call per agent for all of them, and is refilled when they are used up;
-        it is rebuilt when the period's duration changes, the clock is not at the next
-        period's start, or an agent's trajectory was replaced (:meth:`_current_keys`); an
-        ORCA crowd walks its period first (:func:`walk_world_crowds`). :func:`step_worlds`
-        does both before it asks.
+        The table must be current, its crowd walked (:func:`refresh_key_tables`,
+        :func:`walk_world_crowds`: :func:`step_worlds` does both before it asks).
         """
-        table = self._keys  # current, its crowd walked (step_worlds)
-        points = table.array[table.next]  # (keys, agents, 2)
+        shared, row = self._shared, self._row
+        points = shared.key_tables[row][shared.key_next[row]]  # (keys, agents, 2)
         finite = np.isfinite(points).all(axis=2)
         bad = np.where(finite.all(axis=1), -1, np.argmin(finite, axis=1))
         return points.tolist(), bad.tolist()
 
-    def _current_keys(self, duration: float) -> _KeyTable:
-        """The key table whose period ``next`` starts now (rebuilt when stale, see
-        :meth:`_key_points`)."""
-        revision = self._revision
-        table = self._keys
-        if (table is None or table.duration != duration or table.revision != revision
-                or table.next >= len(table.starts) or table.starts[table.next] != self._t):
-            table = self._keys = self._key_table(duration, revision)
-        return table
-
-    def _key_table(self, duration: float, revision: int) -> _KeyTable:
-        """Key points of the next ``_KEY_PERIODS`` periods from the current time on (of the
-        next period only when a walker's trajectory is ``live``: steered as the episode runs,
-        as ``follow-play``'s hand-walked person). With an ORCA crowd only the person's points
-        come from its trajectory; the pedestrians' are their current positions until the
-        crowd walks each period."""
+    def _fill_keys(self, duration: float) -> None:
+        """A new key table from the current time on: the key points of the next
+        ``_KEY_PERIODS`` periods (of the next period only when a walker's trajectory is
+        ``live``: steered as the episode runs, as ``follow-play``'s hand-walked person), one
+        ``positions_at`` call per agent for all of them. With an ORCA crowd only the person's
+        points come from its trajectory; the pedestrians' are their current positions until
+        the crowd walks each period."""
         _, h, keys = self._schedule(duration)
         live = any(getattr(agent.trajectory, "live", False) for agent in self._agents)
         n_periods = 1 if live else _KEY_PERIODS
@@ -831,14 +822,13 @@ class World:
         if self.crowd is not None:
             points[1:] = self.crowd.positions()[:, None, :]
         shape = (n_periods, len(keys))
-        array = np.ascontiguousarray(points.transpose(1, 0, 2).reshape(*shape, -1, 2))
-        circles = None
-        if self.pedestrians and self.crowd is None:  # where they stand after each period
-            circles = np.empty((n_periods, len(self.pedestrians), 3))
-            circles[:, :, :2] = array[:, -1, 1:]
-            circles[:, :, 2] = [agent.radius for agent in self.pedestrians]
-            circles.setflags(write=False)
-        return _KeyTable(duration, revision, starts, array, circles)
+        shared, row = self._shared, self._row
+        shared.key_tables[row] = np.ascontiguousarray(
+            points.transpose(1, 0, 2).reshape(*shape, -1, 2))
+        shared.key_next[row] = 0
+        shared.key_periods[row] = n_periods
+        shared.key_duration[row] = duration
+        shared.crowd_walked[row] = -1
 
     def _advance(self, twists: list, keys: tuple[int, ...], points: list, bad: list[int],
                  t0: float, h: float) -> str | None:
@@ -989,45 +979,50 @@ def _move_heads(worlds: Sequence[World], heads: np.ndarray, rows: list[int],
     heads[index, :dof] = angles + move
 
 
-def walk_world_crowds(worlds: Sequence[World], duration: float) -> None:
-    """Walk the ORCA crowds of ``worlds`` through the control period about to start, in one
-    :func:`~follow_env.world.crowd.walk_crowd_batch` call, and write the walked points into each
-    world's key table (the person's too when it gives way); worlds without a crowd, or whose
-    crowd already walked this period, are left alone.
+def refresh_key_tables(worlds: Sequence[World], rows: np.ndarray, duration: float) -> None:
+    """Fill the key tables of the worlds of ``rows`` (batch rows, (M,) int64) that are stale
+    for a control period of ``duration`` [s] (``BatchState.key_periods``): made for another
+    period, used up, the clock set by hand or a walker's trajectory replaced."""
+    shared = worlds[0]._shared
+    stale = ((shared.key_next[rows] >= shared.key_periods[rows])
+             | (shared.key_duration[rows] != duration))
+    for i in rows[stale].tolist():
+        worlds[i]._fill_keys(duration)
+
+
+def walk_world_crowds(worlds: Sequence[World], rows: np.ndarray, duration: float) -> None:
+    """Walk the ORCA crowds of the worlds of ``rows`` (batch rows, (M,) int64) through the
+    control period about to start, in one :func:`~follow_env.world.crowd.walk_crowd_batch`
+    call, and write the walked points into each world's key table (the person's too when it
+    gives way); worlds without a crowd, or whose crowd already walked this period, are left
+    alone.
 
     The worlds must share the period's physics schedule (one group of :func:`step_worlds`)
-    and have current key tables (:meth:`World._current_keys`).
+    and have current key tables (:func:`refresh_key_tables`).
     """
-    due = [w for w in worlds if w.crowd is not None and w._keys.crowd_walked != w._keys.next]
-    if not due:
+    shared = worlds[0]._shared
+    due = rows[shared.has_crowd[rows] & (shared.crowd_walked[rows] != shared.key_next[rows])]
+    if not due.size:
         return
-    _, h, keys = due[0]._schedule(duration)
+    first = worlds[int(due[0])]
+    _, h, keys = first._schedule(duration)
     intervals = [(key - start) * h for start, key in zip((0, *keys), keys)]
-    tables = [w._keys for w in due]
-    rows = [w._row for w in due]
-    shared = due[0]._shared
-    crowds = [w.crowd for w in due]
-    batch = shared.crowd_batches.get(tuple(rows))
+    rows_list = due.tolist()
+    crowds = [worlds[i].crowd for i in rows_list]
+    batch = shared.crowd_batches.get(tuple(rows_list))
     if batch is None or not batch.holds(crowds):
         if len(shared.crowd_batches) >= 16:
             shared.crowd_batches.clear()
-        batch = shared.crowd_batches[tuple(rows)] = CrowdBatch.of(crowds)
-    robots = shared.kinematics[rows][:, [0, 1, 3, 4]]  # x, y, vx, vy
+        batch = shared.crowd_batches[tuple(rows_list)] = CrowdBatch.of(crowds)
+    tables = [shared.key_tables[i][shared.key_next[i]] for i in rows_list]  # (keys, a, 2)
+    robots = shared.kinematics[due][:, [0, 1, 3, 4]]  # x, y, vx, vy
     person, pedestrians = walk_crowd_batch(
-        batch, [w.t for w in due], intervals, robots,
-        np.stack([table.array[table.next, :, 0] for table in tables]))
-    circles = np.empty((pedestrians.shape[1], 3))  # where they stand at the period's end
-    circles[:, :2] = pedestrians[-1]
-    circles[:, 2] = batch.radii
-    circles.setflags(write=False)  # so are its rows, each world's walked_circles
+        batch, shared.t[due], intervals, robots, np.stack([table[:, 0] for table in tables]))
     bounds = batch.bounds
-    for c, table in enumerate(tables):
-        index, lo, hi = table.next, bounds[c], bounds[c + 1]
-        points = table.array[index]  # (keys, 1 + m, 2)
+    for c, points in enumerate(tables):
         points[:, 0] = person[:, c]
-        points[:, 1:] = pedestrians[:, lo:hi]
-        table.walked_circles = circles[lo:hi]
-        table.crowd_walked = index
+        points[:, 1:] = pedestrians[:, bounds[c]:bounds[c + 1]]
+    shared.crowd_walked[due] = shared.key_next[due]
 
 
 def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndarray,
@@ -1069,17 +1064,21 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     require(duration > 0.0, "duration", f"must be > 0 [s], got {duration}")
     duration = float(duration)
     kernel = physics.kernel()
-    groups: dict[tuple[int, float, tuple[int, ...]], list[int]] = {}
-    pending: set[int] = set()  # rows whose space has pending pymunk work: the Python loop
-    for i in good:
-        world = worlds[i]
-        world._current_keys(duration)
-        groups.setdefault(world._schedule(duration), []).append(i)
-        if kernel is not None and _pending(world.space):
-            pending.add(i)
+    shared = first.shared
+    stepped = np.array(good, dtype=np.int64)
+    refresh_key_tables(worlds, stepped, duration)
+    # the worlds of a batch share their config: one physics schedule per substep count
+    substeps = shared.substeps[stepped]
+    groups = ([stepped] if (substeps == substeps[0]).all()
+              else [stepped[substeps == value] for value in np.unique(substeps)])
+    # rows whose space has pending pymunk work (bodies just added, ...): the Python loop
+    pending = (set() if kernel is None
+               else set(kernel.pending_rows([world.space for world in worlds], good)))
     done: list[int] = []
-    for (n_steps, h, keys), members in groups.items():
-        walk_world_crowds([worlds[i] for i in members], duration)
+    for group in groups:
+        members = group.tolist()
+        n_steps, h, keys = worlds[members[0]]._schedule(duration)
+        walk_world_crowds(worlds, group, duration)
         if kernel is None:
             slow, fast = members, []
         else:  # bodies just added, ...: the Python loop
@@ -1112,8 +1111,8 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
                 world._restore(state)
                 world.fault = message
                 continue
-            world.t = t0 + duration
-            world._keys.next += 1
+            shared.t[i] = t0 + duration  # not the setter: the key table goes on
+            shared.key_next[i] += 1
             world.robot_body.sync_control()
             world._sync_shared()
             done.append(i)
@@ -1124,7 +1123,8 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
 
 def _pending(space: pymunk.Space) -> bool:
     """True if ``Space.step`` would do more than ``cpSpaceStep`` for ``space`` (bodies to
-    check, additions, removals or post-step callbacks queued, a threaded space)."""
+    check, additions, removals or post-step callbacks queued, a threaded space); the
+    reference of the compiled ``pending_rows``, which :func:`step_worlds` calls."""
     return bool(space._bodies_to_check or space._add_later or space._remove_later
                 or space._post_step_callbacks or space._removed_shapes or space.threaded)
 
@@ -1151,17 +1151,19 @@ class _Pack:
     walkers: list[np.ndarray]
 
 
-def _pack(worlds: list[World], rows: list[int]) -> _Pack:
-    """The :class:`_Pack` of ``worlds`` (rows ``rows`` of their batch), kept in the batch's
-    :attr:`BatchState.packs` by member rows: a world's handles change only when it is rebuilt
-    (or unpickled), which empties the batch's packs, so a pack found is current."""
+def _pack(worlds: Sequence[World], rows: list[int]) -> _Pack:
+    """The :class:`_Pack` of the worlds of ``rows`` (``worlds``: the batch's), kept in the
+    batch's :attr:`BatchState.packs` by member rows: a world's handles change only when it is
+    rebuilt, which rewrites its rows of the packs (:func:`_repack`), or unpickled (the packs
+    do not pickle), so a pack found is current."""
     packs = worlds[0].slot.shared.packs
     name = tuple(rows)
     pack = packs.get(name)
     if pack is not None:
         return pack
-    key = tuple(world._handles or world._native_handles() for world in worlds)
-    m = len(worlds)
+    key = tuple(world._handles or world._native_handles() for world in map(worlds.__getitem__,
+                                                                            rows))
+    m = len(rows)
     agents = [h.agents for h in key]
     offsets = np.zeros(m + 1, dtype=np.int64)
     offsets[1:] = np.cumsum([len(a) for a in agents])
@@ -1176,57 +1178,68 @@ def _pack(worlds: list[World], rows: list[int]) -> _Pack:
     return pack
 
 
+def _repack(world: World) -> None:
+    """Put the new handles of the rebuilt ``world`` into the packs of its batch that hold it
+    (a pack with another number of walkers for it is dropped)."""
+    shared, row = world._shared, world._row
+    for name, pack in list(shared.packs.items()):
+        found = np.flatnonzero(pack.rows == row)
+        if not found.size:
+            continue
+        handles = world._native_handles()
+        k = int(found[0])
+        lo, hi = pack.offsets[k:k + 2].tolist()
+        if hi - lo != len(handles.agents):
+            del shared.packs[name]
+            continue
+        pack.handles[k] = handles.bodies
+        pack.agent_handles[lo:hi] = handles.agents
+        pack.limits[k] = handles.limits
+        pack.walkers[k] = handles.walkers
+
+
 def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np.ndarray,
                     keys: tuple[int, ...], h: float, duration: float,
                     wheels: tuple[np.ndarray, np.ndarray], done: list[int]) -> None:
     """The physics steps of one period of the worlds in ``rows`` in one call of the compiled
     loop (``World._advance`` for each, then ``sync_control``), with the reference's
-    bookkeeping: clock and key table moved on, or the fault set and the world rolled back.
+    bookkeeping: the loop itself moves the clock and the key table of a world that completes
+    the period on and writes its pedestrians' circles; a world that faults gets its fault
+    and is rolled back here.
 
     Args:
         kernel: the extension ``follow_env.world.physics_native``.
-        worlds: the batch's worlds; ``rows``: those to step.
+        worlds: the batch's worlds; ``rows``: those to step (current key tables, crowds
+            walked: :func:`step_worlds`).
         twists: (M, n_steps, 3) robot-frame body twists ``(vx, vy, wz)`` of every step.
         keys: the step counts at which the walkers reach their next key point.
         h: step length [s]; ``duration``: the period [s].
         wheels: the batch's wheel speed and integral arrays of before the period.
         done: the rows that completed the period are appended to it.
     """
-    members = [worlds[i] for i in rows]
-    pack = _pack(members, rows)
-    tables, index, starts = [], [], []
-    for world in members:  # current tables, crowds walked (step_worlds)
-        table = world._keys
-        tables.append(table.array)
-        index.append(table.next)
-        starts.append(world.t)
-    keys_array = members[0]._schedule_keys(duration)
-    m = len(members)
+    pack = _pack(worlds, rows)
+    shared = worlds[0]._shared
+    starts = shared.t[pack.rows]  # a copy: the loop moves the clocks on
+    keys_array = worlds[rows[0]]._schedule_keys(duration)
+    m = len(rows)
     saved = np.empty((m, kernel.SAVED_ROBOT))
     agent_saved = np.empty((pack.agent_handles.shape[0], kernel.SAVED_AGENT))
     status = np.zeros((m, 3), dtype=np.int64)
-    shared = members[0]._shared
+    pedestrians = shared.pedestrians
     kernel.advance(pack.walkers, pack.handles, pack.agent_handles, pack.offsets, twists,
-                   keys_array, tables, np.array(index, dtype=np.int64), np.array(starts), h,
+                   keys_array, shared.key_tables, shared.key_next, shared.t, duration, h,
                    pack.limits, saved, agent_saved, status, pack.rows, shared.kinematics,
-                   shared.path, shared.t_physics, shared.counts)
-    codes = status[:, 0].tolist()
-    circles = shared.pedestrians.circles
-    bounds = shared.pedestrians.offsets.tolist()
-    completed, ends = [], []
-    for row, (i, world, code, t0) in enumerate(zip(rows, members, codes, starts)):
-        if code == 0:
-            world._t = end = t0 + duration  # its row of the batch's t: below, for all at once
-            ends.append(end)
-            table = world._keys
-            if table.walked_circles is not None:
-                circles[bounds[i]:bounds[i + 1]] = table.walked_circles
-            elif table.circles is not None:
-                circles[bounds[i]:bounds[i + 1]] = table.circles[table.next]
-            table.next += 1
-            completed.append(i)
-            continue
-        _, step, agent = status[row].tolist()
+                   shared.path, shared.t_physics, shared.counts, pedestrians.circles,
+                   pedestrians.offsets)
+    codes = status[:, 0]
+    if not codes.any():
+        done.extend(rows)
+        return
+    done.extend(pack.rows[codes == 0].tolist())
+    for row in np.flatnonzero(codes).tolist():
+        i, t0 = rows[row], float(starts[row])
+        world = worlds[i]
+        code, step, agent = status[row].tolist()
         if code == 1:
             message = _trajectory_fault(world._agents[agent], t0 + keys[step] * h)
         elif code == 2:
@@ -1242,6 +1255,3 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
                     for a in agent_saved[lo:hi].tolist()],
             counters=(int(r[7]), int(r[8]), int(r[9]), r[6])))
         world.fault = message
-    if completed:
-        shared.t[completed] = ends
-        done.extend(completed)
