@@ -156,10 +156,14 @@ class Camera(Device):
                                             snapshot.geometry, snapshot.pedestrians)
             seen &= ~blocked
         in_range = (distance >= cfg.range_min) & (distance <= cfg.range_max)
-        self.reason = np.select(
-            [seen, ~in_range, ~in_view, blocked],
-            [Sight.SEEN, Sight.OUT_OF_RANGE, Sight.OUT_OF_VIEW, Sight.OCCLUDED],
-            Sight.MISSED).astype(np.int8)
+        # the first that holds of: seen, out of range, out of view, occluded; else missed
+        # (written last-first, so that an earlier one overwrites a later one)
+        reason = np.full(snapshot.n, Sight.MISSED, dtype=np.int8)
+        reason[blocked] = Sight.OCCLUDED
+        reason[~in_view] = Sight.OUT_OF_VIEW
+        reason[~in_range] = Sight.OUT_OF_RANGE
+        reason[seen] = Sight.SEEN
+        self.reason = reason
         if not seen.any():
             return None
         measured = point + (cfg.noise_std_per_m * distance)[:, None] * normals
