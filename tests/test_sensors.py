@@ -336,6 +336,33 @@ def test_camera_batch_rows_missed_and_seen():
     assert np.isnan(detection.point[1]).all() and np.isnan(detection.stamp[1])
 
 
+
+def test_camera_sight_reasons_in_priority_order():
+    """Why each robot saw or did not see its person: the first that holds of seen, out of
+    range, out of view, occluded, else missed (a detector miss)."""
+    from follow_env.sensors.camera import Sight
+
+    pillar = StaticGeometry.from_obstacles(circles=[(1.5, 0.0, 0.2)])
+    snap = SnapshotBatch.stack([
+        world(person=(3.0, 0.0)),                       # seen
+        world(person=(8.5, 0.0), person_height=1.18),   # in view, beyond range_max
+        world(person=(-3.0, 0.0)),                      # behind: out of view
+        world(person=(-9.0, 0.0)),                      # behind and beyond: out of range
+        world(pillar, person=(3.0, 0.0)),               # the pillar hides her
+        world(pillar, person=(9.0, 0.0), person_height=1.18),  # hidden and beyond: range
+    ])
+    camera = Camera(EXACT_CAMERA)
+    camera.read(snap, rngs(0, 6))
+    assert camera.reason.dtype == np.int8
+    assert camera.reason.tolist() == [Sight.SEEN, Sight.OUT_OF_RANGE, Sight.OUT_OF_VIEW,
+                                      Sight.OUT_OF_RANGE, Sight.OCCLUDED, Sight.OUT_OF_RANGE]
+    # the detector misses every frame: its uniform draw below miss_prob
+    blind = Camera(CameraConfig(noise_std_per_m=0.0, miss_prob=0.5))
+    assert blind.measure(snap, np.zeros((6, 3)), np.zeros((6, 1))) is None
+    assert blind.reason.tolist() == [Sight.MISSED, Sight.OUT_OF_RANGE, Sight.OUT_OF_VIEW,
+                                     Sight.OUT_OF_RANGE, Sight.OCCLUDED, Sight.OUT_OF_RANGE]
+
+
 # ---------------------------------------------------------------------- encoders + IMU
 
 
