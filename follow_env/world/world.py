@@ -1072,8 +1072,8 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     groups = ([stepped] if (substeps == substeps[0]).all()
               else [stepped[substeps == value] for value in np.unique(substeps)])
     # rows whose space has pending pymunk work (bodies just added, ...): the Python loop
-    pending = (set() if kernel is None
-               else set(kernel.pending_rows([world.space for world in worlds], good)))
+    pending = (set() if kernel is None else set(kernel.pending_rows(
+        [None if world is None else world.space for world in worlds], good)))
     done: list[int] = []
     for group in groups:
         members = group.tolist()
