@@ -349,6 +349,11 @@ def test_bad_calls_raise():
         batch.step(np.zeros((2, 2)), np.zeros((2, 2)), DT)
     batch.step(np.zeros((2, 2)), np.zeros((2, 2)), DT, active=np.array([True, False]))
     assert batch.worlds[0].t == DT
+    second = WorldBatch(ROBOT, CONFIG, 2)  # only its second world built, and stepped
+    second.reset(1, scenario(0))
+    for _ in range(2):
+        second.step(np.zeros((2, 2)), np.zeros((2, 2)), DT, active=np.array([False, True]))
+    assert second.worlds[1].t == 2 * DT and second.worlds[0] is None
     batch.reset(1, scenario(1))
     with pytest.raises(ConfigError, match="wheel_setpoints"):
         batch.step(np.zeros((2, 3)), np.zeros((2, 2)), DT)

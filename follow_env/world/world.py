@@ -983,7 +983,7 @@ def refresh_key_tables(worlds: Sequence[World], rows: np.ndarray, duration: floa
     """Fill the key tables of the worlds of ``rows`` (batch rows, (M,) int64) that are stale
     for a control period of ``duration`` [s] (``BatchState.key_periods``): made for another
     period, used up, the clock set by hand or a walker's trajectory replaced."""
-    shared = worlds[0]._shared
+    shared = worlds[int(rows[0])]._shared
     stale = ((shared.key_next[rows] >= shared.key_periods[rows])
              | (shared.key_duration[rows] != duration))
     for i in rows[stale].tolist():
@@ -1000,7 +1000,7 @@ def walk_world_crowds(worlds: Sequence[World], rows: np.ndarray, duration: float
     The worlds must share the period's physics schedule (one group of :func:`step_worlds`)
     and have current key tables (:func:`refresh_key_tables`).
     """
-    shared = worlds[0]._shared
+    shared = worlds[int(rows[0])]._shared
     due = rows[shared.has_crowd[rows] & (shared.crowd_walked[rows] != shared.key_next[rows])]
     if not due.size:
         return
@@ -1050,7 +1050,7 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
         ValueError: ``duration <= 0`` (a non-finite duration is a fault of every stepped
             world instead).
     """
-    first = worlds[0].slot
+    first = next(world for world in worlds if world is not None).slot  # rows not built: inactive
     drive, heads, forward = first.drive, first.heads, first.forward
     n = len(worlds)
     candidates = range(n) if active is None else np.flatnonzero(active).tolist()
@@ -1156,7 +1156,7 @@ def _pack(worlds: Sequence[World], rows: list[int]) -> _Pack:
     batch's :attr:`BatchState.packs` by member rows: a world's handles change only when it is
     rebuilt, which rewrites its rows of the packs (:func:`_repack`), or unpickled (the packs
     do not pickle), so a pack found is current."""
-    packs = worlds[0].slot.shared.packs
+    packs = worlds[rows[0]]._shared.packs
     name = tuple(rows)
     pack = packs.get(name)
     if pack is not None:
@@ -1218,7 +1218,7 @@ def _advance_native(kernel, worlds: Sequence[World], rows: list[int], twists: np
         done: the rows that completed the period are appended to it.
     """
     pack = _pack(worlds, rows)
-    shared = worlds[0]._shared
+    shared = worlds[rows[0]]._shared
     starts = shared.t[pack.rows]  # a copy: the loop moves the clocks on
     keys_array = worlds[rows[0]]._schedule_keys(duration)
     m = len(rows)
