@@ -1,13 +1,15 @@
 """Declares the optional C extensions; all metadata is in pyproject.toml.
 
 ``follow_env.geometry_native`` (the geometry kernels), ``follow_env.world.physics_native``
-(the period loop of the world) and ``follow_env.sensors.noise_native`` (the sensors' random
-draws, linked against numpy's ``npyrandom``), which share the buffer helpers of
+(the period loop of the world), ``follow_env.sensors.noise_native`` (the sensors' random
+draws, linked against numpy's ``npyrandom``) and ``follow_env.controller.obstacle_native``
+(module 1002's obstacle reading of N robots), which share the buffer helpers of
 ``follow_env/native_buffers.h``. All are optional: without a working C compiler the install
-still succeeds, ``follow_env.geometry`` uses its numpy implementation, ``follow_env.world``
-its Python loop and the sensors draw through the Generator methods (``NATIVE`` of
-``follow_env.geometry`` and ``follow_env.world.physics``, ``NOISE_NATIVE`` of
-``follow_env.sensors.common``, are False).
+still succeeds, ``follow_env.geometry`` and ``follow_env.controller.obstacle`` use their numpy
+implementations, ``follow_env.world`` its Python loop and the sensors draw through the
+Generator methods (``NATIVE`` of ``follow_env.geometry``, ``follow_env.world.physics`` and
+``follow_env.controller.obstacle``, ``NOISE_NATIVE`` of ``follow_env.sensors.common``, are
+False).
 """
 
 import os
@@ -15,7 +17,7 @@ import os
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
-BUFFERS = "follow_env/native_buffers.h"  # buffer helpers both extensions include
+BUFFERS = "follow_env/native_buffers.h"  # buffer helpers every extension includes
 
 
 class BuildExt(build_ext):
@@ -53,6 +55,9 @@ setup(
                   depends=[BUFFERS], optional=True, extra_compile_args=["-O2"]),
         Extension("follow_env.world.physics_native", ["follow_env/world/physics_native.c"],
                   depends=[BUFFERS], optional=True, extra_compile_args=["-O2"]),
+        Extension("follow_env.controller.obstacle_native",
+                  ["follow_env/controller/obstacle_native.c"], depends=[BUFFERS], optional=True,
+                  extra_compile_args=["-O2"]),
         *noise_extension(),
     ],
     cmdclass={"build_ext": BuildExt},
