@@ -34,18 +34,31 @@ Choices the patent leaves open (documented here):
       :func:`sensor_points`, then beam order) is the reading.
     * extensions not in the patent: :func:`sector_minima` (a fixed-size summary for learning
       agents) and :func:`clusters` (one reading per obstacle for ``potential_field_sum``).
+
+Two implementations: the numpy functions here are the reference; the optional compiled
+extension ``follow_env.controller.obstacle_native`` (``obstacle_native.c``, built by
+``pip install``) runs the same formulas in the same order as plain C loops, one call for a
+whole batch, giving the same bits. :func:`lidar_points`, :func:`detect_points` (the person
+gate, the outline distances, the nearest point and its reading) and :func:`sector_minima` call
+it when it is loaded (:data:`NATIVE`) and their arguments are arrays it takes; the ring
+sensors, :func:`clusters` and the other functions are numpy only. At import the kernels are
+checked against the reference on a few hand-made batches; ``FOLLOW_ENV_NATIVE``
+(:mod:`follow_env.native`) forces or requires them, :func:`use_native` switches inside a
+``with`` block (tests, benchmarks).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
 from follow_env.config import choice
 from follow_env.controller.readings import RANGE_SENSORS, LidarScan, RangeRing, Readings
 from follow_env.controller.robot import OutlineConfig
+from follow_env.native import Switch, load_extension
 
 OBSTACLE_SENSORS = RANGE_SENSORS
 """Names of the obstacle sensors detection can pool: the range-sensor fields of ``Readings``
@@ -97,6 +110,15 @@ NO_OBSTACLE = ObstacleReading(
 def _half_extents(outline: OutlineConfig) -> tuple[float, float]:
     """Half length (X) and half width (Y) of a rectangle outline [m]."""
     return 0.5 * outline.length, 0.5 * outline.width
+
+
+def _outline_args(outline: OutlineConfig) -> tuple[int, float, float]:
+    """The outline as the compiled kernels take it: ``(0, R, 0)`` for a circle,
+    ``(1, hx, hy)`` (half extents) for a rectangle [m]."""
+    if outline.shape == "circle":
+        return 0, float(outline.radius), 0.0
+    hx, hy = _half_extents(outline)
+    return 1, float(hx), float(hy)
 
 
 def _distance(q: np.ndarray, outline: OutlineConfig) -> np.ndarray:
@@ -216,9 +238,28 @@ def lidar_points(scan: LidarScan) -> np.ndarray:
         ``origin + range * (cos angle, sin angle)`` [m], robot frame: (n, 2) or (N, n, 2),
         one row per beam, a ``nan`` row where the beam has no return.
     """
+    kernel = _SWITCH.active
+    if kernel is not None:
+        points = _lidar_points_native(kernel, scan)
+        if points is not None:
+            return points
     rho = _valid_ranges(scan.ranges)
     unit = _unit(np.asarray(scan.angles, dtype=float))
     return rho[..., None] * unit + np.asarray(scan.origin, dtype=float)
+
+
+def _lidar_points_native(kernel: ModuleType, scan: LidarScan) -> np.ndarray | None:
+    """:func:`lidar_points` in one compiled call (``cos`` and ``sin`` of the angles by numpy),
+    or None for a scan it does not take (angles other than one per range column, an origin
+    other than (2,))."""
+    ranges = np.ascontiguousarray(scan.ranges, dtype=float)
+    angles = np.asarray(scan.angles, dtype=float)
+    origin = np.ascontiguousarray(scan.origin, dtype=float)
+    if ranges.ndim == 0 or angles.shape != ranges.shape[-1:] or origin.shape != (2,):
+        return None
+    points = np.empty((*ranges.shape, 2))
+    kernel.lidar_points(points, ranges, np.cos(angles), np.sin(angles), origin)
+    return points
 
 
 def _clip_to_cone(direction: np.ndarray, axis: np.ndarray, half_angle: float) -> np.ndarray:
@@ -380,11 +421,19 @@ def _nearest(q: np.ndarray, d: np.ndarray, outline: OutlineConfig) -> ObstacleRe
     seen = d_min < math.inf
     point = np.where(seen[..., None], point, np.nan)
     theta, r = _readings(point, d_min, outline)
-    if batch:
-        return ObstacleReading(d=d_min, theta=theta, r=r, point=point)
-    if not seen:
+    return _reading(d_min, theta, r, point)
+
+
+def _reading(d: np.ndarray, theta: np.ndarray, r: np.ndarray,
+             point: np.ndarray) -> ObstacleReading:
+    """The reading of the nearest points' ``d`` (...,) [m], ``theta`` (...,) [rad], ``r`` and
+    ``point`` (..., 2) [m]: batched as they are; for one robot (0-d ``d``) floats, or
+    :data:`NO_OBSTACLE` when nothing is seen (``d`` not finite)."""
+    if np.ndim(d):
+        return ObstacleReading(d=d, theta=theta, r=r, point=point)
+    if not d < math.inf:
         return NO_OBSTACLE
-    return ObstacleReading(d=float(d_min), theta=float(theta), r=r, point=point)
+    return ObstacleReading(d=float(d), theta=float(theta), r=r, point=point)
 
 
 def nearest_obstacle(points: np.ndarray, outline: OutlineConfig) -> ObstacleReading:
@@ -439,9 +488,44 @@ def detect_points(
     Raises:
         ConfigError: an unknown sensor name.
     """
-    points = exclude_person(sensor_points(observation, outline, sensors), person, person_gate)
+    points = sensor_points(observation, outline, sensors)
+    kernel = _SWITCH.active
+    if kernel is not None:
+        found = _detect_native(kernel, points, person, person_gate, outline)
+        if found is not None:
+            return found
+    points = exclude_person(points, person, person_gate)
     points_d = _distance(points, outline)
     return _nearest(points, points_d, outline), points, points_d
+
+
+def _detect_native(kernel: ModuleType, points: np.ndarray, person: np.ndarray | None,
+                   gate: float | np.ndarray, outline: OutlineConfig
+                   ) -> tuple[ObstacleReading, np.ndarray, np.ndarray] | None:
+    """:func:`detect_points` from the pooled points (a new (..., m, 2) array of
+    :func:`sensor_points`, gated in place) in one compiled call: :func:`exclude_person`,
+    :func:`_distance`, :func:`_nearest`. None, nothing changed, for arguments the kernel does
+    not take (a person or gate array not one per robot)."""
+    if points.dtype != np.float64 or not points.flags.c_contiguous:
+        return None
+    batch = points.shape[:-2]
+    if person is not None:
+        person = np.ascontiguousarray(person, dtype=float)
+        if person.shape != (*batch, 2):
+            return None
+    gate = np.asarray(gate, dtype=float)
+    if gate.ndim == 0:
+        gate = float(gate)
+    elif gate.shape == batch:
+        gate = np.ascontiguousarray(gate)
+    else:
+        return None
+    points_d = np.empty(points.shape[:-1])
+    d, theta = np.empty(batch), np.empty(batch)
+    r, point = np.empty((*batch, 2)), np.empty((*batch, 2))
+    kernel.detect(points, points_d, d, theta, r, point, None, points, person, gate,
+                  *_outline_args(outline))
+    return _reading(d, theta, r, point), points, points_d
 
 
 def detect(
@@ -506,6 +590,11 @@ def sector_minima(
     q = np.asarray(points, dtype=float)
     if q.ndim < 3:
         q = q.reshape(-1, 2)
+    kernel = _SWITCH.active
+    if kernel is not None:
+        minima = _sector_minima_native(kernel, q, outline, n_sectors, range_max, points_d)
+        if minima is not None:
+            return minima
     d = _distance(q, outline) if points_d is None else np.asarray(points_d, dtype=float)
     valid = np.isfinite(d)
     bearing = np.where(valid, np.arctan2(q[..., 1], q[..., 0]), 0.0)
@@ -517,6 +606,23 @@ def sector_minima(
     np.minimum.at(minima.reshape(-1), (row_start + k).reshape(-1),
                   np.where(valid, d, math.inf).reshape(-1))
     return minima
+
+
+def _sector_minima_native(kernel: ModuleType, q: np.ndarray, outline: OutlineConfig,
+                          n_sectors: int, range_max: float,
+                          points_d: np.ndarray | None) -> np.ndarray | None:
+    """:func:`sector_minima` of the (..., m, 2) points ``q`` in one compiled call, or None
+    when the kernel does not take the arguments (``points_d`` not (..., m), or a finite
+    ``points_d`` for a ``nan`` point, which has no sector)."""
+    if points_d is not None:
+        points_d = np.ascontiguousarray(points_d, dtype=float)
+        if points_d.shape != q.shape[:-1]:
+            return None
+    minima = np.empty((*q.shape[:-2], n_sectors))
+    if kernel.sector_minima(minima, np.ascontiguousarray(q), points_d, *_outline_args(outline),
+                            float(range_max)):
+        return minima
+    return None
 
 
 def clusters(points: np.ndarray, outline: OutlineConfig, gap: float = 0.3) -> list[ObstacleReading]:
@@ -556,3 +662,77 @@ def clusters(points: np.ndarray, outline: OutlineConfig, gap: float = 0.3) -> li
     theta, r = _readings(q[first], d[first], outline)
     return [ObstacleReading(d=float(d[i]), theta=float(t), r=ri, point=q[i].copy())
             for i, t, ri in zip(first, theta, r)]
+
+
+# ------------------------------------------------------------------ compiled kernels
+_OBSTACLE_ABI = 1
+"""Version of the kernels' calls; the extension must report the same (``ABI``)."""
+
+_NATIVE_NAME = "follow_env.controller.obstacle_native"
+
+
+def _same(a: object, b: object) -> bool:
+    """Same shape and the same numbers, the sign of zeros too (``nan`` equal to ``nan``)."""
+    a, b = np.asarray(a), np.asarray(b)
+    return (a.shape == b.shape and a.dtype == b.dtype
+            and bool(np.all(((a == b) & (np.signbit(a) == np.signbit(b)))
+                            | (np.isnan(a) & np.isnan(b)))))
+
+
+def _same_reading(a: ObstacleReading, b: ObstacleReading) -> bool:
+    """Two readings with the same numbers (:func:`_same` field by field)."""
+    return all(_same(getattr(a, name), getattr(b, name)) for name in ("d", "theta", "r", "point"))
+
+
+def _problem(extension: ModuleType) -> str | None:
+    """Why the compiled kernels cannot be used (a stale build, or other numbers than the
+    numpy reference on a few hand-made batches), or None."""
+    abi = getattr(extension, "ABI", None)
+    if abi != _OBSTACLE_ABI:
+        return (f"{_NATIVE_NAME} is stale (ABI {abi}, need {_OBSTACLE_ABI}); rebuild it with "
+                "pip install -e .")
+    nan, inf = math.nan, math.inf
+    # three robots, eight beams: no returns, a tie (+-angle), contact, the person at a beam
+    angles = np.array([0.0, 0.5, -0.5, 1.0, math.pi, -2.0, 2.5, -math.pi / 2])
+    ranges = np.array([[2.0, 1.0, 1.0, nan, 0.3, inf, -1.0, 0.0],
+                       [0.25, 3.0, 0.2, 1.5, nan, 0.8, 0.8, 2.0],
+                       [nan, nan, nan, nan, nan, nan, nan, nan]])
+    scan = LidarScan(angles=angles, ranges=ranges, origin=np.array([0.05, 0.0]))
+    readings = Readings(t=np.zeros(3), camera=None, wheel_speeds=np.zeros((3, 2)),
+                        imu_yaw=np.zeros(3), lidar=scan)
+    person = np.array([[2.05, 0.0], [nan, nan], [0.0, 1.0]])
+    # bearings of exactly +-pi, the centre, a point on the outline, no return
+    points = np.array([[[-1.0, 0.0], [-1.0, -0.0], [0.0, 0.0], [0.3, 0.0], [nan, nan],
+                        [0.1, -2.0]]])
+    for outline in (OutlineConfig(shape="circle", radius=0.25),
+                    OutlineConfig(shape="rectangle", length=0.6, width=0.4)):
+        if not _same(_lidar_points_native(extension, scan), lidar_points(scan)):
+            break
+        found = _detect_native(extension, sensor_points(readings, outline), person,
+                               np.array([0.5, 0.5, 0.0]), outline)
+        want = detect_points(readings, outline, person=person,
+                             person_gate=np.array([0.5, 0.5, 0.0]))
+        if found is None or not (_same_reading(found[0], want[0])
+                                 and _same(found[1], want[1]) and _same(found[2], want[2])):
+            break
+        if not all(_same(_sector_minima_native(extension, q, outline, n, 3.0, d),
+                         sector_minima(q, outline, n, 3.0, d))
+                   for q, d in ((points, None), (want[1], None), (want[1], want[2]))
+                   for n in (1, 3, 8)):
+            break
+    else:
+        return None
+    return (f"{_NATIVE_NAME} gives other numbers than the numpy reference (built with other "
+            "floating-point flags?); rebuild it with pip install -e .")
+
+
+_SWITCH = Switch(None, _NATIVE_NAME)  # the reference while the built kernels are checked
+_EXTENSION = load_extension(_NATIVE_NAME, _problem, "using numpy")
+NATIVE: bool = _EXTENSION is not None
+"""True when the compiled kernels ``follow_env.controller.obstacle_native`` loaded (and are
+used by default)."""
+
+_SWITCH = Switch(_EXTENSION, _NATIVE_NAME)  # .active: what the functions call
+use_native = _SWITCH.use
+"""``with use_native(False):`` the numpy reference inside the block (``True``: the kernels;
+RuntimeError when they are not loaded)."""
