@@ -443,7 +443,7 @@ class FollowEpisodes:
         obstacle = perception.obstacle
         range_max = readings.lidar.range_max if readings.lidar is not None else 3.0
         sectors = sector_minima(perception.points, self.controller_config.robot.outline,
-                                self.config.n_sectors, range_max)
+                                self.config.n_sectors, range_max, perception.points_d)
         return build_observation(person, fresh, obstacle.d, obstacle.theta, perception.twist,
                                  self.v_max, readings.head_angles, sectors,
                                  self.previous_action)
