@@ -13,11 +13,18 @@ and the numpy reference (world by world), per world.
 per robot for N = 1, 8 and 64 robots in the same scene, as CPU time of this thread (the
 machines are shared: wall time includes waiting for a core).
 
+``--obstacle`` also times module 1002's obstacle reading per robot for N = 1 and 64 robots
+with a 36-beam lidar (a fifth of the beams without return, the person gated), the compiled
+``follow_env.controller.obstacle_native`` against its numpy reference, as CPU time of this
+thread: ``detect_points`` and ``sector_minima`` (8 sectors) with the distances
+``detect_points`` handed on, as the env calls them.
+
 Usage::
 
     python benchmarks/geometry_kernels.py              # ~10 s
     python benchmarks/geometry_kernels.py --seconds 0.2
     python benchmarks/geometry_kernels.py --suite
+    python benchmarks/geometry_kernels.py --obstacle
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ from collections.abc import Callable
 import numpy as np
 
 from follow_env import geometry
+from follow_env.controller import obstacle
+from follow_env.controller.readings import LidarScan, Readings
 from follow_env.controller.robot import OutlineConfig, RobotConfig
 from follow_env.geometry import StaticGeometry
 from follow_env.sensors import SensorSuite, SensorSuiteConfig, SnapshotBatch
@@ -167,6 +176,30 @@ def suite_per_robot(static: StaticGeometry, dynamic: np.ndarray, n: int,
         / number / n
 
 
+def obstacle_per_robot(n: int, native: bool) -> tuple[float, float]:
+    """CPU time per robot [s] of ``detect_points`` and of ``sector_minima`` for ``n`` robots
+    with a 36-beam lidar, through the compiled kernels or the numpy reference."""
+    rng = np.random.default_rng(0)
+    ranges = rng.uniform(0.1, 8.0, (n, 36))
+    ranges[rng.random((n, 36)) < 0.2] = np.nan  # no return
+    scan = LidarScan(angles=np.linspace(-math.pi, math.pi, 36, endpoint=False), ranges=ranges,
+                     origin=np.array([0.1, 0.0]))
+    readings = Readings(t=np.zeros(n), camera=None, wheel_speeds=np.zeros((n, 2)),
+                        imu_yaw=np.zeros(n), lidar=scan)
+    person = np.column_stack((ranges[:, 0] + 0.1, np.zeros(n)))  # at beam 0's return
+    outline = OutlineConfig()
+    number = max(1, 2000 // n)
+    with obstacle.use_native(native):
+        _, points, points_d = obstacle.detect_points(readings, outline, person=person,
+                                                     person_gate=0.5)
+        times = [min(timeit.repeat(fn, number=number, repeat=15, timer=time.thread_time))
+                 / number / n
+                 for fn in (lambda: obstacle.detect_points(readings, outline, person=person,
+                                                           person_gate=0.5),
+                            lambda: obstacle.sector_minima(points, outline, 8, 8.0, points_d))]
+    return times[0], times[1]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=0.8,
@@ -175,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="Worlds N of the batched kernels (default: 64).")
     parser.add_argument("--suite", action="store_true",
                         help="Also time SensorSuite.read per robot for N = 1, 8, 64.")
+    parser.add_argument("--obstacle", action="store_true",
+                        help="Also time the obstacle reading per robot for N = 1, 64.")
     args = parser.parse_args(argv)
     static, dynamic = pillars_scene()
     print(f"scene: {static.circles.shape[0]} circles, {len(static.polygons)} polygons "
@@ -215,6 +250,20 @@ def main(argv: list[str] | None = None) -> int:
             times = [suite_per_robot(static, dynamic, n, config) for n in (1, 8, 64)]
             print(f"{label:42s} " + "  ".join(f"N={n}: {t * 1e6:6.1f}"
                                                for n, t in zip((1, 8, 64), times)))
+    if args.obstacle:
+        print(f"\nobstacle reading, 36-beam lidar, CPU time per robot [us]; "
+              f"NATIVE={obstacle.NATIVE}")
+        print(f"{'query':42s} {'numpy':>8s} {'native':>8s} {'ratio':>7s}")
+        for n in (1, 64):
+            reference = obstacle_per_robot(n, False)
+            native = obstacle_per_robot(n, True) if obstacle.NATIVE else None
+            for k, name in enumerate(("detect_points", "sector_minima (points_d given)")):
+                label = f"{name}, N = {n}"
+                if native is None:
+                    print(f"{label:42s} {reference[k] * 1e6:8.2f} {'-':>8s} {'-':>7s}")
+                else:
+                    print(f"{label:42s} {reference[k] * 1e6:8.2f} {native[k] * 1e6:8.2f} "
+                          f"{reference[k] / native[k]:6.1f}x")
     return 0
 
 
