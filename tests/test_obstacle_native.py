@@ -76,9 +76,9 @@ def assert_same_reading(got: ObstacleReading, want: ObstacleReading) -> None:
 
 def detect_on(points: np.ndarray, person, gate, outline: OutlineConfig, native: bool):
     """``detect_points`` of these pooled points (``sensor_points`` stands in), through the
-    kernel or the reference."""
+    kernel or the reference (whose inf - inf and overflows are not worth a warning)."""
     with mock.patch.object(obstacle, "sensor_points", lambda *args: points.copy()), \
-            obstacle.use_native(native):
+            obstacle.use_native(native), np.errstate(invalid="ignore", over="ignore"):
         return detect_points(EMPTY, outline, ("lidar",), person, gate)
 
 
@@ -320,8 +320,8 @@ def test_lidar_points_match_numpy(data, n, beams, batched):
                                                         max_size=size)),
                                      dtype=float).reshape(shape),
                      origin=np.array([data.draw(coordinate), data.draw(coordinate)]))
-    assert obstacle._lidar_points_native(obstacle._EXTENSION, scan) is not None
     with obstacle.use_native(True), np.errstate(invalid="ignore"):  # cos(inf)
+        assert obstacle._lidar_points_native(obstacle._EXTENSION, scan) is not None
         got = lidar_points(scan)
     with obstacle.use_native(False), np.errstate(invalid="ignore"):
         want = lidar_points(scan)
