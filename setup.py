@@ -2,13 +2,15 @@
 
 ``follow_env.geometry_native`` (the geometry kernels), ``follow_env.world.physics_native``
 (the period loop of the world), ``follow_env.sensors.noise_native`` (the sensors' random
-draws, linked against numpy's ``npyrandom``) and ``follow_env.controller.obstacle_native``
-(module 1002's obstacle reading of N robots), which share the buffer helpers of
+draws, linked against numpy's ``npyrandom``), ``follow_env.controller.obstacle_native``
+(module 1002's obstacle reading of N robots) and ``follow_env.controller.motion_native`` (the
+controller's module 1005 tick), which share the buffer helpers of
 ``follow_env/native_buffers.h``. All are optional: without a working C compiler the install
 still succeeds, ``follow_env.geometry`` and ``follow_env.controller.obstacle`` use their numpy
-implementations, ``follow_env.world`` its Python loop and the sensors draw through the
-Generator methods (``NATIVE`` of ``follow_env.geometry``, ``follow_env.world.physics`` and
-``follow_env.controller.obstacle``, ``NOISE_NATIVE`` of ``follow_env.sensors.common``, are
+implementations, ``follow_env.world`` its Python loop, the sensors draw through the Generator
+methods and the controller runs its numpy module 1005 (``NATIVE`` of ``follow_env.geometry``,
+``follow_env.world.physics`` and ``follow_env.controller.obstacle``, ``NOISE_NATIVE`` of
+``follow_env.sensors.common``, ``MOTION_NATIVE`` of ``follow_env.controller.controller``, are
 False).
 """
 
@@ -57,6 +59,9 @@ setup(
                   depends=[BUFFERS], optional=True, extra_compile_args=["-O2"]),
         Extension("follow_env.controller.obstacle_native",
                   ["follow_env/controller/obstacle_native.c"], depends=[BUFFERS], optional=True,
+                  extra_compile_args=["-O2"]),
+        Extension("follow_env.controller.motion_native",
+                  ["follow_env/controller/motion_native.c"], depends=[BUFFERS], optional=True,
                   extra_compile_args=["-O2"]),
         *noise_extension(),
     ],

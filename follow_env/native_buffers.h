@@ -1,6 +1,7 @@
-/* Buffer-protocol helpers shared by the compiled kernels of follow_env
- * (geometry_native.c and world/physics_native.c): reading a buffer's element format and
- * releasing a held view. Each kernel checks its own dtypes and shapes with them.
+/* Buffer-protocol helpers shared by the compiled kernels of follow_env (geometry_native.c,
+ * world/physics_native.c, sensors/noise_native.c and controller/motion_native.c): reading a
+ * buffer's element format and releasing a held view. Each kernel checks its own dtypes and
+ * shapes with them.
  *
  * Plain CPython C API; include after <Python.h>.
  */

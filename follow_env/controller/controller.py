@@ -29,6 +29,15 @@ position-loop error of each DOF is the set-point itself: ``e = p12 - pr`` with `
 
 Single robot (``n_robots=None``, as on a real robot): unbatched readings in, unbatched
 :class:`Perception` and ``Command`` out; internally the same code on a batch of one.
+
+Module 1005 of a tick (the position loops with their resets, the twist limits, the kinematic
+decomposition with the wheel saturation, the head loop) is many small numpy calls. The
+optional extension ``follow_env.controller.motion_native``
+(``follow_env/controller/motion_native.c``) does it for all N robots in one call, bit for
+bit, the numpy code staying the reference (:meth:`PatentController._motion`). At import it is
+checked against numpy on a few hand-made ticks, and :data:`MOTION_NATIVE` says whether it is
+used (``FOLLOW_ENV_NATIVE``: :mod:`follow_env.native`; :data:`use_native_motion` switches
+inside a block).
 """
 
 from __future__ import annotations
@@ -36,8 +45,9 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from types import ModuleType
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -49,7 +59,9 @@ from follow_env.controller.follow_path import FollowPath, camera_to_robot
 from follow_env.controller.motion import (
     PID,
     HeadController,
+    Kinematics,
     Odometry,
+    PIDConfig,
     limit_twist,
     make_kinematics,
     saturate_wheels,
@@ -57,7 +69,9 @@ from follow_env.controller.motion import (
 from follow_env.controller.obstacle import ObstacleReading, clusters, detect_points
 from follow_env.controller.potential import check_dofs, check_form, potential_field
 from follow_env.controller.readings import Command, Readings, is_batch, stack
+from follow_env.controller.robot import HeadConfig
 from follow_env.controller.synthesis import synthesize
+from follow_env.native import Switch, load_extension
 
 
 @dataclass(frozen=True, eq=False)
@@ -276,6 +290,9 @@ class PatentController:
         self.forms = np.full(n, cfg.avoidance.form, dtype=object)
         self._own: list[GainCurves | None] = [None] * n  # set_robot_curves
         self._curves: GainCurves | None = None
+        # the compiled module 1005's parameters and the objects they were packed from
+        self._motion_key: tuple | None = None
+        self._motion_pack: np.ndarray | None = None
         self.set_curves(default_curves() if curves is None else curves)
         self.reset()
 
@@ -527,7 +544,6 @@ class PatentController:
             else:
                 perception = perception.batched()
         cfg = self.config
-        dt = perception.dt
         reading = perception.obstacle
         enabled = self.following_enabled
 
@@ -547,14 +563,10 @@ class PatentController:
             p2 = self.avoidance_offset(perception)
         p12 = synthesize(p1, p2)
 
-        # 1005: position loops -> twist limits -> kinematic decomposition -> wheels
-        twist = limit_twist(self._position_loops(p12, following, perception.person, dt),
-                            self._twist, self._v_max, self._a_max, dt)
-        self._twist = twist
-        wheels = saturate_wheels(self.kinematics.inverse(twist),
-                                 cfg.robot.base.max_wheel_speed)
+        # 1005: position loops -> twist limits -> kinematic decomposition -> wheels; head
+        twist, wheels, head_targets = self._motion(p12, following, perception)
         command = Command(
-            wheel_speeds=wheels, body_velocity=twist, head_targets=self._head_targets(perception),
+            wheel_speeds=wheels, body_velocity=twist, head_targets=head_targets,
             p1=p1, p2=p2, p12=p12, d=np.asarray(reading.d, dtype=float),
             theta=np.asarray(reading.theta, dtype=float), avoiding=avoiding,
             person_visible=np.asarray(perception.person_visible, dtype=bool),
@@ -565,6 +577,116 @@ class PatentController:
         return command
 
     # ------------------------------------------------------------------ parts
+    def _motion(self, p12: np.ndarray, following: np.ndarray, perception: Perception
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Module 1005 of one tick ([0092]-[0116]): the compiled tick (``motion_native``)
+        when it is on and stands for this controller's numpy path (:meth:`_motion_native`),
+        else :meth:`_motion_numpy`; the same numbers either way.
+
+        Returns:
+            ``(twist (N, 3), wheel_speeds (N, n_wheels), head_targets (N, 2))``.
+        """
+        kernel = _MOTION.active
+        if kernel is not None:
+            compiled = self._motion_native(kernel, p12, following, perception)
+            if compiled is not None:
+                return compiled
+        return self._motion_numpy(p12, following, perception)
+
+    def _motion_numpy(self, p12: np.ndarray, following: np.ndarray, perception: Perception
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Module 1005 in numpy, the reference: position loops on ``p12`` (N, 2) [m, m or
+        rad] (:meth:`_position_loops`) -> speed and acceleration limits ([0096]) ->
+        kinematic decomposition ([0097]) -> wheel speed set-points [rad/s] under the wheel
+        limit; the head loop (:meth:`_head_targets`). Advances the loops and the twist sent
+        by ``perception.dt``.
+
+        Returns:
+            ``(twist (N, 3), wheel_speeds (N, n_wheels), head_targets (N, 2))``: body twists
+            (vx [m/s], vy [m/s], wz [rad/s], robot frame), wheel angular speeds and head
+            joint set-points (yaw, pitch) [rad].
+        """
+        dt = perception.dt
+        twist = limit_twist(self._position_loops(p12, following, perception.person, dt),
+                            self._twist, self._v_max, self._a_max, dt)
+        self._twist = twist
+        wheels = saturate_wheels(self.kinematics.inverse(twist),
+                                 self.config.robot.base.max_wheel_speed)
+        return twist, wheels, self._head_targets(perception)
+
+    def _motion_native(self, kernel: ModuleType, p12: np.ndarray, following: np.ndarray,
+                       perception: Perception
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """:meth:`_motion_numpy` as one call of the compiled ``kernel`` for all N robots, bit
+        for bit: the PID states are updated in place, the twist sent is replaced as numpy
+        replaces it.
+
+        Returns:
+            What :meth:`_motion_numpy` returns, or None (nothing changed) where the numpy path
+            must run: a part the kernel stands for has its own code (a subclass overriding
+            :meth:`_position_loops`, :meth:`_loop_twist`, :meth:`_head_targets` or a step of
+            the PIDs, the head or the kinematics), or an input is not an array it takes
+            (another dtype, shape or layout).
+
+        Raises:
+            ValueError: a ``perception.dt`` is not > 0 (as the numpy path; nothing changed).
+        """
+        params = self._motion_params()
+        if params is None:
+            return None
+        n = self.n
+        twist = np.empty((n, 3))
+        wheels = np.empty((n, self.kinematics.n_wheels))
+        head = np.empty((n, 2))
+        x, y, rz = self.pid_x, self.pid_y, self.pid_rz
+        try:
+            kernel.tick(params, self.kinematics._matrix_t, self._v_max, self._a_max, p12,
+                        following, self.following_enabled, perception.person,
+                        perception.person_z, perception.head_yaw, perception.head_pitch,
+                        perception.dt, self._twist,
+                        x.integral, x.derivative, x._prev_error, x._has_prev,
+                        y.integral, y.derivative, y._prev_error, y._has_prev,
+                        rz.integral, rz.derivative, rz._prev_error, rz._has_prev,
+                        twist, wheels, head)
+        except TypeError:  # an input outside the kernel's arrays (nothing was written)
+            return None
+        self._twist = twist
+        return twist, wheels, head
+
+    def _motion_params(self) -> np.ndarray | None:
+        """The parameters of the compiled module 1005, in the layout of ``motion_native.c``,
+        packed from the objects the numpy path reads (packed again when one of them is
+        replaced); None when a part it stands for has its own code."""
+        pids = (self.pid_x, self.pid_y, self.pid_rz)
+        key = (type(self), self.config, self._omni, self.kinematics, self.head, self.head.head,
+               self.head.kp, *pids, *(pid.config for pid in pids))
+        if key != self._motion_key:
+            self._motion_key = key
+            self._motion_pack = self._pack_motion()
+        return self._motion_pack
+
+    def _pack_motion(self) -> np.ndarray | None:
+        """:meth:`_motion_params` computed now."""
+        cls = type(self)
+        own = any(getattr(cls, name) is not getattr(PatentController, name)
+                  for name in ("_position_loops", "_loop_twist", "_head_targets"))
+        own |= any(type(pid).step is not PID.step or type(pid).reset is not PID.reset
+                   for pid in (self.pid_x, self.pid_y, self.pid_rz))
+        own |= (type(self.head).step is not HeadController.step
+                or type(self.head)._joint is not HeadController._joint
+                or type(self.kinematics).inverse is not Kinematics.inverse)
+        if own:
+            return None
+        cfg = self.config
+        motion, targets, head = cfg.motion, cfg.robot.head, self.head.head
+        gains = [getattr(pid.config, name) for pid in (self.pid_x, self.pid_y, self.pid_rz)
+                 for name in ("kp", "ki", "kd", "out_limit", "i_limit", "d_filter_tau")]
+        return np.array([self._omni, motion.face_person, motion.heading_gate,
+                         cfg.robot.base.max_wheel_speed, *gains,
+                         targets.dof, targets.pitch_rule == "patent", *targets.pivot,
+                         head.dof, self.head.kp, head.max_rate, head.fixed_pitch,
+                         *head.yaw_limits, *head.pitch_limits], dtype=float)
+
     def avoidance_offset(self, perception: Perception) -> np.ndarray:
         """Module 1003: the offsets ``p2`` (N, 2) in the base DOFs from this tick's
         (batched) perception: the configured ``avoidance.law`` (:data:`AVOIDANCE_LAWS`),
@@ -667,3 +789,97 @@ class PatentController:
 def _mask(mask: np.ndarray | None, n: int) -> np.ndarray:
     """``mask`` as an (n,) bool array; ``None`` = all."""
     return np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool).reshape(n)
+
+
+# --------------------------------------------------- the compiled module 1005 (motion_native)
+_MOTION_ABI = 1
+"""Version of the ``tick`` call and its parameter layout; the extension must report the same
+(``ABI``)."""
+
+
+def _check_perception(n: int, rng: np.random.Generator) -> Perception:
+    """A hand-made perception of ``n`` robots for the import check: a person (and a height)
+    unknown to some, the head angles strided as ``perceive`` gives them."""
+    person = rng.uniform(-3.0, 4.0, (n, 2))
+    person[1] = np.nan
+    person[3, 0] = np.inf
+    person_z = rng.uniform(0.5, 2.0, n)
+    person_z[4] = np.nan
+    head = rng.uniform(-2.0, 2.0, (n, 2))
+    obstacle = ObstacleReading(d=np.full(n, np.inf), theta=np.full(n, np.nan),
+                               r=np.full((n, 2), np.nan), point=np.full((n, 2), np.nan))
+    return Perception(t=np.zeros(n), dt=rng.uniform(0.01, 0.1, n), pose=np.zeros((n, 3)),
+                      twist=np.zeros((n, 3)), person_fix=person, person=person,
+                      person_visible=np.isfinite(person).all(axis=1), person_z=person_z,
+                      obstacle=obstacle, head_yaw=head[:, 0], head_pitch=head[:, 1],
+                      points=np.zeros((n, 0, 2)), points_d=np.zeros((n, 0)),
+                      observation=None)
+
+
+def _same_numbers(a: np.ndarray, b: np.ndarray) -> bool:
+    """The same dtype, shape and values, nans at the same places and the same signs of zero.
+    (Not a nan's own bits: where two nans meet, numpy's loops give either one's, depending on
+    the batch size and the place in it.)"""
+    if a.dtype != b.dtype or a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
+        return False
+    x, y = a.astype(float), b.astype(float)
+    return np.array_equal(np.signbit(x) & ~np.isnan(x), np.signbit(y) & ~np.isnan(y))
+
+
+def _tick_numbers(out: tuple[np.ndarray, ...], ctrl: PatentController) -> np.ndarray:
+    """A module 1005 tick's outputs and the loop states after it, as one float64 vector."""
+    loops = (getattr(pid, name) for pid in (ctrl.pid_x, ctrl.pid_y, ctrl.pid_rz)
+             for name in ("integral", "derivative", "_prev_error", "_has_prev"))
+    return np.concatenate([np.asarray(a, dtype=float).ravel() for a in (*out, *loops)])
+
+
+def _motion_problem(extension: ModuleType) -> str | None:
+    """Why the compiled module 1005 cannot be used (a stale build, or other numbers than the
+    numpy path on a few hand-made ticks: a C library whose cos, atan2 or hypot are not
+    numpy's?), or None."""
+    abi = getattr(extension, "ABI", None)
+    if abi != _MOTION_ABI:
+        return (f"follow_env.controller.motion_native is stale (ABI {abi}, need "
+                f"{_MOTION_ABI}); rebuild it with pip install -e .")
+    base = ControllerConfig()
+    robot = base.robot
+    differential = replace(base, robot=replace(robot, head=HeadConfig(
+        dof=2, pivot=(0.05, -0.02, 1.1))))
+    omni = replace(base, robot=replace(
+        robot, base=replace(robot.base, kind="mecanum"),
+        head=HeadConfig(dof=2, pitch_rule="patent", pivot=(0.03, 0.01, 1.0))),
+        motion=replace(base.motion, pid_rz=PIDConfig(kp=2.5, ki=0.4, kd=0.2, out_limit=2.0)))
+    n = 8
+    for config in (differential, omni):
+        rng = np.random.default_rng(8)
+        compiled, reference = (PatentController(config, n_robots=n) for _ in range(2))
+        for ctrl in (compiled, reference):
+            ctrl.stop(np.arange(n) == 5)
+        for _ in range(3):
+            perception = _check_perception(n, rng)
+            p12 = rng.uniform(-4.0, 4.0, (n, 2))
+            p12[6] = np.nan
+            following = rng.uniform(size=n) < 0.75
+            try:
+                got = compiled._motion_native(extension, p12, following, perception)
+            except Exception as error:  # a broken build: the numpy path is used
+                return f"follow_env.controller.motion_native fails its check: {error!r}"
+            want = reference._motion_numpy(p12, following, perception)
+            if got is None or not _same_numbers(_tick_numbers(got, compiled),
+                                                _tick_numbers(want, reference)):
+                return ("follow_env.controller.motion_native computes other numbers than the "
+                        "numpy module 1005 (a C library whose cos, atan2 or hypot are not "
+                        "numpy's?)")
+    return None
+
+
+_MOTION_EXTENSION = load_extension("follow_env.controller.motion_native", _motion_problem,
+                                   "running module 1005 in numpy")
+MOTION_NATIVE: bool = _MOTION_EXTENSION is not None
+"""True when the compiled module 1005 ``follow_env.controller.motion_native`` loaded (and is
+used by default)."""
+
+_MOTION = Switch(_MOTION_EXTENSION, "follow_env.controller.motion_native")  # .active: the tick
+use_native_motion = _MOTION.use
+"""``with use_native_motion(False):`` module 1005 in numpy inside the block (``True``: the
+compiled tick; RuntimeError when it is not loaded)."""

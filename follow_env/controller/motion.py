@@ -19,6 +19,9 @@ Batching (``docs/batching.md``): every state and every argument may carry a lead
 axis ``(N, ...)``; :class:`PID`, :class:`Odometry` and :class:`HeadController` take ``n``
 (``None`` = one robot, state of shape ``()``, which is the same code on 0-d arrays). Each
 formula is written once with numpy ufuncs (``np.minimum`` / ``np.maximum`` for the limits).
+``PatentController`` may run a tick's position loops, twist limits, decomposition and head
+loop as one compiled call (``follow_env/controller/motion_native.c``) doing the same
+arithmetic in the same order; the functions here stay the reference.
 
 Conventions: body twist ``(vx [m/s], vy [m/s], wz [rad/s])`` in the robot frame (X forward,
 Y left, Z up); wheel speeds are wheel angular speeds [rad/s], positive when the wheel drives
@@ -141,6 +144,9 @@ class PID:
     Attributes:
         integral: current integral terms ``I`` [output unit], ``(n,)`` or ``()``.
         derivative: current (filtered) derivative terms ``D`` [output unit].
+
+    :meth:`step` and :meth:`reset` replace the state arrays; the controller's compiled module
+    1005 (``PatentController._motion``) writes them in place: copy one to keep its values.
     """
 
     def __init__(self, config: PIDConfig, n: int | None = None) -> None:
