@@ -6,6 +6,13 @@ forces the references at import, ``FOLLOW_ENV_NATIVE=1`` (``true``, ``yes``, ``o
 missing, stale or failing extension an ImportError; unset or anything else: use what is built
 and passes its checks (else warn and use the reference). A :class:`Switch` chooses between the
 loaded extension and the reference inside a ``with`` block (tests, benchmarks).
+
+A kernel that calls the C library's ``cos``, ``sin`` or ``atan2`` gives numpy's bits only
+where numpy's float64 loops give the C library's: numpy has SIMD builds of some of them for
+some CPUs (``arctan2`` on AVX-512, for one). Such a kernel checks the platform with
+:func:`libm_differs` and answers :class:`Unsupported` when they differ: it is then not used,
+with a warning, even under ``FOLLOW_ENV_NATIVE=1`` (the build is fine; this CPU's numpy is
+another reference).
 """
 
 from __future__ import annotations
@@ -17,7 +24,38 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import ModuleType
 
-__all__ = ["Switch", "load_extension", "native_setting"]
+__all__ = ["Switch", "Unsupported", "libm_differs", "load_extension", "native_setting"]
+
+
+class Unsupported(str):
+    """An answer of a ``problem`` check (:func:`load_extension`) that belongs to this machine,
+    not to the build (see :func:`libm_differs`): the reference is used, with a warning, even
+    when ``FOLLOW_ENV_NATIVE=1`` requires the extensions."""
+
+
+def libm_differs(functions: tuple[str, ...] = ("cos", "sin", "arctan2"),
+                 n: int = 2048) -> str | None:
+    """The first of numpy's float64 ``functions`` (``cos``, ``sin``, ``arctan2``) whose
+    values differ from the C library's (``math.cos``, ``math.sin``, ``math.atan2``) on ``n``
+    finite, non-zero arguments drawn once with a fixed seed, or None when all agree."""
+    import math
+
+    import numpy as np
+
+    rng = np.random.default_rng(20261222)
+    x = rng.uniform(-8.0, 8.0, n)
+    y = rng.uniform(-8.0, 8.0, n)
+    libm = {"cos": math.cos, "sin": math.sin, "arctan2": math.atan2}
+    for name in functions:
+        if name == "arctan2":
+            numpy_values = np.arctan2(y, x).tolist()
+            c_values = [libm[name](b, a) for a, b in zip(x.tolist(), y.tolist())]
+        else:
+            numpy_values = getattr(np, name)(x).tolist()
+            c_values = [libm[name](a) for a in x.tolist()]
+        if numpy_values != c_values:
+            return name
+    return None
 
 
 def native_setting() -> bool | None:
@@ -38,11 +76,13 @@ def load_extension(name: str, problem: Callable[[ModuleType], str | None],
     Args:
         name: the module to import (``follow_env.geometry_native``, ...).
         problem: checks (and initialises) the imported module: None when it is fit to use,
-            else why not (a stale build, a failed self-check).
+            else why not (a stale build, a failed self-check; an :class:`Unsupported` answer:
+            this machine's numpy is not what the kernel reproduces).
         reference: what is used instead, for the warning (``"using numpy"``, ...).
 
     Raises:
-        ImportError: ``FOLLOW_ENV_NATIVE=1`` and the module is missing or has a problem.
+        ImportError: ``FOLLOW_ENV_NATIVE=1`` and the module is missing or has a problem
+            other than an :class:`Unsupported` one.
     """
     required = native_setting()
     if required is False:
@@ -56,7 +96,7 @@ def load_extension(name: str, problem: Callable[[ModuleType], str | None],
     message = problem(module)
     if message is None:
         return module
-    if required:
+    if required and not isinstance(message, Unsupported):
         raise ImportError(message)
     warnings.warn(f"{message}; {reference}", RuntimeWarning, stacklevel=2)
     return None

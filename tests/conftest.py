@@ -197,12 +197,14 @@ def requeued_of_dead_workers(err: str) -> list[int]:
     return [int(n) for n in found.group(1).split(",")]
 
 
-def check_native_switch(module: str, script: str, printed: Callable[[bool], str]) -> None:
+def check_native_switch(module: str, script: str, printed: Callable[[bool], str],
+                        supported: bool = True) -> None:
     """How ``FOLLOW_ENV_NATIVE`` picks the compiled ``module`` (``follow_env.native``), each
     case in a fresh interpreter running ``script``, which must print ``printed(used)``:
     ``0`` forces the reference, a module that fails to import falls back to it silently
     unless ``1`` requires the module (an ImportError naming it), and unset uses what is
-    built."""
+    built where this machine is ``supported`` (its numpy is what the module reproduces:
+    ``follow_env.native.libm_differs``)."""
 
     def run(code: str, setting: str | None, check: bool = True) -> subprocess.CompletedProcess:
         env = dict(os.environ)
@@ -218,4 +220,4 @@ def check_native_switch(module: str, script: str, printed: Callable[[bool], str]
     required = run(absent, "1", check=False)
     assert required.returncode != 0 and module in required.stderr
     built = importlib.util.find_spec(module) is not None
-    assert run(script, None).stdout.strip() == printed(built)
+    assert run(script, None).stdout.strip() == printed(built and supported)

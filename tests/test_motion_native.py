@@ -36,6 +36,7 @@ from follow_env.controller.obstacle import ObstacleReading
 from follow_env.controller.presets import preset
 from follow_env.controller.readings import stack
 from follow_env.controller.robot import BaseConfig, HeadConfig, RobotConfig
+from follow_env.native import libm_differs
 
 requires_native = pytest.mark.skipif(
     not controller.MOTION_NATIVE,
@@ -169,6 +170,7 @@ def tick_inputs(rng: np.random.Generator, n: int, same_dt: bool
     return p12, following, perception(person, person_z, head, dt)
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # nan inputs
 @requires_native
 @settings(max_examples=150, deadline=None)
 @given(config=configs(), n=st.integers(1, 9), ticks=st.integers(1, 6),
@@ -434,6 +436,7 @@ def _arguments(n: int = 3) -> tuple[list, PatentController]:
             np.full((n, 2), 7.0), np.full((n, 2), 7.0)], ctrl
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # nan inputs
 @requires_native
 def test_bad_arguments_raise_write_nothing_and_release_their_buffers():
     kernel = controller._MOTION_EXTENSION
@@ -531,7 +534,8 @@ def test_environment_switch():
         out = ctrl._motion(rng.uniform(-2, 2, (8, 2)), np.ones(8, bool), seen)
     numbers = np.concatenate([a.ravel() for a in out]).tobytes().hex()
     check_native_switch("follow_env.controller.motion_native", script,
-                        lambda used: f"{used} {numbers}")
+                        lambda used: f"{used} {numbers}",
+                        supported=libm_differs(("cos", "arctan2")) is None)
     if not controller.MOTION_NATIVE:
         with pytest.raises(RuntimeError, match="not loaded"), use_native_motion(True):
             pass

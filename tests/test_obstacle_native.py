@@ -36,6 +36,7 @@ from follow_env.controller.obstacle import (
 )
 from follow_env.controller.readings import LidarScan, RangeRing, Readings
 from follow_env.controller.robot import OutlineConfig
+from follow_env.native import libm_differs
 
 requires_native = pytest.mark.skipif(
     not obstacle.NATIVE,
@@ -575,7 +576,8 @@ def test_environment_switch():
               "p = np.array([[[1.0, 0.0], [-1.0, -0.0], [0.0, -0.5]]]); "
               "print(o.NATIVE, o.sector_minima(p, OutlineConfig(), 4, 5.0).tolist())")
     check_native_switch("follow_env.controller.obstacle_native", script,
-                        lambda used: f"{used} [[0.75, 0.25, 0.75, 5.0]]")
+                        lambda used: f"{used} [[0.75, 0.25, 0.75, 5.0]]",
+                        supported=libm_differs(("arctan2",)) is None)
     if not obstacle.NATIVE:
         with pytest.raises(RuntimeError, match="not loaded"), obstacle.use_native(True):
             pass

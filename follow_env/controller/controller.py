@@ -71,7 +71,7 @@ from follow_env.controller.potential import check_dofs, check_form, potential_fi
 from follow_env.controller.readings import Command, Readings, is_batch, stack
 from follow_env.controller.robot import HeadConfig
 from follow_env.controller.synthesis import synthesize
-from follow_env.native import Switch, load_extension
+from follow_env.native import Switch, Unsupported, libm_differs, load_extension
 
 
 @dataclass(frozen=True, eq=False)
@@ -834,13 +834,17 @@ def _tick_numbers(out: tuple[np.ndarray, ...], ctrl: PatentController) -> np.nda
 
 
 def _motion_problem(extension: ModuleType) -> str | None:
-    """Why the compiled module 1005 cannot be used (a stale build, or other numbers than the
-    numpy path on a few hand-made ticks: a C library whose cos, atan2 or hypot are not
-    numpy's?), or None."""
+    """Why the compiled module 1005 cannot be used (a stale build, this CPU's numpy cos or
+    arctan2 not the C library's: :class:`~follow_env.native.Unsupported`, or other numbers than
+    the numpy path on a few hand-made ticks), or None."""
     abi = getattr(extension, "ABI", None)
     if abi != _MOTION_ABI:
         return (f"follow_env.controller.motion_native is stale (ABI {abi}, need "
                 f"{_MOTION_ABI}); rebuild it with pip install -e .")
+    differs = libm_differs(("cos", "arctan2"))  # the tick calls cos, atan2 (and hypot)
+    if differs is not None:
+        return Unsupported(f"follow_env.controller.motion_native is not used on this CPU: "
+                           f"numpy's float64 {differs} is not the C library's, which it calls")
     base = ControllerConfig()
     robot = base.robot
     differential = replace(base, robot=replace(robot, head=HeadConfig(

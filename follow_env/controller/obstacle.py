@@ -58,7 +58,7 @@ import numpy as np
 from follow_env.config import choice
 from follow_env.controller.readings import RANGE_SENSORS, LidarScan, RangeRing, Readings
 from follow_env.controller.robot import OutlineConfig
-from follow_env.native import Switch, load_extension
+from follow_env.native import Switch, Unsupported, libm_differs, load_extension
 
 OBSTACLE_SENSORS = RANGE_SENSORS
 """Names of the obstacle sensors detection can pool: the range-sensor fields of ``Readings``
@@ -685,12 +685,17 @@ def _same_reading(a: ObstacleReading, b: ObstacleReading) -> bool:
 
 
 def _problem(extension: ModuleType) -> str | None:
-    """Why the compiled kernels cannot be used (a stale build, or other numbers than the
-    numpy reference on a few hand-made batches), or None."""
+    """Why the compiled kernels cannot be used (a stale build, this CPU's numpy arctan2 not
+    the C library's: :class:`~follow_env.native.Unsupported`, or other numbers than the numpy
+    reference on a few hand-made batches), or None."""
     abi = getattr(extension, "ABI", None)
     if abi != _OBSTACLE_ABI:
         return (f"{_NATIVE_NAME} is stale (ABI {abi}, need {_OBSTACLE_ABI}); rebuild it with "
                 "pip install -e .")
+    differs = libm_differs(("arctan2",))  # the kernels call atan2 (and hypot: never SIMD)
+    if differs is not None:
+        return Unsupported(f"{_NATIVE_NAME} is not used on this CPU: numpy's float64 "
+                           f"{differs} is not the C library's, which the kernels call")
     nan, inf = math.nan, math.inf
     # three robots, eight beams: no returns, a tie (+-angle), contact, the person at a beam
     angles = np.array([0.0, 0.5, -0.5, 1.0, math.pi, -2.0, 2.5, -math.pi / 2])
