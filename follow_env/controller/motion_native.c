@@ -14,8 +14,9 @@
  *   np_minimum below are exactly that, and a limit x -> [lo, hi] is always
  *   np.minimum(np.maximum(x, lo), hi), as written in the reference;
  * - cos, atan2 and hypot are the C library's, which numpy's float64 loops call on machines
- *   without AVX-512 (follow_env.controller.controller checks kernel against numpy at import
- *   and uses numpy when they ever differ);
+ *   without AVX-512: at import follow_env.controller.controller checks that this CPU's numpy
+ *   cos and arctan2 are the C library's (follow_env.native.libm_differs) and the kernel
+ *   against numpy, and uses numpy when either differs;
  * - every sum and product keeps the reference's grouping, e.g. kd * (e - prev) / dt,
  *   dt / (tau + dt), ((t0 * m0) + t1 * m1) + t2 * m2, and e + 0.0 where numpy adds a zero
  *   array (which turns -0.0 into 0.0).

@@ -10,7 +10,9 @@
  *
  * The trigonometry of the beam directions stays numpy (obstacle.py passes cos and sin of the
  * angles); the square roots and angles here are the C library's hypot and atan2, the
- * functions numpy's float64 hypot and arctan2 call. Strict IEEE double arithmetic: no
+ * functions numpy's float64 hypot and arctan2 call (on a CPU where numpy has an arctan2 of
+ * its own, AVX-512, follow_env.native.libm_differs says so at import and obstacle.py uses
+ * numpy). Strict IEEE double arithmetic: no
  * fast-math, no contraction into fused multiply-adds (the pragmas below, and
  * -ffp-contract=off from setup.py for gcc). numpy's maximum and minimum are mirrored with
  * their NaN propagation and their choice on equal values (the second argument, which decides
