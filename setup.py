@@ -20,6 +20,7 @@ from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
 BUFFERS = "follow_env/native_buffers.h"  # buffer helpers every extension includes
+NUMPY_RULES = "follow_env/native_numpy.h"  # numpy's float64 rules the controller kernels mirror
 
 
 class BuildExt(build_ext):
@@ -58,10 +59,12 @@ setup(
         Extension("follow_env.world.physics_native", ["follow_env/world/physics_native.c"],
                   depends=[BUFFERS], optional=True, extra_compile_args=["-O2"]),
         Extension("follow_env.controller.obstacle_native",
-                  ["follow_env/controller/obstacle_native.c"], depends=[BUFFERS], optional=True,
+                  ["follow_env/controller/obstacle_native.c"], depends=[BUFFERS, NUMPY_RULES],
+                  optional=True,
                   extra_compile_args=["-O2"]),
         Extension("follow_env.controller.motion_native",
-                  ["follow_env/controller/motion_native.c"], depends=[BUFFERS], optional=True,
+                  ["follow_env/controller/motion_native.c"], depends=[BUFFERS, NUMPY_RULES],
+                  optional=True,
                   extra_compile_args=["-O2"]),
         *noise_extension(),
     ],

@@ -197,6 +197,25 @@ def requeued_of_dead_workers(err: str) -> list[int]:
     return [int(n) for n in found.group(1).split(",")]
 
 
+def assert_rejected(call: Callable[..., Any], good: list, bad: dict[int, list],
+                    after: Callable[[int, Any], None] | None = None) -> None:
+    """``call(*args)`` with ``good`` arguments but ``bad[position]``'s values one at a time in
+    their place raises TypeError or ValueError and releases every buffer it took (a held
+    buffer keeps a reference to its array); ``after(position, value)`` checks more after
+    each (that nothing was written, ...)."""
+    for position, values in bad.items():
+        for value in values:
+            args = list(good)
+            args[position] = value
+            held = [a for a in args if isinstance(a, np.ndarray)]
+            counts = [sys.getrefcount(a) for a in held]
+            with pytest.raises((TypeError, ValueError)):
+                call(*args)
+            assert [sys.getrefcount(a) for a in held] == counts, (position, value)
+            if after is not None:
+                after(position, value)
+
+
 def check_native_switch(module: str, script: str, printed: Callable[[bool], str],
                         supported: bool = True) -> None:
     """How ``FOLLOW_ENV_NATIVE`` picks the compiled ``module`` (``follow_env.native``), each

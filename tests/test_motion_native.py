@@ -18,13 +18,12 @@ Every kernel-vs-numpy test is skipped when the extension is not built (CI builds
 from __future__ import annotations
 
 import math
-import sys
 from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import check_native_switch, controller_readings
+from conftest import assert_rejected, check_native_switch, controller_readings
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -464,18 +463,12 @@ def test_bad_arguments_raise_write_nothing_and_release_their_buffers():
     bad[0].append(good[0][:-1])  # a parameter layout of another length
     bad[1].append(np.zeros((2, good[1].shape[1])))  # a matrix of two rows
     before = [a.copy() for a in good]
-    for position, values in bad.items():
-        for value in values:
-            args = list(good)
-            args[position] = value
-            held = [a for a in args if isinstance(a, np.ndarray)]
-            counts = [sys.getrefcount(a) for a in held]
-            with pytest.raises((TypeError, ValueError)):
-                kernel.tick(*args)
-            # every buffer taken was released (a held buffer keeps a reference)
-            assert [sys.getrefcount(a) for a in held] == counts, (position, value)
-            for a, b in zip(good, before):
-                assert_same(a, b, f"argument {position} = {value!r}")
+
+    def nothing_written(position: int, value: object) -> None:
+        for a, b in zip(good, before):
+            assert_same(a, b, f"argument {position} = {value!r}")
+
+    assert_rejected(kernel.tick, good, bad, nothing_written)
     for bad_dt in (0.0, -1.0, np.nan):
         args = list(good)
         args[11] = good[11].copy()

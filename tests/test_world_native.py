@@ -17,11 +17,16 @@ from __future__ import annotations
 
 import math
 import pickle
-import sys
 
 import numpy as np
 import pytest
-from conftest import FAMILY_NAMES, check_native_switch, family_scenario, random_drive
+from conftest import (
+    FAMILY_NAMES,
+    assert_rejected,
+    check_native_switch,
+    family_scenario,
+    random_drive,
+)
 
 from follow_env.controller.robot import HeadConfig, RobotConfig
 from follow_env.world import World, WorldBatch, WorldConfig, physics
@@ -383,16 +388,7 @@ def test_bad_arguments_raise_and_change_nothing():
     read_only = world._walkers.copy()
     read_only.setflags(write=False)
     bad[0].append([read_only])
-    for position, values in bad.items():
-        for value in values:
-            args = list(good)
-            args[position] = value
-            held = [a for a in args if isinstance(a, np.ndarray)]
-            counts = [sys.getrefcount(a) for a in held]
-            with pytest.raises((TypeError, ValueError)):
-                kernel.advance(*args)
-            # every buffer taken was released (a held buffer keeps a reference)
-            assert [sys.getrefcount(a) for a in held] == counts, (position, value)
+    assert_rejected(kernel.advance, good, bad)
     with pytest.raises(TypeError):
         kernel.advance(*good[:-1])
     with pytest.raises(TypeError):

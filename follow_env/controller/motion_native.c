@@ -46,6 +46,7 @@
 #include <stdint.h>
 
 #include "../native_buffers.h"
+#include "../native_numpy.h"
 
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
@@ -77,11 +78,6 @@ enum {
 };
 
 /* ------------------------------------------------------------------------- numpy's rules */
-
-/* np.maximum / np.minimum of two float64 (see the file comment). */
-static inline double np_maximum(double a, double b) { return isnan(a) ? a : (a > b ? a : b); }
-
-static inline double np_minimum(double a, double b) { return isnan(a) ? a : (a < b ? a : b); }
 
 /* np.minimum(np.maximum(x, lo), hi) */
 static inline double limit(double x, double lo, double hi)

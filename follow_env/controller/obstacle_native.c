@@ -35,6 +35,7 @@
 #include <stdint.h>
 
 #include "../native_buffers.h"
+#include "../native_numpy.h"
 
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
@@ -160,32 +161,6 @@ static int outline_get(PyObject *const *args, Outline *o)
         return -1;
     }
     return 0;
-}
-
-/* np.maximum(a, b): a NaN propagates; of two equal values the second (np.maximum(-0.0, 0.0)
- * is 0.0). */
-static inline double np_maximum(double a, double b)
-{
-    if (a != a) {
-        return a;
-    }
-    if (b != b) {
-        return b;
-    }
-    return a > b ? a : b;
-}
-
-/* np.minimum(a, b) (also one step of np.minimum.at): a NaN propagates; of two equal values
- * the second. */
-static inline double np_minimum(double a, double b)
-{
-    if (a != a) {
-        return a;
-    }
-    if (b != b) {
-        return b;
-    }
-    return a < b ? a : b;
 }
 
 /* _distance: the outline distance of the point (x, y) [m], 0 on or inside, nan for a nan

@@ -337,6 +337,22 @@ static void run_world(double *walkers, double *path, double *t_physics, const in
     }
 }
 
+/* A time argument [s] as a double into *out: -1 with the error set unless it is a finite
+ * number > 0. */
+static int positive_time(PyObject *arg, const char *name, double *out)
+{
+    double value = PyFloat_AsDouble(arg);
+    if (value == -1.0 && PyErr_Occurred()) {
+        return -1;
+    }
+    if (!(value > 0.0 && isfinite(value))) {
+        PyErr_Format(PyExc_ValueError, "%s: must be finite and > 0", name);
+        return -1;
+    }
+    *out = value;
+    return 0;
+}
+
 PyDoc_STRVAR(advance_doc,
 "advance(walkers, handles, agent_handles, agent_offsets, twists, keys, tables, key_next, t,\n"
 "        duration, h, limits, saved, agent_saved, status, rows, state, path, t_physics,\n"
@@ -391,20 +407,9 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
     }
     walker_list = args[0];
     m = PyList_GET_SIZE(walker_list);
-    double duration = PyFloat_AsDouble(args[9]);
-    if (duration == -1.0 && PyErr_Occurred()) {
-        return NULL;
-    }
-    if (!(duration > 0.0 && isfinite(duration))) {
-        PyErr_SetString(PyExc_ValueError, "duration: must be finite and > 0");
-        return NULL;
-    }
-    double h = PyFloat_AsDouble(args[10]);
-    if (h == -1.0 && PyErr_Occurred()) {
-        return NULL;
-    }
-    if (!(h > 0.0 && isfinite(h))) {
-        PyErr_SetString(PyExc_ValueError, "h: must be finite and > 0");
+    double duration, h;
+    if (positive_time(args[9], "duration", &duration) < 0 ||
+        positive_time(args[10], "h", &h) < 0) {
         return NULL;
     }
     const Py_ssize_t s_handles[2] = {m, 3}, s_any[1] = {-1}, s_m1[1] = {m + 1};
