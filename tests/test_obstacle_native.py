@@ -22,7 +22,7 @@ from unittest import mock
 
 import numpy as np
 import pytest
-from conftest import check_native_switch
+from conftest import assert_rejected, check_native_switch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -471,17 +471,6 @@ def _detect_args(n: int = 2, m: int = 3) -> list:
             np.full(n, 0.5), 0, 0.25, 0.0]
 
 
-def _assert_raises_and_releases(call, args: list, position: int, value) -> None:
-    args = list(args)
-    args[position] = value
-    held = [a for a in args if isinstance(a, np.ndarray)]
-    counts = [sys.getrefcount(a) for a in held]
-    with pytest.raises((TypeError, ValueError)):
-        call(*args)
-    # every buffer taken was released (a held buffer keeps a reference)
-    assert [sys.getrefcount(a) for a in held] == counts, (position, value)
-
-
 def _read_only(a: np.ndarray) -> np.ndarray:
     a = a.copy()
     a.setflags(write=False)
@@ -512,9 +501,7 @@ def test_bad_arguments_raise_and_release_their_buffers():
         11: ["R", None],
         12: ["b"],
     }
-    for position, values in bad.items():
-        for value in values:
-            _assert_raises_and_releases(kernel.detect, good, position, value)
+    assert_rejected(kernel.detect, good, bad)
     with pytest.raises(TypeError, match="13 arguments"):
         kernel.detect(*good[:-1])
 
@@ -529,9 +516,7 @@ def test_bad_arguments_raise_and_release_their_buffers():
         4: [None],
         6: ["far", None],
     }
-    for position, values in bad.items():
-        for value in values:
-            _assert_raises_and_releases(kernel.sector_minima, good, position, value)
+    assert_rejected(kernel.sector_minima, good, bad)
     with pytest.raises(TypeError, match="7 arguments"):
         kernel.sector_minima(*good, None)
 
@@ -545,9 +530,7 @@ def test_bad_arguments_raise_and_release_their_buffers():
         3: [np.zeros(2), None],
         4: [np.zeros(3), np.zeros((1, 2)), (0.0, 0.0)],
     }
-    for position, values in bad.items():
-        for value in values:
-            _assert_raises_and_releases(kernel.lidar_points, good, position, value)
+    assert_rejected(kernel.lidar_points, good, bad)
     with pytest.raises(TypeError, match="5 arguments"):
         kernel.lidar_points()
 
