@@ -117,10 +117,16 @@ def wall_corners(x0: float, y0: float, x1: float, y1: float, thickness: float) -
                        math.atan2(y1 - y0, x1 - x0))
 
 
+def cyclic_next(a: np.ndarray) -> np.ndarray:
+    """Each entry's successor along the first axis, the first after the last: the next
+    vertex of each vertex of a polygon (``np.roll(a, -1, axis=0)``, without its overhead)."""
+    return np.concatenate((a[1:], a[:1]))
+
+
 def _signed_area(polygon: np.ndarray) -> float:
     """Shoelace area of a (k, 2) polygon [m^2]; positive when counter-clockwise."""
     x, y = polygon[:, 0], polygon[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    return 0.5 * float(np.dot(x, cyclic_next(y)) - np.dot(cyclic_next(x), y))
 
 
 def _convex_ccw(polygon: np.ndarray, where: str) -> np.ndarray:
@@ -133,8 +139,8 @@ def _convex_ccw(polygon: np.ndarray, where: str) -> np.ndarray:
     require(abs(area) > _EPS, where, "must have a non-zero area")
     if area < 0.0:
         polygon = polygon[::-1].copy()
-    edges = np.roll(polygon, -1, axis=0) - polygon
-    turns = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
+    edges = cyclic_next(polygon) - polygon
+    turns = edges[:, 0] * cyclic_next(edges[:, 1]) - edges[:, 1] * cyclic_next(edges[:, 0])
     require(bool((turns >= -_EPS).all()), where, "must be convex")
     return polygon
 
@@ -242,7 +248,7 @@ class StaticGeometry:
         """
         ccw = tuple(_convex_ccw(p, f"polygons[{i}]") for i, p in enumerate(polygons))
         if ccw:
-            segments = np.concatenate([np.hstack([p, np.roll(p, -1, axis=0)]) for p in ccw])
+            segments = np.concatenate([np.hstack([p, cyclic_next(p)]) for p in ccw])
             poly_index = np.concatenate([np.full(len(p), i) for i, p in enumerate(ccw)])
         else:
             segments, poly_index = np.zeros((0, 4)), np.zeros(0, dtype=int)

@@ -18,6 +18,7 @@ from follow_env.controller.robot import OutlineConfig
 from follow_env.geometry import (
     StaticGeometry,
     box_corners,
+    cyclic_next,
     distance_to_geometry,
     outline_clearance,
     ray_cast,
@@ -361,3 +362,13 @@ def test_rectangle_clearance_matches_dense_outline_sampling(static, x, y, yaw):
         assert sampled <= d + 5e-4
         assert math.hypot(*(robot_point - obstacle_point)) == pytest.approx(d, abs=1e-9)
         assert distance_to_geometry(obstacle_point[None], static)[0][0] < 1e-9
+
+
+def test_cyclic_next_is_each_vertex_successor():
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    np.testing.assert_array_equal(cyclic_next(square), [[1, 0], [1, 1], [0, 1], [0, 0]])
+    np.testing.assert_array_equal(cyclic_next(np.array([3.0, -1.0, 2.0])), [-1.0, 2.0, 3.0])
+    rng = np.random.default_rng(5)
+    for k in (1, 2, 7):
+        a = rng.normal(size=(k, 2))
+        np.testing.assert_array_equal(cyclic_next(a), np.roll(a, -1, axis=0))

@@ -37,6 +37,7 @@ from itertools import combinations
 import numpy as np
 
 from follow_env.config import require
+from follow_env.geometry import cyclic_next
 from follow_env.scenarios.spec import (
     BoxObstacle,
     CircleObstacle,
@@ -100,7 +101,7 @@ class FeasibilityReport:
 def _points_to_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     """Distance (n,) [m] of points (n, 2) to a convex CCW polygon (k, 2), 0 inside."""
     p0 = polygon
-    e = np.roll(polygon, -1, axis=0) - p0
+    e = cyclic_next(polygon) - p0
     w = points[:, None, :] - p0[None, :, :]
     u = np.clip(np.einsum("nki,ki->nk", w, e) / np.einsum("ki,ki->k", e, e), 0.0, 1.0)
     d = np.linalg.norm(w - u[..., None] * e[None], axis=2).min(axis=1)
@@ -132,7 +133,7 @@ def obstacle_clearance(points: np.ndarray, obstacles: Sequence[Obstacle]) -> np.
 def _polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     """Separating-axis test for two convex polygons."""
     for poly in (a, b):
-        edges = np.roll(poly, -1, axis=0) - poly
+        edges = cyclic_next(poly) - poly
         normals = np.column_stack((-edges[:, 1], edges[:, 0]))
         pa, pb = a @ normals.T, b @ normals.T
         if ((pa.max(axis=0) < pb.min(axis=0)) | (pb.max(axis=0) < pa.min(axis=0))).any():
