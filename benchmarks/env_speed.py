@@ -181,6 +181,7 @@ def step_breakdown(env_id: str, n_envs: int, n_steps: int) -> tuple[float, dict[
     core.world.step = timed("world: wheel loops, pymunk steps", core.world.step)
     core.world.snapshot = timed("world: snapshot", core.world.snapshot)
     core.begin = timed("episode starts (new worlds)", core.begin)
+    core.pick_scenario = timed("episode starts (new scenarios)", core.pick_scenario)
     oracle = core_module.oracle
     core_module.oracle = timed("oracle clearance (reward, metrics)", oracle)
     try:
