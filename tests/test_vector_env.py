@@ -180,6 +180,35 @@ def test_disabled_autoreset_freezes_and_reset_mask_restarts() -> None:
     assert np.array_equal(obs3[0], frozen[0]) and not np.array_equal(obs3[1], frozen[1])
 
 
+def test_step_info_arrays_are_the_callers_own() -> None:
+    """The info of a step where every sub-env stepped hands out the step's own arrays: no two
+    steps share one, and writing into them changes nothing the env plays next."""
+    played = []
+    for scribble in (False, True):
+        envs = make_native("FollowEnv/PersonFollow-v0", 3)
+        envs.reset(seed=4)
+        action = np.full(envs.action_space.shape, 0.3, dtype=np.float32)
+        rows = []
+        for _ in range(3):
+            obs, reward, _, _, info = envs.step(action)
+            assert info["_d"].all()  # every sub-env stepped
+            rows.append((obs.copy(), reward.copy(), {k: np.copy(info[k]) for k in
+                                                     ("d", "p12", "clearance", "robot_pose")}))
+            if scribble:
+                for key in ("d", "p1", "p2", "p12", "cost", "clearance", "robot_pose",
+                            "person_position", "collisions"):
+                    info[key][...] = -7
+                for name, term in info["reward_terms"].items():
+                    if not name.startswith("_"):
+                        term[...] = -7
+        played.append(rows)
+    for (obs_a, reward_a, info_a), (obs_b, reward_b, info_b) in zip(*played):
+        np.testing.assert_array_equal(obs_a, obs_b)
+        np.testing.assert_array_equal(reward_a, reward_b)
+        for key in info_a:
+            np.testing.assert_array_equal(info_a[key], info_b[key])
+
+
 def test_bad_actions_name_the_row() -> None:
     envs = make_native("FollowEnv/PersonFollow-v0", 4)
     envs.reset(seed=0)

@@ -213,13 +213,17 @@ class PersonFollowVectorEnv(VectorEnv):
         """The per-step keys of the stepped sub-envs and the episode-end keys of those that
         ended, as ``SyncVectorEnv`` would batch the single envs' infos."""
         info: dict[str, Any] = {}
+        every = bool(stepped.all())  # no sub-env frozen or just reset: nothing to zero
         for key, value in result.info.items():
             if key == "reward_terms":
                 terms = {}
                 for name, v in value.items():
-                    terms[name] = np.where(stepped, v, 0.0)
+                    terms[name] = (np.asarray(v, dtype=float) if every
+                                   else np.where(stepped, v, 0.0))
                     terms[f"_{name}"] = stepped.copy()
                 info[key] = terms
+            elif every:  # the core's arrays are this step's own
+                info[key] = value
             else:
                 shape = (-1,) + (1,) * (value.ndim - 1)
                 zero = np.zeros((), dtype=value.dtype)
