@@ -619,8 +619,10 @@ def test_without_the_extension_the_reference_answers():
             "reading, points, d = o.detect_points(obs, OutlineConfig())\n"
             "print(o.NATIVE, reading.d.tolist(), o.sector_minima(points, OutlineConfig(), 2,\n"
             "                                                  5.0, d).tolist())\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
+    env = {key: value for key, value in os.environ.items() if key != "FOLLOW_ENV_NATIVE"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True)  # unset: a missing extension is no error
+    assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False [0.75] [[5.0, 0.75]]"
 
 
