@@ -58,6 +58,9 @@ def fmt(value: float) -> str:
 
 def _real(value: Any, field: str) -> float:
     """``value`` as a finite float, else a ConfigError naming ``field``."""
+    if type(value) is float:  # what generated scenarios hold: no ABC check needed
+        require(math.isfinite(value), field, f"must be finite, got {value!r}")
+        return value
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         hint = number_text_hint(value)
         shown = f"the text {value!r}{hint}" if hint else repr(value)

@@ -72,19 +72,14 @@ class _PieceArrays:
     """
 
     def __init__(self, pieces: Sequence[_Line | _Arc]) -> None:
-        def column(line, arc) -> np.ndarray:
-            return np.array([line(p) if isinstance(p, _Line) else arc(p) for p in pieces],
-                            dtype=float)
-
-        self.arc = np.array([isinstance(p, _Arc) for p in pieces], dtype=bool)
-        self.px = column(lambda p: p.x0, lambda p: p.cx)
-        self.py = column(lambda p: p.y0, lambda p: p.cy)
-        self.ux = column(lambda p: p.ux, lambda p: 0.0)
-        self.uy = column(lambda p: p.uy, lambda p: 0.0)
-        self.alpha0 = column(lambda p: 0.0, lambda p: p.alpha0)
-        self.sign = column(lambda p: 0.0, lambda p: p.sign)
-        self.radius = column(lambda p: 1.0, lambda p: p.radius)
-        self.length = column(lambda p: p.length, lambda p: p.length)
+        rows = [(False, p.x0, p.y0, p.ux, p.uy, 0.0, 0.0, 1.0, p.length)
+                if isinstance(p, _Line) else
+                (True, p.cx, p.cy, 0.0, 0.0, p.alpha0, p.sign, p.radius, p.length)
+                for p in pieces]
+        table = np.array(rows, dtype=float).reshape(len(rows), 9)
+        self.arc = table[:, 0] == 1.0
+        (self.px, self.py, self.ux, self.uy, self.alpha0, self.sign, self.radius,
+         self.length) = (np.ascontiguousarray(table[:, k]) for k in range(1, 9))
 
     def at(self, k: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, ...]:
         """Points and unit tangents ``(x, y, tx, ty)`` (each (n,)) at arc lengths ``s`` (n,)
@@ -196,9 +191,12 @@ class _Timeline:
     def add(self, duration: float, s0: float, v0: float, acc: float, piece: int) -> None:
         if duration <= 0.0:
             return
-        for name, value in (("t0", self.end), ("dur", duration), ("s0", s0), ("v0", v0),
-                            ("acc", acc), ("piece", piece)):
-            getattr(self, name).append(value)
+        self.t0.append(self.end)
+        self.dur.append(duration)
+        self.s0.append(s0)
+        self.v0.append(v0)
+        self.acc.append(acc)
+        self.piece.append(piece)
         self.end += duration
 
     def add_trapezoid(self, s0: float, length: float, u0: float, u1: float, v_cap: float,
