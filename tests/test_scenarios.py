@@ -8,6 +8,7 @@ follow set-point (patent [0060]-[0063]); its timing is checked by hand below.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import math
 import pickle
@@ -154,6 +155,25 @@ def test_scenarios_and_trajectories_pickle():
     assert pickle.loads(pickle.dumps(sc)) == sc and copy.deepcopy(sc) == sc
     tr = sc.pedestrian_trajectories()[0]
     np.testing.assert_array_equal(pickle.loads(pickle.dumps(tr)).position(4.2), tr.position(4.2))
+
+
+def test_a_walker_spec_builds_its_trajectory_once():
+    """Generator, feasibility check and worlds share one trajectory per walker spec; equal
+    specs stay equal, and a pickle carries the fields only (the copy builds its own)."""
+    sc = generate("crowd", 5, 0.7)
+    person = sc.person_trajectory()
+    assert sc.person_trajectory() is person is sc.person.trajectory()
+    walkers = sc.pedestrian_trajectories()
+    assert [w is v for w, v in zip(walkers, sc.pedestrian_trajectories())] == [True] * len(walkers)
+    fresh = PersonTrajectory(sc.person)  # what the cached one must equal
+    times = np.linspace(0.0, sc.duration, 57)
+    np.testing.assert_array_equal(person.positions(times), fresh.positions(times))
+    back = pickle.loads(pickle.dumps(sc))
+    assert back == sc and hash(back) == hash(sc)
+    assert "_trajectory" not in back.person.__dict__
+    np.testing.assert_array_equal(back.person_trajectory().positions(times),
+                                  fresh.positions(times))
+    assert "_trajectory" not in dataclasses.replace(sc.person, speed=1.1).__dict__
 
 
 def test_scenario_normalises_points():

@@ -271,7 +271,7 @@ def _pillars(rng: np.random.Generator, d: float) -> Layout:
     person = _person(rng, d, walk(extra), pause_rate=0.05 + 0.1 * d, speed_change=0.1,
                      turn_radius=0.4)
     for _ in range(8):  # widen the detours until the rounded corners keep the margin
-        path = PersonTrajectory(person).path(0.02)
+        path = person.trajectory().path(0.02)
         deficit = max(
             r + margin - float(np.min(np.hypot(path[:, 0] - px, path[:, 1])))
             for px, r, _ in detours)
@@ -280,7 +280,7 @@ def _pillars(rng: np.random.Generator, d: float) -> Layout:
         extra += deficit + 1e-3
         person = replace(person, waypoints=tuple(walk(extra)))
     del waypoints
-    trajectory = PersonTrajectory(person)
+    trajectory = person.trajectory()
     route = route_points((0.0, 0.0), trajectory, 0.1)
     total = lead + trajectory.length
     for _ in range(2 + round(4.0 * d)):
@@ -414,7 +414,7 @@ def _clutter(rng: np.random.Generator, d: float) -> Layout:
     waypoints = _wander(rng, (lead, 0.0), rng.uniform(9.0, 15.0), 2 + int(rng.integers(0, 2)),
                         math.radians(20.0 + 40.0 * d), y_limit=2.5)
     person = _person(rng, d, waypoints, pause_rate=0.1 + 0.2 * d, speed_change=0.15)
-    trajectory = PersonTrajectory(person)
+    trajectory = person.trajectory()
     route = route_points((0.0, 0.0), trajectory, 0.1)
     total = lead + trajectory.length
     room = _room(waypoints)
@@ -527,7 +527,7 @@ def _crossing(rng: np.random.Generator, d: float) -> Layout:
     waypoints = _wander(rng, (lead, 0.0), rng.uniform(11.0, 17.0), 1, math.radians(25.0),
                         y_limit=2.0)
     person = _person(rng, d, waypoints, pause_rate=0.0, speed_change=0.1)
-    trajectory = PersonTrajectory(person)
+    trajectory = person.trajectory()
     crossings: list[float] = []
     for _ in range(1 + round(2.0 * d)):
         for _ in range(_PLACE_TRIES):
@@ -601,7 +601,7 @@ def _slalom(rng: np.random.Generator, d: float) -> Layout:
     person = _person(rng, d, list(weave(amplitude)), pause_rate=0.0, speed_change=0.1,
                      turn_radius=0.6)
     for _ in range(5):  # widen the weave until the rounded corners keep `clear` too
-        path = PersonTrajectory(person).path(0.02)
+        path = person.trajectory().path(0.02)
         deficit = reach - float(np.linalg.norm(
             path[:, None, :] - np.array([p.center for p in pillars])[None], axis=2).min())
         if deficit <= 1e-3:
@@ -637,7 +637,7 @@ def _rng(family: str, seed: int, attempt: int) -> np.random.Generator:
 def _assemble(family: str, seed: int, difficulty: float, layout: Layout
               ) -> tuple[Scenario | None, tuple[str, ...]]:
     """The scenario of a layout, or None and why its walk is out of range."""
-    trajectory = PersonTrajectory(layout.person)
+    trajectory = layout.person.trajectory()
     problems = []
     lo, hi = WALK_LENGTH
     if not lo <= trajectory.length <= hi:

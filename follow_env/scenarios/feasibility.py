@@ -365,7 +365,7 @@ def check_feasible(scenario: Scenario, robot_radius: float = ROBOT_RADIUS,
             f"spacing and time_step must be > 0, got {spacing}, {time_step}")
     if walkers_meet is None:
         walkers_meet = scenario.family in STEERED_WALKERS
-    person = PersonTrajectory(scenario.person)
+    person = scenario.person_trajectory()
     problems: list[str] = []
     person_path = person.path(spacing)
     obstacles = scenario.obstacles

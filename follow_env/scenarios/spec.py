@@ -209,8 +209,28 @@ OBSTACLE_TYPES: dict[str, type] = {cls.kind: cls for cls in (CircleObstacle, Box
 """Static obstacle classes by their YAML ``type:``."""
 
 
+class _Walk:
+    """What the two walker specs share: their walk as a trajectory, built once."""
+
+    def trajectory(self) -> PersonTrajectory:
+        """This walk as a :class:`~follow_env.scenarios.PersonTrajectory`, built on first use
+        and kept by the spec: a trajectory is a function of the frozen spec alone, so the
+        scenario's generator, its feasibility check and every world built from it share one."""
+        walk = self.__dict__.get("_trajectory")
+        if walk is None:
+            from follow_env.scenarios.trajectory import PersonTrajectory
+
+            walk = PersonTrajectory(self)
+            object.__setattr__(self, "_trajectory", walk)
+        return walk
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The fields only: a pickled spec builds its trajectory again where it is used."""
+        return {k: v for k, v in self.__dict__.items() if k != "_trajectory"}
+
+
 @dataclass(frozen=True)
-class Pedestrian:
+class Pedestrian(_Walk):
     """Another walker on a scripted path: a moving circular obstacle.
 
     It stands at the first waypoint for ``delay`` seconds, then walks the waypoints at
@@ -242,7 +262,7 @@ class Pedestrian:
 
 
 @dataclass(frozen=True)
-class PersonSpec:
+class PersonSpec(_Walk):
     """The followed person's walk and body.
 
     The person stands at the first waypoint at t = 0 and walks the waypoints once, then stays
@@ -413,16 +433,13 @@ class Scenario:
 
     # ------------------------------------------------------------------------ the walkers
     def person_trajectory(self) -> PersonTrajectory:
-        """The person's walk as a :class:`~follow_env.scenarios.PersonTrajectory`."""
-        from follow_env.scenarios.trajectory import PersonTrajectory
-
-        return PersonTrajectory(self.person)
+        """The person's walk as a :class:`~follow_env.scenarios.PersonTrajectory` (the one
+        :meth:`PersonSpec.trajectory` keeps)."""
+        return self.person.trajectory()
 
     def pedestrian_trajectories(self) -> list[PersonTrajectory]:
-        """One trajectory per pedestrian, in order."""
-        from follow_env.scenarios.trajectory import PersonTrajectory
-
-        return [PersonTrajectory(p) for p in self.pedestrians]
+        """One trajectory per pedestrian, in order (:meth:`Pedestrian.trajectory`)."""
+        return [p.trajectory() for p in self.pedestrians]
 
     def extent(self, margin: float = 1.0) -> tuple[float, float, float, float]:
         """Bounding box ``(x_min, y_min, x_max, y_max)`` [m] of everything, plus ``margin``.
