@@ -216,12 +216,10 @@ def _path_length(xy: np.ndarray) -> float:
 
 
 def _longest_run(flags: np.ndarray) -> int:
-    """Length of the longest run of True in a boolean array."""
-    best = run = 0
-    for f in flags:
-        run = run + 1 if f else 0
-        best = max(best, run)
-    return best
+    """Length of the longest run of True in a boolean array: the longest distance between
+    the ends of a run, read off the places where the flags change."""
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], np.asarray(flags, dtype=np.int8), [0]))))
+    return int((edges[1::2] - edges[::2]).max(initial=0))
 
 
 def _largest_jump(values: np.ndarray) -> float:

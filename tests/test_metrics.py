@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from follow_env.metrics import METRIC_NAMES, EpisodeLog, episode_metrics, sign_changes
 
@@ -138,3 +140,15 @@ def test_sign_changes_skip_zeros():
 def test_empty_log():
     m = episode_metrics(EpisodeLog(dt=0.05, Ds=1.0, allowed_gap=1.0))
     assert m["success"] == 0.0 and math.isnan(m["tracking_error_m"])
+
+
+@given(st.lists(st.booleans(), max_size=80))
+def test_longest_run_is_the_longest_stretch_of_true(flags):
+    """The longest lost stretch: against a step-by-step count."""
+    from follow_env.metrics import _longest_run
+
+    best = run = 0
+    for flag in flags:
+        run = run + 1 if flag else 0
+        best = max(best, run)
+    assert _longest_run(np.array(flags, dtype=bool)) == best
