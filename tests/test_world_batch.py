@@ -244,6 +244,9 @@ def test_faults_stop_one_world_and_leave_the_others_untouched(alone):
     faults = batch.fault
     assert "wheel_setpoints not finite" in faults[3] and "person" in faults[5]
     assert [i for i, f in enumerate(faults) if f is not None] == [3, 5]
+    assert np.flatnonzero(batch.faulted).tolist() == [3, 5]
+    batch.reset(3, scenario(3))  # a new episode clears the fault
+    assert np.flatnonzero(batch.faulted).tolist() == [5] and batch.fault[3] is None
 
 
 def test_a_non_finite_duration_faults_every_stepped_world():

@@ -54,6 +54,10 @@ _CONTACT_CODES = {CollisionType.OBSTACLE: Contact.STATIC,
                   CollisionType.PERSON: Contact.PERSON}
 """The world's kind of a contact's other shape -> the episode log's contact code."""
 
+_CONTACT_TABLE = np.zeros(max(CollisionType) + 1, dtype=np.int64)
+_CONTACT_TABLE[list(_CONTACT_CODES)] = list(_CONTACT_CODES.values())
+""":data:`_CONTACT_CODES` as an array indexed by the world's kind (0 = no contact)."""
+
 RESET_OPTIONS = ("scenario", "family", "scenario_seed", "difficulty", "person_trajectory",
                  "curves", "form")
 """Keys ``reset(options=...)`` accepts for one episode.
@@ -390,7 +394,7 @@ class FollowEpisodes:
                             self.sensors.camera.reason, robot_yaw=snapshot.pose[:, 2])
 
         faults = self.world.fault
-        faulted = np.array([f is not None for f in faults])
+        faulted = self.world.faulted
         t = self.world.t
         terminated = stepped & ((cfg.terminate_on_collision & (new_collisions > 0))
                                 | (self.lost_time > cfg.lost_timeout))
@@ -428,10 +432,7 @@ class FollowEpisodes:
         contact when the episode had none before, else its latest (docs/design.md §7)."""
         first = self.collisions_seen == 0
         rows = np.where(first[:, None], self.world.first_contact, self.world.last_contact)
-        kind = rows[:, 0].astype(np.int64)
-        contact = np.zeros(self.n, dtype=np.int64)
-        for world_kind, code in _CONTACT_CODES.items():
-            contact[kind == world_kind] = code
+        contact = _CONTACT_TABLE[rows[:, 0].astype(np.int64)]
         contact[new_collisions <= 0] = Contact.NONE
         return contact, (rows[:, 2] > 0.5) & (contact != Contact.NONE)
 

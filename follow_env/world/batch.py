@@ -168,6 +168,11 @@ class WorldBatch:
         return list(self._state().fault)
 
     @property
+    def faulted(self) -> np.ndarray:
+        """(N,) bool, the worlds with a :attr:`fault`."""
+        return self._state().faulted.copy()
+
+    @property
     def robot_start(self) -> np.ndarray:
         """(N, 3) robot start poses after spawn re-sampling [m, m, rad], world frame."""
         return self._state().robot_start.copy()

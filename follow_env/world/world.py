@@ -154,7 +154,7 @@ class BatchState:
         first_contact, last_contact: (N, 3) the first and the latest counted contact begin of
             each world since it was built (:data:`CONTACT_COLUMNS`).
         person_height, person_radius: (N,) [m]; robot_start: (N, 3) [m, m, rad].
-        fault: per world ``None`` or why it stopped.
+        fault: per world ``None`` or why it stopped; ``faulted`` (N,) bool: which have one.
         statics: per world its ``StaticGeometry`` (set with :meth:`set_static`; packed for the
             sensors once per change, :meth:`packed_statics`).
         pedestrians: the pedestrians' circles ``(cx, cy, radius)`` [m] of every world as one
@@ -199,6 +199,7 @@ class BatchState:
         self.person_radius = np.zeros(n)
         self.robot_start = np.zeros((n, 3))
         self.fault: list[str | None] = [None] * n
+        self.faulted = np.zeros(n, dtype=bool)  # fault[i] is not None
         self.statics: list = [None] * n
         self._packed_statics: GeometryBatch | None = None
         self.pedestrians = CircleBatch.of([None] * n)
@@ -614,6 +615,7 @@ class World:
     def fault(self, value: str | None) -> None:
         self._fault = value
         self._shared.fault[self._row] = value
+        self._shared.faulted[self._row] = value is not None
 
     @property
     def collisions(self) -> int:
@@ -1053,9 +1055,8 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     first = next(world for world in worlds if world is not None).slot  # rows not built: inactive
     drive, heads, forward = first.drive, first.heads, first.forward
     n = len(worlds)
-    candidates = range(n) if active is None else np.flatnonzero(active).tolist()
-    faults = first.shared.fault
-    rows = [i for i in candidates if faults[i] is None]
+    healthy = ~first.shared.faulted
+    rows = np.flatnonzero(healthy if active is None else healthy & active).tolist()
     if not rows:
         return
     good = _input_faults(worlds, rows, setpoints, targets, duration)
