@@ -209,7 +209,7 @@ OBSTACLE_TYPES: dict[str, type] = {cls.kind: cls for cls in (CircleObstacle, Box
 """Static obstacle classes by their YAML ``type:``."""
 
 
-class _Walk:
+class _Walker:
     """What the two walker specs share: their walk as a trajectory, built once."""
 
     def trajectory(self) -> PersonTrajectory:
@@ -230,7 +230,7 @@ class _Walk:
 
 
 @dataclass(frozen=True)
-class Pedestrian(_Walk):
+class Pedestrian(_Walker):
     """Another walker on a scripted path: a moving circular obstacle.
 
     It stands at the first waypoint for ``delay`` seconds, then walks the waypoints at
@@ -262,7 +262,7 @@ class Pedestrian(_Walk):
 
 
 @dataclass(frozen=True)
-class PersonSpec(_Walk):
+class PersonSpec(_Walker):
     """The followed person's walk and body.
 
     The person stands at the first waypoint at t = 0 and walks the waypoints once, then stays
