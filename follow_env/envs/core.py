@@ -393,7 +393,6 @@ class FollowEpisodes:
                             command.p12, command.p2[:, 1], contact, toward,
                             self.sensors.camera.reason, robot_yaw=snapshot.pose[:, 2])
 
-        faults = self.world.fault
         faulted = self.world.faulted
         t = self.world.t
         terminated = stepped & ((cfg.terminate_on_collision & (new_collisions > 0))
@@ -404,7 +403,9 @@ class FollowEpisodes:
         truncated |= bad_reward
 
         final = {}
-        for i in np.flatnonzero(terminated | truncated):
+        ended = np.flatnonzero(terminated | truncated)
+        faults = self.world.fault if ended.size else []
+        for i in ended:
             fault = faults[i] or ("non-finite reward" if bad_reward[i] else None)
             log = self.log.episode(int(i), int(collisions[i]), bool(terminated[i]),
                                    bool(truncated[i]) and fault is None, fault)

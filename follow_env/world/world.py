@@ -592,7 +592,7 @@ class World:
     # state
     # ---------------------------------------------------------------------------------------
 
-    # the clock is the world's row of the batch's BatchState.t; the fault and the counters
+    # the clock and the fault are the world's rows of the batch's BatchState; the counters
     # are the world's own values, mirrored into its row on every change
 
     @property
@@ -608,12 +608,12 @@ class World:
 
     @property
     def fault(self) -> str | None:
-        """``None``, or why the world stopped (a non-finite input or state)."""
-        return self._fault
+        """``None``, or why the world stopped (a non-finite input or state; the world's row
+        of the batch's ``BatchState.fault``)."""
+        return self._shared.fault[self._row]
 
     @fault.setter
     def fault(self, value: str | None) -> None:
-        self._fault = value
         self._shared.fault[self._row] = value
         self._shared.faulted[self._row] = value is not None
 
