@@ -20,7 +20,7 @@ from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
 BUFFERS = "follow_env/native_buffers.h"  # buffer helpers every extension includes
-NUMPY_RULES = "follow_env/native_numpy.h"  # numpy's float64 rules the controller kernels mirror
+NUMPY_RULES = "follow_env/native_numpy.h"  # numpy's float64 rules the kernels mirror
 
 
 class BuildExt(build_ext):
@@ -34,8 +34,6 @@ class BuildExt(build_ext):
         for ext in self.extensions:
             ext.extra_compile_args = flags
         super().build_extensions()
-
-
 
 
 def noise_extension() -> list[Extension]:
@@ -52,20 +50,19 @@ def noise_extension() -> list[Extension]:
                       library_dirs=libraries, libraries=["npyrandom", "npymath"])]
 
 
+def kernel(name: str, source: str, *headers: str) -> Extension:
+    """An optional extension of one C file that includes the shared ``headers``."""
+    return Extension(name, [source], depends=[BUFFERS, *headers], optional=True)
+
+
 setup(
     ext_modules=[
-        Extension("follow_env.geometry_native", ["follow_env/geometry_native.c"],
-                  depends=[BUFFERS], optional=True, extra_compile_args=["-O2"]),
-        Extension("follow_env.world.physics_native", ["follow_env/world/physics_native.c"],
-                  depends=[BUFFERS], optional=True, extra_compile_args=["-O2"]),
-        Extension("follow_env.controller.obstacle_native",
-                  ["follow_env/controller/obstacle_native.c"], depends=[BUFFERS, NUMPY_RULES],
-                  optional=True,
-                  extra_compile_args=["-O2"]),
-        Extension("follow_env.controller.motion_native",
-                  ["follow_env/controller/motion_native.c"], depends=[BUFFERS, NUMPY_RULES],
-                  optional=True,
-                  extra_compile_args=["-O2"]),
+        kernel("follow_env.geometry_native", "follow_env/geometry_native.c", NUMPY_RULES),
+        kernel("follow_env.world.physics_native", "follow_env/world/physics_native.c"),
+        kernel("follow_env.controller.obstacle_native",
+               "follow_env/controller/obstacle_native.c", NUMPY_RULES),
+        kernel("follow_env.controller.motion_native", "follow_env/controller/motion_native.c",
+               NUMPY_RULES),
         *noise_extension(),
     ],
     cmdclass={"build_ext": BuildExt},

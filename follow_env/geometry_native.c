@@ -38,6 +38,7 @@
 #include <string.h>
 
 #include "native_buffers.h"
+#include "native_numpy.h"
 
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
@@ -226,30 +227,6 @@ static inline const double *scene_circle(const Scene *sc, Py_ssize_t i)
 static inline double clip(double x, double lo, double hi)
 {
     return x < lo ? lo : (x > hi ? hi : x);
-}
-
-/* np.maximum: NaN propagates. */
-static inline double np_maximum(double a, double b)
-{
-    if (a != a) {
-        return a;
-    }
-    if (b != b) {
-        return b;
-    }
-    return a >= b ? a : b;
-}
-
-/* np.minimum: NaN propagates. */
-static inline double np_minimum(double a, double b)
-{
-    if (a != a) {
-        return a;
-    }
-    if (b != b) {
-        return b;
-    }
-    return a <= b ? a : b;
 }
 
 /* Python's builtin min(a, b) / max(a, b). */
@@ -1011,22 +988,6 @@ static int u8_get(PyObject *obj, U8 *b, const char *name)
     }
     b->data = (unsigned char *)b->view.buf;
     b->n = b->view.len;
-    return 0;
-}
-
-/* Offsets (n + 1,) that start at 0, never decrease and end at total; ValueError otherwise. */
-static int check_offsets(const int64_t *off, Py_ssize_t n, Py_ssize_t total, const char *name)
-{
-    if (off[0] != 0 || off[n] != (int64_t)total) {
-        PyErr_Format(PyExc_ValueError, "%s: must start at 0 and end at %zd", name, total);
-        return -1;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
-        if (off[i + 1] < off[i]) {
-            PyErr_Format(PyExc_ValueError, "%s: must not decrease", name);
-            return -1;
-        }
-    }
     return 0;
 }
 

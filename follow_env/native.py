@@ -24,7 +24,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import ModuleType
 
-__all__ = ["Switch", "Unsupported", "libm_differs", "load_extension", "native_setting"]
+__all__ = ["Switch", "Unsupported", "libm_differs", "load_extension", "native_setting",
+           "same_numbers"]
 
 
 class Unsupported(str):
@@ -56,6 +57,20 @@ def libm_differs(functions: tuple[str, ...] = ("cos", "sin", "arctan2"),
         if numpy_values != c_values:
             return name
     return None
+
+
+def same_numbers(a: object, b: object) -> bool:
+    """The same dtype, shape and values, nans at the same places and the same signs of zero:
+    what a kernel's self-check at import asks of its answers against the reference. (Not a
+    nan's own bits: where two nans meet, numpy's loops give either one's, depending on the
+    batch size and the place in it.)"""
+    import numpy as np
+
+    a, b = np.asarray(a), np.asarray(b)
+    if a.dtype != b.dtype or a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
+        return False
+    x, y = a.astype(float), b.astype(float)
+    return np.array_equal(np.signbit(x) & ~np.isnan(x), np.signbit(y) & ~np.isnan(y))
 
 
 def native_setting() -> bool | None:

@@ -1,7 +1,7 @@
 /* Buffer-protocol helpers shared by the compiled kernels of follow_env (geometry_native.c,
- * world/physics_native.c, sensors/noise_native.c and controller/motion_native.c): reading a
- * buffer's element format and releasing a held view. Each kernel checks its own dtypes and
- * shapes with them.
+ * world/physics_native.c, sensors/noise_native.c, controller/obstacle_native.c and
+ * controller/motion_native.c): reading a buffer's element format, releasing a held view and
+ * checking an offsets array. Each kernel checks its own dtypes and shapes with them.
  *
  * Plain CPython C API; include after <Python.h>.
  */
@@ -49,6 +49,23 @@ static inline void view_release(Py_buffer *view, int *held)
         PyBuffer_Release(view);
         *held = 0;
     }
+}
+
+/* Offsets (n + 1,) that start at 0, never decrease and end at total; ValueError otherwise. */
+static inline int check_offsets(const int64_t *off, Py_ssize_t n, Py_ssize_t total,
+                                const char *name)
+{
+    if (off[0] != 0 || off[n] != (int64_t)total) {
+        PyErr_Format(PyExc_ValueError, "%s: must start at 0 and end at %zd", name, total);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (off[i + 1] < off[i]) {
+            PyErr_Format(PyExc_ValueError, "%s: must not decrease", name);
+            return -1;
+        }
+    }
+    return 0;
 }
 
 #endif /* FOLLOW_ENV_NATIVE_BUFFERS_H */

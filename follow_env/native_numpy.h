@@ -1,5 +1,5 @@
-/* numpy's float64 rules that the compiled kernels of the controller mirror
- * (controller/obstacle_native.c, controller/motion_native.c), so that their numbers are the
+/* numpy's float64 rules that the compiled kernels mirror (geometry_native.c,
+ * controller/obstacle_native.c, controller/motion_native.c), so that their numbers are the
  * numpy reference's bit for bit.
  *
  * np.maximum(a, b) / np.minimum(a, b): a NaN operand propagates (the first one when both

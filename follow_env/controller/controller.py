@@ -71,7 +71,7 @@ from follow_env.controller.potential import check_dofs, check_form, potential_fi
 from follow_env.controller.readings import Command, Readings, is_batch, stack
 from follow_env.controller.robot import HeadConfig
 from follow_env.controller.synthesis import synthesize
-from follow_env.native import Switch, Unsupported, libm_differs, load_extension
+from follow_env.native import Switch, Unsupported, libm_differs, load_extension, same_numbers
 
 
 @dataclass(frozen=True, eq=False)
@@ -816,16 +816,6 @@ def _check_perception(n: int, rng: np.random.Generator) -> Perception:
                       observation=None)
 
 
-def _same_numbers(a: np.ndarray, b: np.ndarray) -> bool:
-    """The same dtype, shape and values, nans at the same places and the same signs of zero.
-    (Not a nan's own bits: where two nans meet, numpy's loops give either one's, depending on
-    the batch size and the place in it.)"""
-    if a.dtype != b.dtype or a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
-        return False
-    x, y = a.astype(float), b.astype(float)
-    return np.array_equal(np.signbit(x) & ~np.isnan(x), np.signbit(y) & ~np.isnan(y))
-
-
 def _tick_numbers(out: tuple[np.ndarray, ...], ctrl: PatentController) -> np.ndarray:
     """A module 1005 tick's outputs and the loop states after it, as one float64 vector."""
     loops = (getattr(pid, name) for pid in (ctrl.pid_x, ctrl.pid_y, ctrl.pid_rz)
@@ -869,7 +859,7 @@ def _motion_problem(extension: ModuleType) -> str | None:
             except Exception as error:  # a broken build: the numpy path is used
                 return f"follow_env.controller.motion_native fails its check: {error!r}"
             want = reference._motion_numpy(p12, following, perception)
-            if got is None or not _same_numbers(_tick_numbers(got, compiled),
+            if got is None or not same_numbers(_tick_numbers(got, compiled),
                                                 _tick_numbers(want, reference)):
                 return ("follow_env.controller.motion_native computes other numbers than the "
                         "numpy module 1005 (a C library whose cos, atan2 or hypot are not "

@@ -418,18 +418,17 @@ static PyObject *py_tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs
 
         /* _head_targets ([0108]-[0116]) and HeadController.step */
         const double yaw = F(a[A_HEAD_YAW], i), pitch = F(a[A_HEAD_PITCH], i);
-        const double X = known ? px : 1.0, Y = known ? py : 0.0;
-        double yaw_target = known ? atan2(Y - by, X - bx) : yaw; /* [0110], from the pivot */
+        double yaw_target = known ? atan2(py - by, px - bx) : yaw; /* [0110], from the pivot */
         double pitch_target = pitch;
         if (target_dof == 2.0) {
             double z = F(a[A_PERSON_Z], i);
             const int has_z = known && isfinite(z);
             if (has_z) {
                 if (patent_pitch) { /* [0115] Ry = arctan(X / Z), literally */
-                    pitch_target = atan2(X, z);
+                    pitch_target = atan2(px, z);
                 }
                 else {
-                    double horizontal = np_maximum(hypot(X - bx, Y - by), 1e-3);
+                    double horizontal = np_maximum(hypot(px - bx, py - by), 1e-3);
                     pitch_target = atan2(z - bz, horizontal);
                 }
             }

@@ -58,7 +58,7 @@ import numpy as np
 from follow_env.config import choice
 from follow_env.controller.readings import RANGE_SENSORS, LidarScan, RangeRing, Readings
 from follow_env.controller.robot import OutlineConfig
-from follow_env.native import Switch, Unsupported, libm_differs, load_extension
+from follow_env.native import Switch, Unsupported, libm_differs, load_extension, same_numbers
 
 OBSTACLE_SENSORS = RANGE_SENSORS
 """Names of the obstacle sensors detection can pool: the range-sensor fields of ``Readings``
@@ -513,13 +513,11 @@ def _detect_native(kernel: ModuleType, points: np.ndarray, person: np.ndarray | 
         person = np.ascontiguousarray(person, dtype=float)
         if person.shape != (*batch, 2):
             return None
-    gate = np.asarray(gate, dtype=float)
-    if gate.ndim == 0:
-        gate = float(gate)
-    elif gate.shape == batch:
+    gate = np.asarray(gate, dtype=float)  # 0-d: one gate for every robot
+    if gate.ndim:
+        if gate.shape != batch:
+            return None
         gate = np.ascontiguousarray(gate)
-    else:
-        return None
     points_d = np.empty(points.shape[:-1])
     d, theta = np.empty(batch), np.empty(batch)
     r, point = np.empty((*batch, 2)), np.empty((*batch, 2))
@@ -671,17 +669,11 @@ _OBSTACLE_ABI = 1
 _NATIVE_NAME = "follow_env.controller.obstacle_native"
 
 
-def _same(a: object, b: object) -> bool:
-    """Same shape and the same numbers, the sign of zeros too (``nan`` equal to ``nan``)."""
-    a, b = np.asarray(a), np.asarray(b)
-    return (a.shape == b.shape and a.dtype == b.dtype
-            and bool(np.all(((a == b) & (np.signbit(a) == np.signbit(b)))
-                            | (np.isnan(a) & np.isnan(b)))))
-
-
 def _same_reading(a: ObstacleReading, b: ObstacleReading) -> bool:
-    """Two readings with the same numbers (:func:`_same` field by field)."""
-    return all(_same(getattr(a, name), getattr(b, name)) for name in ("d", "theta", "r", "point"))
+    """Two readings with the same numbers (:func:`~follow_env.native.same_numbers` field by
+    field)."""
+    return all(same_numbers(getattr(a, name), getattr(b, name))
+               for name in ("d", "theta", "r", "point"))
 
 
 def _problem(extension: ModuleType) -> str | None:
@@ -711,17 +703,18 @@ def _problem(extension: ModuleType) -> str | None:
                         [0.1, -2.0]]])
     for outline in (OutlineConfig(shape="circle", radius=0.25),
                     OutlineConfig(shape="rectangle", length=0.6, width=0.4)):
-        if not _same(_lidar_points_native(extension, scan), lidar_points(scan)):
+        if not same_numbers(_lidar_points_native(extension, scan), lidar_points(scan)):
             break
         found = _detect_native(extension, sensor_points(readings, outline), person,
                                np.array([0.5, 0.5, 0.0]), outline)
         want = detect_points(readings, outline, person=person,
                              person_gate=np.array([0.5, 0.5, 0.0]))
         if found is None or not (_same_reading(found[0], want[0])
-                                 and _same(found[1], want[1]) and _same(found[2], want[2])):
+                                 and same_numbers(found[1], want[1])
+                                 and same_numbers(found[2], want[2])):
             break
-        if not all(_same(_sector_minima_native(extension, q, outline, n, 3.0, d),
-                         sector_minima(q, outline, n, 3.0, d))
+        if not all(same_numbers(_sector_minima_native(extension, q, outline, n, 3.0, d),
+                                sector_minima(q, outline, n, 3.0, d))
                    for q, d in ((points, None), (want[1], None), (want[1], want[2]))
                    for n in (1, 3, 8)):
             break

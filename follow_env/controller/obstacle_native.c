@@ -45,7 +45,7 @@
 
 #define OBSTACLE_ABI 1 /* bump together with obstacle._OBSTACLE_ABI when a call changes */
 
-#define PI 3.141592653589793238462643383279502884 /* math.pi */
+#define PI Py_MATH_PI /* math.pi */
 #define MAX_DIMS 32
 
 /* ------------------------------------------------------------------------- buffers */

@@ -456,32 +456,18 @@ static PyObject *py_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
         goto done;
     }
     const int64_t *off = (const int64_t *)offsets.view.buf;
-    if (off[0] != 0 || off[m] != (int64_t)n_agents_total) {
-        PyErr_Format(PyExc_ValueError, "agent_offsets: must start at 0 and end at %zd",
-                     n_agents_total);
+    if (check_offsets(off, m, n_agents_total, "agent_offsets") < 0) {
         goto done;
     }
     Py_ssize_t max_agents = 0;
     for (Py_ssize_t i = 0; i < m; i++) {
-        if (off[i + 1] < off[i]) {
-            PyErr_SetString(PyExc_ValueError, "agent_offsets: must not decrease");
-            goto done;
-        }
         if (off[i + 1] - off[i] > max_agents) {
             max_agents = (Py_ssize_t)(off[i + 1] - off[i]);
         }
     }
     const int64_t *co = (const int64_t *)circle_offsets.view.buf;
-    if (co[0] != 0 || co[n_rows] != (int64_t)circles.view.shape[0]) {
-        PyErr_Format(PyExc_ValueError, "circle_offsets: must start at 0 and end at %zd",
-                     circles.view.shape[0]);
+    if (check_offsets(co, n_rows, circles.view.shape[0], "circle_offsets") < 0) {
         goto done;
-    }
-    for (Py_ssize_t r = 0; r < n_rows; r++) {
-        if (co[r + 1] < co[r]) {
-            PyErr_SetString(PyExc_ValueError, "circle_offsets: must not decrease");
-            goto done;
-        }
     }
     for (Py_ssize_t i = 0; i < m; i++) {
         int64_t n_agents = off[i + 1] - off[i], n_circles = co[row[i] + 1] - co[row[i]];
@@ -873,8 +859,6 @@ done:
     return result;
 }
 
-/* ----------------------------------------------------------------------- module */
-
 /* ------------------------------------------------------------------ pending pymunk work */
 
 /* The attributes of a pymunk.Space that follow_env.world.world._pending reads: True if any is
@@ -940,6 +924,8 @@ fail:
     Py_DECREF(out);
     return NULL;
 }
+
+/* ----------------------------------------------------------------------- module */
 
 static PyMethodDef methods[] = {
     {"init", (PyCFunction)py_init, METH_O, init_doc},
@@ -1007,8 +993,7 @@ PyMODINIT_FUNC PyInit_physics_native(void)
             return NULL;
         }
     }
-    if (add_names(mod, "PENDING_ATTRIBUTES", pending_names, N_PENDING) < 0 ||
-        PyModule_AddIntConstant(mod, "ABI", ABI) < 0 ||
+    if (PyModule_AddIntConstant(mod, "ABI", ABI) < 0 ||
         PyModule_AddIntConstant(mod, "SAVED_ROBOT", SAVED_ROBOT) < 0 ||
         PyModule_AddIntConstant(mod, "SAVED_AGENT", SAVED_AGENT) < 0 ||
         PyModule_AddIntConstant(mod, "STATE_COLUMNS", STATE_COLUMNS) < 0) {
