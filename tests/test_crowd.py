@@ -26,6 +26,7 @@ from follow_env.world.crowd import (
     CrowdConfig,
     obstacle_polygons,
     preferred_velocities,
+    walk_crowd_batch,
     walk_crowds,
 )
 
@@ -255,6 +256,53 @@ def test_crowds_walked_together_walk_as_each_alone():
     assert not packed.holds(together[:2]) and not packed.holds(crowds())
     assert packed.bounds == [0, 1, 3, 6]
     np.testing.assert_array_equal(packed.radii, np.concatenate([c.radii for c in together]))
+
+
+def test_a_batch_that_holds_the_crowds_state_walks_each_as_alone():
+    """A CrowdBatch kept from period to period holds its crowds' positions and goals (the
+    crowds' own arrays are views of its rows) and knows their simulators' time step: it walks
+    every crowd as the crowd walks alone, also while another batch takes two of its crowds
+    for a few periods at other key intervals, and the crowds read their own state."""
+    def shuttle(seed: int) -> Pedestrian:  # short legs: waypoints are reached and passed
+        rng = np.random.default_rng(seed)
+        y0, y1 = rng.uniform(-0.6, 0.6, size=2)
+        return Pedestrian(waypoints=((-1.5, float(y0)), (1.5, float(y1))),
+                          speed=float(rng.uniform(0.8, 1.4)), delay=0.05 * (seed % 3))
+
+    scenes = [corridor(tuple(shuttle(s + 3 * k) for s in range(k + 1))) for k in range(3)]
+    robots = np.array([[0.0, 0.9, 0.0, 0.0], [0.5, -0.9, 0.2, 0.0], [-0.5, 0.9, 0.0, 0.3]])
+
+    def crowds() -> list[Crowd]:
+        return [Crowd(scene, CrowdConfig(), 0.3, 3.0) for scene in scenes]
+
+    together, alone = crowds(), crowds()
+    batch = CrowdBatch.of(together)
+    clock = np.zeros(3)  # each crowd's world time [s]
+    for step in range(90):
+        if step % 15 == 7:  # the last two crowds walked by another batch, at other keys
+            intervals = [0.03, 0.04]
+            person = np.array([[10.0, 0.0], [10.01, 0.0]])
+            walk_crowds(together[1:], clock[1:], intervals, robots[1:], [person] * 2)
+            for crowd, robot, t0 in zip(alone[1:], robots[1:], clock[1:]):
+                crowd.advance(t0, intervals, robot, person)
+            clock[1:] += sum(intervals)
+        intervals = [DT] if step % 4 else [0.02, 0.03]
+        person = np.array([[10.0 - 0.01 * j, 0.1] for j in range(len(intervals))])
+        persons, pedestrians = walk_crowd_batch(batch, clock, intervals, robots,
+                                                np.stack([person] * 3))
+        for c, (crowd, lo, hi) in enumerate(zip(alone, batch.bounds, batch.bounds[1:])):
+            single = crowd.advance(clock[c], intervals, robots[c], person)
+            assert single[:, 0].tobytes() == persons[:, c].tobytes()
+            assert single[:, 1:].tobytes() == pedestrians[:, lo:hi].tobytes(), (step, c)
+            assert together[c].positions().tobytes() == crowd.positions().tobytes()
+            assert together[c]._goal_xy.tobytes() == crowd._goal_xy.tobytes()
+        clock += sum(intervals)
+    assert batch.adopted and batch.time_step == DT
+    assert all(np.shares_memory(crowd._positions, batch.positions) for crowd in together)
+    assert [g.target for g in together[2]._goals] != [1, 1, 1]  # they reached waypoints
+    walk_crowds(together[:1], clock[:1], [DT], robots[:1], [person[:1]])
+    assert not batch.adopted  # another batch took a crowd: this one takes them on again
+    assert not np.shares_memory(together[0]._positions, batch.positions)
 
 
 # ------------------------------------------------------------ the compiled walk (RVO2 direct)

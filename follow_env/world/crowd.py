@@ -170,6 +170,10 @@ class Crowd:
         """A new simulator with the obstacles and the agents (robot if seen, person,
         pedestrians) at the given ``(position, velocity)``."""
         config, margin = self.config, self.config.safety_margin
+        home = getattr(self, "_batch", None)
+        if home is not None:  # its arrays no longer hold this crowd's state
+            home.adopted = False
+        self._batch: CrowdBatch | None = None  # the batch whose arrays hold its state
         sim = self._sim = pyrvo.RVOSimulator()
         sim.set_agent_defaults(config.neighbor_dist, config.max_neighbors, config.time_horizon,
                                config.time_horizon_obst, 0.3, self.max_speed, (0.0, 0.0))
@@ -209,7 +213,8 @@ class Crowd:
     # ------------------------------------------------------------------------------ state
 
     def positions(self) -> np.ndarray:
-        """(m, 2) the pedestrians' current positions [m]."""
+        """(m, 2) the pedestrians' current positions [m] (a copy: ``_positions`` may be rows of
+        a :class:`CrowdBatch`'s array)."""
         return self._positions.copy()
 
     def _where(self) -> list[tuple[float, float]]:
@@ -330,11 +335,18 @@ def _walk_key(crowds: Sequence[Crowd], robots: np.ndarray | None, goals: Sequenc
         out[bounds[c]:bounds[c + 1]] = np.reshape(crowd._where(), (-1, 2))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class CrowdBatch:
-    """Crowds of several worlds walked together, with what stays the same while they are
-    (their pedestrians' rows, speeds, delays, goal tolerances and radii, their simulators and
-    agent numbers), so a period's walk assembles only positions, goals and times.
+    """Crowds of several worlds walked together: what stays the same while they are (their
+    pedestrians' rows, speeds, delays, goal tolerances and radii, their simulators and agent
+    numbers) and the pedestrians' positions and goals of all of them, so a period's walk
+    assembles only times.
+
+    The batch holds the crowds' state while it has them (:attr:`adopted`): each crowd's
+    ``_positions`` and ``_goal_xy`` are then its rows of :attr:`positions` and :attr:`goals`
+    (views), which the walk reads and writes in place. A batch takes its crowds on at its
+    first walk (:meth:`adopt`, one copy of their state); a crowd taken on by another batch,
+    or rebuilt, leaves it, and it takes them on again at its next walk.
 
     Build it with :meth:`of`; it holds for as long as the crowds are the same objects (a
     rebuilt world has a new crowd).
@@ -343,6 +355,14 @@ class CrowdBatch:
         crowds: the crowds, one per world.
         bounds: (M + 1,) crowd ``c``'s pedestrians are rows ``bounds[c]:bounds[c + 1]``.
         speeds, delays, tolerance, radii: (P,) per pedestrian [m/s], [s], [m], [m].
+        sims, agents, ids, bounds_array: the compiled walk's arguments (simulators, (M, 3)
+            agent numbers, (P,) pedestrian agent numbers, ``bounds`` as int64).
+        crowd_of: (P,) int64 the crowd of each pedestrian row.
+        positions: (P, 2) the pedestrians' positions [m], world frame (while adopted).
+        goals: (P, 2) the waypoints they head for [m], world frame (while adopted).
+        adopted: the crowds' state is in :attr:`positions` and :attr:`goals`.
+        time_step: the ORCA time step [s] every crowd's simulator has while adopted (None:
+            not known).
     """
 
     crowds: tuple[Crowd, ...]
@@ -355,6 +375,11 @@ class CrowdBatch:
     agents: np.ndarray
     ids: np.ndarray
     bounds_array: np.ndarray
+    crowd_of: np.ndarray
+    positions: np.ndarray
+    goals: np.ndarray
+    adopted: bool = False
+    time_step: float | None = None
 
     @classmethod
     def of(cls, crowds: Sequence[Crowd]) -> CrowdBatch:
@@ -362,6 +387,7 @@ class CrowdBatch:
         crowds = tuple(crowds)
         sizes = [len(crowd._pedestrians) for crowd in crowds]
         bounds = np.cumsum([0, *sizes]).tolist()
+        n = bounds[-1]
         return cls(
             crowds, bounds,
             _concatenate([crowd._speeds for crowd in crowds]),
@@ -372,12 +398,42 @@ class CrowdBatch:
             np.array([crowd._agent_row for crowd in crowds], dtype=np.int64).reshape(-1, 3),
             np.concatenate([crowd._pedestrian_ids for crowd in crowds]
                            or [np.zeros(0, dtype=np.int64)]),
-            np.array(bounds, dtype=np.int64))
+            np.array(bounds, dtype=np.int64),
+            np.repeat(np.arange(len(crowds), dtype=np.int64), sizes),
+            np.zeros((n, 2)), np.zeros((n, 2)))
 
     def holds(self, crowds: Sequence[Crowd]) -> bool:
         """True if this is the batch of exactly these crowd objects, in this order."""
         mine = self.crowds
         return len(mine) == len(crowds) and all(a is b for a, b in zip(mine, crowds))
+
+    def adopt(self) -> None:
+        """Take the crowds' positions and goals into :attr:`positions` and :attr:`goals` and
+        make each crowd's ``_positions`` and ``_goal_xy`` views of its rows (the batch that
+        held a crowd before lets it go)."""
+        crowds, bounds = self.crowds, self.bounds
+        for crowd in crowds:
+            home = crowd._batch
+            if home is not None and home is not self:
+                home.adopted = False
+        if crowds:
+            np.concatenate([crowd._positions for crowd in crowds], out=self.positions)
+            np.concatenate([crowd._goal_xy for crowd in crowds], out=self.goals)
+        for c, crowd in enumerate(crowds):
+            lo, hi = bounds[c], bounds[c + 1]
+            crowd._positions = self.positions[lo:hi]
+            crowd._goal_xy = self.goals[lo:hi]
+            crowd._batch = self
+        self.adopted = True
+        self.time_step = None  # another batch may have set another one
+
+    def set_time_step(self, dt: float) -> None:
+        """Give every crowd's simulator the key interval ``dt`` [s] as its time step (a loop
+        over the crowds only when it changes; the batch must be adopted)."""
+        if dt != self.time_step:
+            for crowd in self.crowds:
+                crowd._set_time_step(dt)
+            self.time_step = dt
 
 
 def _concatenate(arrays: list[np.ndarray]) -> np.ndarray:
@@ -385,7 +441,7 @@ def _concatenate(arrays: list[np.ndarray]) -> np.ndarray:
     return np.concatenate(arrays) if arrays else np.zeros(0)
 
 
-def walk_crowd_batch(batch: CrowdBatch, t0: Sequence[float], intervals: Sequence[float],
+def walk_crowd_batch(batch: CrowdBatch, t0: np.ndarray, intervals: Sequence[float],
                      robots: np.ndarray, persons: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Walk the crowds of several worlds through one control period, in lockstep.
@@ -395,8 +451,8 @@ def walk_crowd_batch(batch: CrowdBatch, t0: Sequence[float], intervals: Sequence
     takes its own ORCA step (the crowds share nothing, so each walks as it would alone).
 
     Args:
-        batch: the crowds (:meth:`CrowdBatch.of`).
-        t0: per crowd the world time at the start of the period [s].
+        batch: the crowds (:meth:`CrowdBatch.of`); adopted here if it is not.
+        t0: (M,) per crowd the world time at the start of the period [s].
         intervals: the lengths of the period's key intervals [s] (each > 0), the same for all.
         robots: (M, 4) per crowd ``(x, y, vx, vy)`` of its robot at the period's start
             [m, m/s].
@@ -407,12 +463,13 @@ def walk_crowd_batch(batch: CrowdBatch, t0: Sequence[float], intervals: Sequence
         crowd's person (its trajectory point unless the person gives way) and every
         pedestrian (crowd ``c``'s rows ``batch.bounds[c]:batch.bounds[c + 1]``) [m].
     """
+    if not batch.adopted:
+        batch.adopt()
     crowds, bounds = batch.crowds, batch.bounds
     k, m = len(intervals), len(crowds)
     speeds, delays, tolerance = batch.speeds, batch.delays, batch.tolerance
-    t = np.repeat(np.asarray(t0, dtype=float), np.diff(batch.bounds_array))  # world times [s]
-    positions = np.concatenate([crowd._positions for crowd in crowds])  # (P, 2)
-    goals = np.concatenate([crowd._goal_xy for crowd in crowds])
+    t = np.asarray(t0, dtype=float)[batch.crowd_of]  # (P,) world times [s]
+    positions, goals = batch.positions, batch.goals  # (P, 2), the crowds' rows of them
     robots = np.ascontiguousarray(robots, dtype=float)
     persons = np.ascontiguousarray(persons, dtype=float)
     kernel = physics.crowd_kernel()
@@ -424,10 +481,9 @@ def walk_crowd_batch(batch: CrowdBatch, t0: Sequence[float], intervals: Sequence
         reached = ~waiting & (np.hypot(offset[:, 0], offset[:, 1]) <= tolerance)
         for p in np.flatnonzero(reached).tolist():  # on to the next waypoint of the walk
             c = bisect.bisect_right(bounds, p) - 1
-            goals[p] = crowds[c]._next_goal(p - bounds[c])
+            crowds[c]._next_goal(p - bounds[c])  # writes its row of goals
         preferred = preferred_velocities(positions, goals, speeds, dt, waiting)
-        for crowd in crowds:
-            crowd._set_time_step(dt)
+        batch.set_time_step(dt)
         if kernel is not None:
             kernel.walk_crowds(batch.sims, batch.agents, robots if j == 0 else None,
                                np.ascontiguousarray(persons[:, j]), dt, batch.ids,
@@ -438,9 +494,7 @@ def walk_crowd_batch(batch: CrowdBatch, t0: Sequence[float], intervals: Sequence
                       preferred, person_points[j], pedestrian_points[j])
         positions = pedestrian_points[j]
         t = t + dt
-    last = positions.copy()  # the crowds' positions: views of an array of their own
-    for c, crowd in enumerate(crowds):
-        crowd._positions = last[bounds[c]:bounds[c + 1]]
+    batch.positions[:] = positions  # the crowds' positions: their rows of it
     return person_points, pedestrian_points
 
 

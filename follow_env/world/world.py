@@ -79,6 +79,7 @@ _CONTACT_TYPES = (CollisionType.OBSTACLE, CollisionType.PEDESTRIAN, CollisionTyp
 _NO_CIRCLES = np.zeros((0, 3))
 _NO_CONTACT = np.array((0.0, math.nan, 0.0))  # a BatchState contact row before any contact
 _NO_CIRCLES.setflags(write=False)
+_ROBOT_COLUMNS = np.array((0, 1, 3, 4))  # x, y, vx, vy of BatchState.kinematics
 _KEY_PERIODS = 256
 """Control periods of walker key points computed per table fill (12.8 s at 20 Hz; a fill
 costs about 120 µs whatever its length, 0.7 µs per period at this length)."""
@@ -1010,14 +1011,16 @@ def walk_world_crowds(worlds: Sequence[World], rows: np.ndarray, duration: float
     _, h, keys = first._schedule(duration)
     intervals = [(key - start) * h for start, key in zip((0, *keys), keys)]
     rows_list = due.tolist()
-    crowds = [worlds[i].crowd for i in rows_list]
+    # a batch found is current: rebuilding a world (a new crowd) empties crowd_batches
     batch = shared.crowd_batches.get(tuple(rows_list))
-    if batch is None or not batch.holds(crowds):
+    if batch is None:
         if len(shared.crowd_batches) >= 16:
             shared.crowd_batches.clear()
-        batch = shared.crowd_batches[tuple(rows_list)] = CrowdBatch.of(crowds)
-    tables = [shared.key_tables[i][shared.key_next[i]] for i in rows_list]  # (keys, a, 2)
-    robots = shared.kinematics[due][:, [0, 1, 3, 4]]  # x, y, vx, vy
+        batch = shared.crowd_batches[tuple(rows_list)] = CrowdBatch.of(
+            [worlds[i].crowd for i in rows_list])
+    key_tables = shared.key_tables
+    tables = [key_tables[i][p] for i, p in zip(rows_list, shared.key_next[due].tolist())]
+    robots = shared.kinematics[due[:, None], _ROBOT_COLUMNS]  # (M, 4)
     person, pedestrians = walk_crowd_batch(
         batch, shared.t[due], intervals, robots, np.stack([table[:, 0] for table in tables]))
     bounds = batch.bounds
