@@ -288,12 +288,14 @@ def test_a_batch_that_holds_the_crowds_state_walks_each_as_alone():
             clock[1:] += sum(intervals)
         intervals = [DT] if step % 4 else [0.02, 0.03]
         person = np.array([[10.0 - 0.01 * j, 0.1] for j in range(len(intervals))])
-        persons, pedestrians = walk_crowd_batch(batch, clock, intervals, robots,
-                                                np.stack([person] * 3))
-        for c, (crowd, lo, hi) in enumerate(zip(alone, batch.bounds, batch.bounds[1:])):
+        tables = [np.full((len(intervals), 1 + len(crowd.walks), 2), np.nan)
+                  for crowd in together]
+        for table in tables:
+            table[:, 0] = person
+        walk_crowd_batch(batch, clock, intervals, robots, tables)
+        for c, (crowd, table) in enumerate(zip(alone, tables)):
             single = crowd.advance(clock[c], intervals, robots[c], person)
-            assert single[:, 0].tobytes() == persons[:, c].tobytes()
-            assert single[:, 1:].tobytes() == pedestrians[:, lo:hi].tobytes(), (step, c)
+            assert single.tobytes() == table.tobytes(), (step, c)
             assert together[c].positions().tobytes() == crowd.positions().tobytes()
             assert together[c]._goal_xy.tobytes() == crowd._goal_xy.tobytes()
         clock += sum(intervals)
@@ -357,6 +359,58 @@ def test_the_compiled_walk_reads_the_positions_pyrvo_reads():
     for agent in (crowd._person, *crowd._pedestrians):
         assert kernel.agent_position(crowd._sim, agent) == \
             crowd._sim.get_agent_position(agent).to_tuple()
+
+
+@requires_crowd_native
+def test_the_compiled_walk_writes_key_tables_as_it_writes_its_outputs():
+    """walk_crowds with per-crowd tables (the person aimed at tables[c][key, 0], the walked
+    points written to tables[c][key]) walks as with goals and outputs of its own."""
+    scenes = [corridor(tuple(walker(s + 3 * k) for s in range(k + 1))) for k in range(3)]
+    settings = [CrowdConfig(), CrowdConfig(person_gives_way=True), CrowdConfig(see_robot=False)]
+    kernel = physics.crowd_kernel()
+    robots = np.array([[0.0, 0.0, 0.3, 0.0], [0.5, 0.1, 0.2, 0.0], [-0.5, 0.0, 0.0, 0.3]])
+    goals = np.array([[10.0, 0.0], [2.0, 0.5], [9.0, -0.5]])
+    walks = []
+    for with_tables in (False, True):
+        crowds = [Crowd(scene, s, 0.3, 3.0) for scene, s in zip(scenes, settings)]
+        batch = CrowdBatch.of(crowds)
+        batch.adopt()
+        batch.set_time_step(DT)
+        points = []
+        for step in range(30):
+            preferred = np.full((6, 2), 0.7) * np.sin(step + np.arange(12)).reshape(6, 2)
+            robot = robots if step % 2 == 0 else None
+            out = np.empty((6, 2))
+            if with_tables:
+                tables = [np.full((3, 1 + len(c.walks), 2), np.nan) for c in crowds]
+                for table, goal in zip(tables, goals):
+                    table[1, 0] = goal + 0.01 * step
+                kernel.walk_crowds(batch.sims, batch.agents, robot, None, DT, batch.ids,
+                                   batch.bounds_array, preferred, None, out, tables, 1)
+                assert all(np.isnan(np.delete(t, 1, axis=0)).all() for t in tables)
+                points.append(np.concatenate([t[1] for t in tables]))
+            else:
+                person = np.empty((3, 2))
+                kernel.walk_crowds(batch.sims, batch.agents, robot, goals + 0.01 * step, DT,
+                                   batch.ids, batch.bounds_array, preferred, person, out)
+                points.append(np.concatenate([np.vstack((person[c], out[lo:hi])) for c, (lo, hi)
+                                              in enumerate(zip(batch.bounds, batch.bounds[1:]))]))
+            points.append(out.copy())
+        walks.append(np.concatenate(points))
+    assert walks[0].tobytes() == walks[1].tobytes()
+    crowd = Crowd(scenes[1], CrowdConfig(), 0.3, 3.0)
+    args = [[crowd._sim], np.array([crowd._agent_row]), None, None, DT, crowd._pedestrian_ids,
+            np.array([0, 2]), np.zeros((2, 2)), None, np.empty((2, 2))]
+    for tables, key, error, match in [
+            ([np.zeros((1, 2, 2))], 0, ValueError, "tables"),  # one pedestrian too few
+            ([np.zeros((1, 3, 2))], 1, ValueError, "key"),
+            ([np.zeros((1, 3, 2))], -1, ValueError, "key"),
+            ((np.zeros((1, 3, 2)),), 0, TypeError, "tables"),
+            ([np.zeros((1, 3, 2))[:, ::-1]], 0, TypeError, "tables")]:
+        with pytest.raises(error, match=match):
+            kernel.walk_crowds(*args, tables, key)
+    with pytest.raises(TypeError, match="None with tables"):
+        kernel.walk_crowds(*args[:3], np.zeros((1, 2)), *args[4:], [np.zeros((1, 3, 2))], 0)
 
 
 @requires_crowd_native

@@ -31,11 +31,12 @@ The simulator holds C++ state that cannot be pickled: :class:`Crowd` pickles the
 (positions, velocities, goals) and builds an equal simulator from it when unpickled.
 
 Speed. :func:`walk_crowd_batch` walks the crowds of a batch together (a :class:`CrowdBatch`
-holds what stays the same while they do): the goals and preferred velocities over arrays, then
-every crowd's ORCA step in one call of the compiled loop
-(:func:`follow_env.world.physics.crowd_kernel`, the same RVO2 library pyrvo calls), with the
-loop of pyrvo calls :func:`_walk_key` as its bit-identical reference. :func:`walk_crowds` is
-the same for a list of crowds, each crowd's points apart.
+holds what stays the same while they do, and their positions and goals): the goals and
+preferred velocities over arrays, then every crowd's ORCA step in one call of the compiled
+loop (:func:`follow_env.world.physics.crowd_kernel`, the same RVO2 library pyrvo calls), which
+writes the walked points into each crowd's table of key points, with the loop of pyrvo calls
+:func:`_walk_key` as its bit-identical reference. :func:`walk_crowds` is the same for a list of
+crowds, each crowd's points apart.
 
 Units: metres, seconds, world frame.
 """
@@ -300,26 +301,28 @@ def preferred_velocities(positions: np.ndarray, goals: np.ndarray, speeds: np.nd
     return offset * speed[:, None] / distance[:, None]
 
 
-def _walk_key(crowds: Sequence[Crowd], robots: np.ndarray | None, goals: Sequence[np.ndarray],
-              dt: float, bounds: list[int], preferred: np.ndarray, person_out: np.ndarray,
+def _walk_key(crowds: Sequence[Crowd], robots: np.ndarray | None, tables: Sequence[np.ndarray],
+              key: int, dt: float, bounds: list[int], preferred: np.ndarray,
               out: np.ndarray) -> None:
     """One key interval of every crowd through pyrvo, the reference of the compiled walk
     (``physics_native.walk_crowds``, the same calls into RVO2 in the same order): each crowd's
     robot agent set to ``robots[c]`` = (x, y, vx, vy) unless ``robots`` is None, its person
-    aimed at ``goals[c]`` (2,) [m], its pedestrians given ``preferred`` (P, 2) [m/s] (rows
+    aimed at ``tables[c][key, 0]`` [m], its pedestrians given ``preferred`` (P, 2) [m/s] (rows
     ``bounds[c]:bounds[c + 1]``), one ORCA step of ``dt`` [s] (the time step already set);
-    ``person_out`` (M, 2) gets the person's points and ``out`` (P, 2) the pedestrians'."""
+    ``tables[c][key]`` (1 + m, 2) gets the person's and the pedestrians' points and ``out``
+    (P, 2) the pedestrians' of all crowds."""
     velocities = preferred.tolist()
     rows = [None] * len(crowds) if robots is None else robots.tolist()
-    for c, (crowd, robot, goal) in enumerate(zip(crowds, rows, goals)):
+    for c, (crowd, robot, table) in enumerate(zip(crowds, rows, tables)):
         sim, gives_way = crowd._sim, crowd.config.person_gives_way
+        points = table[key]  # (1 + m, 2)
         if robot is not None and crowd._robot is not None:
             x, y, vx, vy = robot
             sim.set_agent_position(crowd._robot, (x, y))
             sim.set_agent_velocity(crowd._robot, (vx, vy))
             sim.set_agent_pref_velocity(crowd._robot, (vx, vy))
         px, py = sim.get_agent_position(crowd._person).to_tuple()
-        aim = (float(goal[0]), float(goal[1]))
+        aim = (float(points[0, 0]), float(points[0, 1]))
         person_velocity = ((aim[0] - px) / dt, (aim[1] - py) / dt)
         if not gives_way:
             sim.set_agent_velocity(crowd._person, person_velocity)
@@ -331,8 +334,8 @@ def _walk_key(crowds: Sequence[Crowd], robots: np.ndarray | None, goals: Sequenc
             aim = sim.get_agent_position(crowd._person).to_tuple()
         else:
             sim.set_agent_position(crowd._person, aim)
-        person_out[c] = aim
-        out[bounds[c]:bounds[c + 1]] = np.reshape(crowd._where(), (-1, 2))
+        points[0] = aim
+        points[1:] = out[bounds[c]:bounds[c + 1]] = np.reshape(crowd._where(), (-1, 2))
 
 
 @dataclass(eq=False)
@@ -442,8 +445,7 @@ def _concatenate(arrays: list[np.ndarray]) -> np.ndarray:
 
 
 def walk_crowd_batch(batch: CrowdBatch, t0: np.ndarray, intervals: Sequence[float],
-                     robots: np.ndarray, persons: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
+                     robots: np.ndarray, tables: Sequence[np.ndarray]) -> None:
     """Walk the crowds of several worlds through one control period, in lockstep.
 
     Every key interval, the goals and preferred velocities of all the crowds' pedestrians are
@@ -456,25 +458,19 @@ def walk_crowd_batch(batch: CrowdBatch, t0: np.ndarray, intervals: Sequence[floa
         intervals: the lengths of the period's key intervals [s] (each > 0), the same for all.
         robots: (M, 4) per crowd ``(x, y, vx, vy)`` of its robot at the period's start
             [m, m/s].
-        persons: (M, k, 2) per crowd the person's trajectory points at the key times [m].
-
-    Returns:
-        ``(person_points (k, M, 2), pedestrian_points (k, P, 2))``: at each key time, each
-        crowd's person (its trajectory point unless the person gives way) and every
-        pedestrian (crowd ``c``'s rows ``batch.bounds[c]:batch.bounds[c + 1]``) [m].
+        tables: per crowd its key points [m], a C-contiguous float64 array
+            ``(k, 1 + m, 2)``: at each key time the person's point (column 0: its trajectory
+            point, rewritten with where it walked when it gives way) and its pedestrians'
+            points (columns 1..: written here).
     """
     if not batch.adopted:
         batch.adopt()
     crowds, bounds = batch.crowds, batch.bounds
-    k, m = len(intervals), len(crowds)
     speeds, delays, tolerance = batch.speeds, batch.delays, batch.tolerance
     t = np.asarray(t0, dtype=float)[batch.crowd_of]  # (P,) world times [s]
     positions, goals = batch.positions, batch.goals  # (P, 2), the crowds' rows of them
     robots = np.ascontiguousarray(robots, dtype=float)
-    persons = np.ascontiguousarray(persons, dtype=float)
     kernel = physics.crowd_kernel()
-    person_points = np.empty((k, m, 2))
-    pedestrian_points = np.empty((k, positions.shape[0], 2))
     for j, dt in enumerate(intervals):
         waiting = t < delays
         offset = goals - positions
@@ -484,18 +480,17 @@ def walk_crowd_batch(batch: CrowdBatch, t0: np.ndarray, intervals: Sequence[floa
             crowds[c]._next_goal(p - bounds[c])  # writes its row of goals
         preferred = preferred_velocities(positions, goals, speeds, dt, waiting)
         batch.set_time_step(dt)
+        walked = np.empty_like(positions)  # (P, 2) the pedestrians' points of the key
         if kernel is not None:
-            kernel.walk_crowds(batch.sims, batch.agents, robots if j == 0 else None,
-                               np.ascontiguousarray(persons[:, j]), dt, batch.ids,
-                               batch.bounds_array, preferred, person_points[j],
-                               pedestrian_points[j])
+            kernel.walk_crowds(batch.sims, batch.agents, robots if j == 0 else None, None, dt,
+                               batch.ids, batch.bounds_array, preferred, None, walked,
+                               tables, j)
         else:
-            _walk_key(crowds, robots if j == 0 else None, list(persons[:, j]), dt, bounds,
-                      preferred, person_points[j], pedestrian_points[j])
-        positions = pedestrian_points[j]
+            _walk_key(crowds, robots if j == 0 else None, tables, j, dt, bounds, preferred,
+                      walked)
+        positions = walked
         t = t + dt
     batch.positions[:] = positions  # the crowds' positions: their rows of it
-    return person_points, pedestrian_points
 
 
 def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequence[float],
@@ -512,7 +507,10 @@ def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequenc
         unless the person gives way) and the pedestrians' points [m].
     """
     batch = CrowdBatch.of(crowds)
-    person_points, pedestrian_points = walk_crowd_batch(
-        batch, t0, intervals, robots, np.stack([np.asarray(p, dtype=float) for p in persons]))
-    return [np.concatenate((person_points[:, c:c + 1], pedestrian_points[:, lo:hi]), axis=1)
-            for c, (lo, hi) in enumerate(zip(batch.bounds, batch.bounds[1:]))]
+    tables = []
+    for crowd, person in zip(crowds, persons):
+        table = np.empty((len(intervals), 1 + len(crowd.walks), 2))
+        table[:, 0] = person
+        tables.append(table)
+    walk_crowd_batch(batch, t0, intervals, robots, tables)
+    return tables

@@ -30,7 +30,7 @@ from follow_env.native import Switch, load_extension, native_setting
 
 __all__ = ["CROWD_NATIVE", "NATIVE", "crowd_kernel", "enabled", "kernel", "use_native"]
 
-_ABI = 5
+_ABI = 6
 """Version of the ``advance`` call; the extension must report the same (``ABI``)."""
 
 

@@ -39,7 +39,7 @@
 #pragma fp_contract(off)
 #endif
 
-#define ABI 5 /* bump together with follow_env.world.physics._ABI when the call changes */
+#define ABI 6 /* bump together with follow_env.world.physics._ABI when the call changes */
 #define SAVED_ROBOT 10 /* x, y, angle, vx, vy, w, path length, collisions, person, touching */
 #define SAVED_AGENT 7  /* x, y, path length, body x, body y, body vx, body vy */
 #define STATE_COLUMNS 8 /* x, y, angle, vx, vy, w of the base, x, y of the person */
@@ -729,7 +729,7 @@ static rvoVector2 vector2(double x, double y)
 
 PyDoc_STRVAR(walk_crowds_doc,
 "walk_crowds(simulators, agents, robots, goals, dt, pedestrians, bounds, preferred,\n"
-"            person_out, out) -> None\n\n"
+"            person_out, out[, tables, key]) -> None\n\n"
 "One key interval of M crowds: per crowd c (simulators[c], a pyrvo.RVOSimulator whose time\n"
 "step is dt already) the robot agent agents[c, 0] (-1: none) set to robots[c] = (x, y, vx,\n"
 "vy) unless robots is None, the person agent agents[c, 1] aimed at goals[c] (given way to\n"
@@ -737,13 +737,19 @@ PyDoc_STRVAR(walk_crowds_doc,
 "given its preferred velocity, one RVO2 step; person_out[c] is the person's point after it\n"
 "and out the pedestrians' positions. agents (M, 3) int64, robots (M, 4), goals (M, 2),\n"
 "pedestrians (P,) int64, bounds (M + 1,) int64, preferred (P, 2), person_out (M, 2) and out\n"
-"(P, 2) float64; the agent numbers must be those the simulators gave.");
+"(P, 2) float64; the agent numbers must be those the simulators gave.\n"
+"With tables, a list of M C-contiguous float64 arrays (k, 1 + m_c, 2) (m_c = bounds[c + 1]\n"
+"- bounds[c]: per crowd its key points, the person's then its pedestrians'), and key (an int,\n"
+"0 <= key < k), goals and person_out are None: crowd c's person is aimed at tables[c][key,\n"
+"0] and the person's and the pedestrians' points after the step are written to\n"
+"tables[c][key] (the pedestrians' to out as well).");
 
 static PyObject *py_walk_crowds(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 10) {
-        PyErr_SetString(PyExc_TypeError, "walk_crowds expects 10 arguments");
+    if (nargs != 10 && nargs != 12) {
+        PyErr_SetString(PyExc_TypeError,
+                        "walk_crowds expects 10 arguments, or 12 with tables and key");
         return NULL;
     }
     if (!rvo.ready) {
@@ -756,6 +762,22 @@ static PyObject *py_walk_crowds(PyObject *self, PyObject *const *args, Py_ssize_
     }
     PyObject *sims = args[0], *result = NULL;
     Py_ssize_t m = PyList_GET_SIZE(sims);
+    int with_tables = nargs == 12;
+    Py_ssize_t key = 0;
+    if (with_tables) {
+        if (!PyList_Check(args[10]) || PyList_GET_SIZE(args[10]) != m) {
+            PyErr_SetString(PyExc_TypeError, "tables: expected a list of one array per crowd");
+            return NULL;
+        }
+        if (args[3] != Py_None || args[8] != Py_None) {
+            PyErr_SetString(PyExc_TypeError, "goals, person_out: must be None with tables");
+            return NULL;
+        }
+        key = PyLong_AsSsize_t(args[11]);
+        if (key == -1 && PyErr_Occurred()) {
+            return NULL;
+        }
+    }
     double dt = PyFloat_AsDouble(args[4]);
     if (dt == -1.0 && PyErr_Occurred()) {
         return NULL;
@@ -767,11 +789,13 @@ static PyObject *py_walk_crowds(PyObject *self, PyObject *const *args, Py_ssize_
     int set_robots = args[2] != Py_None;
     Buf agents = {0}, robots = {0}, goals = {0}, pedestrians = {0}, bounds = {0};
     Buf preferred = {0}, person_out = {0}, out = {0};
+    Buf *tables = NULL;
+    Py_ssize_t n_tables = 0;
     const Py_ssize_t s_agents[2] = {m, 3}, s_robots[2] = {m, 4}, s_m2[2] = {m, 2};
     const Py_ssize_t s_any[1] = {-1}, s_m1[1] = {m + 1};
     if (buf_get(args[1], &agents, 'i', 0, 2, s_agents, "agents") < 0 ||
         (set_robots && buf_get(args[2], &robots, 'd', 0, 2, s_robots, "robots") < 0) ||
-        buf_get(args[3], &goals, 'd', 0, 2, s_m2, "goals") < 0 ||
+        (!with_tables && buf_get(args[3], &goals, 'd', 0, 2, s_m2, "goals") < 0) ||
         buf_get(args[5], &pedestrians, 'i', 0, 1, s_any, "pedestrians") < 0 ||
         buf_get(args[6], &bounds, 'i', 0, 1, s_m1, "bounds") < 0) {
         goto done;
@@ -779,7 +803,7 @@ static PyObject *py_walk_crowds(PyObject *self, PyObject *const *args, Py_ssize_
     Py_ssize_t p = pedestrians.view.shape[0];
     const Py_ssize_t s_p2[2] = {p, 2};
     if (buf_get(args[7], &preferred, 'd', 0, 2, s_p2, "preferred") < 0 ||
-        buf_get(args[8], &person_out, 'd', 1, 2, s_m2, "person_out") < 0 ||
+        (!with_tables && buf_get(args[8], &person_out, 'd', 1, 2, s_m2, "person_out") < 0) ||
         buf_get(args[9], &out, 'd', 1, 2, s_p2, "out") < 0) {
         goto done;
     }
@@ -801,6 +825,25 @@ static PyObject *py_walk_crowds(PyObject *self, PyObject *const *args, Py_ssize_
             goto done;
         }
     }
+    if (with_tables) {
+        tables = PyMem_Calloc((size_t)(m > 0 ? m : 1), sizeof(Buf));
+        if (tables == NULL) {
+            PyErr_NoMemory();
+            goto done;
+        }
+        for (Py_ssize_t c = 0; c < m; c++) {
+            const Py_ssize_t s_table[3] = {-1, 1 + (Py_ssize_t)(bound[c + 1] - bound[c]), 2};
+            if (buf_get(PyList_GET_ITEM(args[10], c), &tables[c], 'd', 1, 3, s_table,
+                        "tables[c] (k, 1 + its pedestrians, 2)") < 0) {
+                goto done;
+            }
+            n_tables = c + 1;
+            if (key < 0 || key >= tables[c].view.shape[0]) {
+                PyErr_SetString(PyExc_ValueError, "key: out of a crowd's table");
+                goto done;
+            }
+        }
+    }
     const double *robot = robots.view.buf, *goal = goals.view.buf;
     const double *pref = preferred.view.buf;
     double *person = person_out.view.buf, *where = out.view.buf;
@@ -810,6 +853,10 @@ static PyObject *py_walk_crowds(PyObject *self, PyObject *const *args, Py_ssize_
             goto done;
         }
         const int64_t *a = agent + 3 * c;
+        /* with tables: this crowd's points of the key, the person's first */
+        double *points = with_tables ? (double *)tables[c].view.buf +
+                                           key * 2 * (1 + (bound[c + 1] - bound[c]))
+                                     : NULL;
         if (set_robots && a[0] >= 0) {
             const double *r = robot + 4 * c;
             rvoVector2 position = vector2(r[0], r[1]), velocity = vector2(r[2], r[3]);
@@ -818,7 +865,8 @@ static PyObject *py_walk_crowds(PyObject *self, PyObject *const *args, Py_ssize_
             rvo.set_pref_velocity(sim, (size_t)a[0], &velocity);
         }
         const rvoVector2 *now = rvo.get_position(sim, (size_t)a[1]);
-        double gx = goal[2 * c], gy = goal[2 * c + 1];
+        double gx = with_tables ? points[0] : goal[2 * c];
+        double gy = with_tables ? points[1] : goal[2 * c + 1];
         rvoVector2 aim = vector2((gx - (double)now->x) / dt, (gy - (double)now->y) / dt);
         if (!a[2]) {
             rvo.set_velocity(sim, (size_t)a[1], &aim);
@@ -837,17 +885,30 @@ static PyObject *py_walk_crowds(PyObject *self, PyObject *const *args, Py_ssize_
             rvoVector2 at = vector2(gx, gy);
             rvo.set_position(sim, (size_t)a[1], &at);
         }
-        person[2 * c] = gx;
-        person[2 * c + 1] = gy;
+        if (with_tables) {
+            points[0] = gx;
+            points[1] = gy;
+        } else {
+            person[2 * c] = gx;
+            person[2 * c + 1] = gy;
+        }
         for (int64_t k = bound[c]; k < bound[c + 1]; k++) {
             const rvoVector2 *q = rvo.get_position(sim, (size_t)ids[k]);
             where[2 * k] = (double)q->x;
             where[2 * k + 1] = (double)q->y;
         }
+        if (with_tables) {
+            memcpy(points + 2, where + 2 * bound[c],
+                   sizeof(double) * 2 * (size_t)(bound[c + 1] - bound[c]));
+        }
     }
     Py_INCREF(Py_None);
     result = Py_None;
 done:
+    for (Py_ssize_t c = 0; c < n_tables; c++) {
+        buf_release(&tables[c]);
+    }
+    PyMem_Free(tables);
     buf_release(&agents);
     buf_release(&robots);
     buf_release(&goals);

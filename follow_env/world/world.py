@@ -1021,12 +1021,7 @@ def walk_world_crowds(worlds: Sequence[World], rows: np.ndarray, duration: float
     key_tables = shared.key_tables
     tables = [key_tables[i][p] for i, p in zip(rows_list, shared.key_next[due].tolist())]
     robots = shared.kinematics[due[:, None], _ROBOT_COLUMNS]  # (M, 4)
-    person, pedestrians = walk_crowd_batch(
-        batch, shared.t[due], intervals, robots, np.stack([table[:, 0] for table in tables]))
-    bounds = batch.bounds
-    for c, points in enumerate(tables):
-        points[:, 0] = person[:, c]
-        points[:, 1:] = pedestrians[:, bounds[c]:bounds[c + 1]]
+    walk_crowd_batch(batch, shared.t[due], intervals, robots, tables)  # writes the tables
     shared.crowd_walked[due] = shared.key_next[due]
 
 
