@@ -467,6 +467,25 @@ def test_walkers_reach_their_trajectory_point_exactly_at_each_key():
             assert np.allclose((agent.x, agent.y), expected, rtol=0.0, atol=1e-12)
 
 
+def test_key_tables_are_taken_at_the_clocks_own_sums():
+    """A key table's period p starts at the clock after p more periods, summed one period at
+    a time as the clock sums them, and its keys are the trajectories' points there."""
+    pedestrian = Pedestrian(waypoints=((3.0, -2.0), (3.0, 2.0), (5.0, 2.0)), speed=0.9)
+    w = world(pedestrians=[pedestrian], person_waypoints=((0.0, 3.0), (4.0, 3.0), (4.0, 7.0)),
+              config=SCRIPTED)
+    for _ in range(7):
+        w.step(np.zeros(2), np.zeros(2), DT)
+    w._fill_keys(DT)
+    table = w._shared.key_tables[w._row]  # (periods, keys, agents, 2)
+    _, h, keys = w._schedule(DT)
+    clock = w.t
+    for p in range(table.shape[0]):
+        times = clock + np.array(keys, dtype=float) * h
+        for a, agent in enumerate(w._agents):
+            assert table[p, :, a].tobytes() == agent.positions_at(times).tobytes(), (p, a)
+        clock += DT
+
+
 def test_fast_body_accessors_match_the_pymunk_properties():
     w = world([WALL])
     run(w, [12.0, 9.0], 1.0)

@@ -174,8 +174,8 @@ class WheelDrive:
     def _setpoints(self, setpoints: np.ndarray) -> np.ndarray:
         setpoints = np.asarray(setpoints, dtype=float)
         shape = (self.n_worlds, self.n_wheels)
-        require(setpoints.shape == shape, "setpoints",
-                f"must have shape {shape}, got {setpoints.shape}")
+        if setpoints.shape != shape:
+            require(False, "setpoints", f"must have shape {shape}, got {setpoints.shape}")
         return setpoints
 
     # ---------------------------------------------------------------------------------------
@@ -292,13 +292,18 @@ class WheelDrive:
             ``(speeds (n, M, n_w), integral (M, n_w))``.
         """
         c_omega, c_integral, c_set = self._plan(dt, n)
-        # (2n + 1, M, n_w): rows 0..n-1 omega_k, row n I_n, rows n+1..2n the commands u_k
-        rows = c_omega * omega0 + c_integral * integral0 + c_set * setpoints
-        commands = rows[n + 1:]
+        # (2n + 1, M, n_w): rows 0..n-1 omega_k, row n I_n, rows n+1..2n the commands u_k,
+        # c_omega omega_0 + c_integral I_0 + c_set s summed in that order
+        rows = c_omega * omega0
+        term = c_integral * integral0
+        rows += term
+        np.multiply(c_set, setpoints, out=term)
+        rows += term
         limit = self._u_limit
-        peak = np.abs(commands).max(axis=(0, 2))  # (M,); nan when a command is nan
-        if float(peak.max()) <= limit:
+        magnitude = np.abs(rows[n + 1:])  # (n, M, n_w) |u_k|
+        if float(magnitude.max()) <= limit:  # nan when a command is nan
             return rows[:n], rows[n]
+        peak = magnitude.max(axis=0).max(axis=1)  # (M,) per world; nan when one is nan
         linear = peak <= limit
         speeds = rows[:n].copy()
         integral = rows[n].copy()

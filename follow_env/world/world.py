@@ -813,11 +813,11 @@ class World:
         _, h, keys = self._schedule(duration)
         live = any(getattr(agent.trajectory, "live", False) for agent in self._agents)
         n_periods = 1 if live else _KEY_PERIODS
-        starts = [self.t]
-        for _ in range(n_periods - 1):
-            starts.append(starts[-1] + duration)  # the clock's own float sums
+        starts = np.full(n_periods, duration)
+        starts[0] = self.t
+        np.cumsum(starts, out=starts)  # the clock's own float sums, one by one in order
         offsets = np.array(keys, dtype=float) * h
-        times = (np.array(starts)[:, None] + offsets[None, :]).reshape(-1)
+        times = (starts[:, None] + offsets[None, :]).reshape(-1)
         scripted = self._agents if self.crowd is None else self._agents[:1]
         points = np.empty((len(self._agents), times.size, 2))  # (a, m, 2)
         for a, agent in enumerate(scripted):
@@ -1060,7 +1060,8 @@ def step_worlds(worlds: Sequence[World], setpoints: np.ndarray, targets: np.ndar
     good = _input_faults(worlds, rows, setpoints, targets, duration)
     if not good:
         return
-    require(duration > 0.0, "duration", f"must be > 0 [s], got {duration}")
+    if not duration > 0.0:
+        require(False, "duration", f"must be > 0 [s], got {duration}")
     duration = float(duration)
     kernel = physics.kernel()
     shared = first.shared
