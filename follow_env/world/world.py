@@ -80,6 +80,7 @@ _NO_CIRCLES = np.zeros((0, 3))
 _NO_CONTACT = np.array((0.0, math.nan, 0.0))  # a BatchState contact row before any contact
 _NO_CIRCLES.setflags(write=False)
 _ROBOT_COLUMNS = np.array((0, 1, 3, 4))  # x, y, vx, vy of BatchState.kinematics
+_ROBOT_COLUMNS.setflags(write=False)
 _KEY_PERIODS = 256
 """Control periods of walker key points computed per table fill (12.8 s at 20 Hz; a fill
 costs about 120 µs whatever its length, 0.7 µs per period at this length)."""
