@@ -123,13 +123,26 @@ class EpisodeLog:
         return len(self.robot_xy)
 
 
+def _layout(widths: dict[str, int]) -> tuple[dict[str, int | slice], int]:
+    """Columns side by side: each name's index (width 0: one value) or slice (width w), and
+    the total width."""
+    layout: dict[str, int | slice] = {}
+    at = 0
+    for name, width in widths.items():
+        layout[name] = at if width == 0 else slice(at, at + width)
+        at += max(width, 1)
+    return layout, at
+
+
 class EpisodeBatchLog:
-    """The per-step records of N episodes played in lockstep, as preallocated arrays.
+    """The per-step records of N episodes played in lockstep, as one preallocated array.
 
     Row ``i`` is the episode running in slot ``i``; :meth:`start` begins a new one there,
-    :meth:`record` appends one control step to every slot in a mask (one numpy write per
-    column, whatever N), :meth:`episode` hands slot ``i``'s rows to :func:`episode_metrics`.
-    Capacity grows (doubling) when an episode outlasts it.
+    :meth:`record` appends one control step to every slot in a mask (one numpy write of all
+    the step's columns, whatever N), :meth:`episode` hands slot ``i``'s rows to
+    :func:`episode_metrics`. The steps are held as ``(N, capacity, width)`` floats, the
+    columns side by side (:attr:`LAYOUT`); capacity grows (doubling) when an episode outlasts
+    it.
 
     Args:
         n: number of slots.
@@ -137,26 +150,26 @@ class EpisodeBatchLog:
         capacity: steps preallocated per slot.
     """
 
-    _COLUMNS = {"robot_xy": 2, "robot_yaw": 0, "person_xy": 2, "velocity_xy": 2,
-                "clearance": 0, "seen": 0, "p12": 2, "p2_lateral": 0, "contact": 0,
-                "contact_toward": 0, "camera_reason": 0}
+    _WIDTHS = {"robot_xy": 2, "robot_yaw": 0, "person_xy": 2, "velocity_xy": 2,
+               "clearance": 0, "seen": 0, "p12": 2, "p2_lateral": 0, "contact": 0,
+               "contact_toward": 0, "camera_reason": 0}
+
+    LAYOUT, WIDTH = _layout(_WIDTHS)
+    """Each :class:`EpisodeLog` column's place among a step's ``WIDTH`` floats: an index (one
+    value per step; ``seen`` and ``contact_toward`` as 0 / 1, the codes as whole numbers) or
+    a slice (two values per step)."""
 
     def __init__(self, n: int, dt: float, Ds: float, allowed_gap: float, rz_dof: bool = False,
                  capacity: int = 256) -> None:
         self.n, self.dt, self.Ds, self.allowed_gap, self.rz_dof = n, dt, Ds, allowed_gap, rz_dof
         self.length = np.zeros(n, dtype=np.intp)
-        self._columns = {name: self._empty(capacity, width)
-                         for name, width in self._COLUMNS.items()}
-
-    def _empty(self, capacity: int, width: int) -> np.ndarray:
-        """A float column (``seen`` is stored as 0 / 1)."""
-        shape = (self.n, capacity) if width == 0 else (self.n, capacity, width)
-        return np.zeros(shape)
+        self._steps = np.zeros((n, capacity, self.WIDTH))
+        self._slots = np.arange(n)
 
     @property
     def capacity(self) -> int:
-        """Steps each slot can hold before the arrays grow."""
-        return self._columns["clearance"].shape[1]
+        """Steps each slot can hold before the array grows."""
+        return self._steps.shape[1]
 
     def start(self, mask: np.ndarray) -> None:
         """Begin a new, empty episode in every slot of ``mask`` ((N,) bool)."""
@@ -171,34 +184,32 @@ class EpisodeBatchLog:
         """Append one control step to the slots of ``mask``; arguments are (N, ...) arrays
         (``contact``, ``contact_toward``, ``camera_reason``, ``robot_yaw``: as
         :class:`EpisodeLog`; ``None`` records zeros)."""
-        rows = np.flatnonzero(mask)
+        every = bool(mask.all())
+        rows = self._slots if every else np.flatnonzero(mask)
         if rows.size == 0:
             return
         at = self.length[rows]
         if int(at.max()) >= self.capacity:
             self._grow()
         zeros = np.zeros(self.n)
-        values = {"robot_xy": robot_xy, "person_xy": person_xy, "velocity_xy": velocity_xy,
-                  "clearance": clearance, "seen": seen, "p12": p12, "p2_lateral": p2_lateral,
-                  "contact": zeros if contact is None else contact,
-                  "contact_toward": zeros if contact_toward is None else contact_toward,
-                  "camera_reason": zeros if camera_reason is None else camera_reason,
-                  "robot_yaw": zeros if robot_yaw is None else robot_yaw}
-        for name, value in values.items():
-            self._columns[name][rows, at] = np.asarray(value)[rows]
+        values = {"robot_xy": robot_xy, "robot_yaw": robot_yaw, "person_xy": person_xy,
+                  "velocity_xy": velocity_xy, "clearance": clearance, "seen": seen,
+                  "p12": p12, "p2_lateral": p2_lateral, "contact": contact,
+                  "contact_toward": contact_toward, "camera_reason": camera_reason}
+        step = np.column_stack([zeros if values[name] is None else values[name]
+                                for name in self._WIDTHS])  # (N, WIDTH), LAYOUT's order
+        self._steps[rows, at] = step if every else step[rows]
         self.length[rows] = at + 1
 
     def _grow(self) -> None:
-        for name, column in self._columns.items():
-            pad = np.zeros_like(column)
-            self._columns[name] = np.concatenate((column, pad), axis=1)
+        self._steps = np.concatenate((self._steps, np.zeros_like(self._steps)), axis=1)
 
     def episode(self, i: int, collisions: int, terminated: bool,
                 truncated: bool, fault: str | None = None) -> EpisodeLog:
-        """Slot ``i``'s episode so far as an :class:`EpisodeLog` (views of the arrays; the
+        """Slot ``i``'s episode so far as an :class:`EpisodeLog` (views of the array; the
         code columns as integer / bool copies)."""
-        n = int(self.length[i])
-        columns = {name: column[i, :n] for name, column in self._columns.items()}
+        steps = self._steps[i, :int(self.length[i])]
+        columns = {name: steps[:, place] for name, place in self.LAYOUT.items()}
         columns["seen"] = columns["seen"] > 0.5
         columns["contact_toward"] = columns["contact_toward"] > 0.5
         columns["contact"] = columns["contact"].astype(np.int64)
