@@ -525,6 +525,19 @@ class GainCurves:
             if isinstance(curve, PiecewiseLinear) and curve.knots[-1] > self.d0 + 1e-12:
                 raise ConfigError(f"curves.{name}.knots: knots must lie in [0, d0 = {self.d0}], "
                                   f"got {list(curve.knots)}")
+        # the structure is fixed from here on (new parameter values keep it): each curve's
+        # columns of the full parameter vector and the (P, 2) bounds, read on every call of
+        # the vector methods below
+        columns, start = {}, 0
+        for name in CURVE_NAMES:
+            stop = start + getattr(self, name).n_params()
+            columns[name] = np.arange(start, stop)
+            columns[name].setflags(write=False)
+            start = stop
+        bounds = np.array(self.param_bounds(), dtype=float).reshape(-1, 2)
+        bounds.setflags(write=False)
+        object.__setattr__(self, "_columns", columns)
+        object.__setattr__(self, "_bounds", bounds)
 
     # ----------------------------------------------------------------- evaluation
     def curve(self, name: str) -> Curve:
@@ -577,18 +590,23 @@ class GainCurves:
     def param_slice(self, name: str) -> slice:
         """The columns of curve ``name`` in the full parameter vector (all three curves, the
         order of :meth:`param_names`), e.g. ``CurveBatch.params[:, slice]``."""
-        self.curve(name)  # an unknown name raises, naming the choices
-        start = 0
-        for other in CURVE_NAMES:
-            n = getattr(self, other).n_params()
-            if other == name:
-                return slice(start, start + n)
-            start += n
-        raise AssertionError(name)  # unreachable: name is one of CURVE_NAMES
+        columns = self.param_columns((name,))  # an unknown name raises, naming the choices
+        return slice(int(columns[0]), int(columns[0]) + columns.size)
+
+    def param_columns(self, active: Iterable[str] | None = None) -> np.ndarray:
+        """The columns of the ``active`` curves (default all three) in the full parameter
+        vector, in the order of ``active``: where the entries of their normalised vector go,
+        (n,) int."""
+        return np.concatenate([self._columns[name] for name in self._active(active)])
+
+    def bounds_table(self) -> np.ndarray:
+        """``(P, 2)`` read-only: ``(low, high)`` of every entry of the full parameter vector
+        in real units (:meth:`param_bounds` of all three curves as one array)."""
+        return self._bounds
 
     def n_params(self, active: Iterable[str] | None = None) -> int:
         """Length of the normalised vector for the ``active`` curves (default: all three)."""
-        return sum(self.curve(n).n_params() for n in self._active(active))
+        return sum(self._columns[name].size for name in self._active(active))
 
     def param_names(self, active: Iterable[str] | None = None) -> list[str]:
         """Names of the vector entries, e.g. ``["k_x.value", "k_y.values[0]", ...]``."""
@@ -675,14 +693,10 @@ class GainCurves:
         if not finite.all():
             i = int(np.argmin(finite))
             raise ValueError(f"actions[{i}]: must be finite, got {x[i].tolist()}")
+        columns = self.param_columns(names)
+        lo, hi = self._bounds[columns].T
         out = np.tile(self.params(), (x.shape[0], 1))
-        start = 0
-        for name in names:
-            cols = self.param_slice(name)
-            stop = start + cols.stop - cols.start
-            lo, hi = np.asarray(self.curve(name).param_bounds(), dtype=float).T
-            out[:, cols] = lo + (np.clip(x[:, start:stop], -1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
-            start = stop
+        out[:, columns] = lo + (np.clip(x, -1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
         return out
 
     def with_param_row(self, row: np.ndarray,
@@ -813,7 +827,8 @@ class CurveBatch:
     def __post_init__(self) -> None:
         t = self.template
         params = np.array(self.params, dtype=float)  # a copy: the batch is a value
-        n_params = t.n_params()
+        lo, hi = t.bounds_table().T
+        n_params = lo.size
         if params.ndim != 2 or params.shape[1] != n_params:
             raise ValueError(f"params: expected shape (N, {n_params}) for {t.param_names()}, "
                              f"got {params.shape}")
@@ -821,7 +836,6 @@ class CurveBatch:
         if not finite.all():
             i = int(np.argmin(finite))
             raise ValueError(f"params[{i}]: must be finite, got {params[i].tolist()}")
-        lo, hi = np.asarray(t.param_bounds(), dtype=float).reshape(-1, 2).T
         outside = (params < lo - 1e-12) | (params > hi + 1e-12)
         if outside.any():
             i, j = (int(v[0]) for v in np.nonzero(outside))
