@@ -1017,7 +1017,7 @@ class MixedCurveBatch:
         has its own curves. Robots with equal own curves share a part."""
         if len(own) != shared.n:
             raise ValueError(f"own: expected {shared.n} entries (one per robot), got {len(own)}")
-        if all(c is None for c in own):
+        if own.count(None) == len(own):
             return shared
         mine = [i for i, c in enumerate(own) if c is None]
         parts, rows = [], []
