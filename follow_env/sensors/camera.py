@@ -39,6 +39,11 @@ from follow_env.geometry import segment_blocked_batch
 from follow_env.sensors.common import Device
 from follow_env.sensors.snapshot import SnapshotBatch
 
+_LENS = np.zeros(3)
+"""The lens, the origin of the optical frame [m] (read-only): ``camera_to_robot(_LENS, head,
+yaw, pitch)`` is each robot's lens position in its robot frame."""
+_LENS.setflags(write=False)
+
 
 @dataclass(frozen=True)
 class CameraConfig:
@@ -110,13 +115,18 @@ class Camera(Device):
         Returns:
             (...,) bool.
         """
-        return self._in_view(point_cam, _norm(point_cam))
+        return self._in_view(point_cam, self._in_range(_norm(point_cam)))
 
-    def _in_view(self, point_cam: np.ndarray, distance: np.ndarray) -> np.ndarray:
-        """:meth:`in_view` given the points' distances from the lens [m]."""
+    def _in_range(self, distance: np.ndarray) -> np.ndarray:
+        """Which distances from the lens [m] lie within ``[range_min, range_max]``?"""
+        cfg = self.config
+        return (distance >= cfg.range_min) & (distance <= cfg.range_max)
+
+    def _in_view(self, point_cam: np.ndarray, in_range: np.ndarray) -> np.ndarray:
+        """:meth:`in_view` given which of the points are within the range limits."""
         cfg = self.config
         x, y, z = point_cam[..., 0], point_cam[..., 1], point_cam[..., 2]
-        return ((z > 0.0) & (distance >= cfg.range_min) & (distance <= cfg.range_max)
+        return (in_range & (z > 0.0)
                 & (np.abs(np.arctan2(x, z)) <= 0.5 * cfg.hfov)
                 & (np.abs(np.arctan2(y, z)) <= 0.5 * cfg.vfov))
 
@@ -144,25 +154,26 @@ class Camera(Device):
                                         snapshot.person_height))
         point = robot_to_camera(person_robot, head, yaw, pitch)
         distance = _norm(point)
-        in_view = self._in_view(point, distance)
+        in_range = self._in_range(distance)
+        in_view = self._in_view(point, in_range)
         detected = uniforms[:, 0] >= cfg.miss_prob
         seen = detected & in_view
         blocked = np.zeros(snapshot.n, dtype=bool)
         if in_view.any():
-            lens = camera_to_robot(np.zeros((snapshot.n, 3)), head, yaw, pitch)
-            lens_world = np.column_stack((x + c * lens[:, 0] - s * lens[:, 1],
-                                          y + s * lens[:, 0] + c * lens[:, 1]))
+            lens = camera_to_robot(_LENS, head, yaw, pitch)  # (N, 3), robot frames
+            lx, ly = lens[:, 0], lens[:, 1]
+            lens_world = np.column_stack((x + c * lx - s * ly, y + s * lx + c * ly))
             blocked = segment_blocked_batch(lens_world, snapshot.person_position,
                                             snapshot.geometry, snapshot.pedestrians)
             seen &= ~blocked
-        in_range = (distance >= cfg.range_min) & (distance <= cfg.range_max)
         # the first that holds of: seen, out of range, out of view, occluded; else missed
-        # (written last-first, so that an earlier one overwrites a later one)
-        reason = np.full(snapshot.n, Sight.MISSED, dtype=np.int8)
-        reason[blocked] = Sight.OCCLUDED
-        reason[~in_view] = Sight.OUT_OF_VIEW
-        reason[~in_range] = Sight.OUT_OF_RANGE
-        reason[seen] = Sight.SEEN
+        # (written last-first, so that an earlier one overwrites a later one; the codes as
+        # plain ints, which numpy stores without converting an enum member each time)
+        reason = np.full(snapshot.n, Sight.MISSED.value, dtype=np.int8)
+        reason[blocked] = Sight.OCCLUDED.value
+        reason[~in_view] = Sight.OUT_OF_VIEW.value
+        reason[~in_range] = Sight.OUT_OF_RANGE.value
+        reason[seen] = Sight.SEEN.value
         self.reason = reason
         if not seen.any():
             return None
