@@ -112,5 +112,6 @@ class Lidar(Device):
                                      snapshot.geometry, snapshot.range_circles)
         ranges = measure_ranges(true_ranges, cfg.range_min, cfg.range_max, cfg.noise_std,
                                 cfg.dropout, normals, uniforms)
+        ranges.setflags(write=False)  # our own new array: LidarScan keeps it without a copy
         return LidarScan(angles=self.angles, ranges=ranges, origin=self.mount,
                          range_max=cfg.range_max)

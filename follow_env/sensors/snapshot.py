@@ -9,6 +9,7 @@ clearances for metrics. :class:`WorldSnapshot` is one world of it (``SnapshotBat
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 from dataclasses import InitVar, dataclass
 from functools import cached_property
@@ -120,8 +121,9 @@ class SnapshotBatch:
 
     def __post_init__(self, packed_statics: GeometryBatch | None) -> None:
         n = len(self.statics)
+        fields = self.__dict__  # frozen: set through the instance dict
         for name, width in _BATCH_FIELDS:
-            a = np.array(getattr(self, name), dtype=float)  # a copy: the world may reuse its own
+            a = np.array(fields[name], dtype=float)  # a copy: the world may reuse its own
             shape = a.shape
             if (shape[:1] != (n,) or len(shape) != (1 if width == 1 else 2)
                     or (width > 1 and shape[1] != width)):
@@ -129,8 +131,8 @@ class SnapshotBatch:
                 raise ValueError(f"SnapshotBatch.{name}: expected {want} with N = {n}, "
                                  f"got {shape}")
             a.setflags(write=False)
-            object.__setattr__(self, name, a)
-        object.__setattr__(self, "statics", tuple(self.statics))
+            fields[name] = a
+        fields["statics"] = tuple(self.statics)
         given = self.dynamic_circles
         # one array for all worlds, a copy either way
         packed = (given.copy() if isinstance(given, CircleBatch)
@@ -139,13 +141,13 @@ class SnapshotBatch:
             raise ValueError(f"SnapshotBatch.dynamic_circles: expected {n} arrays, "
                              f"got {packed.n}")
         packed.circles.setflags(write=False)
-        object.__setattr__(self, "dynamic_circles", packed)
+        fields["dynamic_circles"] = packed
         if packed_statics is not None:  # a batch of worlds keeps its statics packed
             if packed_statics.n != n or not all(
-                    a is b for a, b in zip(packed_statics.statics, self.statics)):
+                    map(operator.is_, packed_statics.statics, self.statics)):
                 raise ValueError("SnapshotBatch.packed_statics: must be the GeometryBatch of "
                                  "these statics")
-            self.__dict__["geometry"] = packed_statics  # the cached_property's value
+            fields["geometry"] = packed_statics  # the cached_property's value
 
     @property
     def n(self) -> int:
