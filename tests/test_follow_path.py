@@ -310,6 +310,22 @@ def test_smoothing_is_an_ema_of_detections():
     np.testing.assert_allclose(path.person_relative(ORIGIN), [3.5, 1.0])
 
 
+def test_pd_is_a_read_only_view_of_the_targets_of_every_robot():
+    """``pd`` (n, 2): row i is robot i's smoothed target, each axis blended by the same EMA;
+    a view of the state that cannot be written, and a later update does not change it."""
+    path = FollowPath(FollowConfig(smoothing=0.5), omnidirectional=True, n=3)
+    pose = np.zeros((3, 3))
+    path.update(np.zeros(3), pose, np.array([[2.0, 0.0], [np.nan, np.nan], [1.0, -1.0]]))
+    path.update(np.full(3, 0.1), pose, np.array([[4.0, 2.0], [3.0, 1.0], [np.nan, 5.0]]))
+    pd = path.pd
+    np.testing.assert_array_equal(pd, [[3.0, 1.0], [3.0, 1.0], [1.0, -1.0]])
+    with pytest.raises(ValueError):
+        pd[0, 0] = 0.0
+    path.update(np.full(3, 0.2), pose, np.array([[6.0, 2.0], [3.0, 1.0], [1.0, -1.0]]))
+    np.testing.assert_array_equal(pd, [[3.0, 1.0], [3.0, 1.0], [1.0, -1.0]])
+    np.testing.assert_array_equal(path.pd[0], [4.5, 1.5])
+
+
 def test_smoothing_one_is_no_smoothing():
     """smoothing = 1: the estimate is the newest detection."""
     path = _path(smoothing=1.0)

@@ -207,8 +207,7 @@ class FollowPath:
         self.omnidirectional = bool(omnidirectional)
         self.n = n
         shape = () if n is None else (int(n),)
-        self._xd = np.zeros(shape)  # pd, odometry frame [m]
-        self._yd = np.zeros(shape)
+        self._pd = np.zeros((*shape, 2))  # pd (x, y), odometry frame [m]
         self._seen = np.zeros(shape, dtype=bool)
         self._t_seen = np.full(shape, -np.inf)  # time of the last detection [s]
         self._t_now = np.full(shape, -np.inf)  # time of the last update [s]
@@ -216,14 +215,13 @@ class FollowPath:
         self._trail = np.zeros((*shape, config.trail_length, 2))
         self._trail_count = np.zeros(shape, dtype=int)
 
-    STATE = ("_xd", "_yd", "_seen", "_t_seen", "_t_now", "_trail", "_trail_count")
+    STATE = ("_pd", "_seen", "_t_seen", "_t_now", "_trail", "_trail_count")
     """The per-robot state arrays :meth:`update` advances (leading axis: the robot)."""
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the person of the robots in ``mask`` (``(n,)`` bool; ``None`` = all)."""
         keep = np.zeros(self._seen.shape, dtype=bool) if mask is None else ~np.asarray(mask)
-        self._xd = np.where(keep, self._xd, 0.0)
-        self._yd = np.where(keep, self._yd, 0.0)
+        self._pd = np.where(keep[..., None], self._pd, 0.0)
         self._seen = keep & self._seen
         self._t_seen = np.where(keep, self._t_seen, -np.inf)
         self._t_now = np.where(keep, self._t_now, -np.inf)
@@ -259,23 +257,26 @@ class FollowPath:
         got = np.isfinite(xd) & np.isfinite(yd)
         fresh = self._fresh(t)  # fresh: smooth, else start anew
         w = self.config.smoothing
-        self._xd = np.where(got, np.where(fresh, self._xd + w * (xd - self._xd), xd), self._xd)
-        self._yd = np.where(got, np.where(fresh, self._yd + w * (yd - self._yd), yd), self._yd)
+        pd = self._pd
+        self._pd = np.where(got[..., None],
+                            np.where(fresh[..., None], pd + w * (target - pd), target), pd)
         self._seen = self._seen | got
         self._t_seen = np.where(got, t, self._t_seen)
         self._t_now = t
         if self.config.target == "trail":
             # a target started anew (first fix, or after a timeout) starts a new trail
             count = np.where(got & ~fresh, 0, self._trail_count)
-            head = self.pd
+            head = self._pd
             self._trail, count = push(self._trail, count, head, got, self.config.trail_spacing)
             self._trail_count = prune(self._trail, count, head, pose[..., :2])
 
     @property
     def pd(self) -> np.ndarray:
         """(n, 2) the targets ``pd`` (x, y) in the odometry frame [m] ([0063]; meaningful
-        where :attr:`visible`)."""
-        return np.stack((self._xd, self._yd), axis=-1)
+        where :attr:`visible`), a read-only view of the state."""
+        pd = self._pd.view()
+        pd.setflags(write=False)
+        return pd
 
     @property
     def trail(self) -> tuple[np.ndarray, np.ndarray]:
@@ -293,7 +294,7 @@ class FollowPath:
             (n, 2) person (X, Y) in the robot frame [m]; a ``nan`` row where never seen or
             held longer than ``hold_timeout`` (as of the last :meth:`update`).
         """
-        rel = odometry_to_robot(self.pd, np.asarray(pose, dtype=float))
+        rel = odometry_to_robot(self._pd, np.asarray(pose, dtype=float))
         return np.where(self.visible[..., None], rel, np.nan)
 
     def setpoint(self, t: np.ndarray | float, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -304,7 +305,7 @@ class FollowPath:
             ``(p1 (n, 2), following (n,))``, see :meth:`setpoint_of`.
         """
         pose = np.asarray(pose, dtype=float)
-        rel = odometry_to_robot(self.pd, pose)
+        rel = odometry_to_robot(self._pd, pose)
         return self.setpoint_of(np.where(self._fresh(t)[..., None], rel, np.nan), pose)
 
     def setpoint_of(self, person: np.ndarray,
