@@ -67,7 +67,7 @@ def _wrap(angle: np.ndarray | float) -> np.ndarray | float:
 
 def _check_dt(dt: np.ndarray | float) -> None:
     """Raise ``ValueError`` unless every ``dt`` [s] is > 0 (nan included)."""
-    if not np.all(np.greater(dt, 0.0)):
+    if not np.greater(dt, 0.0).all():  # an array or a numpy bool: both have all()
         raise ValueError(f"dt: must be > 0 [s], got {dt}")
 
 
