@@ -289,9 +289,10 @@ def _rows_times(x: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     """``x @ matrix`` for ``x`` (..., k), ``matrix`` (k, m), summed in the fixed order
     ``j = 0..k-1``: a row's result does not depend on how many rows there are (a BLAS product
     may pick another kernel, and so another rounding, for another batch size)."""
-    out = x[..., 0, None] * matrix[0]
+    terms = x[..., :, None] * matrix  # (..., k, m): term j is x_j * matrix[j]
+    out = terms[..., 0, :]
     for j in range(1, matrix.shape[0]):
-        out = out + x[..., j, None] * matrix[j]
+        out = out + terms[..., j, :]
     return out
 
 
