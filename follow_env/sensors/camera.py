@@ -150,8 +150,10 @@ class Camera(Device):
         c, s = np.cos(heading), np.sin(heading)
         dx = snapshot.person_position[:, 0] - x
         dy = snapshot.person_position[:, 1] - y
-        person_robot = np.column_stack((c * dx + s * dy, -s * dx + c * dy,
-                                        snapshot.person_height))
+        person_robot = np.empty((snapshot.n, 3))  # robot frame [m], column by column
+        person_robot[:, 0] = c * dx + s * dy
+        person_robot[:, 1] = -s * dx + c * dy
+        person_robot[:, 2] = snapshot.person_height
         point = robot_to_camera(person_robot, head, yaw, pitch)
         distance = _norm(point)
         in_range = self._in_range(distance)
@@ -162,7 +164,9 @@ class Camera(Device):
         if in_view.any():
             lens = camera_to_robot(_LENS, head, yaw, pitch)  # (N, 3), robot frames
             lx, ly = lens[:, 0], lens[:, 1]
-            lens_world = np.column_stack((x + c * lx - s * ly, y + s * lx + c * ly))
+            lens_world = np.empty((snapshot.n, 2))  # world frame [m]
+            lens_world[:, 0] = x + c * lx - s * ly
+            lens_world[:, 1] = y + s * lx + c * ly
             blocked = segment_blocked_batch(lens_world, snapshot.person_position,
                                             snapshot.geometry, snapshot.pedestrians)
             seen &= ~blocked
