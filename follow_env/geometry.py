@@ -934,6 +934,10 @@ class CircleBatch:
         Args:
             extra: (N, 3) one circle per world [m] (e.g. the person, for the range sensors).
         """
+        if self.circles.shape[0] == 0:  # nothing to interleave: the extra circles are it
+            return CircleBatch._trusted(
+                np.array(extra, dtype=np.float64, order="C").reshape(-1, 3),
+                np.arange(self.n + 1, dtype=np.int64))
         extra = np.asarray(extra, dtype=np.float64).reshape(-1, 3)
         offsets = self.offsets + np.arange(self.n + 1)
         last = offsets[1:] - 1

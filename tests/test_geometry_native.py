@@ -668,6 +668,28 @@ def test_batches_of_circles_and_geometries():
         CircleBatch(np.zeros((2, 3)), np.array([0, 3]))
 
 
+@pytest.mark.parametrize("worlds", [1, 3])
+def test_append_each_to_worlds_without_circles_is_the_interleaved_batch(worlds):
+    """A batch with no circles at all takes the extra ones as they are (a shortcut): the same
+    circles, offsets, dtype and layout as interleaving them into worlds that have some, a new
+    array that does not share the caller's."""
+    rng = np.random.default_rng(worlds)
+    people = rng.random((worlds, 3))
+    none = CircleBatch.of([None] * worlds).append_each(people)
+    # the interleaving path, then the worlds' own circles taken out again
+    some = CircleBatch.of([[(5.0, 5.0, 0.5)]] * worlds).append_each(people)
+    expected = np.concatenate([some.world(i)[1:] for i in range(worlds)])
+    np.testing.assert_array_equal(none.circles, expected)
+    assert none.offsets.tolist() == list(range(worlds + 1))
+    assert none.offsets.dtype == some.offsets.dtype == np.int64
+    assert none.circles.dtype == np.float64 and none.circles.flags.c_contiguous
+    assert not np.shares_memory(none.circles, people)
+    for i in range(worlds):
+        np.testing.assert_array_equal(none.world(i), people[i:i + 1])
+    fortran = np.asfortranarray(people)  # a column-major caller's array comes out row-major
+    assert CircleBatch.of([None] * worlds).append_each(fortran).circles.flags.c_contiguous
+
+
 @pytest.mark.parametrize("native", [False, pytest.param(True, marks=requires_native)])
 def test_batch_shapes_are_checked(native):
     static, dynamic = pillars()
