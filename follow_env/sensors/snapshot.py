@@ -157,7 +157,10 @@ class SnapshotBatch:
     @cached_property
     def person_circles(self) -> np.ndarray:
         """(N, 3) each world's person footprint ``(cx, cy, radius)`` [m]."""
-        return np.column_stack((self.person_position, self.person_radius))
+        circles = np.empty((self.n, 3))
+        circles[:, :2] = self.person_position
+        circles[:, 2] = self.person_radius
+        return circles
 
     @cached_property
     def geometry(self) -> GeometryBatch:
