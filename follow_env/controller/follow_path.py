@@ -41,7 +41,7 @@ person's trail (:mod:`follow_env.controller.trail`)."""
 def _points(*coordinates: np.ndarray) -> np.ndarray:
     """The points ``(..., k)`` with these ``k`` coordinates (arrays of one shape ``(...)``):
     ``np.stack(coordinates, axis=-1)``, written into one new float64 array (the frame changes
-    below run every tick; this is a third of np.stack's cost)."""
+    and the set-points below run every tick; this is a third of np.stack's cost)."""
     out = np.empty((*np.shape(coordinates[0]), len(coordinates)))
     for k, coordinate in enumerate(coordinates):
         out[..., k] = coordinate
@@ -361,7 +361,7 @@ class FollowPath:
         else:
             first, second = dist - Ds, np.arctan2(Y, X)
         first = np.where(inside, 0.0, first)
-        p1 = np.where(known[..., None], np.stack((first, second), axis=-1), 0.0)
+        p1 = np.where(known[..., None], _points(first, second), 0.0)
         following = known & ~inside
         if self.config.target == "trail":
             if pose is None:
@@ -383,4 +383,4 @@ class FollowPath:
         X, Y = rel[..., 0], rel[..., 1]
         if self.omnidirectional:
             return rel, ok
-        return np.stack((np.hypot(X, Y), np.arctan2(Y, X)), axis=-1), ok
+        return _points(np.hypot(X, Y), np.arctan2(Y, X)), ok
