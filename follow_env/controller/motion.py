@@ -505,7 +505,7 @@ class Odometry:
             (n, 3) the new poses (x [m], y [m], yaw [rad]); also stored in ``pose``.
         """
         _check_dt(dt)
-        twist = self.kinematics.forward(wheel_speeds) + np.zeros_like(self.twist)
+        twist = self.kinematics.forward(wheel_speeds) + np.zeros(self.twist.shape)
         vx, vy, wz = twist[..., 0], twist[..., 1], twist[..., 2]
         imu = np.asarray(np.nan if imu_yaw is None else imu_yaw, dtype=float)
         pose = self.pose
