@@ -49,7 +49,8 @@ def oracle(snapshot):
         snapshot.robot.outline, pose, snapshot.geometry, snapshot.pedestrians)
     r = robot_point - obstacle_point
     touching = d == 0.0
-    r[touching] = pose[touching, :2] - obstacle_point[touching]
+    if touching.any():  # r has no length there: from the contact point to the centre
+        r[touching] = pose[touching, :2] - obstacle_point[touching]
     rx, ry = r[:, 0], r[:, 1]
     c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
     theta = np.arctan2(-s * rx + c * ry, c * rx + s * ry)
