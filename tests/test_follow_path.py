@@ -310,6 +310,19 @@ def test_smoothing_is_an_ema_of_detections():
     np.testing.assert_allclose(path.person_relative(ORIGIN), [3.5, 1.0])
 
 
+def test_one_point_with_a_batch_of_head_angles_is_the_batch_of_that_point():
+    """camera_to_robot((3,) point, (N,) yaw, (N,) pitch) is bit for bit the (N, 3) batch of
+    that point (the simulated camera places its N lenses so)."""
+    rng = np.random.default_rng(5)
+    head = HeadConfig(pivot=(0.02, -0.01, 1.1), camera_offset=(0.06, 0.01, 0.08))
+    yaw, pitch = rng.uniform(-2.5, 2.5, 7), rng.uniform(-0.6, 0.6, 7)
+    for point in (np.zeros(3), np.array([0.3, -0.2, 2.0])):
+        one = camera_to_robot(point, head, yaw, pitch)
+        assert one.shape == (7, 3)
+        batch = camera_to_robot(np.tile(point, (7, 1)), head, yaw, pitch)
+        assert one.tobytes() == batch.tobytes()
+
+
 def test_pd_is_a_read_only_view_of_the_targets_of_every_robot():
     """``pd`` (n, 2): row i is robot i's smoothed target, each axis blended by the same EMA;
     a view of the state that cannot be written, and a later update does not change it."""

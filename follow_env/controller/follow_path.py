@@ -66,7 +66,8 @@ def camera_to_robot(
         pitch: head pitch joint angle(s) [rad], positive looking up: scalar or (N,).
 
     Returns:
-        (3,) or (N, 3): the points (X, Y, Z) in the robot frame [m].
+        (3,) or (N, 3): the points (X, Y, Z) in the robot frame [m]; one (3,) point with (N,)
+        angles gives its (N, 3) places, e.g. the lens (the optical origin) of N heads.
     """
     q = np.asarray(point_cam, dtype=float)
     ox, oy, oz = head.camera_offset
