@@ -38,6 +38,16 @@ FOLLOW_TARGETS = ("person", "trail")
 person's trail (:mod:`follow_env.controller.trail`)."""
 
 
+def _points(*coordinates: np.ndarray) -> np.ndarray:
+    """The points ``(..., k)`` with these ``k`` coordinates (arrays of one shape ``(...)``):
+    ``np.stack(coordinates, axis=-1)``, written into one new float64 array (the frame changes
+    and the set-points below run every tick; this is a third of np.stack's cost)."""
+    out = np.empty((*np.shape(coordinates[0]), len(coordinates)))
+    for k, coordinate in enumerate(coordinates):
+        out[..., k] = coordinate
+    return out
+
+
 def camera_to_robot(
     point_cam: np.ndarray, head: HeadConfig, yaw: np.ndarray | float, pitch: np.ndarray | float
 ) -> np.ndarray:
@@ -56,7 +66,8 @@ def camera_to_robot(
         pitch: head pitch joint angle(s) [rad], positive looking up: scalar or (N,).
 
     Returns:
-        (3,) or (N, 3): the points (X, Y, Z) in the robot frame [m].
+        (3,) or (N, 3): the points (X, Y, Z) in the robot frame [m]; one (3,) point with (N,)
+        angles gives its (N, 3) places, e.g. the lens (the optical origin) of N heads.
     """
     q = np.asarray(point_cam, dtype=float)
     ox, oy, oz = head.camera_offset
@@ -68,7 +79,7 @@ def camera_to_robot(
     pz = sp * hx + cp * hz
     cy, sy = np.cos(yaw), np.sin(yaw)
     bx, by, bz = head.pivot
-    return np.stack((cy * px - sy * hy + bx, sy * px + cy * hy + by, pz + bz), axis=-1)
+    return _points(cy * px - sy * hy + bx, sy * px + cy * hy + by, pz + bz)
 
 
 def robot_to_camera(
@@ -100,7 +111,7 @@ def robot_to_camera(
     hx = cp * px + sp * qz
     hz = -sp * px + cp * qz
     ox, oy, oz = head.camera_offset
-    return np.stack((-(hy - oy), -(hz - oz), hx - ox), axis=-1)
+    return _points(-(hy - oy), -(hz - oz), hx - ox)
 
 
 def robot_to_odometry(p: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -116,7 +127,7 @@ def robot_to_odometry(p: np.ndarray, pose: np.ndarray) -> np.ndarray:
     px, py = p[..., 0], p[..., 1]
     x, y, yaw = pose[..., 0], pose[..., 1], pose[..., 2]
     c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack((x + c * px - s * py, y + s * px + c * py), axis=-1)
+    return _points(x + c * px - s * py, y + s * px + c * py)
 
 
 def odometry_to_robot(q: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -133,7 +144,7 @@ def odometry_to_robot(q: np.ndarray, pose: np.ndarray) -> np.ndarray:
     dx = q[..., 0] - pose[..., 0]
     dy = q[..., 1] - pose[..., 1]
     c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-    return np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)
+    return _points(c * dx + s * dy, -s * dx + c * dy)
 
 
 @dataclass(frozen=True)
@@ -207,8 +218,7 @@ class FollowPath:
         self.omnidirectional = bool(omnidirectional)
         self.n = n
         shape = () if n is None else (int(n),)
-        self._xd = np.zeros(shape)  # pd, odometry frame [m]
-        self._yd = np.zeros(shape)
+        self._pd = np.zeros((*shape, 2))  # pd (x, y), odometry frame [m]
         self._seen = np.zeros(shape, dtype=bool)
         self._t_seen = np.full(shape, -np.inf)  # time of the last detection [s]
         self._t_now = np.full(shape, -np.inf)  # time of the last update [s]
@@ -216,14 +226,13 @@ class FollowPath:
         self._trail = np.zeros((*shape, config.trail_length, 2))
         self._trail_count = np.zeros(shape, dtype=int)
 
-    STATE = ("_xd", "_yd", "_seen", "_t_seen", "_t_now", "_trail", "_trail_count")
+    STATE = ("_pd", "_seen", "_t_seen", "_t_now", "_trail", "_trail_count")
     """The per-robot state arrays :meth:`update` advances (leading axis: the robot)."""
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the person of the robots in ``mask`` (``(n,)`` bool; ``None`` = all)."""
         keep = np.zeros(self._seen.shape, dtype=bool) if mask is None else ~np.asarray(mask)
-        self._xd = np.where(keep, self._xd, 0.0)
-        self._yd = np.where(keep, self._yd, 0.0)
+        self._pd = np.where(keep[..., None], self._pd, 0.0)
         self._seen = keep & self._seen
         self._t_seen = np.where(keep, self._t_seen, -np.inf)
         self._t_now = np.where(keep, self._t_now, -np.inf)
@@ -259,23 +268,26 @@ class FollowPath:
         got = np.isfinite(xd) & np.isfinite(yd)
         fresh = self._fresh(t)  # fresh: smooth, else start anew
         w = self.config.smoothing
-        self._xd = np.where(got, np.where(fresh, self._xd + w * (xd - self._xd), xd), self._xd)
-        self._yd = np.where(got, np.where(fresh, self._yd + w * (yd - self._yd), yd), self._yd)
+        pd = self._pd
+        self._pd = np.where(got[..., None],
+                            np.where(fresh[..., None], pd + w * (target - pd), target), pd)
         self._seen = self._seen | got
         self._t_seen = np.where(got, t, self._t_seen)
         self._t_now = t
         if self.config.target == "trail":
             # a target started anew (first fix, or after a timeout) starts a new trail
             count = np.where(got & ~fresh, 0, self._trail_count)
-            head = self.pd
+            head = self._pd
             self._trail, count = push(self._trail, count, head, got, self.config.trail_spacing)
             self._trail_count = prune(self._trail, count, head, pose[..., :2])
 
     @property
     def pd(self) -> np.ndarray:
         """(n, 2) the targets ``pd`` (x, y) in the odometry frame [m] ([0063]; meaningful
-        where :attr:`visible`)."""
-        return np.stack((self._xd, self._yd), axis=-1)
+        where :attr:`visible`), a read-only view of the state."""
+        pd = self._pd.view()
+        pd.setflags(write=False)
+        return pd
 
     @property
     def trail(self) -> tuple[np.ndarray, np.ndarray]:
@@ -293,7 +305,7 @@ class FollowPath:
             (n, 2) person (X, Y) in the robot frame [m]; a ``nan`` row where never seen or
             held longer than ``hold_timeout`` (as of the last :meth:`update`).
         """
-        rel = odometry_to_robot(self.pd, np.asarray(pose, dtype=float))
+        rel = odometry_to_robot(self._pd, np.asarray(pose, dtype=float))
         return np.where(self.visible[..., None], rel, np.nan)
 
     def setpoint(self, t: np.ndarray | float, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -304,7 +316,7 @@ class FollowPath:
             ``(p1 (n, 2), following (n,))``, see :meth:`setpoint_of`.
         """
         pose = np.asarray(pose, dtype=float)
-        rel = odometry_to_robot(self.pd, pose)
+        rel = odometry_to_robot(self._pd, pose)
         return self.setpoint_of(np.where(self._fresh(t)[..., None], rel, np.nan), pose)
 
     def setpoint_of(self, person: np.ndarray,
@@ -350,7 +362,7 @@ class FollowPath:
         else:
             first, second = dist - Ds, np.arctan2(Y, X)
         first = np.where(inside, 0.0, first)
-        p1 = np.where(known[..., None], np.stack((first, second), axis=-1), 0.0)
+        p1 = np.where(known[..., None], _points(first, second), 0.0)
         following = known & ~inside
         if self.config.target == "trail":
             if pose is None:
@@ -372,4 +384,4 @@ class FollowPath:
         X, Y = rel[..., 0], rel[..., 1]
         if self.omnidirectional:
             return rel, ok
-        return np.stack((np.hypot(X, Y), np.arctan2(Y, X)), axis=-1), ok
+        return _points(np.hypot(X, Y), np.arctan2(Y, X)), ok

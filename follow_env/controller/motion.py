@@ -67,7 +67,7 @@ def _wrap(angle: np.ndarray | float) -> np.ndarray | float:
 
 def _check_dt(dt: np.ndarray | float) -> None:
     """Raise ``ValueError`` unless every ``dt`` [s] is > 0 (nan included)."""
-    if not np.all(np.greater(dt, 0.0)):
+    if not np.greater(dt, 0.0).all():  # an array or a numpy bool: both have all()
         raise ValueError(f"dt: must be > 0 [s], got {dt}")
 
 
@@ -289,9 +289,10 @@ def _rows_times(x: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     """``x @ matrix`` for ``x`` (..., k), ``matrix`` (k, m), summed in the fixed order
     ``j = 0..k-1``: a row's result does not depend on how many rows there are (a BLAS product
     may pick another kernel, and so another rounding, for another batch size)."""
-    out = x[..., 0, None] * matrix[0]
+    terms = x[..., :, None] * matrix  # (..., k, m): term j is x_j * matrix[j]
+    out = terms[..., 0, :]
     for j in range(1, matrix.shape[0]):
-        out = out + x[..., j, None] * matrix[j]
+        out = out + terms[..., j, :]
     return out
 
 
@@ -504,7 +505,7 @@ class Odometry:
             (n, 3) the new poses (x [m], y [m], yaw [rad]); also stored in ``pose``.
         """
         _check_dt(dt)
-        twist = self.kinematics.forward(wheel_speeds) + np.zeros_like(self.twist)
+        twist = self.kinematics.forward(wheel_speeds) + np.zeros(self.twist.shape)
         vx, vy, wz = twist[..., 0], twist[..., 1], twist[..., 2]
         imu = np.asarray(np.nan if imu_yaw is None else imu_yaw, dtype=float)
         pose = self.pose
