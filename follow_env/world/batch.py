@@ -192,6 +192,7 @@ class WorldBatch:
         same values as each world's :meth:`World.snapshot`, from the batch's arrays."""
         shared = self._state()
         kinematics = shared.kinematics
+        geometry = shared.packed_statics()
         return SnapshotBatch(  # SnapshotBatch copies its arrays
             t=shared.t,
             pose=kinematics[:, 0:3],
@@ -201,8 +202,8 @@ class WorldBatch:
             person_position=kinematics[:, 6:8],
             person_height=shared.person_height,
             person_radius=shared.person_radius,
-            statics=tuple(shared.statics),
+            statics=geometry.statics,  # the tuple it packed (repacked when a world is built)
             dynamic_circles=shared.pedestrians,
             robot=self.robot,
-            packed_statics=shared.packed_statics(),
+            packed_statics=geometry,
         )
