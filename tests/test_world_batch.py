@@ -155,6 +155,51 @@ def test_snapshot_batch_rejects_packed_statics_of_other_worlds():
     assert SnapshotBatch(**fields, packed_statics=snap.geometry).geometry is snap.geometry
 
 
+SNAPSHOT_ARRAYS = ("t", "pose", "twist_world", "wheel_speeds", "head_angles",
+                   "person_position", "person_height", "person_radius")
+
+
+def test_a_snapshot_is_a_value_the_batch_never_changes():
+    # a snapshot's arrays are its own: no view of the batch's live state, read-only, and
+    # still the same numbers after the batch stepped and rebuilt a world (another scenario:
+    # other statics, pedestrians and person)
+    batch = WorldBatch(ROBOT, CONFIG, 3)
+    for i in range(3):
+        batch.reset(i, scenario(i))
+    batch.step(np.full((3, 2), 8.0), np.full((3, 2), 0.4), DT)
+    snap = batch.snapshot()
+    shared = batch.worlds[0]._shared
+    live = {"kinematics": shared.kinematics, "t": shared.t,
+            "wheel_speeds": batch.drive.wheel_speeds, "head_angles": batch.head_angles,
+            "person_height": shared.person_height, "person_radius": shared.person_radius,
+            "pedestrians": shared.pedestrians.circles,
+            "pedestrian offsets": shared.pedestrians.offsets}
+    mine = {name: getattr(snap, name) for name in SNAPSHOT_ARRAYS}
+    mine["dynamic_circles"] = snap.dynamic_circles.circles
+    mine["dynamic offsets"] = snap.dynamic_circles.offsets
+    for name, a in mine.items():
+        for of, b in live.items():
+            assert not np.shares_memory(a, b), f"snapshot {name} aliases the batch's {of}"
+    for name in SNAPSHOT_ARRAYS:
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(snap, name)[0] = 0.0
+    with pytest.raises(ValueError, match="read-only"):
+        snap.dynamic_circles.circles[...] = 0.0
+    before = {name: a.copy() for name, a in mine.items()}
+    statics = snap.statics
+    for _ in range(3):
+        batch.step(np.full((3, 2), 8.0), np.full((3, 2), 0.4), DT)
+    batch.reset(1, scenario(13))
+    batch.step(np.full((3, 2), -4.0), np.full((3, 2), -0.4), DT)
+    for name, a in before.items():
+        np.testing.assert_array_equal(mine[name], a, err_msg=name)
+    assert snap.statics is statics and snap.geometry.statics is statics
+    now = batch.snapshot()  # the batch did move on
+    assert not np.array_equal(now.t, snap.t) and not np.array_equal(now.pose, snap.pose)
+    assert now.statics[1] is batch.worlds[1].static is not statics[1]
+    assert now.person_height is not snap.person_height
+
+
 def assert_snapshot_is_the_worlds(batch: WorldBatch) -> None:
     """The batch's snapshot and array properties hold exactly each world's own values."""
     snap = batch.snapshot()

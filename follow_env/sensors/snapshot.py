@@ -83,7 +83,9 @@ class SnapshotBatch:
     are the same, each with a leading axis ``N``; the static obstacles and the pedestrians are
     per world (sequences of length ``N``) because their counts differ between worlds. World
     frame, SI units. The per-world arrays are copied into read-only float64 arrays on
-    construction, the pedestrians into one read-only packed array (:class:`CircleBatch`).
+    construction, the pedestrians into one read-only packed array (:class:`CircleBatch`);
+    :meth:`adopt` keeps arrays made for the batch instead (read-only too). Either way a batch
+    is a value: nothing its maker does later changes it.
 
     Attributes:
         t: (N,) simulation time of each world [s].
@@ -150,6 +152,40 @@ class SnapshotBatch:
                 raise ValueError("SnapshotBatch.packed_statics: must be the GeometryBatch of "
                                  "these statics")
             fields["geometry"] = packed_statics  # the cached_property's value
+
+    @classmethod
+    def adopt(cls, *, t: np.ndarray, pose: np.ndarray, twist_world: np.ndarray,
+              wheel_speeds: np.ndarray, head_angles: np.ndarray, person_position: np.ndarray,
+              person_height: np.ndarray, person_radius: np.ndarray,
+              dynamic_circles: CircleBatch, robot: RobotConfig,
+              geometry: GeometryBatch) -> SnapshotBatch:
+        """A batch that keeps the given arrays themselves: no copies, no checks.
+
+        For a caller that makes fresh arrays of the N worlds' state every tick anyway (a world
+        batch, ``WorldBatch.snapshot``), where the constructor's copies would be second ones.
+        Each array must already be what the constructor keeps (a C-contiguous float64 array
+        of its field's shape, see the class docstring, world frame and SI units) and the
+        batch's alone: the caller does not write it again, and keeps at most arrays that are
+        read-only already (shared by its snapshots until the state they hold changes). The
+        arrays and ``dynamic_circles.circles`` are made read-only here; ``geometry`` is the N
+        worlds' packed static obstacles, and :attr:`statics` is its ``statics``, the very
+        tuple it packed.
+        """
+        batch = object.__new__(cls)
+        fields = batch.__dict__  # frozen: set through the instance dict
+        for name, a in (("t", t), ("pose", pose), ("twist_world", twist_world),
+                        ("wheel_speeds", wheel_speeds), ("head_angles", head_angles),
+                        ("person_position", person_position), ("person_height", person_height),
+                        ("person_radius", person_radius)):
+            if a.flags.writeable:
+                a.flags.writeable = False
+            fields[name] = a
+        dynamic_circles.circles.flags.writeable = False
+        fields["statics"] = geometry.statics
+        fields["dynamic_circles"] = dynamic_circles
+        fields["robot"] = robot
+        fields["geometry"] = geometry  # the cached_property's value
+        return batch
 
     @property
     def n(self) -> int:

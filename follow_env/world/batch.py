@@ -189,21 +189,25 @@ class WorldBatch:
 
     def snapshot(self) -> SnapshotBatch:
         """The true state of every world for the sensors and the metrics (world frame): the
-        same values as each world's :meth:`World.snapshot`, from the batch's arrays."""
+        same values as each world's :meth:`World.snapshot`, from the batch's arrays.
+
+        A value: its arrays are fresh read-only copies of the batch's (the person's sizes and
+        the packed statics are read-only ones shared by the snapshots until a world is
+        rebuilt), so nothing the batch does later changes a snapshot already handed out.
+        """
         shared = self._state()
         kinematics = shared.kinematics
-        geometry = shared.packed_statics()
-        return SnapshotBatch(  # SnapshotBatch copies its arrays
-            t=shared.t,
-            pose=kinematics[:, 0:3],
-            twist_world=kinematics[:, 3:6],
-            wheel_speeds=self.drive.wheel_speeds,
-            head_angles=self.head_angles,
-            person_position=kinematics[:, 6:8],
-            person_height=shared.person_height,
-            person_radius=shared.person_radius,
-            statics=geometry.statics,  # the tuple it packed (repacked when a world is built)
-            dynamic_circles=shared.pedestrians,
+        height, radius = shared.person_sizes()
+        return SnapshotBatch.adopt(  # each array made here for the snapshot alone
+            t=shared.t.copy(),
+            pose=kinematics[:, 0:3].copy(),
+            twist_world=kinematics[:, 3:6].copy(),
+            wheel_speeds=self.drive.wheel_speeds.copy(),
+            head_angles=self.head_angles.copy(),
+            person_position=kinematics[:, 6:8].copy(),
+            person_height=height,
+            person_radius=radius,
+            dynamic_circles=shared.pedestrians.copy(),
             robot=self.robot,
-            packed_statics=geometry,
+            geometry=shared.packed_statics(),
         )

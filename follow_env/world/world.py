@@ -155,9 +155,11 @@ class BatchState:
             ``person_collisions`` and ``touching`` (contacts open now).
         first_contact, last_contact: (N, 3) the first and the latest counted contact begin of
             each world since it was built (:data:`CONTACT_COLUMNS`).
-        person_height, person_radius: (N,) [m]; robot_start: (N, 3) [m, m, rad].
+        person_height, person_radius: (N,) [m] (set with :meth:`set_built`; read-only copies
+            for the snapshots once per change, :meth:`person_sizes`); robot_start: (N, 3)
+            [m, m, rad].
         fault: per world ``None`` or why it stopped; ``faulted`` (N,) bool: which have one.
-        statics: per world its ``StaticGeometry`` (set with :meth:`set_static`; packed for the
+        statics: per world its ``StaticGeometry`` (set with :meth:`set_built`; packed for the
             sensors once per change, :meth:`packed_statics`).
         pedestrians: the pedestrians' circles ``(cx, cy, radius)`` [m] of every world as one
             ``CircleBatch``, whose ``circles`` are written in place each period; replaced by
@@ -204,6 +206,7 @@ class BatchState:
         self.faulted = np.zeros(n, dtype=bool)  # fault[i] is not None
         self.statics: list = [None] * n
         self._packed_statics: GeometryBatch | None = None
+        self._person_sizes: tuple[np.ndarray, np.ndarray] | None = None
         self.pedestrians = CircleBatch.of([None] * n)
         self.packs: dict[tuple[int, ...], _Pack] = {}
         self.crowd_batches: dict[tuple[int, ...], CrowdBatch] = {}
@@ -215,10 +218,16 @@ class BatchState:
         self.has_crowd = np.zeros(n, dtype=bool)
         self.substeps = np.ones(n, dtype=np.int64)
 
-    def set_static(self, row: int, static: StaticGeometry) -> None:
-        """World ``row`` was built with the static obstacles ``static``."""
+    def set_built(self, row: int, static: StaticGeometry, person_height: float,
+                  person_radius: float) -> None:
+        """World ``row`` was built with the static obstacles ``static`` and a person of torso
+        height ``person_height`` [m] and footprint radius ``person_radius`` [m] (what stays
+        the same until the world is built again)."""
         self.statics[row] = static
+        self.person_height[row] = person_height
+        self.person_radius[row] = person_radius
         self._packed_statics = None
+        self._person_sizes = None
 
     def packed_statics(self) -> GeometryBatch:
         """The worlds' statics packed for the batched queries, once per change of a world's
@@ -226,6 +235,15 @@ class BatchState:
         if self._packed_statics is None:
             self._packed_statics = GeometryBatch.of(self.statics)
         return self._packed_statics
+
+    def person_sizes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Read-only copies of ``(person_height, person_radius)`` [m], made once per change of
+        a world's person (the snapshots of the ticks in between share them)."""
+        if self._person_sizes is None:
+            height, radius = self.person_height.copy(), self.person_radius.copy()
+            height.flags.writeable = radius.flags.writeable = False
+            self._person_sizes = height, radius
+        return self._person_sizes
 
     def set_circles(self, row: int, circles: np.ndarray) -> None:
         """Write world ``row``'s (m, 3) pedestrian circles [m], repacking the batch's array
@@ -252,7 +270,8 @@ class BatchState:
         for view in _VIEWS:  # a pickled view would be a copy of its own
             del state[view]
         # rebuilt when next used: Chipmunk pointers and RVO2 simulators do not pickle
-        state["packs"], state["crowd_batches"], state["_packed_statics"] = {}, {}, None
+        state["packs"], state["crowd_batches"] = {}, {}
+        state["_packed_statics"] = state["_person_sizes"] = None
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -418,9 +437,7 @@ class World:
         shared.has_crowd[row] = self.crowd is not None
         shared.substeps[row] = self.n_substeps
         self._reset_state()
-        shared.set_static(row, self.static)
-        shared.person_height[row] = self.person_height
-        shared.person_radius[row] = self.person.radius
+        shared.set_built(row, self.static, self.person_height, self.person.radius)
         shared.robot_start[row] = self.robot_start
         self._sync_shared()
 
