@@ -51,6 +51,7 @@ class WorldBatch:
         self.drive = WheelDrive(n, self.n_wheels, robot.base, config.wheel_loop)
         self.head_angles = np.zeros((n, 2))
         self.worlds: list[World | None] = [None] * n
+        self._unbuilt = n  # how many of worlds are still None (checked by every state read)
         self._shared = BatchState(n)
 
     def __len__(self) -> int:
@@ -66,6 +67,8 @@ class WorldBatch:
         require(0 <= i < self.n, "i", f"must be in [0, {self.n}), got {i}")
         slot = Slot.of(self.robot, self.drive, self.head_angles, i, self._forward, self._shared)
         world = World(scenario, self.robot, self.config, slot)
+        if self.worlds[i] is None:
+            self._unbuilt -= 1
         self.worlds[i] = world
         return world
 
@@ -111,7 +114,7 @@ class WorldBatch:
     # up to date (built, stepped, rolled back)
 
     def _built(self) -> list[World]:
-        if None in self.worlds:
+        if self._unbuilt:
             missing = [i for i, world in enumerate(self.worlds) if world is None]
             require(False, "worlds", f"worlds {missing} have not been reset yet")
         return self.worlds  # type: ignore[return-value]
