@@ -177,10 +177,9 @@ class SnapshotBatch:
                         ("wheel_speeds", wheel_speeds), ("head_angles", head_angles),
                         ("person_position", person_position), ("person_height", person_height),
                         ("person_radius", person_radius)):
-            if a.flags.writeable:
-                a.flags.writeable = False
+            a.setflags(write=False)
             fields[name] = a
-        dynamic_circles.circles.flags.writeable = False
+        dynamic_circles.circles.setflags(write=False)
         fields["statics"] = geometry.statics
         fields["dynamic_circles"] = dynamic_circles
         fields["robot"] = robot
