@@ -395,6 +395,9 @@ def test_bad_calls_raise():
     batch.reset(0, scenario(0))
     with pytest.raises(ConfigError, match="not been reset"):
         batch.step(np.zeros((2, 2)), np.zeros((2, 2)), DT)
+    batch.reset(0, scenario(0))  # rebuilt: world 1 is still missing
+    with pytest.raises(ConfigError, match=r"worlds \[1\] have not been reset"):
+        batch.snapshot()
     batch.step(np.zeros((2, 2)), np.zeros((2, 2)), DT, active=np.array([True, False]))
     assert batch.worlds[0].t == DT
     second = WorldBatch(ROBOT, CONFIG, 2)  # only its second world built, and stepped
