@@ -51,7 +51,7 @@ class WorldBatch:
         self.drive = WheelDrive(n, self.n_wheels, robot.base, config.wheel_loop)
         self.head_angles = np.zeros((n, 2))
         self.worlds: list[World | None] = [None] * n
-        self._unbuilt = n  # how many of worlds are still None (checked by every state read)
+        self._unbuilt = n  # how many of ``worlds`` are still None (every state read checks)
         self._shared = BatchState(n)
 
     def __len__(self) -> int:
@@ -201,7 +201,7 @@ class WorldBatch:
         shared = self._state()
         kinematics = shared.kinematics
         height, radius = shared.person_sizes()
-        return SnapshotBatch.adopt(  # each array made here for the snapshot alone
+        return SnapshotBatch.adopt(  # the per-tick arrays copied here for it alone
             t=shared.t.copy(),
             pose=kinematics[:, 0:3].copy(),
             twist_world=kinematics[:, 3:6].copy(),
