@@ -526,17 +526,16 @@ class GainCurves:
                 raise ConfigError(f"curves.{name}.knots: knots must lie in [0, d0 = {self.d0}], "
                                   f"got {list(curve.knots)}")
         # the structure is fixed from here on (new parameter values keep it): each curve's
-        # columns of the full parameter vector and the (P, 2) bounds, read on every call of
+        # slice of the full parameter vector and the (P, 2) bounds, read on every call of
         # the vector methods below
-        columns, start = {}, 0
+        slices, start = {}, 0
         for name in CURVE_NAMES:
             stop = start + getattr(self, name).n_params()
-            columns[name] = np.arange(start, stop)
-            columns[name].setflags(write=False)
+            slices[name] = slice(start, stop)
             start = stop
         bounds = np.array(self.param_bounds(), dtype=float).reshape(-1, 2)
         bounds.setflags(write=False)
-        object.__setattr__(self, "_columns", columns)
+        object.__setattr__(self, "_slices", slices)
         object.__setattr__(self, "_bounds", bounds)
 
     # ----------------------------------------------------------------- evaluation
@@ -590,14 +589,15 @@ class GainCurves:
     def param_slice(self, name: str) -> slice:
         """The columns of curve ``name`` in the full parameter vector (all three curves, the
         order of :meth:`param_names`), e.g. ``CurveBatch.params[:, slice]``."""
-        columns = self.param_columns((name,))  # an unknown name raises, naming the choices
-        return slice(int(columns[0]), int(columns[0]) + columns.size)
+        self.curve(name)  # an unknown name raises, naming the choices
+        return self._slices[name]
 
     def param_columns(self, active: Iterable[str] | None = None) -> np.ndarray:
         """The columns of the ``active`` curves (default all three) in the full parameter
         vector, in the order of ``active``: where the entries of their normalised vector go,
         (n,) int."""
-        return np.concatenate([self._columns[name] for name in self._active(active)])
+        return np.concatenate([np.arange(self._slices[name].start, self._slices[name].stop)
+                               for name in self._active(active)])
 
     def bounds_table(self) -> np.ndarray:
         """``(P, 2)`` read-only: ``(low, high)`` of every entry of the full parameter vector
@@ -606,7 +606,8 @@ class GainCurves:
 
     def n_params(self, active: Iterable[str] | None = None) -> int:
         """Length of the normalised vector for the ``active`` curves (default: all three)."""
-        return sum(self._columns[name].size for name in self._active(active))
+        return sum(self._slices[name].stop - self._slices[name].start
+                   for name in self._active(active))
 
     def param_names(self, active: Iterable[str] | None = None) -> list[str]:
         """Names of the vector entries, e.g. ``["k_x.value", "k_y.values[0]", ...]``."""
