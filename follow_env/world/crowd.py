@@ -43,7 +43,6 @@ Units: metres, seconds, world frame.
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -224,12 +223,12 @@ class Crowd:
         sim = self._sim
         return [sim.get_agent_position(a).to_tuple() for a in self._pedestrians]
 
-    def _next_goal(self, i: int) -> tuple[float, float]:
-        """Pedestrian ``i`` reached its waypoint: the next waypoint of its walk [m]."""
+    def _next_goal(self, i: int) -> None:
+        """Pedestrian ``i`` reached its waypoint: aim it at the next waypoint of its walk
+        (its row of ``_goal_xy``) [m]."""
         walk, goal = self.walks[i], self._goals[i]
         goal.advance(len(walk.waypoints), walk.loop)
         self._goal_xy[i] = walk.waypoints[goal.target]
-        return walk.waypoints[goal.target]
 
     def _set_time_step(self, dt: float) -> None:
         """Give the simulator the key interval ``dt`` [s] as its time step (a call into RVO2
@@ -476,21 +475,19 @@ def walk_crowd_batch(batch: CrowdBatch, t0: np.ndarray, intervals: Sequence[floa
         offset = goals - positions
         reached = ~waiting & (np.hypot(offset[:, 0], offset[:, 1]) <= tolerance)
         for p in np.flatnonzero(reached).tolist():  # on to the next waypoint of the walk
-            c = bisect.bisect_right(bounds, p) - 1
+            c = int(batch.crowd_of[p])
             crowds[c]._next_goal(p - bounds[c])  # writes its row of goals
         preferred = preferred_velocities(positions, goals, speeds, dt, waiting)
         batch.set_time_step(dt)
-        walked = np.empty_like(positions)  # (P, 2) the pedestrians' points of the key
+        # the walked points overwrite the positions in place (the crowds' rows of them)
         if kernel is not None:
             kernel.walk_crowds(batch.sims, batch.agents, robots if j == 0 else None, None, dt,
-                               batch.ids, batch.bounds_array, preferred, None, walked,
+                               batch.ids, batch.bounds_array, preferred, None, positions,
                                tables, j)
         else:
             _walk_key(crowds, robots if j == 0 else None, tables, j, dt, bounds, preferred,
-                      walked)
-        positions = walked
+                      positions)
         t = t + dt
-    batch.positions[:] = positions  # the crowds' positions: their rows of it
 
 
 def walk_crowds(crowds: Sequence[Crowd], t0: Sequence[float], intervals: Sequence[float],

@@ -778,12 +778,8 @@ static PyObject *py_walk_crowds(PyObject *self, PyObject *const *args, Py_ssize_
             return NULL;
         }
     }
-    double dt = PyFloat_AsDouble(args[4]);
-    if (dt == -1.0 && PyErr_Occurred()) {
-        return NULL;
-    }
-    if (!(dt > 0.0 && isfinite(dt))) {
-        PyErr_SetString(PyExc_ValueError, "dt: must be finite and > 0");
+    double dt;
+    if (positive_time(args[4], "dt", &dt) < 0) {
         return NULL;
     }
     int set_robots = args[2] != Py_None;
