@@ -935,9 +935,7 @@ class CircleBatch:
             extra: (N, 3) one circle per world [m] (e.g. the person, for the range sensors).
         """
         if self.circles.shape[0] == 0:  # nothing to interleave: the extra circles are it
-            return CircleBatch._trusted(
-                np.array(extra, dtype=np.float64, order="C").reshape(-1, 3),
-                np.arange(self.n + 1, dtype=np.int64))
+            return CircleBatch.one_each(np.array(extra, dtype=np.float64))  # a copy
         extra = np.asarray(extra, dtype=np.float64).reshape(-1, 3)
         offsets = self.offsets + np.arange(self.n + 1)
         last = offsets[1:] - 1

@@ -685,7 +685,8 @@ class GainCurves:
                 the row, e.g. ``actions[3]: must be finite, got [...]``).
         """
         names = self._active(active)
-        n_active = self.n_params(names)
+        columns = self.param_columns(names)
+        n_active = columns.size
         x = np.asarray(x, dtype=float)
         if x.ndim != 2 or x.shape[1] != n_active:
             raise ValueError(f"actions: expected shape (N, {n_active}) for {list(names)}, "
@@ -694,7 +695,6 @@ class GainCurves:
         if not finite.all():
             i = int(np.argmin(finite))
             raise ValueError(f"actions[{i}]: must be finite, got {x[i].tolist()}")
-        columns = self.param_columns(names)
         lo, hi = self._bounds[columns].T
         out = np.tile(self.params(), (x.shape[0], 1))
         out[:, columns] = lo + (np.clip(x, -1.0, 1.0) + 1.0) * 0.5 * (hi - lo)

@@ -218,8 +218,7 @@ class PersonFollowVectorEnv(VectorEnv):
             if key == "reward_terms":
                 terms = {}
                 for name, v in value.items():
-                    terms[name] = (np.asarray(v, dtype=float) if every
-                                   else np.where(stepped, v, 0.0))
+                    terms[name] = v if every else np.where(stepped, v, 0.0)
                     terms[f"_{name}"] = stepped.copy()
                 info[key] = terms
             elif every:  # the core's arrays are this step's own

@@ -58,14 +58,13 @@ def fmt(value: float) -> str:
 
 def _real(value: Any, field: str) -> float:
     """``value`` as a finite float, else a ConfigError naming ``field``."""
-    if type(value) is float:  # what generated scenarios hold: no ABC check needed
-        require(math.isfinite(value), field, f"must be finite, got {value!r}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        hint = number_text_hint(value)
-        shown = f"the text {value!r}{hint}" if hint else repr(value)
-        raise ConfigError(f"{field}: expected a number, got {shown}")
-    out = float(value)
+    out = value
+    if type(value) is not float:  # generated scenarios hold floats: no ABC check for them
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            hint = number_text_hint(value)
+            shown = f"the text {value!r}{hint}" if hint else repr(value)
+            raise ConfigError(f"{field}: expected a number, got {shown}")
+        out = float(value)
     require(math.isfinite(out), field, f"must be finite, got {value!r}")
     return out
 

@@ -146,9 +146,7 @@ class SnapshotBatch:
         fields["dynamic_circles"] = packed
         if packed_statics is not None:  # a batch of worlds keeps its statics packed
             theirs = packed_statics.statics
-            # the very tuple it packed (what a world batch hands over): one identity check
-            if theirs is not self.statics and (len(theirs) != n or not all(
-                    map(operator.is_, theirs, self.statics))):
+            if len(theirs) != n or not all(map(operator.is_, theirs, self.statics)):
                 raise ValueError("SnapshotBatch.packed_statics: must be the GeometryBatch of "
                                  "these statics")
             fields["geometry"] = packed_statics  # the cached_property's value
