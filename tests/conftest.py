@@ -197,6 +197,20 @@ def requeued_of_dead_workers(err: str) -> list[int]:
     return [int(n) for n in found.group(1).split(",")]
 
 
+def assert_same(got, want, where: str = "") -> None:
+    """Equal bit for bit, what the compiled kernels promise against their numpy references:
+    the values with nans at the same places (``assert_array_equal``), dtype, shape and the
+    signs of zeros. A nan's own bits are not compared: where two nans meet, numpy's loops give
+    either one's, depending on the batch size and the place in it."""
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.dtype == want.dtype and got.shape == want.shape, (where, got.shape, want.shape,
+                                                                 got.dtype, want.dtype)
+    np.testing.assert_array_equal(got, want, err_msg=where)
+    x, y = got.astype(float), want.astype(float)
+    np.testing.assert_array_equal(np.signbit(x) & ~np.isnan(x), np.signbit(y) & ~np.isnan(y),
+                                  err_msg=f"{where}: signs of zero")
+
+
 def assert_rejected(call: Callable[..., Any], good: list, bad: dict[int, list],
                     after: Callable[[int, Any], None] | None = None) -> None:
     """``call(*args)`` with ``good`` arguments but ``bad[position]``'s values one at a time in

@@ -23,7 +23,7 @@ from types import SimpleNamespace
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import assert_rejected, check_native_switch, controller_readings
+from conftest import assert_rejected, assert_same, check_native_switch, controller_readings
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -65,18 +65,6 @@ def state(ctrl: PatentController) -> list[np.ndarray]:
     """Everything module 1005 keeps from one tick to the next."""
     return [ctrl._twist, *(getattr(pid, name) for pid in (ctrl.pid_x, ctrl.pid_y, ctrl.pid_rz)
                            for name in STATES)]
-
-
-def assert_same(got, want, where: str) -> None:
-    """Equal bit for bit: the values with nans at the same places (``assert_array_equal``),
-    dtype, shape and the signs of zeros. A nan's own bits are not compared: where two nans
-    meet, numpy's loops give either one's, depending on the batch size and the place in it."""
-    got, want = np.asarray(got), np.asarray(want)
-    np.testing.assert_array_equal(got, want, err_msg=where)
-    assert got.dtype == want.dtype and got.shape == want.shape, where
-    x, y = got.astype(float), want.astype(float)
-    np.testing.assert_array_equal(np.signbit(x) & ~np.isnan(x), np.signbit(y) & ~np.isnan(y),
-                                  err_msg=f"{where}: signs of zero")
 
 
 class Counting:

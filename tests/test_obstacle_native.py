@@ -22,7 +22,7 @@ from unittest import mock
 
 import numpy as np
 import pytest
-from conftest import assert_rejected, check_native_switch
+from conftest import assert_rejected, assert_same, check_native_switch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -50,19 +50,6 @@ NAN, INF = math.nan, math.inf
 
 
 # ---------------------------------------------------------------------------- helpers
-
-
-def assert_same(got, want, where: str = "") -> None:
-    """Same shape and dtype, the same numbers (zeros with the same sign), nan in the same
-    places."""
-    got, want = np.asarray(got), np.asarray(want)
-    assert got.shape == want.shape and got.dtype == want.dtype, (where, got.shape, want.shape,
-                                                                 got.dtype, want.dtype)
-    np.testing.assert_array_equal(got, want, err_msg=where)
-    np.testing.assert_array_equal(np.isnan(got), np.isnan(want), err_msg=where)
-    finite_or_inf = ~np.isnan(want)
-    np.testing.assert_array_equal(np.signbit(got[finite_or_inf]), np.signbit(want[finite_or_inf]),
-                                  err_msg=f"{where}: sign of a zero")
 
 
 def assert_same_reading(got: ObstacleReading, want: ObstacleReading) -> None:
