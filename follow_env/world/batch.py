@@ -51,7 +51,9 @@ class WorldBatch:
         self.drive = WheelDrive(n, self.n_wheels, robot.base, config.wheel_loop)
         self.head_angles = np.zeros((n, 2))
         self.worlds: list[World | None] = [None] * n
-        self._unbuilt = n  # how many of ``worlds`` are still None (every state read checks)
+        # how many of ``worlds`` are still None (every state read checks); kept by reset(),
+        # the only writer of ``worlds``
+        self._unbuilt = n
         self._shared = BatchState(n)
 
     def __len__(self) -> int:
