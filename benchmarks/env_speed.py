@@ -16,7 +16,9 @@ What it prints:
 * ``--breakdown``: where the time of one batched step goes (N = 64), measured by wrapping the
   parts of the real step in this process;
 * ``--physics-floor``: pymunk's own ``Space.step`` per world and control period, against the
-  per-sub-env budget that the N = 64 target leaves;
+  per-sub-env budget that the N = 64 target leaves, and the time a real step spends inside
+  compiled calls (the project's kernels, pymunk, RVO2) at N = 64 and N = 1 against the
+  budgets of both targets: what is left for the Python and numpy around them;
 * ``--async``: ``make_vec(..., "async")`` with 1 and 2 workers against one env, next to the
   ceiling a stand-in env of the same step cost reaches (``--ceiling-curve``: by step cost).
 
@@ -205,19 +207,74 @@ def calibrate_busy(target_sps: float, seconds: float) -> int:
     return work
 
 
-def cpu_us_per_step(env_id: str, steps: int) -> float:
-    """CPU time of this thread [us] per random-action step of one env (resets included)."""
-    env = gym.make(env_id)
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    start = time.thread_time()
-    for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-        if terminated or truncated:
-            env.reset()
-    spent = time.thread_time() - start
-    env.close()
-    return spent / steps * 1e6
+COMPILED_MODULES = ("follow_env.", "pymunk", "pyrvo")
+"""Modules whose builtins are compiled code: the project's extensions, pymunk's cffi library
+and RVO2's binding (numpy's calls count with the Python around them)."""
+
+
+class CompiledTimer:
+    """A ``sys.setprofile`` hook that sums the time of each outermost call of a builtin of
+    :data:`COMPILED_MODULES` (a compiled call that calls back into Python and on into more
+    compiled calls counts once, with all it called) and counts every Python and builtin call.
+
+    Attributes:
+        totals: seconds per compiled function, keyed ``module.name`` (the module's last part).
+        calls: Python and builtin calls seen.
+    """
+
+    def __init__(self, clock=time.perf_counter) -> None:
+        self.clock = clock
+        self.totals: dict[str, float] = {}
+        self.calls = 0
+        self._open: tuple = ()  # the outermost compiled call running: (function, start)
+
+    def __call__(self, frame, event: str, arg) -> None:
+        if event == "call":
+            self.calls += 1
+        elif event == "c_call":
+            self.calls += 1
+            module = getattr(arg, "__module__", None) or ""
+            if not self._open and module.startswith(COMPILED_MODULES):
+                self._open = (arg, self.clock())
+        elif event in ("c_return", "c_exception") and self._open and self._open[0] is arg:
+            name = f"{arg.__module__.rpartition('.')[2]}.{arg.__name__}"
+            self.totals[name] = self.totals.get(name, 0.0) + self.clock() - self._open[1]
+            self._open = ()
+
+
+def compiled_floor(env_id: str, n_envs: int, n_steps: int
+                   ) -> tuple[dict[str, float], float, float]:
+    """The time of real batched steps spent inside compiled calls, per sub-env step [us].
+
+    Plays ``n_steps`` random-action steps of the native vector env of ``n_envs`` under a
+    :class:`CompiledTimer`. The hook slows the Python around the calls, not the calls, so the
+    whole step is timed again without it.
+
+    Returns:
+        ``(per_call, step, calls)``: per compiled function (``module.name``) its time per
+        sub-env step [us], the whole step per sub-env without the hook [us] (wall time), and
+        the Python and builtin calls per batched step.
+    """
+    envs = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point")
+    envs.reset(seed=0)
+    envs.action_space.seed(0)
+    actions = [envs.action_space.sample() for _ in range(64)]
+    for k in range(20):  # past the first steps' one-off work
+        envs.step(actions[k % 64])
+    timer = CompiledTimer()
+    sys.setprofile(timer)
+    try:
+        for k in range(n_steps):
+            envs.step(actions[k % 64])
+    finally:
+        sys.setprofile(None)
+    start = time.perf_counter()
+    for k in range(n_steps):
+        envs.step(actions[k % 64])
+    step = (time.perf_counter() - start) / n_steps / n_envs * 1e6
+    envs.close()
+    per_call = {name: seconds / n_steps / n_envs * 1e6 for name, seconds in timer.totals.items()}
+    return per_call, step, timer.calls / n_steps
 
 
 def physics_floor(n: int, periods: int, dt: float = 0.05) -> float:
@@ -246,6 +303,32 @@ def physics_floor(n: int, periods: int, dt: float = 0.05) -> float:
     return (time.thread_time() - start) / periods / n * 1e6
 
 
+def print_compiled_floor(env_id: str, n_steps: int) -> None:
+    """Print :func:`compiled_floor` at N = 64 and N = 1 against what the targets allow
+    (BipedalWalker-v3 run right before and after each, by wall time like the floor)."""
+    targets = ((64, 8.0, "the N = 64 target (8x BipedalWalker-v3)"),
+               (1, 0.56, "the N = 1 target (0.56x BipedalWalker-v3, the float path before "
+                         "the batching)"))
+    for n, ratio, target in targets:
+        before, _ = rates("BipedalWalker-v3", 1.0)
+        per_call, step, calls = compiled_floor(env_id, n, n_steps if n > 1 else 5 * n_steps)
+        after, _ = rates("BipedalWalker-v3", 1.0)
+        budget = 1e6 / (ratio * 0.5 * (before + after))
+        compiled = sum(per_call.values())
+        print(f"\ncompiled calls of a batched step, N = {n} (us per sub-env step, wall time; "
+              f"{target} allows {budget:.1f} us):")
+        shown = sorted(per_call.items(), key=lambda item: -item[1])
+        for name, micros in shown[:8]:
+            print(f"  {name:40s} {micros:8.2f} us  {micros / budget:5.0%} of the budget")
+        rest = sum(micros for _, micros in shown[8:])
+        print(f"  {f'{len(shown) - 8} other compiled functions':40s} {rest:8.2f} us  "
+              f"{rest / budget:5.0%} of the budget")
+        print(f"  {'all compiled calls':40s} {compiled:8.2f} us  {compiled / budget:5.0%} of "
+              f"the budget")
+        print(f"  the whole step {step:.1f} us: {step - compiled:.1f} us in Python and numpy "
+              f"({calls:.0f} Python and builtin calls per batched step)")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=4.0,
@@ -262,7 +345,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="Also measure make_vec(vectorization_mode='async').")
     parser.add_argument("--physics-floor", action="store_true",
                         help="Also print pymunk's own Space.step time per world and period "
-                             "against the per-sub-env budget of the N = 64 target.")
+                             "and the time inside all compiled calls of a step (N = 64 and "
+                             "N = 1) against the budgets of the targets.")
     parser.add_argument("--ceiling-curve", action="store_true",
                         help="Also print the 2-worker async ratio of stand-in envs whose step "
                              "costs 60 us to 4 ms (what this machine allows any env).")
@@ -309,10 +393,12 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.physics_floor:  # both in CPU time of this thread: the load of others cancels
         floor = physics_floor(64, max(50, int(25 * args.seconds)))
-        budget = cpu_us_per_step("BipedalWalker-v3", 2000) / 8.0
+        _, walker_cpu = rates("BipedalWalker-v3", args.seconds)
+        budget = 1e6 / (8.0 * walker_cpu)
         print(f"\npymunk Space.step alone, 64 worlds: {floor:.1f} us per world per 50 ms "
               f"period; the N = 64 target (8x BipedalWalker-v3) allows {budget:.1f} us per "
               f"sub-env step in all: the physics alone is {floor / budget:.0%} of it")
+        print_compiled_floor(env_id, max(100, int(100 * args.seconds)))
 
     if args.async_:
         one_env = single[env_id]
