@@ -23,7 +23,8 @@ What it prints:
   ceiling a stand-in env of the same step cost reaches (``--ceiling-curve``: by step cost).
 
 Targets: the native vector env at N = 64 >= 8x BipedalWalker-v3's steps/s on one core; at
-N = 1 no slower than the single env.
+N = 1 no slower than the single env before the batching (its float path: 0.56x
+BipedalWalker-v3).
 
 Usage::
 
