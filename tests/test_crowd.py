@@ -250,10 +250,7 @@ def test_crowds_walked_together_walk_as_each_alone():
             assert single.shape == walked.shape
             assert single.tobytes() == walked.tobytes()
     assert not np.array_equal(together[0].positions(), crowds()[0].positions())  # it walked
-    # the batch of those crowds holds for them only, in their order
     packed = CrowdBatch.of(together)
-    assert packed.holds(together) and not packed.holds(together[::-1])
-    assert not packed.holds(together[:2]) and not packed.holds(crowds())
     assert packed.bounds == [0, 1, 3, 6]
     np.testing.assert_array_equal(packed.radii, np.concatenate([c.radii for c in together]))
 

@@ -350,8 +350,9 @@ class CrowdBatch:
     first walk (:meth:`adopt`, one copy of their state); a crowd taken on by another batch,
     or rebuilt, leaves it, and it takes them on again at its next walk.
 
-    Build it with :meth:`of`; it holds for as long as the crowds are the same objects (a
-    rebuilt world has a new crowd).
+    Build it with :meth:`of`; it serves for as long as the crowds are the same objects (a
+    rebuilt world has a new crowd, and rebuilding empties ``BatchState.crowd_batches``, where
+    the world batch keeps its crowd batches).
 
     Attributes:
         crowds: the crowds, one per world.
@@ -403,11 +404,6 @@ class CrowdBatch:
             np.array(bounds, dtype=np.int64),
             np.repeat(np.arange(len(crowds), dtype=np.int64), sizes),
             np.zeros((n, 2)), np.zeros((n, 2)))
-
-    def holds(self, crowds: Sequence[Crowd]) -> bool:
-        """True if this is the batch of exactly these crowd objects, in this order."""
-        mine = self.crowds
-        return len(mine) == len(crowds) and all(a is b for a, b in zip(mine, crowds))
 
     def adopt(self) -> None:
         """Take the crowds' positions and goals into :attr:`positions` and :attr:`goals` and
